@@ -1,0 +1,14 @@
+# The two commands of the README. Each does its own set-up.
+.PHONY: example test setup bench
+
+setup:
+	@bash scripts/setup.sh
+
+example: setup
+	.venv/bin/gfvla example --out example_output
+
+test: setup
+	.venv/bin/python -m pytest -n 2 -q
+
+bench: setup
+	.venv/bin/python benchmarks/run_all.py

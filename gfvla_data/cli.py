@@ -1,0 +1,66 @@
+"""The `gfvla` console entry point: one subcommand per job, `--help` on each.
+
+Subcommands register themselves through `SUBCOMMANDS`: a module exposing `add_parser(subparsers)` that sets
+`func=run(args) -> int` on its parser. User errors (`GfvlaError`) print one line and exit 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from gfvla_data.errors import GfvlaError
+
+# (module, attribute) pairs; each module's add_parser adds one subcommand. Modules are imported lazily so that
+# `gfvla --help` stays fast and a subcommand's heavy imports load only when it runs.
+SUBCOMMANDS: list[str] = [
+    "gfvla_data.commands.example",
+    "gfvla_data.commands.graph",
+    "gfvla_data.commands.tracks",
+]
+OPTIONAL_SUBCOMMANDS: list[str] = [
+    "lerobot_env_gfvla.cli",  # gfvla sim ...
+    "gfvla_conversion.cli",  # gfvla convert / validate / enrich
+    "gfvla_data.commands.view",  # gfvla view / plot
+]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="gfvla",
+        description="Information-theoretic scene graphs for LeRobot datasets (GF-VLA).",
+    )
+    parser.add_argument("--version", action="version", version=f"gfvla {__import__('gfvla_data').__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in SUBCOMMANDS:
+        importlib.import_module(name).add_parser(sub)
+    for name in OPTIONAL_SUBCOMMANDS:
+        try:
+            mod = importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if exc.name and name.startswith(exc.name):
+                continue  # that part of gfvla is not installed
+            raise
+        mod.add_parser(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except GfvlaError as exc:
+        print(f"gfvla {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"gfvla {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""CLI subcommands of `gfvla`, one module each."""

@@ -1,0 +1,111 @@
+"""The engine's one configuration dataclass, with the paper's defaults.
+
+Choices the paper leaves open are explicit fields; each is documented here and covered by a test.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Literal
+
+import yaml
+
+from gfvla_data.errors import ConfigError
+
+WindowMode = Literal["centered", "causal"]
+TrendRule = Literal["majority", "slope"]
+Estimator = Literal["plugin", "miller_madow"]
+
+
+@dataclass(frozen=True)
+class EngineConfig:
+    """Parameters of feature extraction and the interaction state machine.
+
+    Paper defaults: window 1 s, quantum 1 cm, MI threshold 0.05, hand-object distance 0.15 m, object-object
+    distance 0.2 m, "decreasing" judged over the last 20 samples.
+    """
+
+    window_s: float = 1.0
+    """Sliding-window length in seconds; the window holds round(fps * window_s) samples (at least 2)."""
+    quantum_m: float = 0.01
+    """Position quantum: a coordinate x becomes the symbol floor(x / quantum_m) (world/table frame origin)."""
+    mi_threshold: float = 0.05
+    """Hand-object mutual information (nats, summed over axes) above which motion counts as coupled."""
+    ho_distance_m: float = 0.15
+    """Hand-object reach `d_th`: an HO interaction needs the window's mean distance at most this."""
+    oo_distance_m: float = 0.2
+    """Object-object distance `d_oo` for E-OO / T-OO."""
+    trend_samples: int = 20
+    """A signal is "decreasing" judged over this many most recent samples."""
+    trend_rule: TrendRule = "majority"
+    """"majority": more than half of the consecutive differences are negative (the paper's words);
+    "slope": the least-squares slope is negative."""
+    window_mode: WindowMode = "centered"
+    """"centered" (offline, truncated at both ends) or "causal" (trailing window, for online use)."""
+    planar: bool = False
+    """Use only x and y (the paper's table-top tasks); z is ignored for entropy, MI and distances."""
+    estimator: Estimator = "plugin"
+    """Entropy/MI estimator: plug-in (the paper) or Miller-Madow bias-corrected (MI clipped at 0)."""
+    smoothing_samples: int = 1
+    """Centred moving-average length applied to positions before quantization; 1 = none (the paper)."""
+    confirm_eoo_by_release: bool = True
+    """Offline only: an E-OO run that ends without the hand docking or releasing the manipulated object near
+    the other object (a pass-by) is relabelled T-OO. See README, "Pass-bys"."""
+    min_segment_s: float = 0.0
+    """Interaction primitives shorter than this are dropped from the segmentation."""
+
+    def window_samples(self, fps: float) -> int:
+        return max(2, int(round(fps * self.window_s)))
+
+    def validate(self) -> None:
+        checks = {
+            "window_s": self.window_s > 0,
+            "quantum_m": self.quantum_m > 0,
+            "mi_threshold": self.mi_threshold >= 0,
+            "ho_distance_m": self.ho_distance_m > 0,
+            "oo_distance_m": self.oo_distance_m > 0,
+            "trend_samples": self.trend_samples >= 2,
+            "smoothing_samples": self.smoothing_samples >= 1,
+            "min_segment_s": self.min_segment_s >= 0,
+        }
+        for name, ok in checks.items():
+            if not ok:
+                raise ConfigError(f"config: {name}={getattr(self, name)!r} is out of range; see EngineConfig docs")
+        enums = {"trend_rule": TrendRule, "window_mode": WindowMode, "estimator": Estimator}
+        for name, lit in enums.items():
+            allowed = lit.__args__
+            if getattr(self, name) not in allowed:
+                raise ConfigError(f"config: {name}={getattr(self, name)!r} is not one of {list(allowed)}")
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict, source: str = "config") -> "EngineConfig":
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise ConfigError(f"{source}: unknown option(s) {unknown}; known options are {sorted(names)}")
+        cfg = cls(**data)
+        cfg.validate()
+        return cfg
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> "EngineConfig":
+        path = Path(path)
+        try:
+            text = path.read_text()
+        except OSError as exc:
+            raise ConfigError(f"{path}: cannot read config ({exc.strerror}); pass an existing YAML or JSON file") from None
+        try:
+            data = json.loads(text) if path.suffix == ".json" else yaml.safe_load(text)
+        except (json.JSONDecodeError, yaml.YAMLError) as exc:
+            raise ConfigError(f"{path}: not valid YAML/JSON ({str(exc).splitlines()[0]}); fix the syntax") from None
+        if data is None:
+            data = {}
+        if not isinstance(data, dict):
+            raise ConfigError(f"{path}: expected a mapping of option: value, got {type(data).__name__}")
+        return cls.from_dict(data, source=str(path))

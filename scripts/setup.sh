@@ -35,5 +35,6 @@ targets=(-e ".[test]")
 [ -f envs/pyproject.toml ] && targets+=(-e ./envs)
 [ -f policies/pyproject.toml ] && targets+=(-e ./policies)
 .venv/bin/python -m pip install --quiet "${targets[@]}"
+bash scripts/setup_mediapipe.sh  # MediaPipe Tasks + hand landmarker bundle (see that script for why not pyproject)
 echo "$want" > "$stamp"
 echo "gfvla set-up: done"

@@ -71,8 +71,20 @@ def _positions(tracks: Tracks, config: EngineConfig) -> tuple[np.ndarray, np.nda
 
 def _pair_distance(pos: np.ndarray, a: list[int], b: list[int]) -> np.ndarray:
     """(T, len(a)) instantaneous distance between pos[:, a[k]] and pos[:, b[k]]; NaN where either is masked."""
-    diff = pos[:, a, :] - pos[:, b, :]
-    return np.sqrt(np.sum(diff * diff, axis=2))
+    total = np.zeros((pos.shape[0], len(a)))
+    for k in range(pos.shape[2]):  # axis by axis: numpy reduces a short last axis slowly
+        coord = pos[:, :, k]
+        diff = coord[:, a] - coord[:, b]
+        total += diff * diff
+    return np.sqrt(total)
+
+
+def _sum_last(values: np.ndarray) -> np.ndarray:
+    """Sum over the (short) last axis, NaN if any term is NaN."""
+    total = np.zeros(values.shape[:-1])
+    for k in range(values.shape[-1]):
+        total += values[..., k]
+    return total
 
 
 def compute_features(tracks: Tracks, config: EngineConfig) -> InfoFeatures:
@@ -88,7 +100,7 @@ def compute_features(tracks: Tracks, config: EngineConfig) -> InfoFeatures:
     # Entity entropies: E*A columns, one call.
     ent = windowed_entropy(pos.reshape(t_count, e_count * a_count), window, quantum, mode=mode, estimator=est)
     entropy = ent.reshape(t_count, e_count, a_count)
-    entropy_total = entropy.sum(axis=2)
+    entropy_total = _sum_last(entropy)
 
     # Hand-object pairs, hand-major: pair k = (hands[k // O], objects[k % O]).
     ph = [h for h in hands for _ in objects]
@@ -97,7 +109,7 @@ def compute_features(tracks: Tracks, config: EngineConfig) -> InfoFeatures:
     xs = pos[:, ph, :].reshape(t_count, n_ho * a_count)
     ys = pos[:, po, :].reshape(t_count, n_ho * a_count)
     mi = windowed_mutual_information(xs, ys, window, quantum, mode=mode, estimator=est)
-    ho_mi = mi.reshape(t_count, n_ho, a_count).sum(axis=2)
+    ho_mi = _sum_last(mi.reshape(t_count, n_ho, a_count))
     ho_dist_inst = _pair_distance(pos, ph, po)
     ho_distance = windowed_mean(ho_dist_inst, window, mode)
     ho_mi_dec = is_decreasing(ho_mi, config.trend_samples, config.trend_rule)

@@ -109,15 +109,11 @@ def _valid_rows(valid: np.ndarray | None, shape_ts: tuple[int, int], name: str) 
     raise GfvlaError(f"{name}: valid has shape {v.shape}; expected ({t},) or ({t}, {s}) to match the signal")
 
 
-def _symbol_rows(x: np.ndarray, quantum: float, valid: np.ndarray | None, name: str) -> tuple[np.ndarray, np.ndarray, bool]:
-    rows, one_d = _rows(x, name)
-    ok = _valid_rows(valid, (rows.shape[1], rows.shape[0]), name) & np.isfinite(rows)
-    scaled = np.where(ok, rows, 0.0) / quantum
-    if np.any(np.abs(scaled) >= _MAX_SYMBOL):
-        raise GfvlaError(f"{name}: |x / quantum| reaches {np.abs(scaled).max():.3g}, beyond int64 symbols; "
+def _raise_on_overflow(bad_row: int, name: str, one_d: bool) -> None:
+    if bad_row >= 0:
+        where = "" if one_d else f" (column {bad_row})"
+        raise GfvlaError(f"{name}: |x / quantum| reaches 2**62{where}, beyond int64 symbols; "
                          "use a larger quantum or rescale the signal")
-    sym = np.floor(scaled).astype(np.int64)
-    return sym, ok, one_d
 
 
 def _shape_out(out_rows: np.ndarray, one_d: bool) -> np.ndarray:
@@ -140,6 +136,23 @@ def quantize(x: np.ndarray, quantum: float) -> np.ndarray:
 
 # ---------------------------------------------------------------------------------------------------------------
 # Kernels.
+
+
+@njit(cache=True)
+def _symbols(x, ok, quantum, sym, use):
+    """sym = floor(x / quantum) and use = True where ok and x is finite; False if a symbol leaves int64 range."""
+    for t in range(x.shape[0]):
+        v = x[t]
+        if ok[t] and math.isfinite(v):
+            scaled = v / quantum
+            if abs(scaled) >= _MAX_SYMBOL:
+                return False
+            sym[t] = math.floor(scaled)
+            use[t] = True
+        else:
+            sym[t] = 0
+            use[t] = False
+    return True
 
 
 @njit(cache=True)
@@ -217,12 +230,17 @@ def _clnc_table(window):
 
 
 @njit(cache=True)
-def _entropy_rows(sym, ok, window, offset, miller_madow, out):
-    """Windowed entropy of each row of `sym` (S, T) into `out` (S, T)."""
-    n_rows, t_count = sym.shape
+def _entropy_rows(x, ok, quantum, window, offset, miller_madow, out):
+    """Windowed entropy of each row of `x` (S, T) into `out` (S, T); returns the first row whose symbols
+    overflow, or -1."""
+    n_rows, t_count = x.shape
     clnc = _clnc_table(window)
+    sym = np.empty(t_count, dtype=np.int64)
+    use = np.empty(t_count, dtype=np.bool_)
     for r in range(n_rows):
-        ids, k = _dense_ids(sym[r], ok[r])
+        if not _symbols(x[r], ok[r], quantum, sym, use):
+            return r
+        ids, k = _dense_ids(sym, use)
         counts = np.zeros(max(k, 1), dtype=np.int64)
         lo = 0
         hi = 0
@@ -260,21 +278,30 @@ def _entropy_rows(sym, ok, window, offset, miller_madow, out):
                 if miller_madow:
                     h += (occupied - 1) / (2.0 * n)
                 out[r, t] = max(h, 0.0)
+    return -1
 
 
 @njit(cache=True)
-def _mi_rows(sym_x, sym_y, ok, window, offset, miller_madow, out):
-    """Windowed MI between rows of `sym_x` and `sym_y` (S, T) over samples where `ok` (both valid)."""
-    n_rows, t_count = sym_x.shape
+def _mi_rows(x, y, ok_in, quantum, window, offset, miller_madow, out):
+    """Windowed MI between rows of `x` and `y` (S, T) over the samples where both are usable; returns the first
+    row whose symbols overflow, or -1."""
+    n_rows, t_count = x.shape
     clnc = _clnc_table(window)
+    sym_x = np.empty(t_count, dtype=np.int64)
+    sym_y = np.empty(t_count, dtype=np.int64)
+    use_x = np.empty(t_count, dtype=np.bool_)
+    ok = np.empty(t_count, dtype=np.bool_)
+    joint_sym = np.zeros(t_count, dtype=np.int64)
     for r in range(n_rows):
-        ix, kx = _dense_ids(sym_x[r], ok[r])
-        iy, ky = _dense_ids(sym_y[r], ok[r])
-        joint_sym = np.zeros(t_count, dtype=np.int64)
+        if not (_symbols(x[r], ok_in[r], quantum, sym_x, use_x) and _symbols(y[r], ok_in[r], quantum, sym_y, ok)):
+            return r
         for t in range(t_count):
-            if ok[r, t]:
-                joint_sym[t] = ix[t] * ky + iy[t]
-        ij, kj = _dense_ids(joint_sym, ok[r])
+            ok[t] = ok[t] and use_x[t]
+        ix, kx = _dense_ids(sym_x, ok)
+        iy, ky = _dense_ids(sym_y, ok)
+        for t in range(t_count):
+            joint_sym[t] = ix[t] * ky + iy[t] if ok[t] else 0
+        ij, kj = _dense_ids(joint_sym, ok)
         cx = np.zeros(max(kx, 1), dtype=np.int64)
         cy = np.zeros(max(ky, 1), dtype=np.int64)
         cj = np.zeros(max(kj, 1), dtype=np.int64)
@@ -291,7 +318,7 @@ def _mi_rows(sym_x, sym_y, ok, window, offset, miller_madow, out):
             new_lo = max(0, t - offset)
             new_hi = min(t_count, t - offset + window)
             while lo < new_lo:
-                if ok[r, lo]:
+                if ok[lo]:
                     a = cx[ix[lo]]
                     b = cy[iy[lo]]
                     c = cj[ij[lo]]
@@ -309,7 +336,7 @@ def _mi_rows(sym_x, sym_y, ok, window, offset, miller_madow, out):
                     n -= 1
                 lo += 1
             while hi < new_hi:
-                if ok[r, hi]:
+                if ok[hi]:
                     a = cx[ix[hi]]
                     b = cy[iy[hi]]
                     c = cj[ij[hi]]
@@ -333,6 +360,7 @@ def _mi_rows(sym_x, sym_y, ok, window, offset, miller_madow, out):
                 if miller_madow:
                     mi += (occ_x + occ_y - occ_j - 1) / (2.0 * n)
                 out[r, t] = max(mi, 0.0)
+    return -1
 
 
 @njit(cache=True)
@@ -450,10 +478,11 @@ def windowed_entropy(
     quantum = _check_quantum(quantum)
     offset = _window_offset(window, mode)
     mm = _check_estimator(estimator)
-    sym, ok, one_d = _symbol_rows(x, quantum, valid, "windowed_entropy")
-    out = np.empty(sym.shape, dtype=np.float64)
-    if sym.size:
-        _entropy_rows(sym, ok, window, offset, mm, out)
+    rows, one_d = _rows(x, "windowed_entropy")
+    ok = _valid_rows(valid, (rows.shape[1], rows.shape[0]), "windowed_entropy")
+    out = np.empty(rows.shape, dtype=np.float64)
+    if rows.size:
+        _raise_on_overflow(_entropy_rows(rows, ok, quantum, window, offset, mm, out), "windowed_entropy", one_d)
     return _shape_out(out, one_d)
 
 
@@ -479,12 +508,13 @@ def windowed_mutual_information(
     if np.shape(x) != np.shape(y):
         raise GfvlaError(f"windowed_mutual_information: x has shape {np.shape(x)} but y has {np.shape(y)}; "
                          "pass signals of the same shape")
-    sx, okx, one_d = _symbol_rows(x, quantum, valid, "windowed_mutual_information")
-    sy, oky, _ = _symbol_rows(y, quantum, valid, "windowed_mutual_information")
-    ok = okx & oky
-    out = np.empty(sx.shape, dtype=np.float64)
-    if sx.size:
-        _mi_rows(sx, sy, ok, window, offset, mm, out)
+    name = "windowed_mutual_information"
+    xs, one_d = _rows(x, name)
+    ys, _ = _rows(y, name)
+    ok = _valid_rows(valid, (xs.shape[1], xs.shape[0]), name)
+    out = np.empty(xs.shape, dtype=np.float64)
+    if xs.size:
+        _raise_on_overflow(_mi_rows(xs, ys, ok, quantum, window, offset, mm, out), name, one_d)
     return _shape_out(out, one_d)
 
 

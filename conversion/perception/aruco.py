@@ -1,0 +1,165 @@
+"""ArUco back-end: 6D poses of hands and objects from the printed markers listed in `markers.yaml`.
+
+Per camera and frame: `cv2.aruco.ArucoDetector` (sub-pixel corners) finds the markers; each known marker's pose
+comes from `solvePnPGeneric(..., SOLVEPNP_IPPE_SQUARE)`, which returns both solutions of the planar ambiguity. A
+small or distant marker's two solutions reproject almost equally well (the "flip"), so among the solutions within
+`ambiguity_ratio` of the best reprojection error we keep the one closest in rotation to that marker's previous
+pose (temporal consistency). Where depth is present (registered to the RGB camera, z along the optical axis), the
+depth at the marker centre replaces the PnP range along the centre's viewing ray: PnP range errors grow with
+distance, depth does not. Each marker gives an entity pose `T_camera_marker @ inv(T_entity_marker)`, moved to the
+world with `T_world_camera`; the estimates of all markers of an entity in all cameras are fused (weighted by
+confidence, rotation outliers dropped).
+
+Confidence (heuristic, in [0, 1]): min(1, side_px / 40) / (1 + reprojection_error_px), halved when the flip
+could not be resolved (two near-equal solutions and no previous pose).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gfvla_conversion.episode import CameraCalibration
+from gfvla_conversion.perception.base import Detections, PerceptionInput, detections_from_arrays
+from gfvla_conversion.perception.geometry import (
+    angle_between, from_rvec, fuse_poses, invert, median_depth, pose6, undistort_pixel,
+)
+from gfvla_conversion.perception.markers import MarkerMap
+from gfvla_data.errors import GfvlaError
+from gfvla_data.tracks import Entity
+
+
+@dataclass
+class MarkerObservation:
+    entity: str
+    T_world_entity: np.ndarray
+    confidence: float
+
+
+@dataclass
+class ArucoBackend:
+    name: str = "aruco"
+    ambiguity_ratio: float = 2.0  # solutions within this factor of the best reprojection error count as ambiguous
+    memory_frames: int = 15  # how long a marker's last pose is trusted for resolving the flip
+    use_depth: bool = True
+    depth_tolerance: float = 0.25  # depth farther than this fraction from the PnP range is an occluder: ignored
+
+    def detect(self, inp: PerceptionInput) -> Detections:
+        if inp.markers is None:
+            raise GfvlaError(f"{inp.source}: the aruco back-end needs markers.yaml (see docs/perception.md)")
+        per_frame: list[list[MarkerObservation]] = [[] for _ in range(inp.num_frames)]
+        for cam, frames in inp.cameras.items():
+            calib = inp.calibration.get(cam)
+            if calib is None:
+                raise GfvlaError(f"{inp.source}/cameras/{cam}: no calibration.json; the aruco back-end needs the "
+                                 "camera's intrinsics and T_world_camera")
+            depth = inp.depth.get(cam) if self.use_depth else None
+            for i, obs in enumerate(self.detect_camera(frames, depth, calib, inp.markers)):
+                if i < inp.num_frames:
+                    per_frame[i].extend(obs)
+        entities = [Entity(n, k, lab) for n, k, lab in inp.markers.entities()]
+        return fuse_observations(entities, per_frame, inp.fps, str(inp.source), self.name)
+
+    def detect_camera(self, frames, depth, calib: CameraCalibration, markers: MarkerMap):
+        """Yield, per frame of one camera, the entity pose estimates from each known marker seen."""
+        import cv2
+
+        dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, markers.dictionary))
+        params = cv2.aruco.DetectorParameters()
+        params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_SUBPIX  # sub-pixel corners: ~2x better poses
+        detector = cv2.aruco.ArucoDetector(dictionary, params)
+        K, dist = calib.K, np.asarray(calib.distortion, dtype=np.float64)
+        tracker = FlipResolver(self.ambiguity_ratio, self.memory_frames)
+        depth_iter = iter(depth) if depth is not None else None
+        for i, rgb in enumerate(frames):
+            d = next(depth_iter, None) if depth_iter is not None else None
+            depth_m = d.astype(np.float64) * calib.depth_scale_m if d is not None else None
+            gray = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
+            corners, ids, _ = detector.detectMarkers(gray)
+            out: list[MarkerObservation] = []
+            for c, mid in zip(corners, ids.reshape(-1) if ids is not None else []):
+                spec = markers.markers.get(int(mid))
+                if spec is None:
+                    continue  # a marker that is not in the map (another setup's, or a false detection)
+                c = c.reshape(4, 2).astype(np.float64)
+                s = spec.size_m / 2
+                obj = np.array([[-s, s, 0], [s, s, 0], [s, -s, 0], [-s, -s, 0]], dtype=np.float64)
+                n, rvecs, tvecs, errs = cv2.solvePnPGeneric(obj, c, K, dist, flags=cv2.SOLVEPNP_IPPE_SQUARE)
+                if n == 0:
+                    continue
+                sols = [from_rvec(rvecs[k], tvecs[k]) for k in range(n)]
+                errs = np.asarray(errs, dtype=float).reshape(-1)[:n]
+                T_cm, ambiguous = tracker.choose(int(mid), i, sols, errs)
+                if depth_m is not None:
+                    T_cm = self._refine_with_depth(T_cm, c, depth_m, K, dist)
+                side = float(np.mean(np.linalg.norm(c - np.roll(c, 1, axis=0), axis=1)))
+                conf = min(1.0, side / 40.0) / (1.0 + float(errs.min()))
+                conf *= 0.5 if ambiguous else 1.0
+                T_we = calib.T_world_camera @ T_cm @ invert(spec.T_entity_marker)
+                out.append(MarkerObservation(spec.entity, T_we, conf))
+            yield out
+
+    def _refine_with_depth(self, T_cm: np.ndarray, corners: np.ndarray, depth_m: np.ndarray,
+                           K: np.ndarray, dist: np.ndarray) -> np.ndarray:
+        centre = _diagonal_intersection(corners)
+        side = float(np.mean(np.linalg.norm(corners - np.roll(corners, 1, axis=0), axis=1)))
+        z = median_depth(depth_m, centre[0], centre[1], radius=max(1, int(side / 8)))
+        z_pnp = T_cm[2, 3]
+        if not np.isfinite(z) or abs(z - z_pnp) > self.depth_tolerance * z_pnp:
+            return T_cm
+        T = T_cm.copy()
+        T[:3, 3] = undistort_pixel(centre[0], centre[1], K, dist) * z
+        return T
+
+
+class FlipResolver:
+    """Keeps each marker's last chosen pose to pick between IPPE's two planar solutions."""
+
+    def __init__(self, ambiguity_ratio: float, memory_frames: int) -> None:
+        self.ratio = ambiguity_ratio
+        self.memory = memory_frames
+        self.last: dict[int, tuple[int, np.ndarray]] = {}
+
+    def choose(self, marker: int, frame: int, sols: list[np.ndarray], errs: np.ndarray) -> tuple[np.ndarray, bool]:
+        best = int(np.argmin(errs))
+        close = [k for k in range(len(sols)) if errs[k] <= max(self.ratio * errs[best], errs[best] + 0.05)]
+        prev = self.last.get(marker)
+        ambiguous = False
+        if len(close) > 1:
+            if prev is not None and frame - prev[0] <= self.memory:
+                best = min(close, key=lambda k: angle_between(sols[k][:3, :3], prev[1]))
+            else:
+                ambiguous = True
+        self.last[marker] = (frame, sols[best][:3, :3])
+        return sols[best], ambiguous
+
+
+def _diagonal_intersection(c: np.ndarray) -> np.ndarray:
+    """Image of the marker centre: where the diagonals cross (exact under perspective, unlike the corner mean)."""
+    p, r = c[0], c[2] - c[0]
+    q, s = c[1], c[3] - c[1]
+    denom = r[0] * s[1] - r[1] * s[0]
+    if abs(denom) < 1e-9:
+        return c.mean(axis=0)
+    t = ((q - p)[0] * s[1] - (q - p)[1] * s[0]) / denom
+    return p + t * r
+
+
+def fuse_observations(entities: list[Entity], per_frame: list[list[MarkerObservation]], fps: float,
+                      source: str, name: str) -> Detections:
+    t_count, e_count = len(per_frame), len(entities)
+    index = {e.name: j for j, e in enumerate(entities)}
+    pos = np.full((t_count, e_count, 3), np.nan)
+    ori = np.full((t_count, e_count, 3), np.nan)
+    conf = np.zeros((t_count, e_count))
+    for i, obs in enumerate(per_frame):
+        by_entity: dict[str, list[MarkerObservation]] = {}
+        for o in obs:
+            by_entity.setdefault(o.entity, []).append(o)
+        for ent, group in by_entity.items():
+            j = index[ent]
+            T = fuse_poses([o.T_world_entity for o in group], [o.confidence for o in group])
+            pos[i, j], ori[i, j] = pose6(T)
+            conf[i, j] = max(o.confidence for o in group)
+    return detections_from_arrays(entities, fps, pos, ori, conf, source, notes={"perception": name})

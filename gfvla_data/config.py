@@ -49,8 +49,14 @@ class EngineConfig:
     """Use only x and y (the paper's table-top tasks); z is ignored for entropy, MI and distances."""
     estimator: Estimator = "plugin"
     """Entropy/MI estimator: plug-in (the paper) or Miller-Madow bias-corrected (MI clipped at 0)."""
-    smoothing_samples: int = 1
-    """Centred moving-average length applied to positions before quantization; 1 = none (the paper)."""
+    smoothing_samples: int = 5
+    """Centred moving-average length applied to positions before quantization; 1 = none (the paper's literal
+    rule). Default 5 samples (1/6 s at 30 fps): it divides sensor noise by about 2.2."""
+    deadband_m: float = 0.005
+    """Dead-band (hysteresis) quantization margin: a coordinate's symbol changes only when it goes this far past
+    its bin's edge, so a resting block's sensor noise does not flicker across bin edges (with plug-in MI a single
+    flicker while the hand moves reads as Coupled-Motion); 0 = plain floor (the paper's literal rule). Default
+    half a quantum. See `gfvla_data.denoise` and README, "Noise"."""
     confirm_eoo_by_release: bool = True
     """Offline only: an E-OO run that ends without the hand docking or releasing the manipulated object near
     the other object (a pass-by) is relabelled T-OO. See README, "Pass-bys"."""
@@ -69,6 +75,7 @@ class EngineConfig:
             "oo_distance_m": self.oo_distance_m > 0,
             "trend_samples": self.trend_samples >= 2,
             "smoothing_samples": self.smoothing_samples >= 1,
+            "deadband_m": self.deadband_m >= 0,
             "min_segment_s": self.min_segment_s >= 0,
         }
         for name, ok in checks.items():

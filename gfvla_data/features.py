@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gfvla_data.config import EngineConfig
+from gfvla_data.denoise import snap_to_bins
 from gfvla_data.infotheory import is_decreasing, windowed_entropy, windowed_mean, windowed_mutual_information
 from gfvla_data.tracks import Tracks
 
@@ -97,8 +98,11 @@ def compute_features(tracks: Tracks, config: EngineConfig) -> InfoFeatures:
     hands, objects = list(tracks.hands), list(tracks.objects)
     h_count, o_count = len(hands), len(objects)
 
+    # Symbols come from dead-band quantized coordinates (config.deadband_m; 0 = plain floor), distances from `pos`.
+    sym_pos = snap_to_bins(pos, quantum, config.deadband_m) if config.deadband_m > 0 else pos
+
     # Entity entropies: E*A columns, one call.
-    ent = windowed_entropy(pos.reshape(t_count, e_count * a_count), window, quantum, mode=mode, estimator=est)
+    ent = windowed_entropy(sym_pos.reshape(t_count, e_count * a_count), window, quantum, mode=mode, estimator=est)
     entropy = ent.reshape(t_count, e_count, a_count)
     entropy_total = _sum_last(entropy)
 
@@ -106,8 +110,8 @@ def compute_features(tracks: Tracks, config: EngineConfig) -> InfoFeatures:
     ph = [h for h in hands for _ in objects]
     po = [o for _ in hands for o in objects]
     n_ho = len(ph)
-    xs = pos[:, ph, :].reshape(t_count, n_ho * a_count)
-    ys = pos[:, po, :].reshape(t_count, n_ho * a_count)
+    xs = sym_pos[:, ph, :].reshape(t_count, n_ho * a_count)
+    ys = sym_pos[:, po, :].reshape(t_count, n_ho * a_count)
     mi = windowed_mutual_information(xs, ys, window, quantum, mode=mode, estimator=est)
     ho_mi = _sum_last(mi.reshape(t_count, n_ho, a_count))
     ho_dist_inst = _pair_distance(pos, ph, po)
@@ -120,7 +124,8 @@ def compute_features(tracks: Tracks, config: EngineConfig) -> InfoFeatures:
     ob = [objects[j] for j in ju]
     oo_inst = _pair_distance(pos, oa, ob)
     oo_mean = windowed_mean(oo_inst, window, mode)
-    oo_ent = windowed_entropy(oo_inst, window, quantum, mode=mode, estimator=est)
+    oo_sym = snap_to_bins(oo_inst, quantum, config.deadband_m) if config.deadband_m > 0 else oo_inst
+    oo_ent = windowed_entropy(oo_sym, window, quantum, mode=mode, estimator=est)
     oo_dec = is_decreasing(oo_ent, config.trend_samples, config.trend_rule)
 
     def square(upper: np.ndarray, dtype) -> np.ndarray:

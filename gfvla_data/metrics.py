@@ -51,16 +51,45 @@ def _by_frame(graphs: Sequence[SceneGraph], name: str) -> dict[int, SceneGraph]:
 
 
 def graph_accuracy(pred: Sequence[SceneGraph], truth: Sequence[SceneGraph],
-                   position_tol_m: float = GRA_POSITION_TOLERANCE_M) -> float:
+                   position_tol_m: float = GRA_POSITION_TOLERANCE_M, time_tol_frames: int = 0) -> float:
     """GRA: fraction of truth frames whose predicted graph (same `frame_index`) `graphs_equal` the truth one.
 
     A truth frame with no predicted graph counts as wrong; predicted frames absent from the truth are ignored.
+
+    `time_tol_frames` = k > 0 forgives boundary blur edge by edge: frame t is correct when its nodes match (as in
+    `graphs_equal`) and every predicted edge at t is a truth edge somewhere in frames [t-k, t+k], and every
+    truth edge at t is a predicted edge somewhere in [t-k, t+k]. A 1 s centred window blurs each transition by up
+    to half its length, so `gfvla` reports GRA with k = half the window (see README, "Accuracy").
     """
     t = _by_frame(truth, "truth graphs")
     if not t:
         raise GfvlaError("truth graphs: empty; GRA needs at least one ground-truth frame")
     p = _by_frame(pred, "predicted graphs")
-    correct = sum(1 for i, g in t.items() if i in p and graphs_equal(p[i], g, position_tol_m))
+    if time_tol_frames < 0:
+        raise GfvlaError(f"time_tol_frames={time_tol_frames}: must be >= 0")
+    if time_tol_frames == 0:
+        correct = sum(1 for i, g in t.items() if i in p and graphs_equal(p[i], g, position_tol_m))
+        return correct / len(t)
+    k = time_tol_frames
+    edges_t = {i: g.edge_set() for i, g in t.items()}
+    edges_p = {i: g.edge_set() for i, g in p.items()}
+
+    def near(edges: dict[int, set], i: int) -> set:
+        out: set = set()
+        for j in range(i - k, i + k + 1):
+            out |= edges.get(j, set())
+        return out
+
+    correct = 0
+    for i, g in t.items():
+        if i not in p:
+            continue
+        pg = p[i]
+        if not graphs_equal(SceneGraph(pg.frame_index, pg.timestamp, pg.nodes, []),
+                            SceneGraph(g.frame_index, g.timestamp, g.nodes, []), position_tol_m):
+            continue
+        if edges_p[i] <= near(edges_t, i) and edges_t[i] <= near(edges_p, i):
+            correct += 1
     return correct / len(t)
 
 

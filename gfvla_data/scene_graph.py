@@ -108,8 +108,9 @@ class SceneGraph:
 
 
 def graphs_equal(a: SceneGraph, b: SceneGraph, position_tol_m: float = GRA_POSITION_TOLERANCE_M) -> bool:
-    """The paper's graph equality for GRA: same node identities, same directed typed edges, and every node
-    present in both with positions within `position_tol_m` (masked nodes must be masked in both)."""
+    """The paper's graph equality for GRA: same node identities and kinds, same directed typed edges, and
+    positions within `position_tol_m` for every node that has a pose in both graphs. A node masked in one graph
+    (no detection that frame) is missing data, not a wrong node, so it is not compared."""
     if a.edge_set() != b.edge_set():
         return False
     na = {n.id: n for n in a.nodes}
@@ -118,9 +119,9 @@ def graphs_equal(a: SceneGraph, b: SceneGraph, position_tol_m: float = GRA_POSIT
         return False
     for node_id, n in na.items():
         m = nb[node_id]
-        if n.valid != m.valid:
+        if n.kind != m.kind:
             return False
-        if n.valid and np.linalg.norm(np.subtract(n.pose[:3], m.pose[:3])) > position_tol_m:
+        if n.valid and m.valid and np.linalg.norm(np.subtract(n.pose[:3], m.pose[:3])) > position_tol_m:
             return False
     return True
 

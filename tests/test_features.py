@@ -21,6 +21,11 @@ HANDS = ["left", "right"]
 OBJECTS = ["cup", "plate", "box"]
 
 
+def literal_config(**overrides) -> EngineConfig:
+    """The paper's literal rules (no smoothing, plain floor quantization), which the references below implement."""
+    return EngineConfig(**{"smoothing_samples": 1, "deadband_m": 0.0, **overrides})
+
+
 def scene(seed: int = 0, t_count: int = T, valid: np.ndarray | None = None):
     """Two hands and three objects; the right hand carries the cup from frame 40 to 80."""
     rng = np.random.default_rng(seed)
@@ -61,7 +66,7 @@ def test_features_match_naive_references(mode):
     valid[50:58, 1] = False  # the right hand is lost for a while
     valid[::9, 3] = False  # the plate flickers
     tracks = scene(valid=valid)
-    cfg = EngineConfig(window_mode=mode)
+    cfg = literal_config(window_mode=mode)
     f = compute_features(tracks, cfg)
     w = cfg.window_samples(FPS)
     assert f.window == w == 30 and f.axes == ("x", "y", "z") and f.hands == [0, 1] and f.objects == [2, 3, 4]
@@ -100,7 +105,7 @@ def test_features_match_naive_references(mode):
 
 
 def test_carried_object_has_the_highest_mi_while_carried():
-    f = compute_features(scene(), EngineConfig())
+    f = compute_features(scene(), literal_config())
     during = f.ho_mi[50:70, 1, :].mean(axis=0)  # right hand vs cup, plate, box
     assert during[0] > 0.5 and during[0] > 5 * max(during[1], during[2])
     assert f.ho_distance[60, 1, 0] < 0.05
@@ -109,7 +114,7 @@ def test_carried_object_has_the_highest_mi_while_carried():
 def test_masked_windows_are_nan():
     valid = np.ones((T, 5), dtype=bool)
     valid[20:100, 0] = False  # left hand gone far longer than a window
-    f = compute_features(scene(valid=valid), EngineConfig())
+    f = compute_features(scene(valid=valid), literal_config())
     assert np.all(np.isnan(f.entropy[60, 0])) and np.all(np.isnan(f.ho_mi[60, 0])) and np.isnan(f.ho_distance[60, 0, 0])
     assert not f.ho_mi_decreasing[60, 0].any()
     assert np.all(np.isfinite(f.ho_mi[60, 1])) and np.all(np.isfinite(f.entropy[60, 1]))
@@ -117,7 +122,7 @@ def test_masked_windows_are_nan():
 
 def test_planar_mode_ignores_z():
     tracks = scene()
-    planar = EngineConfig(planar=True)
+    planar = literal_config(planar=True)
     f = compute_features(tracks, planar)
     assert f.axes == ("x", "y") and f.entropy.shape == (T, 5, 2)
     shaken = dataclasses.replace(tracks, position=tracks.position.copy())
@@ -125,7 +130,7 @@ def test_planar_mode_ignores_z():
     g = compute_features(shaken, planar)
     for name in ("entropy", "ho_mi", "ho_distance", "oo_distance", "oo_distance_entropy"):
         np.testing.assert_array_equal(getattr(f, name), getattr(g, name), err_msg=name)
-    full = compute_features(shaken, EngineConfig())
+    full = compute_features(shaken, literal_config())
     assert not np.allclose(full.ho_distance, g.ho_distance)
     d = np.linalg.norm(tracks.position[:, 1, :2] - tracks.position[:, 2, :2], axis=1)
     np.testing.assert_allclose(f.ho_distance[:, 1, 0], it.windowed_mean(d, 30), atol=1e-12)
@@ -133,8 +138,8 @@ def test_planar_mode_ignores_z():
 
 def test_causal_is_the_centred_window_shifted():
     tracks = scene()
-    cen = compute_features(tracks, EngineConfig(window_mode="centered"))
-    cau = compute_features(tracks, EngineConfig(window_mode="causal"))
+    cen = compute_features(tracks, literal_config(window_mode="centered"))
+    cau = compute_features(tracks, literal_config(window_mode="causal"))
     w = cen.window
     shift = w - 1 - w // 2  # causal(t) covers the same samples as centred(t - shift), away from the ends
     for name in ("entropy", "ho_mi", "ho_distance", "oo_distance_entropy"):
@@ -145,8 +150,8 @@ def test_causal_is_the_centred_window_shifted():
 
 def test_smoothing_averages_positions_before_quantization():
     tracks = scene()
-    f1 = compute_features(tracks, EngineConfig())
-    f5 = compute_features(tracks, EngineConfig(smoothing_samples=5))
+    f1 = compute_features(tracks, literal_config())
+    f5 = compute_features(tracks, literal_config(smoothing_samples=5))
     # Object sensor noise straddles bin edges; smoothing removes much of that jitter.
     still = slice(90, 120)
     assert f5.entropy[still, 3].sum() <= f1.entropy[still, 3].sum()
@@ -155,7 +160,7 @@ def test_smoothing_averages_positions_before_quantization():
     # Masked samples stay masked after smoothing.
     valid = np.ones((T, 5), dtype=bool)
     valid[:, 4] = False
-    g = compute_features(scene(valid=valid), EngineConfig(smoothing_samples=5))
+    g = compute_features(scene(valid=valid), literal_config(smoothing_samples=5))
     assert np.all(np.isnan(g.entropy[:, 4]))
 
 
@@ -168,10 +173,10 @@ def test_plugin_bias_on_independent_noise_vs_miller_madow():
     ents = [Entity("hand", "hand", "hand"), Entity("cup", "object", "cup")]
     pos = 0.3 + rng.normal(0, 0.006, size=(n, 2, 3))  # no coupling at all: the true MI is 0
     tracks = make_tracks(ents, pos, FPS)
-    plug = compute_features(tracks, EngineConfig(estimator="plugin")).ho_mi[:, 0, 0]
-    mm = compute_features(tracks, EngineConfig(estimator="miller_madow")).ho_mi[:, 0, 0]
-    long_plug = compute_features(tracks, EngineConfig(window_s=4.0)).ho_mi[:, 0, 0]
-    threshold = EngineConfig().mi_threshold
+    plug = compute_features(tracks, literal_config(estimator="plugin")).ho_mi[:, 0, 0]
+    mm = compute_features(tracks, literal_config(estimator="miller_madow")).ho_mi[:, 0, 0]
+    long_plug = compute_features(tracks, literal_config(window_s=4.0)).ho_mi[:, 0, 0]
+    threshold = literal_config().mi_threshold
     assert np.all(plug > threshold)
     assert plug.mean() > 4 * threshold
     assert mm.mean() < 0.8 * plug.mean()
@@ -180,7 +185,7 @@ def test_plugin_bias_on_independent_noise_vs_miller_madow():
 
 def test_as_columns_names_and_types():
     tracks = scene()
-    f = compute_features(tracks, EngineConfig())
+    f = compute_features(tracks, literal_config())
     cols = as_columns(f, tracks)
     expected = 5 * 3 + 5 + 3 * 2 * 3 + 3 * 3
     assert len(cols) == expected
@@ -197,16 +202,16 @@ def test_as_columns_names_and_types():
 def test_scenes_without_hands_or_objects():
     ents = [Entity("cup", "object", "cup")]
     tracks = make_tracks(ents, np.zeros((10, 1, 3)), FPS)
-    f = compute_features(tracks, EngineConfig())
+    f = compute_features(tracks, literal_config())
     assert isinstance(f, InfoFeatures)
     assert f.ho_mi.shape == (10, 0, 1) and f.oo_distance.shape == (10, 1, 1) and f.entropy.shape == (10, 1, 3)
     assert np.all(f.entropy == 0)
     hands_only = make_tracks([Entity("l", "hand", "hand")], np.zeros((10, 1, 3)), FPS)
-    g = compute_features(hands_only, EngineConfig())
+    g = compute_features(hands_only, literal_config())
     assert g.ho_mi.shape == (10, 1, 0) and g.oo_distance_entropy.shape == (10, 0, 0)
     assert len(as_columns(g, hands_only)) == 4
 
 
 def test_invalid_config_is_refused():
     with pytest.raises(ConfigError):
-        compute_features(scene(), EngineConfig(trend_rule="steepest"))
+        compute_features(scene(), literal_config(trend_rule="steepest"))

@@ -1,0 +1,144 @@
+"""The paper's per-frame interaction state machine: hand-object (HO) then object-object (OO) relations.
+
+Per hand h and frame t, with the window features of `InfoFeatures`:
+
+HO (objects by increasing window-mean distance to the hand; the first positive stops the search):
+  * the search ends at the first object farther than `ho_distance_m` (any HO ends when the hand leaves);
+  * **Coupled-Motion** when MI > `mi_threshold`;
+  * **Docked** only after Coupled-Motion with that object: at t-1 the hand was Coupled-Motion with it and the MI is
+    now below the threshold and decreasing, or at t-1 it was already Docked with it.
+OO (only when the hand has an HO relation; only between its manipulated object m and the other objects):
+  * if m was E-OO with b at t-1 and b is still within `oo_distance_m`: **E-OO** again (sticky until separated);
+  * otherwise the nearest b within `oo_distance_m`: **E-OO** when the hand is Docked, or during Coupled-Motion when
+    the distance entropy is decreasing; otherwise **T-OO**.
+
+Pass-bys and approaches (`config.confirm_eoo_by_release`, offline only, i.e. centred windows):
+  * the distance entropy also falls while a carried block brushes past another one (the closest point slows the
+    distance down), so the literal rule calls that approach E-OO. A placement ends with the hand letting go near
+    the other block; a pass-by ends with the blocks separating while the hand still carries. So an E-OO run is kept
+    only if, during it or at the frame it ends, the hand is Docked with m or has let m go; otherwise the whole run
+    becomes T-OO, which segmentation drops as non-essential;
+  * conversely, a confirmed placement starts as T-OO (the distance entropy still rises while the block comes into
+    range at speed); the T-OO run that leads, without a break, into a confirmed E-OO run of the same pair is the
+    placement's approach and becomes E-OO too.
+Causal (online) labelling cannot look ahead and keeps the literal rule.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from gfvla_data.config import EngineConfig
+from gfvla_data.features import InfoFeatures
+
+NONE, COUPLED_MOTION, DOCKED, E_OO, T_OO = 0, 1, 2, 3, 4
+RELATION_NAMES = {COUPLED_MOTION: "coupled_motion", DOCKED: "docked", E_OO: "e_oo", T_OO: "t_oo"}
+RELATION_CODES = {name: code for code, name in RELATION_NAMES.items()}
+
+
+@dataclass
+class FrameLabels:
+    """Interaction labels per frame and hand. Object slots index `objects` (entity indices); -1 = none."""
+
+    hands: list[int]  # entity indices of the hands, in `InfoFeatures.hands` order
+    objects: list[int]  # entity indices of the objects
+    ho_relation: np.ndarray  # (T, H) int8: NONE | COUPLED_MOTION | DOCKED
+    ho_object: np.ndarray  # (T, H) int16 slot into `objects`, -1 when NONE
+    oo_relation: np.ndarray  # (T, H) int8: NONE | E_OO | T_OO
+    oo_object: np.ndarray  # (T, H) int16 slot of the background object, -1 when NONE
+
+    @property
+    def num_frames(self) -> int:
+        return int(self.ho_relation.shape[0])
+
+
+def label_interactions(features: InfoFeatures, config: EngineConfig) -> FrameLabels:
+    """Run the state machine over all frames and hands."""
+    t_count = features.num_frames
+    h_count, o_count = len(features.hands), len(features.objects)
+    ho_rel = np.zeros((t_count, h_count), dtype=np.int8)
+    ho_obj = np.full((t_count, h_count), -1, dtype=np.int16)
+    oo_rel = np.zeros((t_count, h_count), dtype=np.int8)
+    oo_obj = np.full((t_count, h_count), -1, dtype=np.int16)
+
+    # NaN (no valid sample in the window) compares False everywhere: no interaction is claimed without data.
+    d_ho = features.ho_distance
+    mi = features.ho_mi
+    mi_dec = features.ho_mi_decreasing
+    d_oo = features.oo_distance
+    oo_dec = features.oo_entropy_decreasing
+    thr, d_th, d_oo_th = config.mi_threshold, config.ho_distance_m, config.oo_distance_m
+
+    with np.errstate(invalid="ignore"):
+        order_ho = np.argsort(np.where(np.isfinite(d_ho), d_ho, np.inf), axis=2, kind="stable")  # (T, H, O)
+    for h in range(h_count):
+        prev_rel, prev_obj, prev_oo_rel, prev_oo_obj = NONE, -1, NONE, -1
+        for t in range(t_count):
+            rel, obj = NONE, -1
+            for o in order_ho[t, h]:
+                if not d_ho[t, h, o] <= d_th:
+                    break
+                if mi[t, h, o] > thr:
+                    rel, obj = COUPLED_MOTION, int(o)
+                    break
+                if prev_obj == o and (
+                    prev_rel == DOCKED or (prev_rel == COUPLED_MOTION and mi[t, h, o] < thr and mi_dec[t, h, o])
+                ):
+                    rel, obj = DOCKED, int(o)
+                    break
+            r_oo, b_oo = NONE, -1
+            if rel != NONE:
+                m = obj
+                if prev_oo_rel == E_OO and prev_obj == m and prev_oo_obj >= 0 and d_oo[t, m, prev_oo_obj] <= d_oo_th:
+                    r_oo, b_oo = E_OO, prev_oo_obj
+                else:
+                    row = np.where(np.isfinite(d_oo[t, m]), d_oo[t, m], np.inf)
+                    row[m] = np.inf
+                    b = int(np.argmin(row)) if o_count > 1 else -1
+                    if b >= 0 and row[b] <= d_oo_th:
+                        eoo = rel == DOCKED or oo_dec[t, m, b]
+                        r_oo, b_oo = (E_OO if eoo else T_OO), b
+            ho_rel[t, h], ho_obj[t, h], oo_rel[t, h], oo_obj[t, h] = rel, obj, r_oo, b_oo
+            prev_rel, prev_obj, prev_oo_rel, prev_oo_obj = rel, obj, r_oo, b_oo
+
+    labels = FrameLabels(
+        hands=list(features.hands), objects=list(features.objects),
+        ho_relation=ho_rel, ho_object=ho_obj, oo_relation=oo_rel, oo_object=oo_obj,
+    )
+    if config.confirm_eoo_by_release and config.window_mode == "centered":
+        demote_unconfirmed_eoo(labels)
+    return labels
+
+
+def runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """[start, end) index runs where a 1-D boolean mask is True."""
+    m = np.concatenate([[False], np.asarray(mask, dtype=bool), [False]])
+    edges = np.flatnonzero(m[1:] != m[:-1])
+    return list(zip(edges[0::2].tolist(), edges[1::2].tolist()))
+
+
+def demote_unconfirmed_eoo(labels: FrameLabels) -> None:
+    """Offline E-OO confirmation, in place (see the module docstring): unconfirmed E-OO runs become T-OO, and the
+    T-OO approach that leads into a confirmed E-OO run of the same pair becomes E-OO."""
+    t_count = labels.num_frames
+    for h in range(len(labels.hands)):
+        rel, obj = labels.oo_relation[:, h], labels.oo_object[:, h]
+        ho_rel, ho_obj = labels.ho_relation[:, h], labels.ho_object[:, h]
+        # A run is one relation of one (manipulated object, background object) pair on consecutive frames.
+        key = np.where(rel != NONE, (rel.astype(np.int64) * 65536 + ho_obj) * 65536 + obj, -1)
+        change = np.flatnonzero(np.diff(key) != 0) + 1
+        bounds = np.concatenate([[0], change, [t_count]])
+        prev_end, prev_key = -1, -1
+        for s, e in zip(bounds[:-1], bounds[1:]):
+            k = key[s]
+            if k >= 0 and rel[s] == E_OO:
+                m = ho_obj[s]
+                docked = np.any((ho_rel[s:e] == DOCKED) & (ho_obj[s:e] == m))
+                released = e < t_count and ho_obj[e] != m
+                if not (docked or released):
+                    rel[s:e] = T_OO
+                elif prev_end == s and prev_key == k - (E_OO - T_OO) * 65536 * 65536:
+                    rel[prev_start:s] = E_OO  # the approach of this placement
+            prev_start, prev_end, prev_key = s, e, k

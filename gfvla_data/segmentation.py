@@ -1,0 +1,161 @@
+"""Segment a demo: frame labels -> interaction primitives -> subtasks.
+
+* A **primitive** is a maximal run of one hand holding one relation with the same object(s): `coupled_motion` or
+  `docked` (hand, object), or `e_oo` (hand, manipulated object, background object). T-OO runs are incidental
+  contacts (pass-bys) and are dropped as non-essential; so are primitives shorter than `config.min_segment_s`.
+* A **subtask** is one manipulated object moved by one hand: from its first Coupled-Motion to the release (end of
+  the HO relation) that follows its E-OO. A release without E-OO (putting a block down to regrasp it) does not end
+  the subtask when the same hand takes the same block up again; otherwise the subtask ends at that release, with no
+  target (the block was moved to a free spot).
+Frames are [start_frame, end_frame) throughout; times are start_frame / fps and end_frame / fps.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from gfvla_data.config import EngineConfig
+from gfvla_data.interactions import DOCKED, E_OO, NONE, RELATION_NAMES, FrameLabels
+from gfvla_data.tracks import Tracks
+
+SEGMENTS_SCHEMA = "gfvla.segments/1"
+
+
+@dataclass
+class Primitive:
+    start_frame: int
+    end_frame: int  # exclusive
+    hand: str
+    relation: str  # coupled_motion | docked | e_oo
+    objects: tuple[str, ...]  # (object,) for HO, (manipulated, background) for e_oo
+
+    @property
+    def description(self) -> str:
+        if self.relation == "e_oo":
+            return f"{self.hand}: {self.objects[0]} meets {self.objects[1]} (E-OO)"
+        verb = {"coupled_motion": "moves", "docked": "holds still"}[self.relation]
+        return f"{self.hand} {verb} {self.objects[0]}"
+
+
+@dataclass
+class Subtask:
+    start_frame: int
+    end_frame: int  # exclusive
+    hand: str
+    object: str
+    target: str | None  # the background object of its E-OO, None if the block went to a free spot
+    primitives: list[int] = field(default_factory=list)  # indices into Segmentation.primitives
+
+    @property
+    def label(self) -> str:
+        """Identity used by TSA: who moved what where."""
+        return f"{self.hand}:{self.object}->{self.target}"
+
+    @property
+    def description(self) -> str:
+        where = f"to {self.target}" if self.target else "to a free spot"
+        return f"move {self.object.replace('_', ' ')} {where.replace('_', ' ')} with the {self.hand.replace('_', ' ')}"
+
+
+@dataclass
+class Segmentation:
+    fps: float
+    num_frames: int
+    hands: list[str]
+    primitives: list[Primitive]
+    subtasks: list[Subtask]
+
+    def frame_indices(self) -> tuple[np.ndarray, np.ndarray]:
+        """(T, H) int64 arrays: the HO primitive index and the subtask index of each hand per frame (-1 = none)."""
+        prim = np.full((self.num_frames, len(self.hands)), -1, dtype=np.int64)
+        sub = np.full((self.num_frames, len(self.hands)), -1, dtype=np.int64)
+        col = {h: k for k, h in enumerate(self.hands)}
+        for i, p in enumerate(self.primitives):
+            if p.relation != "e_oo":
+                prim[p.start_frame:p.end_frame, col[p.hand]] = i
+        for i, s in enumerate(self.subtasks):
+            sub[s.start_frame:s.end_frame, col[s.hand]] = i
+        return prim, sub
+
+    def time_segments(self) -> list[tuple[float, float, str]]:
+        """Subtasks as (start_s, end_s, label) for TSA."""
+        return [(s.start_frame / self.fps, s.end_frame / self.fps, s.label) for s in self.subtasks]
+
+    def to_dict(self) -> dict:
+        return {
+            "schema": SEGMENTS_SCHEMA,
+            "fps": self.fps,
+            "num_frames": self.num_frames,
+            "primitives": [dict(asdict(p), objects=list(p.objects), description=p.description) for p in self.primitives],
+            "subtasks": [dict(asdict(s), label=s.label, description=s.description) for s in self.subtasks],
+        }
+
+
+def _runs_of(keys: np.ndarray) -> list[tuple[int, int, int]]:
+    """(start, end, key) runs of equal consecutive keys, keys < 0 skipped."""
+    out = []
+    t_count = len(keys)
+    if t_count == 0:
+        return out
+    change = np.flatnonzero(np.diff(keys) != 0) + 1
+    bounds = np.concatenate([[0], change, [t_count]])
+    for s, e in zip(bounds[:-1], bounds[1:]):
+        if keys[s] >= 0:
+            out.append((int(s), int(e), int(keys[s])))
+    return out
+
+
+def segment(labels: FrameLabels, tracks: Tracks, config: EngineConfig) -> Segmentation:
+    names = tracks.names
+    obj_name = [names[o] for o in labels.objects]
+    hand_names = [names[h] for h in labels.hands]
+    min_len = int(np.ceil(config.min_segment_s * tracks.fps - 1e-9))
+    primitives: list[Primitive] = []
+    subtasks: list[Subtask] = []
+    o_count = len(labels.objects)
+
+    for k, hand in enumerate(hand_names):
+        ho_key = np.where(labels.ho_relation[:, k] != NONE,
+                          labels.ho_relation[:, k].astype(np.int64) * 4096 + labels.ho_object[:, k], -1)
+        eoo = labels.oo_relation[:, k] == E_OO
+        oo_key = np.where(eoo, labels.ho_object[:, k].astype(np.int64) * 4096 + labels.oo_object[:, k], -1)
+        hand_prims: list[tuple[int, Primitive]] = []
+        for s, e, key in _runs_of(ho_key):
+            if e - s >= min_len:
+                hand_prims.append((s, Primitive(s, e, hand, RELATION_NAMES[key // 4096], (obj_name[key % 4096],))))
+        for s, e, key in _runs_of(oo_key):
+            if e - s >= min_len:
+                hand_prims.append((s, Primitive(s, e, hand, "e_oo", (obj_name[key // 4096], obj_name[key % 4096]))))
+        hand_prims.sort(key=lambda x: (x[0], x[1].relation == "e_oo"))
+        base = len(primitives)
+        primitives.extend(p for _, p in hand_prims)
+
+        # HO spans: maximal runs of any HO relation with one object (Coupled-Motion then Docked).
+        span_key = np.where(labels.ho_relation[:, k] != NONE, labels.ho_object[:, k].astype(np.int64), -1)
+        spans = [(s, e, m) for s, e, m in _runs_of(span_key) if e - s >= min_len]
+        current: Subtask | None = None
+        for i, (s, e, m) in enumerate(spans):
+            if current is None or current.object != obj_name[m]:
+                if current is not None:
+                    subtasks.append(current)
+                current = Subtask(s, e, hand, obj_name[m], None)
+            current.end_frame = e
+            targets = labels.oo_object[s:e, k][eoo[s:e]]
+            if len(targets):
+                current.target = obj_name[int(np.bincount(targets, minlength=o_count).argmax())]
+            nxt = spans[i + 1] if i + 1 < len(spans) else None
+            if current.target is not None or nxt is None or nxt[2] != m:
+                subtasks.append(current)
+                current = None
+        if current is not None:
+            subtasks.append(current)
+        for sub in subtasks:
+            if sub.hand == hand:
+                sub.primitives = [base + j for j, (_, p) in enumerate(hand_prims)
+                                  if p.start_frame >= sub.start_frame and p.end_frame <= sub.end_frame]
+
+    subtasks.sort(key=lambda s: (s.start_frame, s.hand))
+    return Segmentation(fps=float(tracks.fps), num_frames=tracks.num_frames, hands=hand_names,
+                        primitives=primitives, subtasks=subtasks)

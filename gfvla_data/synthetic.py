@@ -1,0 +1,300 @@
+"""Synthetic track sets with exact ground-truth relations, for tests, the example and benchmarks.
+
+A demo is a script per hand (`Reach`, `Hold`, `Carry`) on a table-top scene; positions follow minimum-jerk
+profiles. Ground truth comes from the script itself, not from the engine:
+
+* **Coupled-Motion** hand -> block for every frame of a `Carry` (hand and block move together);
+* **Docked** hand -> block from the end of the carry until the hand is farther than `ho_distance_m` from the block
+  (instantaneous distance);
+* **E-OO** carried block -> the block it is placed at (`Carry.place_near`), from the last time the carried block
+  comes within `oo_distance_m` of it until the hand's HO relation ends;
+* **T-OO** carried block -> the nearest other block within `oo_distance_m` at any other frame of an HO relation
+  (incidental pass-bys);
+* subtasks: one per carry, from its first frame to the end of Docked.
+
+Scenarios: `pick_place`, `pass_by` (brushes past a block without stopping, then places far from it),
+`resting_hand` (a hand rests next to a block it never moves), `stacking`, `two_hands` (both hands at once).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gfvla_data.config import EngineConfig
+from gfvla_data.errors import GfvlaError
+from gfvla_data.interactions import COUPLED_MOTION, DOCKED, E_OO, NONE, T_OO, FrameLabels
+from gfvla_data.tracks import Entity, Tracks, make_tracks
+
+BLOCK_HALF_HEIGHT = 0.025
+GRASP_OFFSET = np.array([0.0, 0.0, 0.035])  # hand (palm) above the block centre while holding it
+SCENARIOS = ("pick_place", "pass_by", "resting_hand", "stacking", "two_hands")
+
+
+def min_jerk(s: np.ndarray) -> np.ndarray:
+    """Minimum-jerk time scaling: 0 -> 1 with zero velocity and acceleration at both ends."""
+    s = np.clip(s, 0.0, 1.0)
+    return s**3 * (10 - 15 * s + 6 * s**2)
+
+
+@dataclass(frozen=True)
+class Reach:
+    """The hand moves (alone) to `to` (hand position) in `duration` s."""
+
+    to: tuple[float, float, float]
+    duration: float
+
+
+@dataclass(frozen=True)
+class Hold:
+    duration: float
+
+
+@dataclass(frozen=True)
+class Carry:
+    """The hand carries `block` so that it ends centred at `to`; `via` bends the path (quadratic Bezier control
+    point of the block centre) so that it can pass near something without stopping."""
+
+    block: str
+    to: tuple[float, float, float]
+    duration: float
+    place_near: str | None = None
+    via: tuple[float, float, float] | None = None
+    yaw_change: float = 0.0
+
+
+@dataclass
+class SyntheticDemo:
+    name: str
+    instruction: str
+    tracks: Tracks  # what a perception front-end would give (noise, drops)
+    truth_tracks: Tracks  # noiseless, complete
+    truth_labels: FrameLabels
+    truth_subtasks: list[dict] = field(default_factory=list)  # start_frame, end_frame (exclusive), hand, object, target
+    truth_plan: list[tuple[str, str, str]] = field(default_factory=list)  # (node, hand, object)
+
+
+@dataclass
+class _Scene:
+    blocks: dict[str, tuple[str, tuple[float, float, float]]]  # name -> (shape label, start centre)
+    scripts: dict[str, list]  # hand -> steps
+    instruction: str
+    hand_rest: dict[str, tuple[float, float, float]] = field(default_factory=lambda: {
+        "left_hand": (-0.35, -0.25, 0.15), "right_hand": (0.35, -0.25, 0.15)})
+
+
+def _z(z: float = 0.0) -> float:
+    return BLOCK_HALF_HEIGHT + z
+
+
+def _pick_and_carry(block_at, block: str, to, *, reach=1.0, hold=0.3, carry=1.5, dock=0.6, leave_to=None,
+                    leave=1.0, place_near=None, via=None, yaw_change=0.0) -> list:
+    above = tuple(np.add(block_at, GRASP_OFFSET))
+    steps = [Reach(above, reach), Hold(hold),
+             Carry(block, to, carry, place_near=place_near, via=via, yaw_change=yaw_change), Hold(dock)]
+    if leave_to is not None:
+        steps.append(Reach(leave_to, leave))
+    return steps
+
+
+def _scene(name: str, rng: np.random.Generator) -> _Scene:
+    j = lambda s=0.01: float(rng.uniform(-s, s))  # small layout jitter per seed
+    if name == "pick_place":
+        red, blue = (0.10 + j(), 0.05 + j(), _z()), (-0.10 + j(), 0.15 + j(), _z())
+        target = (blue[0] + 0.09, blue[1], _z())
+        return _Scene(
+            blocks={"red_cube": ("cube", red), "blue_cuboid": ("cuboid", blue), "green_prism": ("prism", (0.30, 0.25, _z()))},
+            scripts={"right_hand": [Hold(0.5)] + _pick_and_carry(red, "red_cube", target, place_near="blue_cuboid",
+                                                                  leave_to=(0.35, -0.25, 0.15), yaw_change=0.5) + [Hold(0.5)],
+                     "left_hand": [Hold(6.5)]},
+            instruction="place the red cube next to the blue cuboid",
+        )
+    if name == "pass_by":
+        red, blue = (0.25 + j(), -0.05 + j(), _z()), (0.0 + j(), 0.10 + j(), _z())
+        target = (-0.25, 0.10, _z())
+        via = (0.0, 0.02, 0.12)  # bends the carry over the blue block, within 0.2 m, without stopping
+        return _Scene(
+            blocks={"red_cube": ("cube", red), "blue_cuboid": ("cuboid", blue)},
+            scripts={"right_hand": [Hold(0.5)] + _pick_and_carry(red, "red_cube", target, carry=2.0, via=via,
+                                                                  leave_to=(0.35, -0.25, 0.15)) + [Hold(0.5)],
+                     "left_hand": [Hold(7.0)]},
+            instruction="move the red cube to the left side",
+        )
+    if name == "resting_hand":
+        red, green = (0.15 + j(), 0.05 + j(), _z()), (-0.20 + j(), 0.05 + j(), _z())
+        target = (0.25, 0.20, _z())
+        rest_next_to_green = (green[0] + 0.07, green[1] - 0.05, 0.05)
+        return _Scene(
+            blocks={"red_cube": ("cube", red), "green_prism": ("prism", green)},
+            scripts={"right_hand": [Hold(0.5)] + _pick_and_carry(red, "red_cube", target,
+                                                                  leave_to=(0.35, -0.25, 0.15)) + [Hold(0.5)],
+                     "left_hand": [Reach(rest_next_to_green, 1.2), Hold(4.0), Reach((-0.35, -0.25, 0.15), 1.0)]},
+            instruction="move the red cube to the back right",
+        )
+    if name == "stacking":
+        blue, red = (0.0 + j(), 0.10 + j(), _z()), (0.20 + j(), -0.05 + j(), _z())
+        on_top = (blue[0], blue[1], _z(2 * BLOCK_HALF_HEIGHT))
+        return _Scene(
+            blocks={"blue_cube": ("cube", blue), "red_cube": ("cube", red)},
+            scripts={"right_hand": [Hold(0.5)] + _pick_and_carry(red, "red_cube", on_top, carry=1.8,
+                                                                  place_near="blue_cube", leave_to=(0.35, -0.25, 0.15)) + [Hold(0.5)],
+                     "left_hand": [Hold(6.8)]},
+            instruction="stack the red cube on the blue cube",
+        )
+    if name == "two_hands":
+        red, blue = (0.22 + j(), 0.0 + j(), _z()), (-0.22 + j(), 0.0 + j(), _z())
+        yellow, green = (0.30, 0.30, _z()), (-0.30, 0.30, _z())
+        return _Scene(
+            blocks={"red_cube": ("cube", red), "blue_cube": ("cube", blue), "yellow_cuboid": ("cuboid", yellow),
+                    "green_cuboid": ("cuboid", green)},
+            scripts={
+                "right_hand": [Hold(0.5)] + _pick_and_carry(red, "red_cube", (yellow[0], yellow[1] - 0.10, _z()),
+                                                            place_near="yellow_cuboid", leave_to=(0.35, -0.25, 0.15)) + [Hold(0.6)],
+                "left_hand": [Hold(0.8)] + _pick_and_carry(blue, "blue_cube", (green[0], green[1] - 0.10, _z()),
+                                                           carry=1.7, place_near="green_cuboid",
+                                                           leave_to=(-0.35, -0.25, 0.15)) + [Hold(0.3)],
+            },
+            instruction="put the red cube by the yellow block and the blue cube by the green block",
+        )
+    raise GfvlaError(f"unknown synthetic scenario {name!r}; choose one of {list(SCENARIOS)}")
+
+
+def make_demo(
+    scenario: str = "pick_place",
+    seed: int = 0,
+    fps: float = 30.0,
+    noise_m: float = 0.0,
+    drop_rate: float = 0.0,
+    config: EngineConfig | None = None,
+) -> SyntheticDemo:
+    """Generate one demo: noiseless truth, its labels, and tracks with `noise_m` Gaussian position noise (per
+    axis) and a `drop_rate` fraction of randomly masked entity-frames."""
+    cfg = config or EngineConfig()
+    rng = np.random.default_rng(seed)
+    scene = _scene(scenario, rng)
+    hands = list(scene.hand_rest)
+    blocks = list(scene.blocks)
+    entities = [Entity(h, "hand", "hand") for h in hands] + [Entity(b, "object", scene.blocks[b][0]) for b in blocks]
+    duration = max(sum(s.duration for s in steps) for steps in scene.scripts.values())
+    t_count = int(round(duration * fps)) + 1
+    ts = np.arange(t_count) / fps
+    e_index = {e.name: i for i, e in enumerate(entities)}
+    pos = np.zeros((t_count, len(entities), 3))
+    yaw = np.zeros((t_count, len(entities)))
+    for b in blocks:
+        pos[:, e_index[b]] = scene.blocks[b][1]
+    carries: dict[str, list[tuple[int, int, Carry]]] = {h: [] for h in hands}
+
+    # Integrate each hand's script; a carry moves its block with the hand (blocks keep their last pose after).
+    for h in hands:
+        hi = e_index[h]
+        cur = np.array(scene.hand_rest[h], dtype=float)
+        t0 = 0.0
+        steps = scene.scripts.get(h, [])
+        for step in steps:
+            f0, f1 = int(round(t0 * fps)), int(round((t0 + step.duration) * fps))
+            s = min_jerk((ts[f0:f1 + 1] - t0) / step.duration)[:, None] if f1 > f0 else np.ones((1, 1))
+            if isinstance(step, Reach):
+                end = np.array(step.to, dtype=float)
+                pos[f0:f1 + 1, hi] = cur + (end - cur) * s
+                cur = end
+            elif isinstance(step, Hold):
+                pos[f0:f1 + 1, hi] = cur
+            elif isinstance(step, Carry):
+                bi = e_index[step.block]
+                b0 = pos[f0, bi].copy()
+                b1 = np.array(step.to, dtype=float)
+                if step.via is None:
+                    path = b0 + (b1 - b0) * s
+                else:
+                    c = np.array(step.via, dtype=float)
+                    path = (1 - s) ** 2 * b0 + 2 * (1 - s) * s * c + s**2 * b1
+                pos[f0:f1 + 1, bi] = path
+                pos[f1 + 1:, bi] = b1
+                y0 = yaw[f0, bi]
+                yaw[f0:f1 + 1, bi] = y0 + step.yaw_change * s[:, 0]
+                yaw[f1 + 1:, bi] = y0 + step.yaw_change
+                pos[f0:f1 + 1, hi] = path + GRASP_OFFSET
+                cur = b1 + GRASP_OFFSET
+                carries[h].append((f0, f1, step))
+            t0 += step.duration
+        f_end = int(round(t0 * fps))
+        pos[f_end:, hi] = cur
+
+    orient = np.zeros_like(pos)
+    orient[:, :, 2] = yaw
+    truth = make_tracks(entities, pos, fps, orientation=orient, source=f"synthetic:{scenario}:{seed}")
+    labels, subtasks, plan = _truth_labels(truth, carries, hands, blocks, e_index, cfg)
+
+    noisy_pos = pos + rng.normal(0.0, noise_m, pos.shape) if noise_m > 0 else pos
+    valid = rng.random((t_count, len(entities))) >= drop_rate if drop_rate > 0 else None
+    observed = make_tracks(entities, noisy_pos, fps, orientation=orient, valid=valid,
+                           source=f"synthetic:{scenario}:{seed}:noise={noise_m}:drop={drop_rate}")
+    return SyntheticDemo(name=scenario, instruction=scene.instruction, tracks=observed, truth_tracks=truth,
+                         truth_labels=labels, truth_subtasks=subtasks, truth_plan=plan)
+
+
+def _truth_labels(truth: Tracks, carries, hands, blocks, e_index, cfg: EngineConfig):
+    t_count = truth.num_frames
+    pos = truth.position
+    objects = truth.objects
+    slot = {truth.entities[o].name: k for k, o in enumerate(objects)}
+    h_count = len(hands)
+    ho_rel = np.zeros((t_count, h_count), dtype=np.int8)
+    ho_obj = np.full((t_count, h_count), -1, dtype=np.int16)
+    oo_rel = np.zeros((t_count, h_count), dtype=np.int8)
+    oo_obj = np.full((t_count, h_count), -1, dtype=np.int16)
+    subtasks, plan = [], []
+    for k, h in enumerate(hands):
+        hi = e_index[h]
+        for f0, f1, step in carries[h]:
+            bi = e_index[step.block]
+            m = slot[step.block]
+            ho_rel[f0:f1 + 1, k] = COUPLED_MOTION
+            ho_obj[f0:f1 + 1, k] = m
+            # Docked until the hand leaves reach (instantaneous distance).
+            f = f1 + 1
+            while f < t_count and np.linalg.norm(pos[f, hi] - pos[f, bi]) <= cfg.ho_distance_m:
+                ho_rel[f, k] = DOCKED
+                ho_obj[f, k] = m
+                f += 1
+            end = f
+            # OO within this HO span [f0, end).
+            span = np.arange(f0, end)
+            others = [b for b in blocks if b != step.block]
+            if others:
+                d = np.stack([np.linalg.norm(pos[span, e_index[b]] - pos[span, bi], axis=1) for b in others], axis=1)
+                near = d.min(axis=1) <= cfg.oo_distance_m
+                nearest = np.argmin(d, axis=1)
+                for i, f in enumerate(span):
+                    if near[i]:
+                        oo_rel[f, k] = T_OO
+                        oo_obj[f, k] = slot[others[nearest[i]]]
+                if step.place_near is not None:
+                    j = others.index(step.place_near)
+                    inside = d[:, j] <= cfg.oo_distance_m
+                    # The final approach: from the last entry into d_oo of the target until the HO ends.
+                    outside = np.flatnonzero(~inside)
+                    first = outside[-1] + 1 if len(outside) else 0
+                    oo_rel[span[first:], k] = E_OO
+                    oo_obj[span[first:], k] = slot[step.place_near]
+            subtasks.append({"start_frame": int(f0), "end_frame": int(end), "hand": h, "object": step.block,
+                             "target": step.place_near})
+            plan.append(("PickObjDual", h, step.block))
+            plan.append(("PlaceObjDual", h, step.block))
+    subtasks.sort(key=lambda s: s["start_frame"])
+    order = sorted(range(len(plan) // 2), key=lambda i: subtasks_index(plan, subtasks, i))
+    plan = [p for i in order for p in plan[2 * i:2 * i + 2]]
+    labels = FrameLabels(hands=list(truth.hands), objects=list(objects), ho_relation=ho_rel, ho_object=ho_obj,
+                         oo_relation=oo_rel, oo_object=oo_obj)
+    return labels, subtasks, plan
+
+
+def subtasks_index(plan, subtasks, i) -> int:
+    """Start frame of the subtask behind plan pair i (plan pairs were appended hand by hand)."""
+    _, hand, block = plan[2 * i]
+    for s in subtasks:
+        if s["hand"] == hand and s["object"] == block:
+            return s["start_frame"]
+    return 0

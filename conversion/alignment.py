@@ -57,6 +57,11 @@ def _bracket(ts: np.ndarray, grid: np.ndarray, max_gap_s: float) -> tuple[np.nda
     return lo_c, hi_c, ok
 
 
+def _as_rows(values: np.ndarray) -> np.ndarray:
+    values = np.asarray(values, dtype=np.float64)
+    return values[:, None] if values.ndim == 1 else values
+
+
 def _worst(dt: np.ndarray, ok: np.ndarray) -> float:
     return float(np.max(np.abs(dt[ok]))) if ok.any() else float("inf")
 
@@ -72,7 +77,7 @@ def nearest(ts: np.ndarray, grid: np.ndarray, max_gap_s: float) -> Aligned:
 
 def linear(ts: np.ndarray, values: np.ndarray, grid: np.ndarray, max_gap_s: float) -> Aligned:
     """Linear interpolation of (N, D) values; held at the edges."""
-    values = np.asarray(values, dtype=np.float64).reshape(len(ts), -1)
+    values = _as_rows(values)
     lo, hi, ok = _bracket(ts, grid, max_gap_s)
     out = np.full((len(grid), values.shape[1]), np.nan)
     if len(ts) == 0:
@@ -99,7 +104,7 @@ def slerp(ts: np.ndarray, quat_xyzw: np.ndarray, grid: np.ndarray, max_gap_s: fl
 
 def hold(ts: np.ndarray, values: np.ndarray, grid: np.ndarray, max_gap_s: float) -> Aligned:
     """The last sample at or before each grid time (the first sample before the stream starts)."""
-    values = np.asarray(values, dtype=np.float64).reshape(len(ts), -1)
+    values = _as_rows(values)
     lo, _, ok = _bracket(ts, grid, max_gap_s)
     if len(ts) == 0:
         return Aligned(np.full((len(grid), values.shape[1]), np.nan), ok, float("inf"))

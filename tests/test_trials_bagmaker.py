@@ -161,10 +161,10 @@ def write_rosbag2(folder: Path, duration: float = 2.0, parts: int = 2) -> Path:
     folder = Path(folder)
     folder.mkdir()
     msgs = trial_messages(duration)
-    cuts = np.linspace(msgs[0][2], msgs[-1][2] + 1, parts + 1)
+    cuts = [len(msgs) * i // parts for i in range(parts + 1)]  # time order, split by count as rosbag2 by size
     names = []
     for i in range(parts):
-        part = [m for m in msgs if cuts[i] <= m[2] < cuts[i + 1]]
+        part = msgs[cuts[i]:cuts[i + 1]]
         names.append(f"part_{parts - i}.mcap")  # sorted names reverse the order: metadata.yaml decides
         write_mcap(folder / names[-1], part, metadata=TRIAL_METADATA if i == 0 else None)
     info = {"rosbag2_bagfile_information": {

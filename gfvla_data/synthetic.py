@@ -72,7 +72,7 @@ class SyntheticDemo:
     truth_tracks: Tracks  # noiseless, complete
     truth_labels: FrameLabels
     truth_subtasks: list[dict] = field(default_factory=list)  # start_frame, end_frame (exclusive), hand, object, target
-    truth_plan: list[tuple[str, str, str]] = field(default_factory=list)  # (node, hand, object)
+    truth_plan: list[tuple[str, str, str]] = field(default_factory=list)  # (node, side, object)
 
 
 @dataclass
@@ -245,7 +245,7 @@ def _truth_labels(truth: Tracks, carries, hands, blocks, e_index, cfg: EngineCon
     ho_obj = np.full((t_count, h_count), -1, dtype=np.int16)
     oo_rel = np.zeros((t_count, h_count), dtype=np.int8)
     oo_obj = np.full((t_count, h_count), -1, dtype=np.int16)
-    subtasks, plan = [], []
+    subtasks = []
     for k, h in enumerate(hands):
         hi = e_index[h]
         for f0, f1, step in carries[h]:
@@ -281,20 +281,12 @@ def _truth_labels(truth: Tracks, carries, hands, blocks, e_index, cfg: EngineCon
                     oo_obj[span[first:], k] = slot[step.place_near]
             subtasks.append({"start_frame": int(f0), "end_frame": int(end), "hand": h, "object": step.block,
                              "target": step.place_near})
-            plan.append(("PickObjDual", h, step.block))
-            plan.append(("PlaceObjDual", h, step.block))
-    subtasks.sort(key=lambda s: s["start_frame"])
-    order = sorted(range(len(plan) // 2), key=lambda i: subtasks_index(plan, subtasks, i))
-    plan = [p for i in order for p in plan[2 * i:2 * i + 2]]
+    subtasks.sort(key=lambda s: (s["start_frame"], s["hand"]))
+    from gfvla_data.plan import step_keys_for  # the planner's grouping of simultaneous subtasks into dual steps
+    from gfvla_data.segmentation import Subtask
+
+    plan = step_keys_for([Subtask(s["start_frame"], s["end_frame"], s["hand"], s["object"], s["target"])
+                          for s in subtasks])
     labels = FrameLabels(hands=list(truth.hands), objects=list(objects), ho_relation=ho_rel, ho_object=ho_obj,
                          oo_relation=oo_rel, oo_object=oo_obj)
     return labels, subtasks, plan
-
-
-def subtasks_index(plan, subtasks, i) -> int:
-    """Start frame of the subtask behind plan pair i (plan pairs were appended hand by hand)."""
-    _, hand, block = plan[2 * i]
-    for s in subtasks:
-        if s["hand"] == hand and s["object"] == block:
-            return s["start_frame"]
-    return 0

@@ -1,0 +1,37 @@
+"""One call from tracks to everything the engine derives: features, labels, graphs, segments, plan."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from gfvla_data.config import EngineConfig
+from gfvla_data.features import InfoFeatures, compute_features
+from gfvla_data.graphs import build_graphs
+from gfvla_data.interactions import FrameLabels, label_interactions
+from gfvla_data.plan import Plan, make_plan
+from gfvla_data.scene_graph import SceneGraph
+from gfvla_data.segmentation import Segmentation, segment
+from gfvla_data.tracks import Tracks
+
+
+@dataclass
+class Analysis:
+    tracks: Tracks
+    config: EngineConfig
+    features: InfoFeatures
+    labels: FrameLabels
+    graphs: list[SceneGraph]
+    segmentation: Segmentation
+    plan: Plan
+
+
+def analyze(tracks: Tracks, config: EngineConfig | None = None, instruction: str = "") -> Analysis:
+    cfg = config or EngineConfig()
+    cfg.validate()
+    features = compute_features(tracks, cfg)
+    labels = label_interactions(features, cfg)
+    graphs = build_graphs(tracks, labels, features)
+    seg = segment(labels, tracks, cfg)
+    plan = make_plan(tracks, features, seg, instruction, cfg.mi_threshold, cfg.oo_distance_m)
+    return Analysis(tracks=tracks, config=cfg, features=features, labels=labels, graphs=graphs,
+                    segmentation=seg, plan=plan)

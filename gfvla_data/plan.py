@@ -1,0 +1,190 @@
+"""A deterministic chain-of-thought planner: segments -> behaviour tree in the paper's JSON shape.
+
+Each subtask becomes a `PickObjDual` then a `PlaceObjDual` node; subtasks of the two hands that overlap in time
+share their nodes (both `param` sides filled). Every node carries `param`, a `reason` citing the information
+measures that support it, and a `verify` condition that can be checked on the scene afterwards. A `final_analysis`
+summarises order, hands and the cross-hand rule. JSON (`gfvla.plan/1`):
+
+    {"schema": "gfvla.plan/1", "task": "...", "steps": [{"node": "PickObjDual", "param": {"left": "blue_cube",
+     "right": null}, "reason": "...", "verify": "..."}, {"node": "PlaceObjDual", "param": {"left": {"object":
+     "blue_cube", "target": "green_cuboid", "pose": [x, y, z, roll, pitch, yaw]}, "right": null}, ...}],
+     "final_analysis": "..."}
+
+`Plan.to_paper_json()` gives the paper's list form, ending in `{"Final Analysis": "..."}`. An LLM planner must
+produce the same shape (`Plan.from_dict` checks it).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gfvla_data.crosshand import CrossHandDecision, agreement_rate, score_choice
+from gfvla_data.errors import GfvlaError
+from gfvla_data.features import InfoFeatures
+from gfvla_data.segmentation import Segmentation, Subtask
+from gfvla_data.tracks import Tracks
+
+PLAN_SCHEMA = "gfvla.plan/1"
+NODES = ("PickObjDual", "PlaceObjDual")
+
+
+def _side(hand: str) -> str:
+    """'left_hand' / 'left_gripper' -> 'left'."""
+    return "left" if hand.startswith("left") else "right"
+
+
+@dataclass
+class PlanStep:
+    node: str
+    param: dict  # {"left": ..., "right": ...}
+    reason: str
+    verify: str
+    subtasks: list[int] = field(default_factory=list)  # indices into Segmentation.subtasks
+
+    def keys(self) -> list[tuple[str, str, str]]:
+        """(node, side, object) per filled side: the identity PC and OA compare."""
+        out = []
+        for side in ("left", "right"):
+            v = self.param.get(side)
+            if v is not None:
+                out.append((self.node, side, v["object"] if isinstance(v, dict) else v))
+        return out
+
+    def to_dict(self) -> dict:
+        return {"node": self.node, "param": self.param, "reason": self.reason, "verify": self.verify}
+
+
+@dataclass
+class Plan:
+    task: str
+    steps: list[PlanStep]
+    final_analysis: str
+    cross_hand: list[CrossHandDecision] = field(default_factory=list)
+
+    def step_keys(self) -> list[tuple[str, str, str]]:
+        return [k for s in self.steps for k in s.keys()]
+
+    def to_dict(self) -> dict:
+        return {"schema": PLAN_SCHEMA, "task": self.task, "steps": [s.to_dict() for s in self.steps],
+                "final_analysis": self.final_analysis}
+
+    def to_paper_json(self) -> list[dict]:
+        return [s.to_dict() for s in self.steps] + [{"Final Analysis": self.final_analysis}]
+
+    @classmethod
+    def from_dict(cls, d: dict, where: str = "plan") -> "Plan":
+        if d.get("schema") != PLAN_SCHEMA:
+            raise GfvlaError(f"{where}: schema {d.get('schema')!r} is not {PLAN_SCHEMA!r}")
+        steps = []
+        for i, s in enumerate(d.get("steps", [])):
+            missing = [k for k in ("node", "param", "reason", "verify") if k not in s]
+            if missing:
+                raise GfvlaError(f"{where}: step {i} lacks {missing}; every node needs node, param, reason, verify")
+            if not isinstance(s["param"], dict) or set(s["param"]) - {"left", "right"}:
+                raise GfvlaError(f"{where}: step {i} param must be {{'left': ..., 'right': ...}}")
+            steps.append(PlanStep(s["node"], s["param"], s["reason"], s["verify"]))
+        return cls(task=d.get("task", ""), steps=steps, final_analysis=d.get("final_analysis", ""))
+
+
+def _groups(subtasks: list[Subtask]) -> list[list[int]]:
+    """Subtask indices grouped into dual steps: a left and a right subtask overlapping in time go together."""
+    groups: list[list[int]] = []
+    used: set[int] = set()
+    for i, s in enumerate(subtasks):
+        if i in used:
+            continue
+        group = [i]
+        used.add(i)
+        for j in range(i + 1, len(subtasks)):
+            o = subtasks[j]
+            if j in used or _side(o.hand) == _side(s.hand):
+                continue
+            if o.start_frame < s.end_frame and s.start_frame < o.end_frame:
+                group.append(j)
+                used.add(j)
+                break
+        groups.append(group)
+    return groups
+
+
+def step_keys_for(subtasks: list[Subtask]) -> list[tuple[str, str, str]]:
+    """The (node, side, object) keys the planner emits for these subtasks, in order (for ground-truth plans)."""
+    keys = []
+    for group in _groups(subtasks):
+        for node in NODES:
+            members = sorted(group, key=lambda i: _side(subtasks[i].hand) != "left")
+            keys.extend((node, _side(subtasks[i].hand), subtasks[i].object) for i in members)
+    return keys
+
+
+def make_plan(tracks: Tracks, features: InfoFeatures, segmentation: Segmentation, instruction: str = "",
+              mi_threshold: float = 0.05, oo_distance_m: float = 0.2) -> Plan:
+    names = tracks.names
+    idx = {n: i for i, n in enumerate(names)}
+    hand_slot = {names[h]: k for k, h in enumerate(features.hands)}
+    obj_slot = {names[o]: k for k, o in enumerate(features.objects)}
+    fps = segmentation.fps
+    subtasks = segmentation.subtasks
+    steps: list[PlanStep] = []
+    decisions: list[CrossHandDecision] = []
+
+    def pose_at(name: str, frame: int) -> list[float] | None:
+        j = idx[name]
+        ok = np.flatnonzero(tracks.valid[: frame + 1, j])
+        if len(ok) == 0:
+            return None
+        f = ok[-1]
+        return [round(float(v), 4) for v in (*tracks.position[f, j], *tracks.orientation[f, j])]
+
+    for group in _groups(subtasks):
+        pick = {"left": None, "right": None}
+        place = {"left": None, "right": None}
+        pick_reasons, place_reasons, pick_verify, place_verify = [], [], [], []
+        for i in group:
+            s = subtasks[i]
+            side = _side(s.hand)
+            h, o = hand_slot[s.hand], obj_slot[s.object]
+            span = slice(s.start_frame, s.end_frame)
+            peak = float(np.nanmax(features.ho_mi[span, h, o])) if s.end_frame > s.start_frame else float("nan")
+            d0 = float(features.ho_distance[s.start_frame, h, o])
+            end = max(s.end_frame - 1, s.start_frame)
+            final = pose_at(s.object, end)
+            pick[side] = s.object
+            place[side] = {"object": s.object, "target": s.target, "pose": final}
+            pick_reasons.append(
+                f"{s.hand} and {s.object} start moving together at {s.start_frame / fps:.2f} s "
+                f"(mutual information up to {peak:.2f} nats > {mi_threshold}, {d0:.2f} m apart): Coupled-Motion")
+            pick_verify.append(f"{s.object} is held by the {side} gripper and lifts with it")
+            if s.target:
+                dist = float(features.oo_distance[end, o, obj_slot[s.target]])
+                place_reasons.append(
+                    f"{s.object} comes to rest {dist:.2f} m from {s.target} (E-OO within {oo_distance_m} m) and "
+                    f"is released at {s.end_frame / fps:.2f} s")
+                place_verify.append(f"{s.object} rests within {oo_distance_m} m of {s.target} and the {side} "
+                                    "gripper is open and away")
+            else:
+                place_reasons.append(f"{s.object} is set down at a free spot and released at {s.end_frame / fps:.2f} s")
+                place_verify.append(f"{s.object} rests at the recorded pose within 2 cm and the {side} gripper is open")
+            # Cross-hand rule at the subtask start, against the hand the human used.
+            lh = next((n for n in hand_slot if n.startswith("left")), None)
+            rh = next((n for n in hand_slot if n.startswith("right")), None)
+            target_pos = final[:3] if final else None
+            obj_pos = pose_at(s.object, s.start_frame)
+            if lh and rh and target_pos and obj_pos:
+                lp, rp = pose_at(lh, s.start_frame), pose_at(rh, s.start_frame)
+                if lp and rp:
+                    decisions.append(score_choice(lp[:3], rp[:3], obj_pos[:3], target_pos, used=side))
+        steps.append(PlanStep("PickObjDual", pick, "; ".join(pick_reasons), "; ".join(pick_verify), list(group)))
+        steps.append(PlanStep("PlaceObjDual", place, "; ".join(place_reasons), "; ".join(place_verify), list(group)))
+
+    moved = [f"{s.object} ({_side(s.hand)})" for s in subtasks]
+    agree = agreement_rate(decisions)
+    analysis = (
+        f"{len(subtasks)} subtask(s) in {len(steps) // 2} step pair(s): " + (", ".join(moved) if moved else "nothing moved")
+        + ". Order follows the first Coupled-Motion of each block; T-OO contacts were treated as incidental. "
+        + ("Cross-hand rule agreement with the demonstrator: " + f"{agree:.0%}." if agree is not None else
+           "Cross-hand rule not applicable (one hand tracked).")
+    )
+    return Plan(task=instruction, steps=steps, final_analysis=analysis, cross_hand=decisions)

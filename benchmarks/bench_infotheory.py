@@ -2,7 +2,8 @@
 
 Synthetic tracks: 2 hands x 10 objects at 30 fps, 1 s window, a few minutes of data. Prints
 (1) frames/s of `compute_features` (all entropies, 20 hand-object MIs over 3 axes, distances, object-object
-    distances and their entropies, trends), target >= 30,000;
+    distances and their entropies, trends), target >= 30,000, with the paper's literal rules (no smoothing, plain
+    floor symbols) and with the shipped defaults (smoothing and dead-band symbols added);
 (2) its speed-up over a naive per-window scipy/sklearn/numpy loop computing the same quantities (run on a subset of
     frames and extrapolated per frame), target >= 500x;
 (3) the time ratio of a 120-sample window to a 15-sample window, target <= 1.5 (the kernels are O(T)).
@@ -20,6 +21,7 @@ for _var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MK
     os.environ[_var] = "1"
 
 import argparse
+import dataclasses
 import statistics
 import sys
 import time
@@ -63,6 +65,19 @@ def time_median(fn, repeats: int) -> float:
     return statistics.median(times)
 
 
+def time_interleaved(fn_a, fn_b, repeats: int) -> tuple[float, float]:
+    """Medians of a and b timed alternately, so that load from other processes hits both alike."""
+    fn_a()
+    fn_b()
+    times_a, times_b = [], []
+    for _ in range(repeats):
+        for fn, times in ((fn_a, times_a), (fn_b, times_b)):
+            start = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - start)
+    return statistics.median(times_a), statistics.median(times_b)
+
+
 def naive_frame(t: int, pos: np.ndarray, valid: np.ndarray, hands: list[int], objects: list[int],
                 window: int, quantum: float, trend: int, mi_hist: np.ndarray, ent_hist: np.ndarray) -> None:
     """The same quantities for frame t, one window at a time with scipy/sklearn/numpy."""
@@ -104,11 +119,15 @@ def main() -> int:
 
     tracks = synthetic_tracks(args.minutes)
     t_count = tracks.num_frames
-    cfg = EngineConfig(window_s=1.0)
+    # The paper's literal rules (no smoothing, plain floor symbols): exactly what the naive loop computes.
+    cfg = EngineConfig(window_s=1.0, smoothing_samples=1, deadband_m=0.0)
     feats = compute_features(tracks, cfg)
 
     fast = time_median(lambda: compute_features(tracks, cfg), args.repeats)
     fast_per_frame = fast / t_count
+    # The shipped defaults add position smoothing and dead-band symbols on top.
+    defaults = EngineConfig()
+    t_defaults = time_median(lambda: compute_features(tracks, defaults), args.repeats)
 
     # Naive loop on evenly spaced frames (interior and ends alike), extrapolated per frame.
     pos, valid = np.nan_to_num(tracks.position), tracks.valid
@@ -127,11 +146,11 @@ def main() -> int:
 
     naive_per_frame = time_median(naive, max(1, args.repeats // 2)) / len(frames)
 
-    short = EngineConfig(window_s=15 / FPS)
-    long = EngineConfig(window_s=120 / FPS)
+    short = dataclasses.replace(cfg, window_s=15 / FPS)
+    long = dataclasses.replace(cfg, window_s=120 / FPS)
     assert short.window_samples(FPS) == 15 and long.window_samples(FPS) == 120
-    t_short = time_median(lambda: compute_features(tracks, short), args.repeats)
-    t_long = time_median(lambda: compute_features(tracks, long), args.repeats)
+    t_short, t_long = time_interleaved(lambda: compute_features(tracks, short),
+                                       lambda: compute_features(tracks, long), 2 * args.repeats)
 
     frames_per_s = 1.0 / fast_per_frame
     speedup = naive_per_frame / fast_per_frame
@@ -139,12 +158,15 @@ def main() -> int:
     print(f"bench_infotheory: {t_count} frames ({args.minutes:g} min at {FPS:g} fps), 2 hands x 10 objects, "
           f"medians of {args.repeats}, NUMBA_NUM_THREADS=1")
     print(f"{'measurement':<44}{'time':>14}")
-    print(f"{'compute_features, window 30':<44}{fast * 1e3:>11.1f} ms")
+    print(f"{'compute_features, window 30 (literal rules)':<44}{fast * 1e3:>11.1f} ms")
+    print(f"{'compute_features, window 30 (defaults)':<44}{t_defaults * 1e3:>11.1f} ms")
     print(f"{'naive scipy/sklearn loop, per frame':<44}{naive_per_frame * 1e3:>11.3f} ms")
     print(f"{'compute_features, window 15':<44}{t_short * 1e3:>11.1f} ms")
     print(f"{'compute_features, window 120':<44}{t_long * 1e3:>11.1f} ms")
     checks = [
         ("frames/s of compute_features", frames_per_s, f">= {TARGET_FPS:,}", frames_per_s >= TARGET_FPS),
+        ("frames/s of compute_features, defaults", t_count / t_defaults, f">= {TARGET_FPS:,}",
+         t_count / t_defaults >= TARGET_FPS),
         ("speed-up over naive loop", speedup, f">= {TARGET_SPEEDUP}x", speedup >= TARGET_SPEEDUP),
         ("time ratio window 120 / window 15", window_ratio, f"<= {TARGET_WINDOW_RATIO}",
          window_ratio <= TARGET_WINDOW_RATIO),

@@ -241,6 +241,8 @@ def topic_map_from_dict(data: Any, source: str = "<topic map>") -> TopicMap:
     if fmt != FORMAT:
         root.fail(f"format {fmt!r} is not {FORMAT!r}; this gfvla reads {FORMAT} topic maps")
     fps = root.num("fps", DEFAULT_FPS)
+    if fps != round(fps):
+        root.fail(f"fps {fps:g} must be a whole number; LeRobot datasets have an integer fps")
     gap = root.num("max_gap_s", DEFAULT_MAX_GAP_S)
 
     cams_r = root.sub("cameras")

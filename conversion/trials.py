@@ -259,7 +259,8 @@ def _require(src: str, tm: TopicMap, s: _Samples, a: alignment.Aligned, grid: np
     j = int(np.searchsorted(t, grid[i]))
     around = (f"between samples at {t[j - 1]:.3f} and {t[j]:.3f} s" if 0 < j < len(t)
               else f"{'before its first' if j == 0 else 'after its last'} sample at {t[min(j, len(t) - 1)]:.3f} s")
-    raise ConversionError(f"{src}: {s.topic} has a gap over max_gap_s {max_gap:g} at frame {i} (t={grid[i]:.3f} s, "
+    raise ConversionError(f"{src}: {s.topic} has a gap over max_gap_s {max_gap:g} at frame {i} (t={grid[i]:.3f} s "
+                          f"from the episode start, "
                           f"{around}); raise max_gap_s for this stream in {tm.source} or drop the bag")
 
 

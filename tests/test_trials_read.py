@@ -154,3 +154,44 @@ def test_frames_decode_lazily(episode):
     first = next(it)
     assert first.shape == (bm.H, bm.W, 3)
     assert isinstance(episode.cameras["top"].indices, np.ndarray)
+
+
+def test_units_mm_and_gripper_range(tmp_path, episode):
+    def scale(tp, k, t_ns, msg):
+        if tp == "/left_arm/ee_pose":
+            p = msg["pose"]["position"]
+            msg["pose"]["position"] = {a: 1000.0 * v for a, v in p.items()}
+        if tp == "/grippers/joint_states":
+            msg["position"] = [0.08 * v for v in msg["position"]]  # finger width in m, 0.08 = open
+        return t_ns, msg
+
+    import yaml
+
+    from gfvla_conversion.topic_map import topic_map_from_dict
+
+    data = yaml.safe_load(RECIPE.read_text())
+    data["state"]["poses"]["left"]["position_unit"] = "mm"
+    data["state"]["joints"][0]["range"] = [0.0, 0.08]
+    ep = read_trial(bm.write_trial(tmp_path / "mm.mcap", mutate=scale), topic_map_from_dict(data, "mm.yaml"))
+    np.testing.assert_allclose(ep.state, episode.state, atol=2e-6)
+
+
+def test_raw_image_topic_is_rgb(tmp_path):
+    import yaml
+
+    from gfvla_conversion.topic_map import topic_map_from_dict
+
+    bgr = np.zeros((bm.H, bm.W, 3), np.uint8)
+    bgr[..., 0], bgr[..., 2] = 200, 10  # blue-ish in BGR order
+    msgs = [m for m in bm.trial_messages() if m[0] != "/camera/oblique/image_raw/compressed"]
+    for tp, ty, t, m in [m for m in msgs if m[0] == "/camera/top/image_raw/compressed"]:
+        msgs.append(("/camera/raw/image_raw", "sensor_msgs/msg/Image", t + 1000,
+                     {"header": {"stamp": {"sec": (t + 1000) // 10**9, "nanosec": (t + 1000) % 10**9}},
+                      "height": bm.H, "width": bm.W, "encoding": "bgr8", "step": bm.W * 3, "data": bgr.tobytes()}))
+    bag = bm.write_mcap(tmp_path / "raw.mcap", sorted(msgs, key=lambda m: m[2]))
+    data = yaml.safe_load(RECIPE.read_text())
+    data["cameras"] = {"top": data["cameras"]["top"], "raw": {"topic": "/camera/raw/image_raw"}}
+    ep = read_trial(bag, topic_map_from_dict(data, "raw.yaml"))
+    frames = list(ep.cameras["raw"])
+    assert len(frames) == ep.num_frames and frames[0].shape == (bm.H, bm.W, 3)
+    assert frames[0][0, 0].tolist() == [10, 0, 200]

@@ -114,3 +114,10 @@ def episode_columns_from_frames(root: Path) -> dict[int, dict]:
             if e not in out:
                 out[e] = episode_columns(plan[i], seg[i], prov[i])
     return out
+
+
+def restore_episode_columns(root: Path) -> int:
+    """Re-derive and write the meta/episodes gf.* columns from the frames; returns the number of episodes."""
+    columns = episode_columns_from_frames(root)
+    write_episode_columns(root, columns)
+    return len(columns)

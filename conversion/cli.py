@@ -1,0 +1,67 @@
+"""`gfvla` subcommands of the converters' side: `validate` and `restore-meta`.
+
+`gfvla_data.cli` imports this module and calls `add_parser(subparsers)`; each subcommand sets `func=run(args)->int`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from gfvla_data.errors import GfvlaError
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "validate", help="check a LeRobot dataset (and its gfvla columns); exit 1 with a list of findings",
+        description="Check everything LeRobot's loader assumes of a v3.0 dataset (metadata totals, parquet files, "
+                    "video spans, timestamps, language rows) plus the gfvla columns (scene-graph JSON, shapes, plan, "
+                    "provenance). Prints one finding per line; exits 1 when any is an error.",
+    )
+    p.add_argument("dataset", type=Path, help="dataset root (the folder holding meta/info.json)")
+    p.add_argument("--no-videos", action="store_true", help="skip opening the video files")
+    p.add_argument("--quiet", action="store_true", help="print errors only")
+    p.set_defaults(func=run_validate)
+
+    p = subparsers.add_parser(
+        "restore-meta", help="re-apply the gfvla episode columns of meta/episodes (after delete_episodes/split)",
+        description="lerobot-edit-dataset delete_episodes and split drop custom meta/episodes columns. This "
+                    "re-derives them (gf.plan, gf.success, gf.source ...) from the per-frame gf.* columns, in place.",
+    )
+    p.add_argument("dataset", type=Path, help="dataset root (the folder holding meta/info.json)")
+    p.set_defaults(func=run_restore_meta)
+
+
+def run_validate(args: argparse.Namespace) -> int:
+    from gfvla_conversion.validate import has_errors, validate_dataset
+
+    findings = validate_dataset(args.dataset, check_videos=not args.no_videos)
+    for f in findings:
+        if f.severity == "error" or not args.quiet:
+            print(f, file=sys.stdout)
+    errors = sum(f.severity == "error" for f in findings)
+    warnings = len(findings) - errors
+    print(f"{args.dataset}: {'INVALID' if errors else 'OK'} ({errors} error(s), {warnings} warning(s))",
+          file=sys.stderr)
+    return 1 if has_errors(findings) else 0
+
+
+def run_restore_meta(args: argparse.Namespace) -> int:
+    from gfvla_conversion import schema as S
+    from gfvla_conversion.dataset_meta import restore_episode_columns
+
+    root: Path = args.dataset
+    info = root / "meta" / "info.json"
+    if not info.exists():
+        raise GfvlaError(f"{root}: no meta/info.json; pass the root of a LeRobot dataset")
+    import json
+
+    feats = json.loads(info.read_text()).get("features", {})
+    missing = [k for k in S.GF_EPISODE_CONSTANT if k not in feats]
+    if missing:
+        raise GfvlaError(f"{root}: lacks the per-frame columns {missing}; only datasets written by gfvla "
+                         "can be restored")
+    n = restore_episode_columns(root)
+    print(f"{root}: gfvla episode columns written for {n} episode(s)", file=sys.stderr)
+    return 0

@@ -1,0 +1,560 @@
+"""`gfvla validate DATASET`: everything LeRobot's loader assumes of a v3.0 dataset, plus the gfvla columns.
+
+Returns a list of `Finding`s (file relative to the dataset root, message, severity); the CLI prints them and
+exits non-zero when any is an error. Checks degrade gracefully: a file that cannot be read is one finding, and the
+checks that need it are skipped rather than crashing.
+
+LeRobot side: info.json fields and totals, tasks, meta/episodes (contiguous indices, lengths summing to
+total_frames, referenced files present), every data parquet readable with the declared columns and vector widths,
+frame_index / index / timestamp = frame_index / fps per episode, video files present and decodable with enough
+frames at the declared size for every episode's span, stats.json readable, language row invariants.
+gfvla side: feature shapes against the roster in gf.provenance, every gf.scene_graph against its JSON Schema,
+per-episode constants (plan, segments, provenance) present and constant, indices and relation codes in range,
+and the meta/episodes gf.* columns in step with the frames.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.parquet as pq
+
+from gfvla_conversion import schema as S
+from gfvla_conversion.dataset_meta import episode_columns
+from gfvla_data.errors import GfvlaError
+
+DEFAULT_FEATURES = ("timestamp", "frame_index", "episode_index", "index", "task_index")
+TIMESTAMP_TOLERANCE_S = 1e-4  # LeRobotDataset's default tolerance_s
+SPAN_TOLERANCE_FRAMES = 0.5
+MAX_FINDINGS_PER_CHECK = 5  # a broken column reports its first few rows, not every frame
+
+
+@dataclass(frozen=True)
+class Finding:
+    path: str  # relative to the dataset root
+    message: str
+    severity: str = "error"  # "error" | "warning"
+
+    def __str__(self) -> str:
+        return f"{self.severity}: {self.path}: {self.message}"
+
+
+class _Report:
+    def __init__(self) -> None:
+        self.findings: list[Finding] = []
+        self._counts: dict[tuple[str, str], int] = defaultdict(int)
+
+    def error(self, path: str, message: str, key: str | None = None) -> None:
+        self._add(Finding(path, message, "error"), key)
+
+    def warning(self, path: str, message: str, key: str | None = None) -> None:
+        self._add(Finding(path, message, "warning"), key)
+
+    def _add(self, f: Finding, key: str | None) -> None:
+        if key is not None:
+            self._counts[(f.path, key)] += 1
+            n = self._counts[(f.path, key)]
+            if n > MAX_FINDINGS_PER_CHECK:
+                return
+            if n == MAX_FINDINGS_PER_CHECK:
+                f = Finding(f.path, f.message + " (further findings of this kind in this file not shown)", f.severity)
+        self.findings.append(f)
+
+
+def _rel(root: Path, p: Path) -> str:
+    try:
+        return p.relative_to(root).as_posix()
+    except ValueError:
+        return str(p)
+
+
+def _short(exc: Exception) -> str:
+    text = str(exc).splitlines()[0] if str(exc) else ""
+    return f"{type(exc).__name__}: {text}"[:200]
+
+
+# ----------------------------------------------------------------------------------------------------------------
+
+
+def _check_info(root: Path, rep: _Report) -> dict | None:
+    path = root / "meta" / "info.json"
+    if not path.exists():
+        rep.error("meta/info.json", "missing; this is not a LeRobot dataset (or it was never finalized)")
+        return None
+    try:
+        info = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        rep.error("meta/info.json", f"cannot be read ({_short(exc)}); restore it from a backup or reconvert")
+        return None
+    where = "meta/info.json"
+    if info.get("codebase_version") != "v3.0":
+        rep.error(where, f"codebase_version is {info.get('codebase_version')!r}, LeRobot 0.6.1 reads 'v3.0'")
+    fps = info.get("fps")
+    if not isinstance(fps, int) or fps <= 0:
+        rep.error(where, f"fps {fps!r} is not a positive integer")
+        return None
+    feats = info.get("features")
+    if not isinstance(feats, dict):
+        rep.error(where, "has no 'features' mapping")
+        return None
+    for key in DEFAULT_FEATURES:
+        if key not in feats:
+            rep.error(where, f"feature {key!r} (a LeRobot default) is missing")
+    for key in ("total_episodes", "total_frames", "total_tasks"):
+        if not isinstance(info.get(key), int) or info[key] < 0:
+            rep.error(where, f"{key} {info.get(key)!r} is not a non-negative integer")
+            return None
+    if not info.get("data_path"):
+        rep.error(where, "data_path is missing")
+        return None
+    if any(ft.get("dtype") == "video" for ft in feats.values()) and not info.get("video_path"):
+        rep.error(where, "video features are declared but video_path is missing")
+        return None
+    for key, ft in feats.items():
+        if "/" in key:
+            rep.error(where, f"feature name {key!r} contains '/', which LeRobot refuses")
+        if key.startswith("observation.") and ft.get("dtype") == "string":
+            rep.error(where, f"string feature {key!r} under observation.: it would reach policies and break "
+                      "delta_timestamps; move it outside observation.")
+    return info
+
+
+def _check_tasks(root: Path, info: dict, rep: _Report) -> None:
+    path = root / "meta" / "tasks.parquet"
+    if not path.exists():
+        rep.error("meta/tasks.parquet", "missing")
+        return
+    try:
+        t = pq.read_table(path)
+    except Exception as exc:
+        rep.error("meta/tasks.parquet", f"cannot be read ({_short(exc)})")
+        return
+    if t.num_rows != info["total_tasks"]:
+        rep.error("meta/info.json", f"total_tasks is {info['total_tasks']} but meta/tasks.parquet has {t.num_rows}")
+
+
+def _load_episodes(root: Path, info: dict, rep: _Report) -> dict[str, np.ndarray] | None:
+    files = sorted((root / "meta" / "episodes").rglob("*.parquet"))
+    if not files:
+        rep.error("meta/episodes", "no episodes parquet files")
+        return None
+    tables = []
+    for f in files:
+        try:
+            tables.append(pq.read_table(f))
+        except Exception as exc:
+            rep.error(_rel(root, f), f"cannot be read ({_short(exc)}); the file is damaged, reconvert the dataset")
+    if len(tables) != len(files):
+        return None
+    try:
+        table = pa.concat_tables(tables, promote_options="default")
+    except Exception as exc:
+        rep.error("meta/episodes", f"files have incompatible schemas ({_short(exc)})")
+        return None
+    need = ["episode_index", "length", "dataset_from_index", "dataset_to_index", "data/chunk_index",
+            "data/file_index"]
+    missing = [c for c in need if c not in table.column_names]
+    if missing:
+        rep.error("meta/episodes", f"columns {missing} are missing")
+        return None
+    table = table.sort_by("episode_index")
+    eps = {c: table.column(c).to_numpy(zero_copy_only=False) for c in table.column_names
+           if not c.startswith("stats/")}
+    n = len(eps["episode_index"])
+    if n != info["total_episodes"]:
+        rep.error("meta/info.json", f"total_episodes is {info['total_episodes']} but meta/episodes lists {n}")
+    if not np.array_equal(eps["episode_index"], np.arange(n)):
+        rep.error("meta/episodes", "episode_index is not 0..N-1 without gaps or repeats")
+    total = int(eps["length"].sum())
+    if total != info["total_frames"]:
+        rep.error("meta/info.json", f"total_frames is {info['total_frames']} but the episodes' lengths sum to {total}")
+    span = eps["dataset_to_index"] - eps["dataset_from_index"]
+    bad = np.flatnonzero(span != eps["length"])
+    for i in bad[:MAX_FINDINGS_PER_CHECK]:
+        rep.error("meta/episodes", f"episode {eps['episode_index'][i]}: dataset_to_index - dataset_from_index = "
+                  f"{span[i]} but length is {eps['length'][i]}")
+    if n and (eps["dataset_from_index"][0] != 0 or np.any(eps["dataset_from_index"][1:] != eps["dataset_to_index"][:-1])):
+        rep.error("meta/episodes", "dataset_from_index / dataset_to_index are not contiguous from 0")
+    return eps
+
+
+def _data_path(info: dict, chunk: int, file: int) -> str:
+    return info["data_path"].format(chunk_index=int(chunk), file_index=int(file))
+
+
+def _check_data(root: Path, info: dict, eps: dict, rep: _Report) -> dict[str, pa.Table]:
+    """Read every data file; check columns, widths and per-episode frame bookkeeping. Returns the readable tables."""
+    feats = info["features"]
+    fps = info["fps"]
+    stored = [k for k, ft in feats.items() if ft.get("dtype") != "video"]
+    by_file: dict[str, list[int]] = defaultdict(list)
+    for i in range(len(eps["episode_index"])):
+        by_file[_data_path(info, eps["data/chunk_index"][i], eps["data/file_index"][i])].append(i)
+    on_disk = {_rel(root, p) for p in (root / "data").rglob("*.parquet")} if (root / "data").exists() else set()
+    for orphan in sorted(on_disk - set(by_file)):
+        rep.warning(orphan, "no episode refers to this data file")
+    tables = {}
+    for rel, rows in sorted(by_file.items()):
+        path = root / rel
+        if not path.exists():
+            rep.error(rel, f"missing (episodes {[int(eps['episode_index'][i]) for i in rows][:5]} point to it)")
+            continue
+        try:
+            table = pq.read_table(path)
+        except Exception as exc:
+            rep.error(rel, f"cannot be read ({_short(exc)}); the file is truncated or damaged, reconvert the dataset")
+            continue
+        tables[rel] = table
+        missing = [k for k in stored if k not in table.column_names]
+        if missing:
+            rep.error(rel, f"columns {missing} declared in meta/info.json are missing")
+        extra = [k for k in table.column_names if k not in feats]
+        if extra:
+            rep.error(rel, f"columns {extra} are not declared in meta/info.json features")
+        for key in stored:
+            if key not in table.column_names:
+                continue
+            shape = tuple(feats[key].get("shape") or ())
+            typ = table.schema.field(key).type
+            if len(shape) == 1 and shape[0] > 1 and feats[key].get("dtype") not in ("string", "language", "image"):
+                if pa.types.is_fixed_size_list(typ):
+                    ok = typ.list_size == shape[0]
+                elif pa.types.is_list(typ) or pa.types.is_large_list(typ):
+                    # merge/aggregate rewrites fixed-size lists as plain lists: check every row's length
+                    lengths = pc.list_value_length(table.column(key)).to_numpy(zero_copy_only=False)
+                    ok = bool(np.all(lengths == shape[0]))
+                else:
+                    ok = False
+                if not ok:
+                    rep.error(rel, f"column {key!r} ({typ}) does not hold {shape[0]} values per frame as declared")
+        want_rows = int(sum(eps["length"][i] for i in rows))
+        if table.num_rows != want_rows:
+            rep.error(rel, f"holds {table.num_rows} frames but its episodes' lengths sum to {want_rows}")
+        if any(k not in table.column_names for k in DEFAULT_FEATURES):
+            continue
+        ep_col = table.column("episode_index").to_numpy()
+        fi = table.column("frame_index").to_numpy()
+        idx = table.column("index").to_numpy()
+        ts = table.column("timestamp").to_numpy().astype(np.float64)
+        bad_ts = np.flatnonzero(np.abs(ts - fi / fps) > TIMESTAMP_TOLERANCE_S)
+        for j in bad_ts[:MAX_FINDINGS_PER_CHECK]:
+            rep.error(rel, f"episode {ep_col[j]} frame {fi[j]}: timestamp {ts[j]:.6f} != frame_index / fps "
+                      f"= {fi[j] / fps:.6f}", key="timestamp")
+        task_ix = table.column("task_index").to_numpy()
+        if len(task_ix) and (task_ix.min() < 0 or task_ix.max() >= info["total_tasks"]):
+            rep.error(rel, f"task_index outside 0..{info['total_tasks'] - 1}")
+        for i in rows:
+            e = int(eps["episode_index"][i])
+            sel = np.flatnonzero(ep_col == e)
+            n = int(eps["length"][i])
+            if len(sel) != n:
+                rep.error(rel, f"episode {e}: {len(sel)} frames, meta/episodes says {n}", key="ep_len")
+                continue
+            if not np.array_equal(fi[sel], np.arange(n)):
+                rep.error(rel, f"episode {e}: frame_index is not 0..{n - 1}", key="frame_index")
+            start = int(eps["dataset_from_index"][i])
+            if not np.array_equal(idx[sel], np.arange(start, start + n)):
+                rep.error(rel, f"episode {e}: index is not {start}..{start + n - 1}", key="index")
+    return tables
+
+
+def _video_frames(path: Path) -> tuple[int, int, int]:
+    """(frames, height, width) of the first video stream; counts by demuxing when the header has no count."""
+    import av
+
+    with av.open(str(path)) as c:
+        s = c.streams.video[0]
+        frames = s.frames or sum(1 for p in c.demux(s) if p.size)
+        return int(frames), int(s.height), int(s.width)
+
+
+def _check_videos(root: Path, info: dict, eps: dict, rep: _Report) -> None:
+    fps = info["fps"]
+    for key, ft in info["features"].items():
+        if ft.get("dtype") != "video":
+            continue
+        cols = [f"videos/{key}/{c}" for c in ("chunk_index", "file_index", "from_timestamp", "to_timestamp")]
+        if any(c not in eps for c in cols):
+            rep.error("meta/episodes", f"video columns for {key!r} are missing")
+            continue
+        chunk, file, t0, t1 = (eps[c] for c in cols)
+        by_file: dict[str, list[int]] = defaultdict(list)
+        for i in range(len(chunk)):
+            rel = info["video_path"].format(video_key=key, chunk_index=int(chunk[i]), file_index=int(file[i]))
+            by_file[rel].append(i)
+            got = (t1[i] - t0[i]) * fps
+            if abs(got - eps["length"][i]) > SPAN_TOLERANCE_FRAMES:
+                rep.error("meta/episodes", f"episode {eps['episode_index'][i]}: {key} span {t0[i]:.3f}-{t1[i]:.3f} s "
+                          f"is {got:.1f} frames, the episode has {eps['length'][i]}", key="span")
+        h, w = (ft.get("shape") or [None, None])[:2]
+        for rel, rows in sorted(by_file.items()):
+            path = root / rel
+            if not path.exists():
+                rep.error(rel, f"missing; episodes {[int(eps['episode_index'][i]) for i in rows][:5]} need it "
+                          "(restore the file or reconvert)")
+                continue
+            try:
+                frames, vh, vw = _video_frames(path)
+            except Exception as exc:
+                rep.error(rel, f"cannot be decoded ({_short(exc)}); the video is damaged, reconvert the dataset")
+                continue
+            if (vh, vw) != (h, w):
+                rep.error(rel, f"video is {vh}x{vw}, the feature {key!r} declares {h}x{w}")
+            end = max(t1[i] for i in rows) * fps
+            if frames + SPAN_TOLERANCE_FRAMES < end:
+                rep.error(rel, f"has {frames} frames but its episodes' spans reach frame {end:.1f}")
+
+
+def _check_stats(root: Path, rep: _Report) -> None:
+    path = root / "meta" / "stats.json"
+    if not path.exists():
+        rep.warning("meta/stats.json", "missing; policies need it for normalization "
+                    "(lerobot-edit-dataset --operation.type recompute_stats)")
+        return
+    try:
+        json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        rep.error("meta/stats.json", f"cannot be read ({_short(exc)}); recompute it with lerobot-edit-dataset "
+                  "--operation.type recompute_stats")
+
+
+def _check_language(info: dict, tables: dict[str, pa.Table], rep: _Report) -> None:
+    from lerobot.datasets.language import (EVENT_ONLY_STYLES, LANGUAGE_EVENTS, LANGUAGE_PERSISTENT,
+                                           PERSISTENT_STYLES, validate_camera_field)
+
+    feats = info["features"]
+    fps = info["fps"]
+    for rel, table in tables.items():
+        if LANGUAGE_PERSISTENT in feats and LANGUAGE_PERSISTENT in table.column_names:
+            ep = table.column("episode_index").to_pylist()
+            rows = table.column(LANGUAGE_PERSISTENT).to_pylist()
+            lengths = defaultdict(int)
+            for e in ep:
+                lengths[e] += 1
+            first: dict[int, list] = {}
+            for e, r in zip(ep, rows):
+                if e not in first:
+                    first[e] = r
+                    for row in r or []:
+                        _check_language_row(rel, e, row, PERSISTENT_STYLES, (lengths[e] - 1) / fps, rep,
+                                            validate_camera_field)
+                elif r != first[e]:
+                    rep.error(rel, f"episode {e}: language_persistent differs between frames; it must be the same "
+                              "list on every frame of an episode", key="lang_const")
+        if LANGUAGE_EVENTS in feats and LANGUAGE_EVENTS in table.column_names:
+            ep = table.column("episode_index").to_pylist()
+            for e, r in zip(ep, table.column(LANGUAGE_EVENTS).to_pylist()):
+                for row in r or []:
+                    _check_language_row(rel, e, row, EVENT_ONLY_STYLES | {None}, None, rep, validate_camera_field)
+
+
+def _check_language_row(rel, e, row, styles, max_t, rep: _Report, validate_camera_field) -> None:
+    style = row.get("style")
+    if style not in styles:
+        rep.error(rel, f"episode {e}: language row style {style!r} does not belong in this column", key="lang")
+    if not row.get("role"):
+        rep.error(rel, f"episode {e}: language row without a role", key="lang")
+    if row.get("content") is None and not row.get("tool_calls"):
+        rep.error(rel, f"episode {e}: language row with neither content nor tool_calls", key="lang")
+    try:
+        validate_camera_field(style, row.get("camera"))
+    except ValueError as exc:
+        rep.error(rel, f"episode {e}: {exc}", key="lang")
+    if max_t is not None:
+        t = row.get("timestamp")
+        if t is None or not (-TIMESTAMP_TOLERANCE_S <= t <= max_t + TIMESTAMP_TOLERANCE_S):
+            rep.error(rel, f"episode {e}: language row timestamp {t} is outside the episode (0..{max_t:.3f} s)",
+                      key="lang")
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# gfvla columns.
+
+
+def _expected_widths(roster: S.Roster, axes: int) -> dict[str, int]:
+    nh, no, ne = len(roster.hands), len(roster.objects), len(roster.entities)
+    return {
+        S.ENV_STATE: 6 * no, S.GRAPH_ENCODING: roster.encoding().size, S.GF_ENTROPY: ne * axes,
+        S.GF_MI: nh * no, S.GF_HO_DISTANCE: nh * no, S.GF_OO_DISTANCE: no * no, S.GF_OO_DISTANCE_ENTROPY: no * no,
+        S.GF_RELATION: 4 * nh, S.GF_PRIMITIVE_INDEX: nh, S.GF_SUBTASK_INDEX: nh,
+    }
+
+
+def _check_gf(info: dict, eps: dict, tables: dict[str, pa.Table], rep: _Report) -> None:
+    import jsonschema
+
+    from gfvla_data.scene_graph import SCHEMA_VERSION, load_schema
+
+    feats = info["features"]
+    need = list(S.GF_STRING_COLUMNS) + [S.GF_ENTROPY, S.GF_RELATION, S.GF_PRIMITIVE_INDEX, S.GF_SUBTASK_INDEX]
+    missing = [k for k in need if k not in feats]
+    if len(missing) == len(need):
+        rep.warning("meta/info.json", "no gf.* columns: not a gfvla dataset, only LeRobot's invariants were checked")
+        return
+    if missing:
+        rep.error("meta/info.json", f"gfvla features {missing} are missing ({S.DATASET_SCHEMA})")
+        return
+    validator = jsonschema.Draft202012Validator(load_schema())
+    derived: dict[int, dict] = {}
+    roster_checked = False
+    for rel, table in tables.items():
+        if any(k not in table.column_names for k in need):
+            continue  # already reported as missing columns
+        ep = table.column("episode_index").to_numpy()
+        fi = table.column("frame_index").to_numpy()
+        consts = {k: table.column(k).to_pylist() for k in S.GF_EPISODE_CONSTANT}
+        # Per-episode constants: present, constant, parseable, the right schema.
+        starts = {}
+        for j, e in enumerate(ep):
+            e = int(e)
+            if e not in starts:
+                starts[e] = j
+            else:
+                for k in S.GF_EPISODE_CONSTANT:
+                    if consts[k][j] != consts[k][starts[e]]:
+                        rep.error(rel, f"episode {e}: {k} differs between frames; it must be the episode's constant",
+                                  key="const")
+        parsed: dict[int, dict] = {}
+        for e, j in starts.items():
+            try:
+                plan, seg, prov = (json.loads(consts[k][j]) for k in S.GF_EPISODE_CONSTANT)
+            except (TypeError, json.JSONDecodeError) as exc:
+                rep.error(rel, f"episode {e}: plan/segments/provenance is not JSON ({_short(exc)})", key="const_json")
+                continue
+            for what, d, want in ((S.GF_PLAN, plan, S.PLAN_SCHEMA), (S.GF_SEGMENTS, seg, S.SEGMENTS_SCHEMA),
+                                  (S.GF_PROVENANCE, prov, S.PROVENANCE_SCHEMA)):
+                if not isinstance(d, dict) or d.get("schema") != want:
+                    rep.error(rel, f"episode {e}: {what} is not a {want} object", key="const_schema")
+            if isinstance(plan, dict) and not isinstance(plan.get("steps"), list):
+                rep.error(rel, f"episode {e}: {S.GF_PLAN} has no 'steps' list (plan missing)", key="plan")
+            parsed[e] = {"plan": plan, "seg": seg, "prov": prov}
+            try:
+                derived[e] = episode_columns(*(consts[k][j] for k in S.GF_EPISODE_CONSTANT))
+            except Exception:
+                pass
+            if not roster_checked and isinstance(prov, dict) and "roster" in prov:
+                roster_checked = True
+                _check_widths(rel, feats, prov, rep)
+        # Per-frame indices and relation codes in range.
+        prim = table.column(S.GF_PRIMITIVE_INDEX).to_pylist()
+        sub = table.column(S.GF_SUBTASK_INDEX).to_pylist()
+        rel_codes = np.array(table.column(S.GF_RELATION).to_pylist(), dtype=np.int64).reshape(len(ep), -1, 4) \
+            if len(ep) else np.zeros((0, 1, 4), np.int64)
+        n_obj = None
+        for j, e in enumerate(ep):
+            p = parsed.get(int(e))
+            if p is None or not isinstance(p["seg"], dict):
+                continue
+            n_p, n_s = len(p["seg"].get("primitives", [])), len(p["seg"].get("subtasks", []))
+            if any(not (-1 <= v < n_p) for v in prim[j]) or any(not (-1 <= v < n_s) for v in sub[j]):
+                rep.error(rel, f"episode {e} frame {fi[j]}: gf.primitive_index / gf.subtask_index outside the "
+                          f"episode's {n_p} primitives / {n_s} subtasks", key="seg_index")
+            if n_obj is None and isinstance(p["prov"], dict):
+                n_obj = len((p["prov"].get("roster") or {}).get("objects", []))
+        if len(ep):
+            codes_ok = (rel_codes[:, :, [0, 2]] >= 0) & (rel_codes[:, :, [0, 2]] <= 4)
+            slot_ok = rel_codes[:, :, [1, 3]] >= -1
+            if n_obj is not None:
+                slot_ok &= rel_codes[:, :, [1, 3]] < n_obj
+            for j in np.flatnonzero(~(codes_ok.all(axis=(1, 2)) & slot_ok.all(axis=(1, 2))))[:MAX_FINDINGS_PER_CHECK]:
+                rep.error(rel, f"episode {ep[j]} frame {fi[j]}: gf.relation holds an unknown code or object slot",
+                          key="relation")
+        # Scene graphs against the JSON Schema.
+        for j, text in enumerate(table.column(S.GF_SCENE_GRAPH).to_pylist()):
+            try:
+                g = json.loads(text)
+            except (TypeError, json.JSONDecodeError) as exc:
+                rep.error(rel, f"episode {ep[j]} frame {fi[j]}: gf.scene_graph is not JSON ({_short(exc)})", key="graph")
+                continue
+            err = next(iter(validator.iter_errors(g)), None)
+            if err is not None:
+                at = "/".join(str(x) for x in err.absolute_path) or "<root>"
+                rep.error(rel, f"episode {ep[j]} frame {fi[j]}: gf.scene_graph does not match {SCHEMA_VERSION} at "
+                          f"{at}: {err.message[:120]}", key="graph")
+                continue
+            if g["frame_index"] != fi[j]:
+                rep.error(rel, f"episode {ep[j]} frame {fi[j]}: gf.scene_graph says frame {g['frame_index']}",
+                          key="graph")
+            ids = {n["id"] for n in g["nodes"]}
+            dangling = [(x["source"], x["target"]) for x in g["edges"] if x["source"] not in ids or x["target"] not in ids]
+            if dangling:
+                rep.error(rel, f"episode {ep[j]} frame {fi[j]}: gf.scene_graph edges {dangling} name unknown nodes",
+                          key="graph")
+    _check_episode_columns(eps, derived, rep)
+
+
+def _check_widths(rel: str, feats: dict, prov: dict, rep: _Report) -> None:
+    try:
+        roster = S.Roster.from_dict(prov["roster"])
+    except (GfvlaError, KeyError, TypeError) as exc:
+        rep.error(rel, f"gf.provenance roster cannot be read ({_short(exc)})")
+        return
+    ent = feats.get(S.GF_ENTROPY, {}).get("shape", [0])[0]
+    axes = ent // max(1, len(roster.entities))
+    if axes not in (2, 3) or axes * len(roster.entities) != ent:
+        rep.error("meta/info.json", f"{S.GF_ENTROPY} has width {ent}, not 2 or 3 axes for the roster's "
+                  f"{len(roster.entities)} entities")
+        return
+    for key, width in _expected_widths(roster, axes).items():
+        shape = feats.get(key, {}).get("shape")
+        if shape is None:
+            rep.error("meta/info.json", f"feature {key!r} is missing ({S.DATASET_SCHEMA})")
+        elif list(shape) != [width]:
+            rep.error("meta/info.json", f"feature {key!r} has shape {list(shape)}, the roster implies [{width}]")
+
+
+def _check_episode_columns(eps: dict, derived: dict[int, dict], rep: _Report) -> None:
+    missing = [c for c in S.EP_COLUMNS if c not in eps]
+    if missing:
+        rep.warning("meta/episodes", f"gfvla episode columns {missing} are missing (lerobot-edit-dataset "
+                    "delete_episodes/split drops them); re-apply them with 'gfvla restore-meta DATASET'")
+        return
+    for i, e in enumerate(eps["episode_index"]):
+        want = derived.get(int(e))
+        if want is None:
+            continue
+        stale = [c for c in S.EP_COLUMNS if _norm(eps[c][i]) != _norm(want[c])]
+        if stale:
+            rep.error("meta/episodes", f"episode {e}: columns {stale} disagree with the frames' gf.* constants; "
+                      "run 'gfvla restore-meta DATASET'", key="ep_cols")
+
+
+def _norm(v):
+    if v is None or (isinstance(v, float) and np.isnan(v)):
+        return None
+    return v.item() if isinstance(v, np.generic) else v
+
+
+# ----------------------------------------------------------------------------------------------------------------
+
+
+def validate_dataset(root: str | Path, check_videos: bool = True) -> list[Finding]:
+    """All findings for the dataset at `root` (empty when it is sound)."""
+    root = Path(root)
+    if not root.is_dir():
+        raise GfvlaError(f"{root}: no such dataset directory; pass the folder that holds meta/info.json")
+    rep = _Report()
+    info = _check_info(root, rep)
+    if info is None:
+        return rep.findings
+    _check_tasks(root, info, rep)
+    _check_stats(root, rep)
+    eps = _load_episodes(root, info, rep)
+    if eps is None:
+        return rep.findings
+    tables = _check_data(root, info, eps, rep)
+    if check_videos:
+        _check_videos(root, info, eps, rep)
+    _check_language(info, tables, rep)
+    _check_gf(info, eps, tables, rep)
+    return rep.findings
+
+
+def has_errors(findings: list[Finding]) -> bool:
+    return any(f.severity == "error" for f in findings)

@@ -130,14 +130,18 @@ def read_tracks(path: str | Path) -> Tracks:
 
 
 def write_tracks(tracks: Tracks, path: str | Path) -> None:
+    """Write the long-format table (.parquet or .csv), atomically: a temporary file renamed into place."""
     path = Path(path)
-    df = tracks.to_frame()
-    if path.suffix.lower() == ".parquet":
-        df.to_parquet(path, index=False)
-    elif path.suffix.lower() == ".csv":
-        df.to_csv(path, index=False)
-    else:
+    suffix = path.suffix.lower()
+    if suffix not in (".parquet", ".csv"):
         raise TracksError(f"{path}: unknown tracks format {path.suffix!r}; use .parquet or .csv")
+    df = tracks.to_frame()
+    tmp = path.with_name(path.name + ".partial")
+    if suffix == ".parquet":
+        df.to_parquet(tmp, index=False)
+    else:
+        df.to_csv(tmp, index=False)
+    tmp.replace(path)
 
 
 def tracks_from_frame(df: pd.DataFrame, source: str = "<frame>") -> Tracks:

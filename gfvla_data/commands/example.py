@@ -1,0 +1,95 @@
+"""`gfvla example`: the README's main job on built-in examples.
+
+Stage "engine": synthetic demos of every scenario with 2 mm position noise and 1 % dropped frames -> tracks ->
+scene graphs, segments, plans -> metrics against the exact ground truth, a paper-style PNG per scenario, and a
+summary table. Later stages (simulated recordings, conversion) run when their packages are installed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from gfvla_data.errors import GfvlaError
+
+EXAMPLE_NOISE_M = 0.002
+EXAMPLE_DROP_RATE = 0.01
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("example", help="run the main job on built-in examples and print the metrics",
+                       description=__doc__.split("\n\n")[1] if __doc__ else None)
+    p.add_argument("--out", type=Path, default=Path("example_output"), help="output folder (replaced if it exists)")
+    p.add_argument("--seeds", type=int, default=3, help="synthetic demos per scenario (default 3)")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    if args.seeds < 1:
+        raise GfvlaError(f"--seeds {args.seeds}: must be at least 1")
+    out: Path = args.out
+    if out.exists():
+        if not (out / "summary.json").exists() and any(out.iterdir()):
+            raise GfvlaError(f"{out}: exists and was not written by 'gfvla example'; choose another --out")
+        shutil.rmtree(out)
+    out.mkdir(parents=True)
+    t0 = time.perf_counter()
+    summary = {"engine": run_engine_stage(out / "engine", args.seeds)}
+    summary["seconds"] = round(time.perf_counter() - t0, 2)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    print(f"\nwrote {out}/ (summary.json, engine/*/graphs.jsonl, plan.json, figure.png) in {summary['seconds']} s")
+    return 0
+
+
+def run_engine_stage(out: Path, seeds: int) -> dict:
+    from gfvla_data.evaluation import evaluate
+    from gfvla_data.graphs import build_graphs
+    from gfvla_data.pipeline import analyze
+    from gfvla_data.plotting import curves_from_analysis, plot_figure
+    from gfvla_data.scene_graph import write_graphs_jsonl
+    from gfvla_data.synthetic import SCENARIOS, make_demo
+    from gfvla_data.tracks import write_tracks
+
+    out.mkdir(parents=True)
+    print(f"engine: {len(SCENARIOS)} synthetic scenarios x {seeds} seeds, noise {EXAMPLE_NOISE_M * 1000:g} mm, "
+          f"{EXAMPLE_DROP_RATE:.0%} dropped frames", file=sys.stderr)
+    rows = []
+    for scenario in SCENARIOS:
+        scores = []
+        for seed in range(seeds):
+            demo = make_demo(scenario, seed=seed, noise_m=EXAMPLE_NOISE_M, drop_rate=EXAMPLE_DROP_RATE)
+            analysis = analyze(demo.tracks, instruction=demo.instruction)
+            truth = build_graphs(demo.truth_tracks, demo.truth_labels)
+            scores.append(evaluate(analysis, truth, demo.truth_subtasks, demo.truth_plan).to_dict())
+            if seed == 0:
+                d = out / scenario
+                d.mkdir()
+                write_tracks(demo.tracks, d / "tracks.parquet")
+                write_graphs_jsonl(analysis.graphs, d / "graphs.jsonl")
+                write_graphs_jsonl(truth, d / "truth_graphs.jsonl")
+                (d / "segments.json").write_text(json.dumps(analysis.segmentation.to_dict(), indent=2))
+                (d / "plan.json").write_text(json.dumps(analysis.plan.to_dict(), indent=2))
+                plot_figure(curves_from_analysis(analysis, title=f"{scenario}: {demo.instruction}"), d / "figure.png")
+        row = {"scenario": scenario, **{k: float(np.mean([s[k] for s in scores])) for k in scores[0]}}
+        rows.append(row)
+    overall = {k: float(np.mean([r[k] for r in rows])) for k in rows[0] if k != "scenario"}
+    _print_table(rows, overall)
+    return {"noise_m": EXAMPLE_NOISE_M, "drop_rate": EXAMPLE_DROP_RATE, "seeds": seeds, "scenarios": rows,
+            "mean": overall}
+
+
+def _print_table(rows: list[dict], overall: dict) -> None:
+    cols = [("GRA", "gra"), ("GRA exact", "gra_exact"), ("TSA", "tsa"), ("F1@10", "f1_10"), ("F1@25", "f1_25"),
+            ("F1@50", "f1_50"), ("Edit", "edit"), ("PC", "pc"), ("OA", "oa")]
+    head = f"{'scenario':14s}" + "".join(f"{c:>10s}" for c, _ in cols)
+    print(head)
+    print("-" * len(head))
+    for r in rows + [{"scenario": "mean", **overall}]:
+        print(f"{r['scenario']:14s}" + "".join(
+            f"{r[k]:10.1f}" if k == "edit" else f"{r[k]:10.3f}" for _, k in cols))

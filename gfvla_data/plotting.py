@@ -1,0 +1,158 @@
+"""The paper's figure for one demo: HO mutual information and distance, OO distance entropy and distance, and a
+coloured segmentation bar per hand.
+
+One code path for every source: `FigureCurves` is built either from an `Analysis` (`curves_from_analysis`, used by
+`gfvla graph --plot`) or from a converted dataset's columns (the viewer's `gfvla plot`), then `plot_figure` draws it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from gfvla_data.interactions import COUPLED_MOTION, DOCKED, E_OO, NONE, T_OO
+
+RELATION_COLORS = {
+    COUPLED_MOTION: "#1f77b4",  # blue
+    DOCKED: "#2ca02c",  # green
+    E_OO: "#d62728",  # red
+    T_OO: "#ff7f0e",  # orange
+}
+RELATION_LABELS = {COUPLED_MOTION: "Coupled-Motion", DOCKED: "Docked", E_OO: "E-OO", T_OO: "T-OO"}
+
+
+@dataclass
+class FigureCurves:
+    time: np.ndarray  # (T,) seconds
+    ho: list[tuple[str, np.ndarray, np.ndarray]]  # (label "hand-object", MI (T,), distance (T,))
+    oo: list[tuple[str, np.ndarray, np.ndarray]]  # (label "object-object", distance entropy (T,), distance (T,))
+    bars: list[tuple[str, np.ndarray, np.ndarray]]  # (hand, HO relation code (T,), OO relation code (T,))
+    mi_threshold: float = 0.05
+    ho_distance_m: float = 0.15
+    oo_distance_m: float = 0.2
+    title: str = ""
+    subtasks: list[tuple[float, float, str]] = field(default_factory=list)  # (start_s, end_s, description)
+
+
+def curves_from_arrays(time, names, hands, objects, ho_mi, ho_distance, oo_distance, oo_entropy, ho_relation,
+                       ho_object, oo_relation, oo_object, *, mi_threshold=0.05, ho_distance_m=0.15,
+                       oo_distance_m=0.2, title="", subtasks=None) -> FigureCurves:
+    """Pick the curves worth showing: every (hand, object) pair that ever had an HO relation, and every
+    (manipulated, other) object pair that ever had an OO relation; fall back to the nearest pairs when a demo has
+    no interaction at all. Array shapes follow `InfoFeatures` / `FrameLabels` (T first)."""
+    h_count, o_count = len(hands), len(objects)
+    ho_pairs, oo_pairs = [], []
+    for k in range(h_count):
+        for o in np.unique(ho_object[:, k][ho_relation[:, k] != NONE]):
+            ho_pairs.append((k, int(o)))
+            others = oo_object[:, k][(oo_relation[:, k] != NONE) & (ho_object[:, k] == o)]
+            for b in np.unique(others):
+                pair = tuple(sorted((int(o), int(b))))
+                if pair not in oo_pairs:
+                    oo_pairs.append(pair)
+    if not ho_pairs and h_count and o_count:
+        k, o = np.unravel_index(np.nanargmin(np.nan_to_num(np.nanmin(ho_distance, axis=0), nan=np.inf)), (h_count, o_count))
+        ho_pairs.append((int(k), int(o)))
+    ho = [(f"{names[hands[k]]} - {names[objects[o]]}", ho_mi[:, k, o], ho_distance[:, k, o]) for k, o in ho_pairs]
+    oo = [(f"{names[objects[a]]} - {names[objects[b]]}", oo_entropy[:, a, b], oo_distance[:, a, b]) for a, b in oo_pairs]
+    bars = [(names[hands[k]], ho_relation[:, k], oo_relation[:, k]) for k in range(h_count)]
+    return FigureCurves(time=np.asarray(time), ho=ho, oo=oo, bars=bars, mi_threshold=mi_threshold,
+                        ho_distance_m=ho_distance_m, oo_distance_m=oo_distance_m, title=title,
+                        subtasks=list(subtasks or []))
+
+
+def curves_from_analysis(analysis, title: str = "") -> FigureCurves:
+    a, f, lab, cfg = analysis, analysis.features, analysis.labels, analysis.config
+    fps = a.segmentation.fps
+    return curves_from_arrays(
+        a.tracks.timestamp - a.tracks.timestamp[0], a.tracks.names, f.hands, f.objects, f.ho_mi, f.ho_distance,
+        f.oo_distance, f.oo_distance_entropy, lab.ho_relation, lab.ho_object, lab.oo_relation, lab.oo_object,
+        mi_threshold=cfg.mi_threshold, ho_distance_m=cfg.ho_distance_m, oo_distance_m=cfg.oo_distance_m,
+        title=title or a.plan.task,
+        subtasks=[(s.start_frame / fps, s.end_frame / fps, s.description) for s in a.segmentation.subtasks],
+    )
+
+
+def _runs(codes: np.ndarray):
+    codes = np.asarray(codes)
+    change = np.flatnonzero(np.diff(codes) != 0) + 1
+    bounds = np.concatenate([[0], change, [len(codes)]])
+    for s, e in zip(bounds[:-1], bounds[1:]):
+        yield int(s), int(e), int(codes[s])
+
+
+def plot_figure(curves: FigureCurves, path: str | Path, dpi: int = 110) -> Path:
+    """Draw the figure to a PNG (written atomically)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import Patch
+
+    path = Path(path)
+    t = curves.time
+    n_bars = max(1, len(curves.bars))
+    fig, axes = plt.subplots(
+        5, 1, figsize=(11, 9.5), sharex=True,
+        gridspec_kw={"height_ratios": [1.2, 1.0, 1.2, 1.0, 0.35 * 2 * n_bars]},
+    )
+    ax_mi, ax_hd, ax_ent, ax_od, ax_bar = axes
+    for label, mi, dist in curves.ho:
+        ax_mi.plot(t, mi, lw=1.6, label=label)
+        ax_hd.plot(t, dist, lw=1.6, label=label)
+    ax_mi.axhline(curves.mi_threshold, color="k", ls="--", lw=0.8, label=f"threshold {curves.mi_threshold}")
+    ax_mi.set_ylabel("HO mutual\ninformation (nats)")
+    ax_hd.axhline(curves.ho_distance_m, color="k", ls="--", lw=0.8, label=f"d_th {curves.ho_distance_m} m")
+    ax_hd.set_ylabel("HO distance (m)")
+    for label, ent, dist in curves.oo:
+        ax_ent.plot(t, ent, lw=1.6, label=label)
+        ax_od.plot(t, dist, lw=1.6, label=label)
+    if not curves.oo:
+        for ax in (ax_ent, ax_od):
+            ax.text(0.5, 0.5, "no object-object interaction", transform=ax.transAxes, ha="center", va="center",
+                    color="0.5")
+    ax_ent.set_ylabel("OO distance\nentropy (nats)")
+    ax_od.axhline(curves.oo_distance_m, color="k", ls="--", lw=0.8, label=f"d_oo {curves.oo_distance_m} m")
+    ax_od.set_ylabel("OO distance (m)")
+    for ax in (ax_mi, ax_hd, ax_ent, ax_od):
+        ax.grid(alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(loc="upper right", fontsize=8, ncol=2, framealpha=0.85)
+        for s, e, _ in curves.subtasks:
+            ax.axvspan(s, e, color="0.85", alpha=0.35, lw=0)
+
+    # Segmentation bar: per hand one HO row and one OO row, coloured by relation.
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else 1.0
+    yticks, ylabels = [], []
+    row = 0
+    for hand, ho_codes, oo_codes in curves.bars:
+        for kind, codes in (("HO", ho_codes), ("OO", oo_codes)):
+            for s, e, c in _runs(codes):
+                if c == NONE:
+                    continue
+                ax_bar.barh(row, (e - s) * dt, left=t[s], height=0.8, color=RELATION_COLORS[c], edgecolor="none")
+                if (e - s) * dt > 0.25 * (t[-1] - t[0] + dt) / 10:
+                    ax_bar.text(t[s] + (e - s) * dt / 2, row, RELATION_LABELS[c], ha="center", va="center",
+                                fontsize=7, color="white", fontweight="bold")
+            yticks.append(row)
+            ylabels.append(f"{hand} {kind}")
+            row += 1
+    ax_bar.set_yticks(yticks, ylabels, fontsize=8)
+    ax_bar.set_ylim(-0.6, max(row, 1) - 0.4)
+    ax_bar.invert_yaxis()
+    ax_bar.set_xlabel("time (s)")
+    fig.legend(handles=[Patch(color=RELATION_COLORS[c], label=RELATION_LABELS[c]) for c in RELATION_LABELS],
+               loc="lower center", ncol=4, fontsize=8, frameon=False)
+    for s, e, desc in curves.subtasks:
+        ax_mi.annotate(desc, xy=((s + e) / 2, 1.0), xycoords=("data", "axes fraction"), ha="center", va="bottom",
+                       fontsize=8, color="0.25")
+    if curves.title:
+        fig.suptitle(curves.title, fontsize=11)
+    fig.tight_layout(rect=(0, 0.03, 1, 1))
+    tmp = path.with_name(path.stem + ".partial.png")
+    fig.savefig(tmp, dpi=dpi)
+    plt.close(fig)
+    tmp.replace(path)
+    return path

@@ -221,7 +221,6 @@ def decode_image(msg: Any, type_: str, where: str) -> np.ndarray:
     """A CompressedImage (JPEG/PNG) or Image (rgb8/bgr8/rgba8/bgra8/mono8) message as HWC uint8 RGB."""
     import cv2
 
-
     if type_ == "sensor_msgs/msg/CompressedImage":
         buf = np.frombuffer(bytes(msg.data), dtype=np.uint8)
         img = cv2.imdecode(buf, cv2.IMREAD_COLOR) if len(buf) else None

@@ -275,6 +275,7 @@ def _vector(src: str, tm: TopicMap, streams: tuple[Stream, ...], samples: dict[s
             _check_frame(src, tm, s, st.frame_id)
             _check_finite(src, s, rows, "pose")
             pos, quat = rows[:, :3] * st.position_scale, _unit_quats(src, s, rows[:, 3:])
+            _check_metres(src, tm, s, pos)
             if st.interpolation == "hold":
                 a_pos = alignment.hold(s.times_s, pos, grid, st.max_gap_s)
                 a_rot = alignment.hold(s.times_s, quat, grid, st.max_gap_s)
@@ -327,6 +328,17 @@ def _check_finite(src: str, s: _Samples, rows: np.ndarray, what: str) -> None:
         k = int(np.flatnonzero(bad)[0])
         raise ConversionError(f"{src}: {s.topic} message {k} (t={s.times_s[k]:.3f} s) has a NaN/inf {what}; "
                               "the robot's state must be finite: fix the publisher or cut the bag before it")
+
+
+MAX_PLAUSIBLE_POSITION_M = 20.0  # a table-top cell; beyond this the stream is not in metres
+
+
+def _check_metres(src: str, tm: TopicMap, s: _Samples, pos: np.ndarray) -> None:
+    far = np.abs(pos).max(axis=1) > MAX_PLAUSIBLE_POSITION_M
+    if far.any():
+        k = int(np.flatnonzero(far)[0])
+        raise ConversionError(f"{src}: {s.topic} message {k} is {np.abs(pos[k]).max():.1f} m from the origin; if "
+                              f"the stream is in millimetres set position_unit: mm for it in {tm.source}")
 
 
 def _unit_quats(src: str, s: _Samples, q: np.ndarray) -> np.ndarray:

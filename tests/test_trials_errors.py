@@ -216,3 +216,28 @@ def test_topic_map_file_errors(tmp_path):
 
 def test_fps_must_be_whole():
     fails(lambda: topic_map_from_dict(recipe(fps=29.97), "r.yaml"), "r.yaml", "whole number", kind=TopicMapError)
+
+
+def test_millimetres_read_as_metres(tmp_path):
+    def mm(k, t, msg):
+        msg["pose"]["position"] = {a: 1000.0 * v for a, v in msg["pose"]["position"].items()}
+        return t, msg
+    bag = trial(tmp_path, mutate=edit("/right_arm/ee_pose", mm))
+    fails(lambda: read_trial(bag, RECIPE), str(bag), "/right_arm/ee_pose message 0", "position_unit: mm")
+
+
+def test_nan_joint_state(tmp_path):
+    def nan(k, t, msg):
+        if k == 3:
+            msg["position"] = [0.5, math.nan]
+        return t, msg
+    bag = trial(tmp_path, mutate=edit("/grippers/joint_states", nan))
+    fails(lambda: read_trial(bag, RECIPE), str(bag), "/grippers/joint_states message 3", "NaN")
+
+
+def test_joint_name_missing(tmp_path):
+    def rename(k, t, msg):
+        msg["name"] = ["right_gripper", "left_finger"]
+        return t, msg
+    bag = trial(tmp_path, mutate=edit("/grippers/joint_states", rename))
+    fails(lambda: read_trial(bag, RECIPE), str(bag), "no position for joint 'left_gripper'", "slots")

@@ -195,3 +195,17 @@ def test_raw_image_topic_is_rgb(tmp_path):
     frames = list(ep.cameras["raw"])
     assert len(frames) == ep.num_frames and frames[0].shape == (bm.H, bm.W, 3)
     assert frames[0][0, 0].tolist() == [10, 0, 200]
+
+
+def test_listed_object_absent_from_the_bag_is_masked(bag):
+    import yaml
+
+    from gfvla_conversion.topic_map import topic_map_from_dict
+
+    data = yaml.safe_load(RECIPE.read_text())
+    data["entities"]["objects"] = [{"id": "block_z", "label": "green block", "topic": "/objects/block_z/pose"}]
+    ep = read_trial(bag, topic_map_from_dict(data, "z.yaml"))
+    assert ep.tracks.names == ["left_gripper", "right_gripper", "block_z", "block_a", "block_b"]
+    z = ep.tracks.entity_index("block_z")
+    assert not ep.tracks.valid[:, z].any() and ep.metadata["objects_absent"] == ["block_z"]
+    assert ep.detection_rate["block_z"] == 0.0

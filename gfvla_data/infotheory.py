@@ -21,7 +21,8 @@ Conventions (shared by every function here):
   ``estimator="miller_madow"`` adds ``(K - 1) / (2 N)`` to each entropy (K occupied bins, N samples) and clips
   MI at 0. A window holding no unmasked sample gives NaN.
 
-Cost: O(T) per signal, independent of the window length: histograms are updated incrementally (one sample enters,
+Cost: O(T) per signal, independent of the window length (the "slope" trend rule: O(T * samples), see
+`is_decreasing`): histograms are updated incrementally (one sample enters,
 one leaves), ``sum c ln c`` is kept with a lookup table of ``c ln c`` and compensated (Neumaier) summation so that
 rounding error does not grow with T. Symbols are mapped to dense ids per signal first, so histograms are small
 arrays. The kernels are numba ``@njit(cache=True)``: the first call in a fresh checkout compiles them (a few
@@ -542,6 +543,11 @@ def is_decreasing(x: np.ndarray, samples: int = 20, rule: TrendRule = "majority"
     rule "majority": more than half of the consecutive differences between successive non-NaN samples are
     negative (20 samples: at least 10 of 19). "slope": the least-squares slope is negative. False where the window
     holds fewer than 2 non-NaN samples. Returns bool of x's shape.
+
+    Cost: "majority" is O(T), exact integer prefix counts. "slope" is O(T * samples) (samples is the small fixed
+    trend length, never the entropy window): it is evaluated per window in local coordinates so that a flat
+    stretch (exactly equal values) has slope exactly 0 and is never called decreasing by rounding noise, which a
+    prefix-sum slope cannot guarantee.
     """
     samples = _check_window(samples)
     if rule not in ("majority", "slope"):

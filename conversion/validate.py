@@ -389,6 +389,7 @@ def _expected_widths(roster: S.Roster, axes: int) -> dict[str, int]:
 def _check_gf(info: dict, eps: dict, tables: dict[str, pa.Table], rep: _Report) -> None:
     import jsonschema
 
+    from gfvla_data.plan import Plan
     from gfvla_data.scene_graph import SCHEMA_VERSION, load_schema
 
     feats = info["features"]
@@ -431,8 +432,13 @@ def _check_gf(info: dict, eps: dict, tables: dict[str, pa.Table], rep: _Report) 
                                   (S.GF_PROVENANCE, prov, S.PROVENANCE_SCHEMA)):
                 if not isinstance(d, dict) or d.get("schema") != want:
                     rep.error(rel, f"episode {e}: {what} is not a {want} object", key="const_schema")
-            if isinstance(plan, dict) and not isinstance(plan.get("steps"), list):
-                rep.error(rel, f"episode {e}: {S.GF_PLAN} has no 'steps' list (plan missing)", key="plan")
+            if isinstance(plan, dict) and plan.get("schema") == S.PLAN_SCHEMA:
+                try:
+                    Plan.from_dict(plan, where=f"episode {e}: {S.GF_PLAN}")
+                except GfvlaError as exc:
+                    rep.error(rel, str(exc), key="plan")
+                except Exception as exc:  # a malformed plan can trip the parser anywhere
+                    rep.error(rel, f"episode {e}: {S.GF_PLAN} cannot be read ({_short(exc)})", key="plan")
             parsed[e] = {"plan": plan, "seg": seg, "prov": prov}
             try:
                 derived[e] = episode_columns(*(consts[k][j] for k in S.GF_EPISODE_CONSTANT))

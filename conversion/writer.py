@@ -85,7 +85,10 @@ def plan_text(plan: dict) -> str:
             lines.append(f"{i}. {step}")
             continue
         param = step.get("param")
-        param = param if isinstance(param, str) or param is None else dumps(param)
+        if isinstance(param, dict):  # gfvla.plan/1: {"left": ..., "right": ...}
+            param = ", ".join(f"{k}={v if isinstance(v, str) or v is None else dumps(v)}" for k, v in param.items())
+        elif param is not None and not isinstance(param, str):
+            param = dumps(param)
         head = f"{step.get('node', '?')}({param})" if param else str(step.get("node", "?"))
         reason = step.get("reason")
         lines.append(f"{i}. {head}" + (f": {reason}" if reason else ""))
@@ -298,7 +301,7 @@ class DatasetWriter:
     """Builds `<out>.partial` episode by episode; `close()` finishes it and renames it to `<out>`."""
 
     def __init__(self, out: str | Path, spec: S.DatasetSpec, *, repo_id: str | None = None,
-                 engine_config: Any = None, image_writer_threads: int = 0):
+                 engine_config: Any = None, image_writer_threads: int = 0, parallel_encoding: bool = False):
         from lerobot.configs.video import RGBEncoderConfig
         from lerobot.datasets import LeRobotDataset
 
@@ -324,6 +327,9 @@ class DatasetWriter:
         self._language: dict[int, list[dict]] = {}
         self._episode_columns: dict[int, dict] = {}
         self.summaries: list[EpisodeSummary] = []
+        # LeRobot forks one encoder process per camera; forking a threaded process can deadlock, so the default
+        # encodes cameras one after another (an AV1 encoder hang was seen once with several encoders at once).
+        self._parallel_encoding = parallel_encoding
         self._closed = False
 
     def add_episode(self, episode: SourceEpisode, analysis: AnalysisLike) -> EpisodeSummary:
@@ -339,7 +345,7 @@ class DatasetWriter:
         try:
             for row in rows:
                 self._ds.add_frame(row)
-            self._ds.save_episode()
+            self._ds.save_episode(parallel_encoding=self._parallel_encoding)
         except BaseException:
             self._ds.clear_episode_buffer()
             raise

@@ -6,7 +6,6 @@ Tiny on purpose (48x64 images, 40 frames at 10 fps, h264) so that writing a data
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -89,39 +88,7 @@ def make_episode(seed: int = 0, depth: bool = False, instruction: str = "put the
     )
 
 
-@dataclass
-class _Plan:
-    steps: list
+def analyze(tracks: Tracks, instruction: str = "put the red cube by the blue cube"):
+    from gfvla_data.pipeline import analyze as pipeline_analyze
 
-    def to_dict(self) -> dict:
-        return {"schema": "gfvla.plan/1", "steps": self.steps, "final_analysis": "test plan"}
-
-
-@dataclass
-class _Analysis:
-    features: object
-    labels: object
-    graphs: list
-    segmentation: object
-    plan: object
-
-
-def analyze(tracks: Tracks):
-    """The engine's analysis of `tracks` (the lead's pipeline when present, else its stages composed here)."""
-    try:
-        from gfvla_data.pipeline import analyze as pipeline_analyze
-    except ImportError:
-        pipeline_analyze = None
-    if pipeline_analyze is not None:
-        return pipeline_analyze(tracks, CONFIG)
-    from gfvla_data.features import compute_features
-    from gfvla_data.graphs import build_graphs
-    from gfvla_data.interactions import label_interactions
-    from gfvla_data.segmentation import segment
-
-    feats = compute_features(tracks, CONFIG)
-    labels = label_interactions(feats, CONFIG)
-    seg = segment(labels, tracks, CONFIG)
-    steps = [{"node": "pick_place", "param": {"object": s.object, "target": s.target, "hand": s.hand},
-              "reason": s.description, "verify": "placed"} for s in seg.subtasks]
-    return _Analysis(feats, labels, build_graphs(tracks, labels, feats), seg, _Plan(steps))
+    return pipeline_analyze(tracks, CONFIG, instruction)

@@ -47,8 +47,8 @@ TrendRule = Literal["majority", "slope"]
 MASKED = np.iinfo(np.int64).min
 """Symbol `quantize` gives to a non-finite (masked) sample; the windowed functions leave it out."""
 
-# |x / quantum| beyond this does not fit an int64 symbol with room for arithmetic on it.
-_MAX_SYMBOL = 2.0**62
+# |x / quantum| beyond this leaves no int64 room for the span (max - min + 1) of a signal's symbols.
+_MAX_SYMBOL = 2.0**61
 
 
 # ---------------------------------------------------------------------------------------------------------------
@@ -113,7 +113,7 @@ def _valid_rows(valid: np.ndarray | None, shape_ts: tuple[int, int], name: str) 
 def _raise_on_overflow(bad_row: int, name: str, one_d: bool) -> None:
     if bad_row >= 0:
         where = "" if one_d else f" (column {bad_row})"
-        raise GfvlaError(f"{name}: |x / quantum| reaches 2**62{where}, beyond int64 symbols; "
+        raise GfvlaError(f"{name}: |x / quantum| reaches 2**61{where}, beyond int64 symbols; "
                          "use a larger quantum or rescale the signal")
 
 

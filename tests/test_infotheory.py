@@ -211,6 +211,14 @@ def test_sparse_symbol_range_uses_sorting_path():
         assert abs(got_mi[t] - mutual_info_score(qx[lo:hi], qy[lo:hi])) <= TOL
 
 
+def test_extreme_symbol_span_is_handled_and_overflow_refused():
+    x = np.array([-(2.0**61) + 2**10, 2.0**61 - 2**10, 0.0, 0.0])
+    want = [scipy.stats.entropy(c) for c in ([1, 1], [1, 1, 1], [1, 1, 2], [1, 2])]  # centred windows of 4
+    np.testing.assert_allclose(it.windowed_entropy(x, 4, 1.0), want, atol=TOL)
+    with pytest.raises(GfvlaError, match="larger quantum"):
+        it.windowed_mutual_information(x, np.array([0, 0, 2.0**62, 0]), 4, 1.0)
+
+
 def test_error_does_not_grow_with_length():
     n = 400_000
     x = np.cumsum(rng.normal(0, 0.004, n))

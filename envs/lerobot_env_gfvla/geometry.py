@@ -8,13 +8,19 @@ from scipy.spatial.transform import Rotation
 
 
 def quat_from_rpy(rpy) -> np.ndarray:
-    x, y, z, w = Rotation.from_euler("xyz", rpy).as_quat()
-    return np.array([w, x, y, z])
+    # Closed form of Rz(yaw) Ry(pitch) Rx(roll); scipy's Rotation is ~50x slower per call in the physics loop.
+    r, p, y = (0.5 * float(v) for v in rpy)
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    return np.array([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+                     cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy])
 
 
 def rpy_from_quat(q) -> np.ndarray:
-    w, x, y, z = q
-    return Rotation.from_quat([x, y, z, w]).as_euler("xyz")
+    w, x, y, z = (float(v) for v in q)
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.array([roll, pitch, yaw])
 
 
 def rot_from_quat(q) -> Rotation:

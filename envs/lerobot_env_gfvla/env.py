@@ -1,0 +1,154 @@
+"""Gymnasium env of the block world for LeRobot: 14-D absolute Cartesian actions at 5 Hz, interpolated to physics.
+
+Observation (dict): `pixels` = {camera: HxWx3 uint8} (top camera by default), `agent_pos` = 14-D measured state
+(per arm x, y, z, roll, pitch, yaw of the TCP, gripper openness 1 = open; left arm first) and, with
+`obs_type="pixels_agent_pos_env_state"`, `environment_state` = per block x, y, z, roll, pitch, yaw (task order).
+The TCP frame is the gripper's: z points from the fingertips up to the wrist, so a gripper pointing straight down
+has roll = pitch = 0; yaw turns the closing direction (its y axis).
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from lerobot_env_gfvla.geometry import quat_from_rpy
+from lerobot_env_gfvla.scene import ARMS
+from lerobot_env_gfvla.sim import BlockWorld
+from lerobot_env_gfvla.success import SuccessTracker, goal_reached
+from lerobot_env_gfvla.tasks import make_layout, parse_task
+
+CONTROL_HZ = 5
+ACTION_LOW = np.array([-0.6, -0.5, 0.0, -np.pi, -np.pi / 2, -np.pi, 0.0] * 2, dtype=np.float32)
+ACTION_HIGH = np.array([0.6, 0.5, 0.5, np.pi, np.pi / 2, np.pi, 1.0] * 2, dtype=np.float32)
+STATE_NAMES = [f"{a}_{k}" for a in ARMS for k in ("x", "y", "z", "roll", "pitch", "yaw", "gripper")]
+TRACK_EVERY = 10  # physics steps between success/event updates (20 ms)
+
+
+def _slerp(q0: np.ndarray, q1: np.ndarray, s: float) -> np.ndarray:
+    d = float(np.dot(q0, q1))
+    if d < 0:
+        q1, d = -q1, -d
+    if d > 0.9995:
+        q = q0 + s * (q1 - q0)
+        return q / np.linalg.norm(q)
+    th = np.arccos(d)
+    return (np.sin((1 - s) * th) * q0 + np.sin(s * th) * q1) / np.sin(th)
+
+
+class GfvlaBlocksEnv(gym.Env):
+    metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
+
+    def __init__(self, task: str = "letter_L", obs_type: str = "pixels_agent_pos", cameras: tuple[str, ...] = ("top",),
+                 observation_width: int = 320, observation_height: int = 240, render_mode: str = "rgb_array",
+                 visualization_width: int = 320, visualization_height: int = 240, shadowsize: int = 512):
+        parse_task(task)  # fail early, one line, on a bad name
+        self.task = task
+        self.obs_type = obs_type
+        self.cameras = tuple(cameras)
+        self.width, self.height = int(observation_width), int(observation_height)
+        self.viz_size = (int(visualization_width), int(visualization_height))
+        self.render_mode = render_mode
+        self.layout = make_layout(task, 0)
+        self.task_description = self.layout.task.instruction
+        self.world = BlockWorld(self.layout, "grippers", shadowsize=shadowsize)
+        self.control_dt = 1.0 / CONTROL_HZ
+        self.substeps = int(round(self.control_dt / self.world.dt))
+        self._renderer = None
+        self._viz_renderer = None
+        self.tracker: SuccessTracker | None = None
+        obs = {"agent_pos": spaces.Box(-np.inf, np.inf, (14,), np.float64)}
+        if obs_type.startswith("pixels"):
+            obs["pixels"] = spaces.Dict({c: spaces.Box(0, 255, (self.height, self.width, 3), np.uint8)
+                                         for c in self.cameras})
+        if obs_type.endswith("env_state"):
+            obs["environment_state"] = spaces.Box(-np.inf, np.inf, (6 * len(self.world.block_ids),), np.float64)
+        self.observation_space = spaces.Dict(obs)
+        self.action_space = spaces.Box(ACTION_LOW, ACTION_HIGH, dtype=np.float32)
+
+    # ----------------------------------------------------------------------------------------------
+    def _get_renderer(self, viz: bool = False):
+        from lerobot_env_gfvla.rendering import SceneRenderer
+
+        if viz and self.viz_size != (self.width, self.height):
+            if self._viz_renderer is None:
+                self._viz_renderer = SceneRenderer(self.world.model, *self.viz_size)
+            return self._viz_renderer
+        if self._renderer is None:
+            self._renderer = SceneRenderer(self.world.model, self.width, self.height)
+        return self._renderer
+
+    def agent_pos(self) -> np.ndarray:
+        w = self.world
+        out = []
+        for a in ARMS:
+            p = w.tcp_pose(a)
+            out += [*p.pos, *p.rpy, w.gripper_openness(a)]
+        return np.asarray(out, dtype=np.float64)
+
+    def environment_state(self) -> np.ndarray:
+        w = self.world
+        return np.concatenate([np.r_[w.block_pose(b).pos, w.block_pose(b).rpy] for b in w.block_ids])
+
+    def _obs(self) -> dict:
+        obs = {"agent_pos": self.agent_pos()}
+        if "pixels" in self.observation_space.spaces:
+            r = self._get_renderer()
+            obs["pixels"] = {c: r.render(self.world.data, c)[0] for c in self.cameras}
+        if "environment_state" in self.observation_space.spaces:
+            obs["environment_state"] = self.environment_state()
+        return obs
+
+    def _info(self) -> dict:
+        ev = [e.to_dict() for e in self.tracker.events]
+        grasps = [e for e in ev if e["kind"] == "grasp"]
+        places = [e for e in ev if e["kind"] == "place"]
+        return {"is_success": bool(self.tracker.success), "events": ev,
+                "n_grasps": len(grasps), "n_grasps_ok": sum(bool(e["success"]) for e in grasps),
+                "n_places": len(places), "n_places_ok": sum(bool(e["success"]) for e in places),
+                "seed": self.layout.seed}
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        layout_seed = int(seed) if seed is not None else int(self.np_random.integers(0, 2**31 - 1))
+        self.layout = make_layout(self.task, layout_seed)
+        self.world.reset_to(self.layout)
+        self.world.step(50)  # let blocks settle onto the table
+        self.tracker = SuccessTracker(self.world, self.layout)
+        self._last_cmd = {a: (self.world.target_pose(a).pos.copy(), self.world.target_pose(a).quat.copy()) for a in ARMS}
+        self.steps = 0
+        return self._obs(), self._info()
+
+    def step(self, action):
+        a = np.clip(np.asarray(action, dtype=np.float64).reshape(14), ACTION_LOW, ACTION_HIGH)
+        w = self.world
+        goals = {}
+        for i, arm in enumerate(ARMS):
+            v = a[7 * i:7 * i + 7]
+            goals[arm] = (v[:3], quat_from_rpy(v[3:6]))
+            w.set_gripper(arm, v[6])
+        for k in range(1, self.substeps + 1):
+            s = k / self.substeps
+            for arm in ARMS:  # the 5 Hz command, interpolated to the physics rate
+                (p0, q0), (p1, q1) = self._last_cmd[arm], goals[arm]
+                w.set_target(arm, p0 + s * (p1 - p0), _slerp(q0, q1, s))
+            w.step()
+            if k % TRACK_EVERY == 0:
+                self.tracker.update()
+        self._last_cmd = {arm: (goals[arm][0].copy(), goals[arm][1].copy()) for arm in ARMS}
+        self.steps += 1
+        _, res = goal_reached(w, self.layout)
+        reward = float(np.mean([r.ok for r in res]))
+        terminated = bool(self.tracker.success)
+        info = self._info()
+        return self._obs(), reward, terminated, False, info
+
+    def render(self):
+        return self._get_renderer(viz=True).render(self.world.data, "top")[0]
+
+    def close(self):
+        for r in (self._renderer, self._viz_renderer):
+            if r is not None:
+                r.close()
+        self._renderer = self._viz_renderer = None

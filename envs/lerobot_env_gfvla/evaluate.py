@@ -1,0 +1,51 @@
+"""Closed-loop evaluation of the scripted expert in the env: success rate, GSR, PSR, 6DPE, TSR."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+from tqdm import tqdm
+
+from gfvla_data.errors import GfvlaError
+from lerobot_env_gfvla.env import GfvlaBlocksEnv
+from lerobot_env_gfvla.expert import ScriptedExpert
+
+
+def run_expert_episode(env: GfvlaBlocksEnv, seed: int) -> dict:
+    env.reset(seed=seed)
+    expert = ScriptedExpert(env)
+    expert.reset()
+    info = {}
+    for _ in range(env.layout.max_steps):
+        _, _, terminated, _, info = env.step(expert.act())
+        if terminated:
+            break
+    errs = env.tracker.pose_errors()
+    return {"seed": seed, "success": bool(info["is_success"]), "steps": env.steps, "events": info["events"],
+            "pose_error_6d": errs}
+
+
+def eval_expert(task: str, episodes: int, seed: int = 0, progress: bool = True) -> dict:
+    if episodes < 1:
+        raise GfvlaError(f"--episodes {episodes}: need at least 1 episode")
+    env = GfvlaBlocksEnv(task, obs_type="agent_pos")
+    runs = [run_expert_episode(env, seed + i) for i in tqdm(range(episodes), desc=f"expert {task}", disable=not progress)]
+    env.close()
+    grasps = [e for r in runs for e in r["events"] if e["kind"] == "grasp"]
+    places = [e for r in runs for e in r["events"] if e["kind"] == "place"]
+    pos = [p["pos_err_m"] for r in runs for p in r["pose_error_6d"]]
+    rot = [p["rot_err_deg"] for r in runs for p in r["pose_error_6d"] if p["rot_err_deg"] is not None]
+    return {
+        "task": task, "family": env.layout.task.family, "episodes": episodes, "seed0": seed,
+        "success_rate": float(np.mean([r["success"] for r in runs])),  # TSR
+        "gsr": float(np.mean([bool(e["success"]) for e in grasps])) if grasps else None,
+        "psr": float(np.mean([bool(e["success"]) for e in places])) if places else None,
+        "pose_error_6d": {"pos_m_mean": float(np.mean(pos)) if pos else None,
+                          "rot_deg_mean": float(np.mean(rot)) if rot else None},
+        "failed_seeds": [r["seed"] for r in runs if not r["success"]],
+    }
+
+
+def as_json_line(result: dict) -> str:
+    return json.dumps(result, separators=(",", ":"))

@@ -1,0 +1,54 @@
+"""Plans: the ordered pick/place steps of a layout, and which hand or arm does each (gfvla.plan/1)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from lerobot_env_gfvla.tasks import Layout, Slot
+
+
+@dataclass(frozen=True)
+class PlanStep:
+    block: str
+    slot: Slot
+    habit_arm: str  # the hand nearest the block's start (what people mostly do)
+    cross_arm: str  # the cross-hand rule: the hand on the side of the destination
+    arm: str  # the arm/hand that executes the step
+
+
+def habit_arm(x: float) -> str:
+    return "left" if x < 0 else "right"
+
+
+def make_plan(layout: Layout, rng: np.random.Generator | None = None, p_cross: float = 0.0) -> list[PlanStep]:
+    """Steps in slot order. With `rng`, a step uses the cross-hand rule with probability `p_cross`."""
+    start = {p.block.id: p.pos for p in layout.placements}
+    steps = []
+    for s in layout.slots:
+        h, c = habit_arm(start[s.block][0]), habit_arm(s.pos[0])
+        arm = h
+        if layout.task.single_arm:
+            arm = c = h
+        elif rng is not None and rng.random() < p_cross:
+            arm = c
+        steps.append(PlanStep(s.block, s, h, c, arm))
+    return steps
+
+
+def plan_json(layout: Layout, steps: list[PlanStep]) -> dict:
+    out = []
+    for st in steps:
+        target = st.slot.ref
+        pose = [round(float(v), 4) for v in (*st.slot.pos, 0.0, 0.0, st.slot.yaw)]
+        other = "right" if st.arm == "left" else "left"
+        out.append({"node": "PickObjDual", "param": {st.arm: st.block, other: None},
+                    "reason": f"{st.block} is needed for the task and the {st.arm} hand is free",
+                    "verify": f"{st.block} is held by the {st.arm} hand"})
+        out.append({"node": "PlaceObjDual",
+                    "param": {st.arm: {"object": st.block, "target": target, "pose": pose}, other: None},
+                    "reason": f"put {st.block} " + (f"relative to {target}" if target else "at its goal pose"),
+                    "verify": f"{st.block} rests within tolerance of its goal"})
+    return {"schema": "gfvla.plan/1", "task": layout.name, "instruction": layout.task.instruction, "steps": out,
+            "final_analysis": f"{len(steps)} block(s) placed: {', '.join(s.block for s in steps)}"}

@@ -60,6 +60,7 @@ def test_tiny_model_runs_end_to_end(demo, tiny_sam2):
     assert [e.label for e in tr.entities] == ["cube", "mug"] and tr.objects == [0, 1]
     assert ep.metadata["sam2"]["orientation_observed"] is False
     seen = tr.valid
+    assert seen.any()  # min_score -1: every non-empty mask counts
     # Whatever a random model segments lies on the rendered scene: near the table plane, inside the view.
     assert np.all(np.abs(tr.position[seen][:, 2]) < 0.3) and np.all(np.abs(tr.position[seen][:, :2]) < 1.0)
     assert np.all(tr.orientation[seen] == 0.0)

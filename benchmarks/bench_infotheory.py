@@ -30,7 +30,6 @@ import numpy as np
 import scipy.stats
 from sklearn.metrics import mutual_info_score
 
-from gfvla_data import infotheory as it
 from gfvla_data.config import EngineConfig
 from gfvla_data.features import compute_features
 from gfvla_data.tracks import Entity, Tracks, make_tracks

@@ -1,0 +1,13 @@
+# The paper's rules read literally: no pre-smoothing, plain floor quantization, no offline E-OO confirmation.
+# Use with: gfvla graph TRACKS --out GRAPHS.jsonl --config recipes/engine_paper_literal.yaml
+window_s: 1.0
+quantum_m: 0.01
+mi_threshold: 0.05
+ho_distance_m: 0.15
+oo_distance_m: 0.2
+trend_samples: 20
+trend_rule: majority
+estimator: plugin
+smoothing_samples: 1
+deadband_m: 0.0
+confirm_eoo_by_release: false

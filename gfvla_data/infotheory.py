@@ -25,9 +25,10 @@ Cost: O(T) per signal, independent of the window length (the "slope" trend rule:
 `is_decreasing`): histograms are updated incrementally (one sample enters,
 one leaves), ``sum c ln c`` is kept with a lookup table of ``c ln c`` and compensated (Neumaier) summation so that
 rounding error does not grow with T. Symbols are mapped to dense ids per signal first, so histograms are small
-arrays. The kernels are numba ``@njit(cache=True)``: the first call in a fresh checkout compiles them (a few
-seconds); later processes load the machine code from ``gfvla_data/__pycache__`` (the editable install keeps the
-sources, and so the cache, in the working tree).
+arrays. The kernels are numba ``@njit(cache=True)``: the first use in a fresh checkout compiles them (all five
+public functions: about 4 s on an idle 2-core machine, 10 s under load); later processes load the machine code
+from ``gfvla_data/__pycache__`` in well under a second (the editable install keeps the sources, and so the cache,
+in the working tree; ``NUMBA_CACHE_DIR`` moves it).
 """
 
 from __future__ import annotations

@@ -137,11 +137,15 @@ def write_tracks(tracks: Tracks, path: str | Path) -> None:
         raise TracksError(f"{path}: unknown tracks format {path.suffix!r}; use .parquet or .csv")
     df = tracks.to_frame()
     tmp = path.with_name(path.name + ".partial")
-    if suffix == ".parquet":
-        df.to_parquet(tmp, index=False)
-    else:
-        df.to_csv(tmp, index=False)
-    tmp.replace(path)
+    try:
+        if suffix == ".parquet":
+            df.to_parquet(tmp, index=False)
+        else:
+            df.to_csv(tmp, index=False)
+        tmp.replace(path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def tracks_from_frame(df: pd.DataFrame, source: str = "<frame>") -> Tracks:

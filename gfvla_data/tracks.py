@@ -323,7 +323,9 @@ def resample_tracks(tracks: Tracks, fps: float, max_gap_s: float = 0.25) -> Trac
         hi = np.searchsorted(ts, grid, side="left")
         hi = np.clip(hi, 1, len(ts) - 1)
         lo = hi - 1
-        inside = (grid >= ts[0] - 1e-9) & (grid <= ts[-1] + 1e-9) & (ts[hi] - ts[lo] <= max_gap_s + 1e-9)
+        # A grid time on a valid sample is that sample, whatever gap follows or precedes it.
+        on_sample = (np.abs(ts[hi] - grid) <= 1e-9) | (np.abs(ts[lo] - grid) <= 1e-9)
+        inside = (grid >= ts[0] - 1e-9) & (grid <= ts[-1] + 1e-9) & ((ts[hi] - ts[lo] <= max_gap_s + 1e-9) | on_sample)
         pos = tracks.position[ok, j]
         for k in range(3):
             position[inside, j, k] = np.interp(grid[inside], ts, pos[:, k])

@@ -363,7 +363,8 @@ def _check_language_row(rel, e, row, styles, max_t, rep: _Report, validate_camer
     if row.get("content") is None and not row.get("tool_calls"):
         rep.error(rel, f"episode {e}: language row with neither content nor tool_calls", key="lang")
     try:
-        validate_camera_field(style, row.get("camera"))
+        # "" counts as null: gfvla writes it so that torch's default_collate (lerobot-dataset-viz) accepts the rows
+        validate_camera_field(style, row.get("camera") or None)
     except ValueError as exc:
         rep.error(rel, f"episode {e}: {exc}", key="lang")
     if max_t is not None:

@@ -29,6 +29,7 @@ from gfvla_data.errors import GfvlaError
 from gfvla_data.scene_graph import SceneGraph, encode_graph
 
 log = logging.getLogger(__name__)
+NO_CAMERA = ""  # a camera-agnostic language row (LeRobot's schema says null; see language_rows)
 
 
 class AnalysisLike(Protocol):
@@ -98,9 +99,11 @@ def plan_text(plan: dict) -> str:
 def language_rows(analysis: AnalysisLike, fps: float, plan: dict) -> list[dict]:
     """`language_persistent` rows: the plan at t=0, then subtasks and motions (primitives) at their start."""
 
+    # camera "" and tool_calls [] where LeRobot's schema has null: lerobot-dataset-viz 0.6.1 batches samples with
+    # torch's default_collate, which refuses None (an annotated dataset with nulls cannot be visualized).
     def row(style: str, content: str, frame: int) -> dict:
         return {"role": "assistant", "content": content, "style": style,
-                "timestamp": float(np.float32(frame / fps)), "camera": None, "tool_calls": None}
+                "timestamp": float(np.float32(frame / fps)), "camera": NO_CAMERA, "tool_calls": []}
 
     rows = [row("plan", plan_text(plan), 0)]
     rows += [row("subtask", s.description, s.start_frame) for s in analysis.segmentation.subtasks]

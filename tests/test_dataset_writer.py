@@ -130,8 +130,16 @@ def test_language_rows(dataset):
     sub = [r for r in rows if r["style"] == "subtask"]
     assert [r["content"] for r in sub] == [s.description for s in seg.subtasks]
     assert [r["timestamp"] for r in sub] == pytest.approx([s.start_frame / FPS for s in seg.subtasks])
-    assert all(r["role"] == "assistant" and r["camera"] is None for r in rows)
+    assert all(r["role"] == "assistant" and r["camera"] == "" and r["tool_calls"] == [] for r in rows)
     assert ds[0]["language_events"] == []
+
+
+def test_samples_batch_with_default_collate(dataset):
+    """lerobot-dataset-viz batches with torch's default_collate, which refuses None anywhere in a sample."""
+    ds = load(dataset)
+    batch = torch.utils.data.default_collate([ds[T], ds[T + 1]])
+    assert batch[S.GF_SCENE_GRAPH][1] == ds[T + 1][S.GF_SCENE_GRAPH]
+    assert batch["language_persistent"][0]["style"] == ["plan", "plan"]  # rows sorted by time: the plan first
 
 
 def test_episode_columns_and_filter(dataset):

@@ -42,7 +42,7 @@ class GfvlaBlocksEnv(gym.Env):
 
     def __init__(self, task: str = "letter_L", obs_type: str = "pixels_agent_pos", cameras: tuple[str, ...] = ("top",),
                  observation_width: int = 320, observation_height: int = 240, render_mode: str = "rgb_array",
-                 visualization_width: int = 320, visualization_height: int = 240, shadowsize: int = 512):
+                 visualization_width: int = 320, visualization_height: int = 240, shadowsize: int = 256):
         parse_task(task)  # fail early, one line, on a bad name
         self.task = task
         self.obs_type = obs_type

@@ -86,7 +86,7 @@ class WorldSpec:
     blocks: list[BlockPlacement]
     agents: Literal["hands", "grippers"]
     cameras: tuple[CameraSpec, ...] = DEFAULT_CAMERAS
-    shadowsize: int = 1024
+    shadowsize: int = 256  # the shadow pass dominates CPU rendering cost; 256 keeps soft, cheap shadows
     agent_start: dict[str, tuple[float, ...]] = field(default_factory=lambda: {
         "left": (-0.25, -0.3, 0.25, 0.0, 0.0, 0.0), "right": (0.25, -0.3, 0.25, 0.0, 0.0, 0.0)})
 
@@ -228,7 +228,7 @@ def build_xml(spec: WorldSpec) -> tuple[str, list[Marker]]:
     xml = f"""<mujoco model="gfvla_blocks">
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.002" integrator="implicitfast" cone="elliptic" impratio="10"/>
-  <visual><quality shadowsize="{spec.shadowsize}"/><global offwidth="640" offheight="480"/>
+  <visual><quality shadowsize="{spec.shadowsize}" offsamples="0"/><global offwidth="640" offheight="480"/>
     <headlight ambient="0.35 0.35 0.35" diffuse="0.4 0.4 0.4"/><map znear="0.01" zfar="50"/></visual>
   <default>
     <default class="block"><geom condim="4" friction="1 0.01 0.0001" solref="0.004 1"/></default>

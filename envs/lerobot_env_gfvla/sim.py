@@ -26,7 +26,7 @@ class Pose:
 
 
 class BlockWorld:
-    def __init__(self, layout: Layout, agents: str, shadowsize: int = 1024):
+    def __init__(self, layout: Layout, agents: str, shadowsize: int = 256):
         self.layout = layout
         self.agents = agents
         self.spec = WorldSpec(layout.placements, agents, cameras=layout.cameras, shadowsize=shadowsize)

@@ -1,0 +1,80 @@
+"""Small file writers shared by the recorders: H.264 video, 16-bit depth PNG, JSON/YAML, atomic output dirs."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from contextlib import contextmanager
+from pathlib import Path
+
+import av
+import cv2
+import numpy as np
+import yaml
+
+from gfvla_data.errors import GfvlaError
+from lerobot_env_gfvla.scene import ARUCO_DICT_NAME, CameraSpec, Marker
+
+
+class H264Writer:
+    """Constant-rate H.264 (yuv420p) MP4 through PyAV's bundled FFmpeg."""
+
+    def __init__(self, path: Path, width: int, height: int, fps: int, crf: int = 18):
+        self.container = av.open(str(path), "w")
+        self.stream = self.container.add_stream("libx264", rate=int(fps))
+        self.stream.width, self.stream.height, self.stream.pix_fmt = width, height, "yuv420p"
+        self.stream.options = {"preset": "veryfast", "crf": str(crf)}
+        self.frames = 0
+
+    def write(self, rgb: np.ndarray) -> None:
+        frame = av.VideoFrame.from_ndarray(rgb, format="rgb24")
+        for packet in self.stream.encode(frame):
+            self.container.mux(packet)
+        self.frames += 1
+
+    def close(self) -> None:
+        for packet in self.stream.encode():
+            self.container.mux(packet)
+        self.container.close()
+
+
+def write_depth_png(path: Path, depth_m: np.ndarray, max_m: float = 10.0) -> None:
+    mm = np.where((depth_m > 0) & (depth_m < max_m), np.round(depth_m * 1000.0), 0).astype(np.uint16)
+    cv2.imwrite(str(path), mm, [cv2.IMWRITE_PNG_COMPRESSION, 1])  # level 1: fast, still lossless
+
+
+def calibration(cam: CameraSpec, width: int, height: int) -> dict:
+    k = cam.intrinsics(width, height)
+    return {**k, "T_world_camera": cam.T_world_camera().round(6).tolist(), "depth_scale_m": 0.001,
+            "model": "pinhole", "frame_id": f"camera_{cam.name}"}
+
+
+def write_json(path: Path, obj) -> None:
+    path.write_text(json.dumps(obj, indent=1) + "\n")
+
+
+def write_markers_yaml(path: Path, markers: list[Marker]) -> None:
+    doc = {"dictionary": ARUCO_DICT_NAME, "markers": [
+        {"id": m.id, "entity": m.entity, "kind": m.kind, "label": m.label, "size_m": round(m.size_m, 6),
+         "T_entity_marker": np.round(m.T_entity_marker, 6).tolist()} for m in markers]}
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+
+
+@contextmanager
+def atomic_dir(out: Path):
+    """Yield a temporary sibling directory that becomes `out` only if the block finishes."""
+    out = Path(out)
+    if out.exists():
+        raise GfvlaError(f"--out {out}: already exists; pass a new directory (nothing is overwritten)")
+    if not out.parent.exists():
+        raise GfvlaError(f"--out {out}: parent directory {out.parent} does not exist; create it first")
+    tmp = out.parent / f".{out.name}.partial-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    tmp.rename(out)

@@ -7,10 +7,13 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
+import numbers
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
+import numpy as np
 import yaml
 
 from gfvla_data.errors import ConfigError
@@ -67,6 +70,23 @@ class EngineConfig:
         return max(2, int(round(fps * self.window_s)))
 
     def validate(self) -> None:
+        for f in dataclasses.fields(self):
+            # YAML hands over whatever it parsed: `1e-2` (no dot) is a string, `no` is False; refuse wrong types
+            # here rather than let them fail (or silently count as true) deep in the engine.
+            value, default = getattr(self, f.name), f.default
+            if isinstance(default, bool):
+                ok, want = isinstance(value, (bool, np.bool_)), "true or false"
+            elif isinstance(default, int):
+                ok, want = isinstance(value, numbers.Integral) and not isinstance(value, bool), "a whole number"
+            elif isinstance(default, float):
+                ok, want = isinstance(value, numbers.Real) and not isinstance(value, bool), "a number"
+                if ok and not math.isfinite(value):
+                    raise ConfigError(f"config: {f.name}={value!r} is out of range (not finite); see EngineConfig docs")
+            else:
+                ok, want = isinstance(value, str), "a string"
+            if not ok:
+                raise ConfigError(f"config: {f.name}={value!r} ({type(value).__name__}) must be {want}; "
+                                  "see EngineConfig docs")
         checks = {
             "window_s": self.window_s > 0,
             "quantum_m": self.quantum_m > 0,

@@ -69,7 +69,7 @@ class EngineConfig:
     def window_samples(self, fps: float) -> int:
         return max(2, int(round(fps * self.window_s)))
 
-    def validate(self) -> None:
+    def validate(self, source: str = "config") -> None:
         for f in dataclasses.fields(self):
             # YAML hands over whatever it parsed: `1e-2` (no dot) is a string, `no` is False; refuse wrong types
             # here rather than let them fail (or silently count as true) deep in the engine.
@@ -81,11 +81,11 @@ class EngineConfig:
             elif isinstance(default, float):
                 ok, want = isinstance(value, numbers.Real) and not isinstance(value, bool), "a number"
                 if ok and not math.isfinite(value):
-                    raise ConfigError(f"config: {f.name}={value!r} is out of range (not finite); see EngineConfig docs")
+                    raise ConfigError(f"{source}: {f.name}={value!r} is out of range (not finite); see EngineConfig docs")
             else:
                 ok, want = isinstance(value, str), "a string"
             if not ok:
-                raise ConfigError(f"config: {f.name}={value!r} ({type(value).__name__}) must be {want}; "
+                raise ConfigError(f"{source}: {f.name}={value!r} ({type(value).__name__}) must be {want}; "
                                   "see EngineConfig docs")
         checks = {
             "window_s": self.window_s > 0,
@@ -100,12 +100,12 @@ class EngineConfig:
         }
         for name, ok in checks.items():
             if not ok:
-                raise ConfigError(f"config: {name}={getattr(self, name)!r} is out of range; see EngineConfig docs")
+                raise ConfigError(f"{source}: {name}={getattr(self, name)!r} is out of range; see EngineConfig docs")
         enums = {"trend_rule": TrendRule, "window_mode": WindowMode, "estimator": Estimator}
         for name, lit in enums.items():
             allowed = lit.__args__
             if getattr(self, name) not in allowed:
-                raise ConfigError(f"config: {name}={getattr(self, name)!r} is not one of {list(allowed)}")
+                raise ConfigError(f"{source}: {name}={getattr(self, name)!r} is not one of {list(allowed)}")
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -117,7 +117,7 @@ class EngineConfig:
         if unknown:
             raise ConfigError(f"{source}: unknown option(s) {unknown}; known options are {sorted(names)}")
         cfg = cls(**data)
-        cfg.validate()
+        cfg.validate(source)
         return cfg
 
     @classmethod

@@ -23,9 +23,9 @@ if [ ! -x .venv/bin/python ]; then
     "$PY" -m venv .venv
 fi
 
-# Re-install only when a pyproject changed since the last successful set-up.
+# Re-install only when a pyproject or a set-up script changed since the last successful set-up.
 stamp=.venv/.gfvla-setup-stamp
-want=$(cat pyproject.toml envs/pyproject.toml policies/pyproject.toml 2>/dev/null | sha256sum | cut -d' ' -f1)
+want=$(cat pyproject.toml envs/pyproject.toml policies/pyproject.toml scripts/setup.sh scripts/setup_mediapipe.sh 2>/dev/null | sha256sum | cut -d' ' -f1)
 if [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ]; then
     exit 0
 fi

@@ -300,6 +300,11 @@ class EpisodeSummary:
     primitives: int
 
 
+def _remove_empty_dirs(top: Path) -> None:
+    if top.is_dir() and not any(p.is_file() for p in top.rglob("*")):
+        shutil.rmtree(top)
+
+
 class DatasetWriter:
     """Builds `<out>.partial` episode by episode; `close()` finishes it and renames it to `<out>`."""
 
@@ -371,6 +376,7 @@ class DatasetWriter:
                 raise GfvlaError(f"{self.out}: no episode was written; nothing to finalize (check the sources)")
             write_language_columns(self.partial, self._language)
             write_episode_columns(self.partial, self._episode_columns)
+            _remove_empty_dirs(self.partial / "images")  # LeRobot's emptied PNG staging folders
         except BaseException:
             self._remove_partial()
             raise

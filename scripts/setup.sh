@@ -25,7 +25,11 @@ fi
 
 # Re-install only when a pyproject or a set-up script changed since the last successful set-up.
 stamp=.venv/.gfvla-setup-stamp
-want=$(cat pyproject.toml envs/pyproject.toml policies/pyproject.toml scripts/setup.sh scripts/setup_mediapipe.sh 2>/dev/null | sha256sum | cut -d' ' -f1)
+inputs=()
+for f in pyproject.toml envs/pyproject.toml policies/pyproject.toml scripts/setup.sh scripts/setup_mediapipe.sh; do
+    [ -f "$f" ] && inputs+=("$f")
+done
+want=$(cat "${inputs[@]}" | sha256sum | cut -d' ' -f1)
 if [ -f "$stamp" ] && [ "$(cat "$stamp")" = "$want" ]; then
     exit 0
 fi

@@ -58,6 +58,7 @@ class GfvlaBlocksEnv(gym.Env):
         self._renderer = None
         self._viz_renderer = None
         self.tracker: SuccessTracker | None = None
+        self.substep_callback = None  # called after every physics step (recorders hook in here)
         obs = {"agent_pos": spaces.Box(-np.inf, np.inf, (14,), np.float64)}
         if obs_type.startswith("pixels"):
             obs["pixels"] = spaces.Dict({c: spaces.Box(0, 255, (self.height, self.width, 3), np.uint8)
@@ -115,7 +116,7 @@ class GfvlaBlocksEnv(gym.Env):
         self.layout = make_layout(self.task, layout_seed)
         self.world.reset_to(self.layout)
         self.world.step(50)  # let blocks settle onto the table
-        self.tracker = SuccessTracker(self.world, self.layout)
+        self.tracker = SuccessTracker(self.world, self.layout, t0=self.world.time)
         self._last_cmd = {a: (self.world.target_pose(a).pos.copy(), self.world.target_pose(a).quat.copy()) for a in ARMS}
         self.steps = 0
         return self._obs(), self._info()
@@ -134,6 +135,8 @@ class GfvlaBlocksEnv(gym.Env):
                 (p0, q0), (p1, q1) = self._last_cmd[arm], goals[arm]
                 w.set_target(arm, p0 + s * (p1 - p0), _slerp(q0, q1, s))
             w.step()
+            if self.substep_callback is not None:
+                self.substep_callback()
             if k % TRACK_EVERY == 0:
                 self.tracker.update()
         self._last_cmd = {arm: (goals[arm][0].copy(), goals[arm][1].copy()) for arm in ARMS}

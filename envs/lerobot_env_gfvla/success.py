@@ -138,6 +138,7 @@ class SuccessTracker:
     _closing: dict = field(default_factory=dict)  # arm -> (t, candidate block, its z at closing)
     _holding: dict = field(default_factory=dict)  # arm -> block
     _pending: list = field(default_factory=list)  # (t_due, Event, Slot|None)
+    t0: float = field(default=-1.0)  # episode start (sim time); event times are relative to it
 
     def _nearest_block(self, arm: str) -> str | None:
         tcp = self.world.tcp_pose(arm).pos
@@ -149,7 +150,10 @@ class SuccessTracker:
         return best
 
     def update(self) -> bool:
-        w, t = self.world, self.world.time
+        w = self.world
+        if self.t0 < 0:
+            self.t0 = w.time
+        t = w.time - self.t0
         if w.agents == "grippers":
             for arm in ("left", "right"):
                 closed = w.gripper_command(arm) < 0.5
@@ -187,6 +191,6 @@ class SuccessTracker:
         return self.success
 
     def pose_errors(self) -> list[dict]:
-        return [{"object": r.block, "pos_err_m": round(r.pos_err_m, 5),
-                 "rot_err_deg": None if not np.isfinite(r.rot_err_deg) else round(r.rot_err_deg, 3), "ok": r.ok}
+        return [{"object": r.block, "pos_err_m": round(float(r.pos_err_m), 5),
+                 "rot_err_deg": None if not np.isfinite(r.rot_err_deg) else round(float(r.rot_err_deg), 3), "ok": bool(r.ok)}
                 for r in goal_reached(self.world, self.layout)[1]]

@@ -13,10 +13,9 @@ from gfvla_conversion.episode import CameraCalibration
 from gfvla_conversion.perception import PerceptionInput, create_backend
 from gfvla_conversion.perception.mediapipe_hands import MediaPipeHandsBackend, default_bundle
 from gfvla_data.errors import GfvlaError
+from conftest import shared_dir
 
-REAL_VIDEO = Path(__file__).resolve().parents[2] / "shared" / "fixtures" / "real" / "human_hand_video.mp4"
-if not REAL_VIDEO.exists():
-    REAL_VIDEO = Path("/work/shared/fixtures/real/human_hand_video.mp4")
+REAL_VIDEO = shared_dir() / "fixtures" / "real" / "human_hand_video.mp4"
 
 
 def _hand(width=0.067):

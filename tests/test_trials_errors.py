@@ -12,9 +12,10 @@ from gfvla_conversion.errors import ConversionError, TopicMapError
 from gfvla_conversion.topic_map import load_topic_map, topic_map_from_dict
 from gfvla_conversion.trials import read_trial
 from gfvla_data.errors import GfvlaError
+from conftest import shared_dir
 
 RECIPE = Path(__file__).resolve().parents[1] / "recipes" / "gfvla_sim_trials.yaml"
-REAL = Path("/work/shared/fixtures/real")
+REAL = shared_dir() / "fixtures" / "real"
 
 
 def fails(call, *needles, kind=ConversionError) -> str:

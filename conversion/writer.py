@@ -166,6 +166,11 @@ def _check_lengths(episode: SourceEpisode, analysis: AnalysisLike, spec: S.Datas
         if not ok:
             raise GfvlaError(f"{src}: {what} do not cover the episode's {t} frames; the reader must put every "
                              "stream on the episode's frame grid")
+    for what, arr in (("state", episode.state), ("action", episode.action)):
+        bad = np.flatnonzero(~np.isfinite(np.asarray(arr, dtype=np.float64)).all(axis=1))
+        if len(bad):
+            raise GfvlaError(f"{src}: {what} is NaN/inf at frame {int(bad[0])}; policies normalize it, so the "
+                             "reader must fill or drop such frames")
     want = {c.name: c for c in spec.cameras}
     if set(episode.cameras) != set(want):
         raise GfvlaError(f"{src}: cameras {sorted(episode.cameras)} differ from the dataset's {sorted(want)}; "
@@ -285,6 +290,13 @@ def provenance(episode: SourceEpisode, spec: S.DatasetSpec, engine_config: Any) 
         "metadata": episode.metadata,
         **({"extra": spec.extra} if spec.extra else {}),
     }
+
+
+def spec_for(episode: SourceEpisode, roster: S.Roster, **options: Any) -> S.DatasetSpec:
+    """A DatasetSpec whose cameras (and depth) are those of `episode`; `options` go to DatasetSpec."""
+    cams = tuple(S.CameraSpec(name, src.height, src.width, depth=name in episode.depth)
+                 for name, src in sorted(episode.cameras.items()))
+    return S.DatasetSpec(roster=roster, fps=int(round(episode.fps)), cameras=cams, **options)
 
 
 # ----------------------------------------------------------------------------------------------------------------

@@ -222,6 +222,22 @@ def test_validate_catches_bad_graph_and_stale_columns(damaged, capsys):
     assert "gf.success" not in findings_of(damaged, capsys)[1]
 
 
+def test_gfvla_entry_point_runs_validate(dataset, tmp_path, capsys):
+    from gfvla_data.cli import main
+
+    assert main(["validate", str(dataset)]) == 0
+    assert main(["validate", str(tmp_path / "nope")]) == 2
+    assert "no such dataset directory" in capsys.readouterr().err
+
+
+def test_spec_for_takes_the_episode_cameras():
+    from gfvla_conversion.writer import spec_for
+
+    s = spec_for(make_episode(0, depth=True), S.Roster.from_tracks(make_episode(0).tracks), vcodec="h264")
+    assert s.cameras == (S.CameraSpec("top", H, W, depth=True),) and s.fps == FPS
+    assert s.roster.hand_names == ["left_hand"] and s.roster.object_names == ["red_cube", "blue_cube"]
+
+
 def test_validate_missing_dataset_is_a_user_error(tmp_path):
     with pytest.raises(GfvlaError, match="no such dataset directory"):
         cli("validate", tmp_path / "nope")
@@ -239,6 +255,10 @@ def test_bad_episode_is_refused_and_writer_goes_on(tmp_path):
         bad.state = bad.state[:-1]
         with pytest.raises(GfvlaError, match="demo_0.mp4: state do not cover"):
             w.add_episode(bad, analyze(bad.tracks))
+        nan = make_episode(0)
+        nan.action[4, 2] = np.nan
+        with pytest.raises(GfvlaError, match="action is NaN/inf at frame 4"):
+            w.add_episode(nan, analyze(nan.tracks))
         stranger = make_episode(1)
         tr = stranger.tracks
         tr.entities = (tr.entities[0], Entity("green_cube", "object", "cube"), tr.entities[2])

@@ -1,0 +1,114 @@
+"""Send one episode to a rerun recording: the columns of `columns.episode_series`, the cameras, the blueprint.
+
+Cameras: H.264 / AV1 videos go in as the episode's own MP4 (`rr.AssetVideo`) plus one `rr.VideoFrameReference`
+per frame (columnar, no decoding); other codecs and depth are decoded with PyAV and sent as `rr.EncodedImage`
+(JPEG) or `rr.DepthImage` (millimetres); `image` features are sent as the PNG bytes stored in the parquet.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import rerun as rr
+from tqdm import tqdm
+
+from gfvla_data.viewer.blueprint import build_blueprint
+from gfvla_data.viewer.columns import Series, episode_series
+from gfvla_data.viewer.reader import Episode
+from gfvla_data.viewer.video import decode_frames, episode_mp4, is_asset_codec
+
+IMAGE_PREFIX = "observation.images."
+JPEG_QUALITY = 90
+
+
+def recording_id(ep: Episode) -> str:
+    return f"{ep.meta.name}_episode_{ep.index}"
+
+
+def camera_path(key: str) -> str:
+    return "cameras/" + (key[len(IMAGE_PREFIX):] if key.startswith(IMAGE_PREFIX) else key)
+
+
+def time_columns(ep: Episode, rows: np.ndarray) -> list[rr.TimeColumn]:
+    return [rr.TimeColumn("frame_index", sequence=ep.frame_index[rows]),
+            rr.TimeColumn("timestamp", duration=ep.timestamp[rows])]
+
+
+def send_series(rec: rr.RecordingStream, ep: Episode, series: list[Series]) -> None:
+    for s in series:
+        for st in s.static:
+            rec.log(s.path, st, static=True)
+        if len(s.rows):
+            rec.send_columns(s.path, indexes=time_columns(ep, s.rows), columns=s.columns())
+
+
+def _set_frame(rec: rr.RecordingStream, ep: Episode, i: int) -> None:
+    rec.set_time("frame_index", sequence=int(ep.frame_index[i]))
+    rec.set_time("timestamp", duration=float(ep.timestamp[i]))
+
+
+def log_cameras(rec: rr.RecordingStream, ep: Episode, progress: bool = True) -> list[str]:
+    paths = []
+    for key, span in ep.videos.items():
+        path = camera_path(key)
+        paths.append(path)
+        if is_asset_codec(span):
+            asset = rr.AssetVideo(contents=episode_mp4(span), media_type="video/mp4")
+            rec.log(path, asset, static=True)
+            nanos = asset.read_frame_timestamps_nanos()[:ep.num_frames]
+            rows = np.arange(len(nanos))
+            rec.send_columns(path, indexes=time_columns(ep, rows), columns=rr.VideoFrameReference.columns_nanos(nanos))
+            continue
+        frames = tqdm(decode_frames(span), total=ep.num_frames, desc=f"decode {key}", leave=False,
+                      disable=not progress, unit="frame")
+        for i, frame in enumerate(frames):
+            if i >= ep.num_frames:
+                break
+            _set_frame(rec, ep, i)
+            if span.is_depth:
+                rec.log(path, rr.DepthImage(frame, meter=1000.0))
+            else:
+                rec.log(path, rr.Image(frame).compress(jpeg_quality=JPEG_QUALITY))
+    for key in ep.image_keys:
+        path = camera_path(key)
+        paths.append(path)
+        for i, png in enumerate(ep.iter_images(key)):
+            _set_frame(rec, ep, i)
+            rec.log(path, rr.EncodedImage(contents=png, media_type="image/png"))
+    rec.reset_time()
+    return paths
+
+
+def log_frusta(rec: rr.RecordingStream, ep: Episode) -> None:
+    """Camera frusta in the world, where the provenance carries calibrations ({cam: fx fy cx cy width height
+    T_world_camera}); converters that do not record them give no frusta."""
+    if "gf.provenance" not in ep.strings:
+        return
+    prov = json.loads(ep.strings["gf.provenance"][0])
+    calib = prov.get("calibration") or (prov.get("metadata") or {}).get("calibration") or {}
+    for cam, c in calib.items():
+        try:
+            k = [[c["fx"], 0, c["cx"]], [0, c["fy"], c["cy"]], [0, 0, 1]]
+            t = np.asarray(c.get("T_world_camera", np.eye(4)), dtype=np.float64).reshape(4, 4)
+            res = [c["width"], c["height"]]
+        except (KeyError, TypeError, ValueError):
+            continue  # a calibration the viewer cannot read: no frustum rather than no recording
+        path = f"world/cameras/{cam}"
+        rec.log(path, rr.Transform3D(translation=t[:3, 3], mat3x3=t[:3, :3]), static=True)
+        rec.log(path, rr.Pinhole(image_from_camera=k, resolution=res, camera_xyz=rr.ViewCoordinates.RDF,
+                                 image_plane_distance=0.1), static=True)
+
+
+def log_episode(rec: rr.RecordingStream, ep: Episode, progress: bool = True) -> list[Series]:
+    rec.send_recording_name(f"{ep.meta.name} episode {ep.index}")
+    series = episode_series(ep)
+    send_series(rec, ep, series)
+    log_frusta(rec, ep)
+    cameras = log_cameras(rec, ep, progress)
+    rec.send_blueprint(build_blueprint({s.path for s in series}, cameras))
+    return series
+
+
+def new_recording(ep: Episode) -> rr.RecordingStream:
+    return rr.RecordingStream(application_id=f"gfvla {ep.meta.name}", recording_id=recording_id(ep))

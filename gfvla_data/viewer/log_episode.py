@@ -22,8 +22,8 @@ IMAGE_PREFIX = "observation.images."
 JPEG_QUALITY = 90
 
 
-def recording_id(ep: Episode) -> str:
-    return f"{ep.meta.name}_episode_{ep.index}"
+def recording_id(dataset_name: str, index: int) -> str:
+    return f"{dataset_name}_episode_{index}"
 
 
 def camera_path(key: str) -> str:
@@ -110,5 +110,6 @@ def log_episode(rec: rr.RecordingStream, ep: Episode, progress: bool = True) -> 
     return series
 
 
-def new_recording(ep: Episode) -> rr.RecordingStream:
-    return rr.RecordingStream(application_id=f"gfvla {ep.meta.name}", recording_id=recording_id(ep))
+def new_recording(dataset_name: str, index: int) -> rr.RecordingStream:
+    """One recording per episode, all of a dataset under one application (the viewer lists them together)."""
+    return rr.RecordingStream(application_id=f"gfvla {dataset_name}", recording_id=recording_id(dataset_name, index))

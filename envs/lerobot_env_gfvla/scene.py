@@ -69,7 +69,7 @@ class CameraSpec:
 
 
 DEFAULT_CAMERAS = (
-    CameraSpec("top", (0.0, 0.0, 0.95), (0.0, 0.0, 0.0), up_hint=(0.0, 1.0, 0.0), depth=True),
+    CameraSpec("top", (0.0, -0.05, 0.95), (0.0, -0.05, 0.0), up_hint=(0.0, 1.0, 0.0), depth=True),
     CameraSpec("oblique", (0.0, -0.85, 0.65), (0.0, 0.05, 0.0), up_hint=(0.0, 0.0, 1.0)),
 )
 
@@ -88,7 +88,7 @@ class WorldSpec:
     cameras: tuple[CameraSpec, ...] = DEFAULT_CAMERAS
     shadowsize: int = 256  # the shadow pass dominates CPU rendering cost; 256 keeps soft, cheap shadows
     agent_start: dict[str, tuple[float, ...]] = field(default_factory=lambda: {
-        "left": (-0.25, -0.3, 0.25, 0.0, 0.0, 0.0), "right": (0.25, -0.3, 0.25, 0.0, 0.0, 0.0)})
+        "left": (-0.3, -0.31, 0.14, 0.0, 0.0, 0.0), "right": (0.3, -0.31, 0.14, 0.0, 0.0, 0.0)})
 
 
 @dataclass(frozen=True)
@@ -149,7 +149,9 @@ def _block_xml(b: _Builder, p: BlockPlacement) -> str:
     if shape.mesh is None:
         geom = f'<geom name="{name}_geom" type="box" size="{_v(shape.half)}"'
     else:
-        b.assets.append(f'<mesh name="{shape.name}_mesh" vertex="{_v(np.ravel(shape.mesh))}"/>')
+        asset = f'<mesh name="{shape.name}_mesh" vertex="{_v(np.ravel(shape.mesh))}"/>'
+        if asset not in b.assets:  # one mesh per shape, shared by all blocks of that shape
+            b.assets.append(asset)
         geom = f'<geom name="{name}_geom" type="mesh" mesh="{shape.name}_mesh"'
     geom += f' rgba="{_v(rgba)}" mass="{shape.mass}" class="block"/>'
     plates = "".join(b.marker_geom(name, "object", shape.name, f) for f in shape.faces)

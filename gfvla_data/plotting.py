@@ -145,9 +145,9 @@ def plot_figure(curves: FigureCurves, path: str | Path, dpi: int = 110) -> Path:
     ax_bar.set_xlabel("time (s)")
     fig.legend(handles=[Patch(color=RELATION_COLORS[c], label=RELATION_LABELS[c]) for c in RELATION_LABELS],
                loc="lower center", ncol=4, fontsize=8, frameon=False)
-    for s, e, desc in curves.subtasks:
-        ax_mi.annotate(desc, xy=((s + e) / 2, 1.0), xycoords=("data", "axes fraction"), ha="center", va="bottom",
-                       fontsize=8, color="0.25")
+    for i, (s, e, desc) in enumerate(curves.subtasks):  # staggered so that simultaneous subtasks stay legible
+        ax_mi.annotate(desc, xy=((s + e) / 2, 1.02 + 0.14 * (i % 2)), xycoords=("data", "axes fraction"),
+                       ha="center", va="bottom", fontsize=8, color="0.25")
     if curves.title:
         fig.suptitle(curves.title, fontsize=11)
     fig.tight_layout(rect=(0, 0.03, 1, 1))

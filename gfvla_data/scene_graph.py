@@ -225,6 +225,9 @@ def encode_graph(graph: SceneGraph, enc: GraphEncoding) -> np.ndarray:
         vec[base + 7] = node.kind == "object"
     adj = vec[8 * n:].reshape(len(RELATIONS), n, n)
     for e in graph.edges:
+        if e.source not in slot or e.target not in slot or e.relation not in RELATIONS:
+            raise GfvlaError(f"scene graph frame {graph.frame_index}: edge {e.source}->{e.target} ({e.relation}) "
+                             f"does not fit the encoding's entities {list(enc.entity_ids)} and relations {list(RELATIONS)}")
         adj[RELATIONS.index(e.relation), slot[e.source], slot[e.target]] = 1.0
     return vec
 

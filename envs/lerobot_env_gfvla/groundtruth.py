@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gfvla_data.scene_graph import Edge, Node, SceneGraph
+from gfvla_data.scene_graph import RELATIONS, Edge, Node, SceneGraph
 from lerobot_env_gfvla.demonstrator import DemoLog
 
 DOCK_LEAVE_M = 0.15
@@ -103,7 +103,7 @@ def relations(log: DemoLog, fl: FrameLog) -> tuple[list[set[tuple[str, str, str]
         end = min(t_count, (rel[-1] if rel else dock_end) + 1)
         seq = []
         for k in range(start, end):
-            for (s, tgt, r) in sorted(edges[k]):
+            for (s, tgt, r) in sorted(edges[k], key=lambda e: (RELATIONS.index(e[2]), e)):
                 if (s == b or tgt == b) and r not in seq:
                     seq.append(r)
         segments.append({"start_frame": int(start), "end_frame": int(end), "hand": hand, "object": b,

@@ -33,7 +33,7 @@ def episode_mp4(span: VideoSpan) -> bytes:
     try:
         with av.open(str(span.path)) as src, av.open(buf, "w", format="mp4") as dst:
             stream = src.streams.video[0]
-            out = dst.add_stream_from_template(stream)
+            out = dst.add_stream_from_template(stream, opaque=True)  # remux: no codec lookup (AV1 decodes via libdav1d)
             tb = stream.time_base
             start, end = round(span.from_s / tb), round(span.to_s / tb)
             half = max(1, round(0.5 / (float(stream.average_rate or 30) * tb)))  # half a frame, in ticks

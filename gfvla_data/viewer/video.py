@@ -8,6 +8,7 @@ stream: LeRobot stores depth as 12-bit HEVC) are decoded here, frame by frame.
 from __future__ import annotations
 
 import io
+import math
 from typing import Iterator
 
 import numpy as np
@@ -96,13 +97,20 @@ def _depth_args(span: VideoSpan) -> dict:
 
 
 def _dequantize(codes: np.ndarray, args: dict) -> np.ndarray:
-    """12-bit codes -> uint16 millimetres."""
+    """12-bit codes -> uint16 millimetres, with LeRobot's exact float32 operation order."""
     lo, hi, shift = float(args["depth_min"]), float(args["depth_max"]), float(args["shift"])
     if args["use_log"]:
-        log_lo, log_hi = np.log(lo + shift), np.log(hi + shift)
-        metres = np.exp(codes.astype(np.float32) * np.float32((log_hi - log_lo) / DEPTH_QMAX) + np.float32(log_lo))
-        metres -= np.float32(shift)
+        log_lo, log_hi = math.log(lo + shift), math.log(hi + shift)
+        scale, offset = (log_hi - log_lo) / DEPTH_QMAX, log_lo
     else:
-        metres = codes.astype(np.float32) * np.float32((hi - lo) / DEPTH_QMAX) + np.float32(lo)
-    np.clip(metres, lo, hi, out=metres)
-    return np.clip(np.rint(metres * np.float32(1000.0)), 0, 65535).astype(np.uint16)
+        scale, offset = (hi - lo) / DEPTH_QMAX, lo
+    buf = np.empty(codes.shape, dtype=np.float32)
+    np.multiply(codes, scale, out=buf)
+    np.add(buf, offset, out=buf)
+    if args["use_log"]:
+        np.exp(buf, out=buf)
+        np.subtract(buf, shift, out=buf)
+    np.clip(buf, lo, hi, out=buf)
+    np.multiply(buf, 1000.0, out=buf)
+    np.rint(buf, out=buf)
+    return np.clip(buf, 0, 65535).astype(np.uint16)

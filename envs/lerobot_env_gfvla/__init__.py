@@ -24,5 +24,5 @@ def _register_gym() -> None:
 _register_gym()
 # LeRobot's import costs seconds: pull the EnvConfig in only when LeRobot itself is loading us (or is loaded), so
 # `gfvla sim ...` stays fast.
-if "lerobot.envs.configs" in sys.modules:
+if "lerobot" in sys.modules:
     from lerobot_env_gfvla import configuration  # noqa: F401,E402

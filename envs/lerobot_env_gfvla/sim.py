@@ -211,4 +211,6 @@ class BlockWorld:
                 start = self.spec.agent_start[a]
                 self.set_target(a, start[:3], quat_from_rpy(start[3:6]))
                 self.set_gripper(a, 1.0)
+                for adr in self._finger_qadr[a]:  # start open, not opening
+                    d.qpos[adr] = FINGER_MAX
         mujoco.mj_forward(m, d)

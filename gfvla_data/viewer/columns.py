@@ -33,10 +33,7 @@ def rgb(hex_color: str) -> tuple[int, int, int]:
     return tuple(int(hex_color[i:i + 2], 16) for i in (1, 3, 5))
 
 
-RELATION_RGB = {RELATION_CODES[name]: rgb(c) for name, c in
-                zip(("coupled_motion", "docked", "e_oo", "t_oo"),
-                    (RELATION_COLORS[COUPLED_MOTION], RELATION_COLORS[DOCKED], RELATION_COLORS[E_OO],
-                     RELATION_COLORS[T_OO]))}
+RELATION_RGB = {code: rgb(c) for code, c in RELATION_COLORS.items()}  # the figure's colours
 
 
 @dataclass
@@ -67,7 +64,7 @@ def _all_rows(ep: Episode) -> np.ndarray:
     return np.arange(ep.num_frames)
 
 
-def _defined(x: np.ndarray) -> np.ndarray:
+def defined(x: np.ndarray) -> np.ndarray:
     x = np.asarray(x, dtype=np.float64)
     return np.where(x == UNDEFINED, np.nan, x)
 
@@ -156,14 +153,14 @@ def info_series(ep: Episode, ctx: GfContext) -> list[Series]:
     h_count, o_count = len(ctx.hands), len(ctx.objects)
     keep_e = [i for i, n in enumerate(ctx.hands + ctx.objects) if n in ctx.present]
     out = []
-    ent = _defined(ep.vectors["gf.entropy"]).reshape(ep.num_frames, h_count + o_count, len(ctx.axes))
+    ent = defined(ep.vectors["gf.entropy"]).reshape(ep.num_frames, h_count + o_count, len(ctx.axes))
     names = [f"{n}.{a}" for i, n in enumerate(ctx.hands + ctx.objects) if i in keep_e for a in ctx.axes]
     out.append(scalar_series("curves/entropy", ent[:, keep_e].reshape(ep.num_frames, -1), names))
     ho = [(k, o) for k in range(h_count) for o in range(o_count)
           if ctx.hands[k] in ctx.present and ctx.objects[o] in ctx.present]
     ho_names = [f"{ctx.hands[k]} - {ctx.objects[o]}" for k, o in ho]
     for key, path in (("gf.mi", "curves/ho_mi"), ("gf.ho_distance", "curves/ho_distance")):
-        v = _defined(ep.vectors[key]).reshape(ep.num_frames, h_count, o_count)
+        v = defined(ep.vectors[key]).reshape(ep.num_frames, h_count, o_count)
         out.append(scalar_series(path, np.stack([v[:, k, o] for k, o in ho], axis=1), ho_names))
     oo = [(a, b) for a in range(o_count) for b in range(a + 1, o_count)
           if ctx.objects[a] in ctx.present and ctx.objects[b] in ctx.present]
@@ -171,7 +168,7 @@ def info_series(ep: Episode, ctx: GfContext) -> list[Series]:
         oo_names = [f"{ctx.objects[a]} - {ctx.objects[b]}" for a, b in oo]
         for key, path in (("gf.oo_distance_entropy", "curves/oo_distance_entropy"),
                           ("gf.oo_distance", "curves/oo_distance")):
-            v = _defined(ep.vectors[key]).reshape(ep.num_frames, o_count, o_count)
+            v = defined(ep.vectors[key]).reshape(ep.num_frames, o_count, o_count)
             out.append(scalar_series(path, np.stack([v[:, a, b] for a, b in oo], axis=1), oo_names))
     return out
 

@@ -7,7 +7,7 @@ import numpy as np
 
 from gfvla_data.errors import GfvlaError
 from gfvla_data.plotting import FigureCurves, curves_from_arrays
-from gfvla_data.viewer.columns import gf_context, _defined
+from gfvla_data.viewer.columns import defined, gf_context
 from gfvla_data.viewer.reader import Episode
 
 
@@ -25,10 +25,10 @@ def curves_from_episode(ep: Episode, title: str = "") -> FigureCurves:
     remap[ok] = np.arange(len(ok))
 
     def ho(key):
-        return _defined(ep.vectors[key]).reshape(t, h_all, o_all)[:, hk][:, :, ok]
+        return defined(ep.vectors[key]).reshape(t, h_all, o_all)[:, hk][:, :, ok]
 
     def oo(key):
-        return _defined(ep.vectors[key]).reshape(t, o_all, o_all)[:, ok][:, :, ok]
+        return defined(ep.vectors[key]).reshape(t, o_all, o_all)[:, ok][:, :, ok]
 
     rel = ep.vectors["gf.relation"].reshape(t, h_all, 4)[:, hk]
     names = [ctx.hands[k] for k in hk] + [ctx.objects[o] for o in ok]

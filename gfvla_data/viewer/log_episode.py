@@ -58,7 +58,8 @@ def log_cameras(rec: rr.RecordingStream, ep: Episode, progress: bool = True) -> 
             rec.log(path, asset, static=True)
             nanos = asset.read_frame_timestamps_nanos()[:ep.num_frames]
             rows = np.arange(len(nanos))
-            rec.send_columns(path, indexes=time_columns(ep, rows), columns=rr.VideoFrameReference.columns_nanos(nanos))
+            rec.send_columns(path, indexes=time_columns(ep, rows),
+                             columns=rr.VideoFrameReference.columns_nanos(nanos))
             continue
         frames = tqdm(decode_frames(span), total=ep.num_frames, desc=f"decode {key}", leave=False,
                       disable=not progress, unit="frame")

@@ -61,7 +61,8 @@ def spawn(recordings: list[tuple[rr.RecordingStream, LogFn]]) -> None:
         try:
             rec.spawn()
         except Exception as exc:  # no viewer binary / no display
-            raise GfvlaError(f"cannot start the rerun viewer ({exc}); use --save FILE.rrd and open it elsewhere") from None
+            raise GfvlaError(f"cannot start the rerun viewer ({exc}); use --save FILE.rrd and open it "
+                             "elsewhere") from None
         log(rec)
         rec.flush()
 

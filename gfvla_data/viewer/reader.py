@@ -97,7 +97,7 @@ def open_dataset(path: str | Path) -> DatasetMeta:
     try:
         info = json.loads(info_path.read_text())
     except json.JSONDecodeError as exc:
-        raise GfvlaError(f"{info_path}: not valid JSON ({exc.msg}); restore it, e.g. with 'gfvla restore-meta'") from None
+        raise GfvlaError(f"{info_path}: not valid JSON ({exc.msg}); restore it from the dataset's source") from None
     version = str(info.get("codebase_version", "?"))
     if not version.startswith("v3."):
         raise GfvlaError(f"{root}: a LeRobot {version} dataset, the viewer reads v3.x; convert it with "
@@ -133,7 +133,8 @@ def _video_spans(meta: DatasetMeta, row: dict) -> dict[str, VideoSpan]:
                                      file_index=row[f"videos/{key}/file_index"])
         path = meta.root / rel
         if not path.is_file():
-            raise GfvlaError(f"{path}: video of {key} missing; the dataset is incomplete, download or convert it again")
+            raise GfvlaError(f"{path}: video of {key} missing; the dataset is incomplete, "
+                             "download or convert it again")
         spans[key] = VideoSpan(key=key, path=path, from_s=float(row[f"videos/{key}/from_timestamp"]),
                                to_s=float(row[f"videos/{key}/to_timestamp"]), codec=str(info.get("video.codec", "")),
                                is_depth=bool(info.get("is_depth_map") or info.get("video.is_depth_map")), info=info)
@@ -142,7 +143,8 @@ def _video_spans(meta: DatasetMeta, row: dict) -> dict[str, VideoSpan]:
 
 def read_episode(meta: DatasetMeta, index: int) -> Episode:
     row = _episode_row(meta, index)
-    data_file = meta.root / "data" / f"chunk-{row['data/chunk_index']:03d}" / f"file-{row['data/file_index']:03d}.parquet"
+    chunk, file = row["data/chunk_index"], row["data/file_index"]
+    data_file = meta.root / "data" / f"chunk-{chunk:03d}" / f"file-{file:03d}.parquet"
     if not data_file.is_file():
         raise GfvlaError(f"{data_file}: missing; the dataset is incomplete, download or convert it again")
     image_keys = meta.keys_of("image")

@@ -34,7 +34,8 @@ def episode_mp4(span: VideoSpan) -> bytes:
     try:
         with av.open(str(span.path)) as src, av.open(buf, "w", format="mp4") as dst:
             stream = src.streams.video[0]
-            out = dst.add_stream_from_template(stream, opaque=True)  # remux: no codec lookup (AV1 decodes via libdav1d)
+            # opaque: a remux needs no codec; AV1's decoder name (libdav1d) is no encoder the muxer could look up
+            out = dst.add_stream_from_template(stream, opaque=True)
             tb = stream.time_base
             start, end = round(span.from_s / tb), round(span.to_s / tb)
             half = max(1, round(0.5 / (float(stream.average_rate or 30) * tb)))  # half a frame, in ticks
@@ -51,7 +52,8 @@ def episode_mp4(span: VideoSpan) -> bytes:
                 dst.mux(packet)
                 count += 1
     except av.FFmpegError as exc:
-        raise GfvlaError(f"{span.path}: cannot read video ({exc}); the file is damaged, convert the dataset again") from None
+        raise GfvlaError(f"{span.path}: cannot read video ({exc}); the file is damaged, "
+                         "convert the dataset again") from None
     if count == 0:
         raise GfvlaError(f"{span.path}: no frames in [{span.from_s}, {span.to_s}) s for {span.key}; "
                          "meta/episodes does not match the video, repair the dataset")
@@ -82,7 +84,8 @@ def decode_frames(span: VideoSpan) -> Iterator[np.ndarray]:
                 else:
                     yield _dequantize(frame.to_ndarray(format="gray12le"), depth_args)
     except av.FFmpegError as exc:
-        raise GfvlaError(f"{span.path}: cannot decode video ({exc}); the file is damaged, convert the dataset again") from None
+        raise GfvlaError(f"{span.path}: cannot decode video ({exc}); the file is damaged, "
+                         "convert the dataset again") from None
 
 
 # LeRobot's 12-bit depth quantizer (lerobot.datasets.depth_utils), inverted here in NumPy so that viewing needs

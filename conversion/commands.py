@@ -1,0 +1,147 @@
+"""`gfvla convert demos`, `gfvla convert trials` and `gfvla enrich` (registered by gfvla_conversion.cli)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from gfvla_data.errors import GfvlaError
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", type=Path, required=True, help="the dataset to create (must not exist)")
+    p.add_argument("--repo-id", default=None, help="the dataset's repo id (default local/<out name>)")
+    p.add_argument("--config", type=Path, default=None, help="engine config YAML/JSON (default: paper defaults)")
+    p.add_argument("--entities", type=Path, default=None,
+                   help="roster YAML 'entities: {hands: [...], objects: [...]}' (default: pre-scan the sources)")
+    p.add_argument("--on-error", choices=["skip", "fail"], default="skip",
+                   help="skip: convert the rest and report every skipped source (default); fail: stop at the "
+                        "first bad source with nothing written")
+    p.add_argument("--resume", action="store_true",
+                   help="continue an interrupted run (<out>.partial) of the same command")
+    p.add_argument("--vcodec", default="h264", help="video codec (h264 default; libsvtav1 = LeRobot's default)")
+    p.add_argument("--robot-type", default=None, help="info.json robot_type (default gfvla_dual_arm)")
+    p.add_argument("--report", type=Path, default=None, help="skip report JSON (default <out>.report.json)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    g = p.add_argument_group("scale-out")
+    g.add_argument("--workers", type=int, default=1,
+                   help="sources converted at once on this machine (datatrove local executor when > 1)")
+    g.add_argument("--encoder-threads", type=int, default=None, help="threads per video encoder")
+    g.add_argument("--executor", choices=["local", "slurm"], default="local",
+                   help="slurm: submit one array task per shard plus an aggregation job (sbatch)")
+    g.add_argument("--partition", default=None, help="slurm partition (required with --executor slurm)")
+    g.add_argument("--time", default="04:00:00", help="slurm time limit per task")
+    g.add_argument("--tasks", type=int, default=None, help="slurm array tasks (default: one per source)")
+    g.add_argument("--cpus-per-task", type=int, default=2)
+    g.add_argument("--mem-per-cpu-gb", type=int, default=4)
+    g.add_argument("--qos", default="normal")
+    g.add_argument("--venv-path", default=None, help="activate script sourced in each slurm task")
+    g.add_argument("--job-name", default="gfvla_convert")
+
+
+def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    conv = subparsers.add_parser(
+        "convert", help="convert demo folders or robot trial bags into an enriched LeRobot dataset",
+        description="Each source is read, analysed by the engine and written as its own shard dataset under "
+                    "<out>.partial/shards; the shards are then aggregated (LeRobot aggregate_datasets) into <out>. "
+                    "A run killed at any point continues with --resume.")
+    sub = conv.add_subparsers(dest="source_kind", metavar="KIND", required=True)
+    d = sub.add_parser("demos", help="human demonstration folders (docs/raw_formats.md)")
+    d.add_argument("sources", nargs="+", type=Path, metavar="SRC", help="demo folders, or folders holding several")
+    d.add_argument("--backend", default="aruco", help="perception back-end: aruco, mediapipe, sam2, tracks or a+b")
+    d.add_argument("--backend-options", default=None,
+                   help='JSON {backend: {option: value}}, e.g. \'{"mediapipe": {"camera": "top"}}\'')
+    _common(d)
+    d.set_defaults(func=run_convert, kind="demos")
+    t = sub.add_parser("trials", help="ROS 2 trial bags (.mcap files or rosbag2 folders)")
+    t.add_argument("sources", nargs="+", type=Path, metavar="BAG", help=".mcap files, rosbag2 folders, or folders of them")
+    t.add_argument("--map", type=Path, required=True, dest="topic_map", help="topic map, e.g. recipes/gfvla_sim_trials.yaml")
+    _common(t)
+    t.set_defaults(func=run_convert, kind="trials")
+
+    e = subparsers.add_parser(
+        "enrich", help="add the gfvla columns to an existing LeRobot v3 dataset (e.g. from lerobot-record)",
+        description="Writes a new dataset: the input's frames plus the gf.* columns, observation.scene_graph, "
+                    "language rows and meta/episodes columns, computed from per-episode tracks.")
+    e.add_argument("dataset", type=Path, help="root of the LeRobot v3 dataset to enrich (left unchanged)")
+    e.add_argument("--tracks", type=Path, required=True,
+                   help="a folder of episode_<N>.parquet (or .csv) tracks files, one per episode")
+    e.add_argument("--out", type=Path, required=True, help="the new dataset (must not exist)")
+    e.add_argument("--repo-id", default=None)
+    e.add_argument("--config", type=Path, default=None, help="engine config YAML/JSON")
+    e.add_argument("--entities", type=Path, default=None, help="roster YAML (default: union of the tracks)")
+    e.add_argument("--on-error", choices=["skip", "fail"], default="fail",
+                   help="an episode without usable tracks: fail (default) or drop it and report it")
+    e.set_defaults(func=run_enrich)
+
+
+def _backend_options(text: str | None) -> dict:
+    if not text:
+        return {}
+    try:
+        d = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise GfvlaError(f"--backend-options: not JSON ({exc.msg}); pass e.g. '{{\"tracks\": {{\"path\": \"t.parquet\"}}}}'") from None
+    if not isinstance(d, dict) or not all(isinstance(v, dict) for v in d.values()):
+        raise GfvlaError("--backend-options: must be a JSON object {backend: {option: value}}")
+    return d
+
+
+def options_from_args(args: argparse.Namespace):
+    from gfvla_conversion.convert import ConvertOptions
+
+    return ConvertOptions(
+        kind=args.kind, sources=args.sources, out=args.out, repo_id=args.repo_id, on_error=args.on_error,
+        resume=args.resume, backend=getattr(args, "backend", "aruco"),
+        backend_options=_backend_options(getattr(args, "backend_options", None)),
+        topic_map=getattr(args, "topic_map", None), config=args.config, entities=args.entities,
+        vcodec=args.vcodec, robot_type=args.robot_type, workers=args.workers, encoder_threads=args.encoder_threads,
+        report=args.report, progress=not args.no_progress)
+
+
+def run_convert(args: argparse.Namespace) -> int:
+    from gfvla_conversion.convert import convert
+    from gfvla_conversion.report import print_run
+
+    opts = options_from_args(args)
+    if args.executor == "slurm":
+        return submit_slurm(opts, args)
+    summary = convert(opts)
+    print_run(summary)
+    return 0
+
+
+def submit_slurm(opts, args: argparse.Namespace, launch: bool = True):
+    """Plan the run here (pre-scan, run.json), then submit the shard array job and the aggregation job."""
+    from gfvla_conversion.convert import prepare
+    from gfvla_conversion.scaleout import slurm_executors
+
+    if not args.partition:
+        raise GfvlaError("--executor slurm: pass --partition <name> (sinfo lists them)")
+    plan = prepare(opts)
+    shards, aggregate = slurm_executors(
+        plan, partition=args.partition, time=args.time, tasks=args.tasks, workers=-1 if args.workers == 1 else args.workers,
+        cpus_per_task=args.cpus_per_task, mem_per_cpu_gb=args.mem_per_cpu_gb, qos=args.qos,
+        job_name=args.job_name, venv_path=args.venv_path, report=opts.report_path)
+    if not launch:
+        return plan, shards, aggregate
+    aggregate.run()
+    print(f"submitted {shards.job_name} (job {shards.job_id}, {shards.tasks} task(s)) and {aggregate.job_name} "
+          f"(job {aggregate.job_id}); the dataset appears at {plan.out}; rerun with --resume after a failure",
+          file=sys.stderr)
+    return 0
+
+
+def run_enrich(args: argparse.Namespace) -> int:
+    from gfvla_conversion.enrich import enrich
+    from gfvla_conversion.report import skipped_table
+
+    res = enrich(args.dataset, args.tracks, args.out, repo_id=args.repo_id, config=args.config,
+                 entities=args.entities, on_error=args.on_error)
+    if res.skipped:
+        print(f"{len(res.skipped)} episode(s) dropped:")
+        print(skipped_table(res.skipped))
+    print(f"{res.out}: {res.episodes} episode(s), {res.frames} frame(s) enriched in {res.seconds:.1f} s")
+    return 0

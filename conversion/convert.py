@@ -1,0 +1,678 @@
+"""The convert pipeline: sources -> one small shard dataset per source -> the final dataset (the DROID-port way).
+
+    gfvla convert demos SRC... --out DATASET --repo-id NAME [--backend aruco] [--config engine.yaml]
+    gfvla convert trials BAG... --out DATASET --map recipes/<robot>.yaml
+
+Layout while running (`<out>.partial/`):
+
+    run.json                       the plan: sources (index, path, key), dataset spec (roster, fps, cameras),
+                                   engine config, reader options; --resume refuses a different plan
+    shards/<index>-<key>/          one complete LeRobot dataset per converted source (DatasetWriter builds it in
+                                   `<index>-<key>.partial` and renames it: a shard directory is always complete)
+    shards/<index>-<key>.skipped.json   why a source was skipped (--on-error skip)
+    logs/                          datatrove's logging_dir (task logs, completions, stats)
+    final/                         `aggregate_datasets` of the shards in source order, then renamed to `<out>`
+
+Crash safety: every step's result appears by an atomic rename, so a run killed at any point leaves only complete
+shards, skip records and leftovers named `*.partial` / `final`. `--resume` discards the leftovers, keeps the
+complete shards and skip records, converts the rest and aggregates again; the episode set is that of an
+uninterrupted run. `<key>` is sha256(resolved path, size, mtime) of the source, so a source changed between runs
+is converted again rather than silently reused; the content sha256 is in every episode's `gf.provenance`.
+
+The roster (the dataset-wide entity order every fixed-size feature uses) must be known before any shard is written
+(all shards need the same features). It comes from `--entities FILE` or from a cheap pre-scan: trials from the
+topic map plus the object topics each bag holds; demos from markers.yaml (aruco), the two hands (mediapipe), the
+tracks file header (tracks), and by running the reader for any other back-end.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import shutil
+import time
+import traceback
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+from gfvla_conversion import schema as S
+from gfvla_data.errors import GfvlaError
+
+log = logging.getLogger(__name__)
+
+RUN_FORMAT = "gfvla.convert_run/1"
+KINDS = ("demos", "trials")
+ON_ERROR = ("skip", "fail")
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Options and the run plan.
+
+
+@dataclass
+class ConvertOptions:
+    kind: str  # "demos" | "trials"
+    sources: list[Path]
+    out: Path
+    repo_id: str | None = None
+    on_error: str = "skip"
+    resume: bool = False
+    backend: str = "aruco"  # demos
+    backend_options: dict = field(default_factory=dict)  # demos: {backend name: {option: value}}
+    topic_map: Path | None = None  # trials
+    config: Path | None = None  # engine config file
+    entities: Path | None = None  # roster file
+    vcodec: str = "h264"
+    robot_type: str | None = None
+    workers: int = 1
+    encoder_threads: int | None = None
+    report: Path | None = None  # default <out>.report.json
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        self.out = Path(self.out)
+        self.sources = [Path(s) for s in self.sources]
+        if self.kind not in KINDS:
+            raise GfvlaError(f"convert: unknown source kind {self.kind!r}; use one of {KINDS}")
+        if self.on_error not in ON_ERROR:
+            raise GfvlaError(f"--on-error {self.on_error}: use 'skip' or 'fail'")
+        if self.workers < 1:
+            raise GfvlaError(f"--workers {self.workers}: must be at least 1")
+        if self.kind == "trials" and self.topic_map is None:
+            raise GfvlaError("convert trials: no topic map; pass --map recipes/<robot>.yaml "
+                             "(recipes/gfvla_sim_trials.yaml for the simulated world)")
+
+    @property
+    def partial(self) -> Path:
+        return self.out.with_name(self.out.name + ".partial")
+
+    @property
+    def report_path(self) -> Path:
+        return Path(self.report) if self.report else self.out.with_name(self.out.name + ".report.json")
+
+
+@dataclass
+class PlannedSource:
+    index: int
+    path: str
+    key: str  # sha256 of (resolved path, size, mtime)
+
+    @property
+    def name(self) -> str:
+        return f"{self.index:06d}-{self.key[:16]}"
+
+
+@dataclass
+class RunPlan:
+    """Everything a worker needs to convert any source of the run, stored as `<out>.partial/run.json`."""
+
+    kind: str
+    out: str
+    repo_id: str
+    on_error: str
+    sources: list[PlannedSource]
+    spec: dict  # DatasetSpec as JSON
+    engine_config: dict
+    reader: dict  # demos: backend, backend_options; trials: topic_map
+    encoder_threads: int | None = None
+    probe_skips: list[dict] = field(default_factory=list)  # sources refused while planning (with --on-error skip)
+    format: str = RUN_FORMAT
+
+    # --- paths ---
+    @property
+    def partial(self) -> Path:
+        o = Path(self.out)
+        return o.with_name(o.name + ".partial")
+
+    @property
+    def shards(self) -> Path:
+        return self.partial / "shards"
+
+    @property
+    def final(self) -> Path:
+        return self.partial / "final"
+
+    def shard_dir(self, s: PlannedSource) -> Path:
+        return self.shards / s.name
+
+    def skip_file(self, s: PlannedSource) -> Path:
+        return self.shards / f"{s.name}.skipped.json"
+
+    # --- (de)serialisation ---
+    def identity(self) -> dict:
+        """What must be equal for --resume to continue a run."""
+        d = self.to_dict()
+        for k in ("on_error", "encoder_threads", "probe_skips"):
+            d.pop(k, None)
+        return d
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["sources"] = [asdict(s) for s in self.sources]
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "RunPlan":
+        d = dict(d)
+        d["sources"] = [PlannedSource(**s) for s in d["sources"]]
+        return cls(**d)
+
+    def save(self) -> None:
+        atomic_write_json(self.partial / "run.json", self.to_dict())
+
+    @classmethod
+    def load(cls, partial: str | Path) -> "RunPlan":
+        path = Path(partial) / "run.json"
+        try:
+            d = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise GfvlaError(f"{path}: cannot be read ({exc}); remove {Path(partial)} and convert again") from None
+        if d.get("format") != RUN_FORMAT:
+            raise GfvlaError(f"{path}: not a {RUN_FORMAT} run plan; remove {Path(partial)} and convert again")
+        return cls.from_dict(d)
+
+    def dataset_spec(self) -> S.DatasetSpec:
+        return spec_from_dict(self.spec)
+
+    def engine(self):
+        from gfvla_data.config import EngineConfig
+
+        return EngineConfig.from_dict(self.engine_config, source=f"{self.partial / 'run.json'}")
+
+
+def spec_to_dict(spec: S.DatasetSpec) -> dict:
+    return {"roster": spec.roster.to_dict(), "fps": spec.fps,
+            "cameras": [asdict(c) for c in spec.cameras], "planar": spec.planar, "robot_type": spec.robot_type,
+            "use_videos": spec.use_videos, "vcodec": spec.vcodec}
+
+
+def spec_from_dict(d: dict) -> S.DatasetSpec:
+    return S.DatasetSpec(roster=S.Roster.from_dict(d["roster"]), fps=d["fps"],
+                         cameras=tuple(S.CameraSpec(**c) for c in d["cameras"]), planar=d["planar"],
+                         robot_type=d["robot_type"], use_videos=d["use_videos"], vcodec=d["vcodec"])
+
+
+def atomic_write_json(path: Path, data: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w") as fh:
+        json.dump(data, fh, indent=1, default=str)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Sources.
+
+
+def _is_demo(p: Path) -> bool:
+    return p.is_dir() and (p / "meta.json").is_file()
+
+
+def _is_bag(p: Path) -> bool:
+    return (p.is_file() and p.suffix == ".mcap") or (p.is_dir() and (p / "metadata.yaml").is_file())
+
+
+def expand_sources(kind: str, paths: list[Path]) -> list[Path]:
+    """Demo folders or bags, each given directly or as a parent folder holding several (sorted by name)."""
+    if not paths:
+        raise GfvlaError(f"convert {kind}: no sources given; pass "
+                         f"{'demo folders' if kind == 'demos' else '.mcap files or rosbag2 folders'} or their parent")
+    is_one = _is_demo if kind == "demos" else _is_bag
+    what = "demo folder (with meta.json)" if kind == "demos" else ".mcap file or rosbag2 folder (with metadata.yaml)"
+    out: list[Path] = []
+    for p in paths:
+        if not p.exists():
+            raise GfvlaError(f"{p}: no such file or folder; check the source path")
+        if is_one(p):
+            out.append(p)
+            continue
+        children = sorted(c for c in p.iterdir() if is_one(c)) if p.is_dir() else []
+        if not children:
+            raise GfvlaError(f"{p}: is neither a {what} nor a folder holding some; pass the sources themselves")
+        out += children
+    seen: dict[Path, Path] = {}
+    for p in out:
+        r = p.resolve()
+        if r in seen:
+            raise GfvlaError(f"{p}: given twice (also as {seen[r]}); pass every source once")
+        seen[r] = p
+    return out
+
+
+def source_key(path: Path) -> str:
+    """sha256 of the resolved path, size and mtime (of every file, for a folder): cheap, changes with the source."""
+    h = hashlib.sha256(str(path.resolve()).encode())
+    files = [path] if path.is_file() else sorted(f for f in path.rglob("*") if f.is_file())
+    for f in files:
+        st = f.stat()
+        h.update(f"\0{f.relative_to(path) if f != path else ''}\0{st.st_size}\0{st.st_mtime_ns}".encode())
+    return h.hexdigest()
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Reading one source (what a worker does).
+
+
+def read_source(kind: str, path: str | Path, reader: dict):
+    """The SourceEpisode of one source."""
+    if kind == "trials":
+        from gfvla_conversion.trials import read_trial
+
+        return read_trial(path, reader["topic_map"])
+    from gfvla_conversion.demos import read_demo
+
+    return read_demo(path, reader["backend"], backend_options=reader.get("backend_options") or None)
+
+
+# ---- the pre-scan: entities and cameras without running perception where possible ----
+
+
+@dataclass
+class Probe:
+    entities: list[tuple[str, str, str]]  # (name, kind, label)
+    fps: float
+    cameras: list[S.CameraSpec]
+
+
+def _probe_trial(path: Path, reader: dict, want_cameras: bool) -> Probe:
+    from gfvla_conversion.bags import decode_image, open_bag
+    from gfvla_conversion.topic_map import load_topic_map
+    from gfvla_conversion.trials import _check_topics, _resolve_objects
+
+    tm = load_topic_map(reader["topic_map"])
+    bag = open_bag(path)
+    channels = bag.channels()
+    objects = _resolve_objects(tm, channels)
+    _check_topics(str(bag.path), tm, channels, objects)
+    ents = [(h.id, "hand", h.label) for h in tm.hands] + [(o.id, "object", o.label) for o in objects]
+    cams = []
+    if want_cameras:
+        for cam in tm.cameras:
+            m = next(iter(bag.messages([cam.topic])), None)
+            if m is None:
+                raise GfvlaError(f"{path}: {cam.topic} holds no image; record the camera or drop it from the map")
+            h, w = decode_image(m.decode(), m.type, f"{m.file}: {cam.topic} message 0").shape[:2]
+            cams.append(S.CameraSpec(cam.name, int(h), int(w)))
+    return Probe(ents, float(tm.fps), cams)
+
+
+def _probe_demo(path: Path, reader: dict, want_cameras: bool) -> Probe:
+    from gfvla_conversion.demos import open_rgb, read_meta
+    from gfvla_conversion.perception import create_backend
+
+    meta = read_meta(path)
+    n = int(meta["num_frames"])
+    names = list(meta.get("cameras") or sorted(p.name for p in (path / "cameras").glob("*") if p.is_dir()))
+    cams = []
+    if want_cameras:
+        if not names:
+            raise GfvlaError(f"{path}: no cameras/<cam>/ folder; a demo needs at least one RGB camera")
+        for cam in names:
+            cdir = path / "cameras" / cam
+            rgb = open_rgb(cdir, n)
+            cams.append(S.CameraSpec(cam, int(rgb.height), int(rgb.width), depth=(cdir / "depth").is_dir()))
+    ents: list[tuple[str, str, str]] = []
+    opts = reader.get("backend_options") or {}
+    for part in [p.strip() for p in reader["backend"].split("+") if p.strip()]:
+        if part == "aruco":
+            from gfvla_conversion.perception.markers import read_markers
+
+            for m in read_markers(path / "markers.yaml").markers.values():
+                ents.append((m.entity, m.kind, m.label))
+        elif part == "mediapipe":
+            ents += [("left_hand", "hand", "hand"), ("right_hand", "hand", "hand")]
+        elif part == "tracks":
+            from gfvla_data.tracks import read_tracks
+
+            be = create_backend("tracks", {"tracks": opts.get("tracks", {})})
+            ents += [(e.name, e.kind, e.label) for e in read_tracks(be._path(path)).entities]
+        else:  # no cheap way: run the reader (perception) once for its entities
+            ep = read_source("demos", path, reader)
+            ents += [(e.name, e.kind, e.label) for e in ep.tracks.entities]
+    return Probe(ents, float(meta["fps"]), cams)
+
+
+def probe_source(kind: str, path: Path, reader: dict, want_cameras: bool) -> Probe:
+    return (_probe_trial if kind == "trials" else _probe_demo)(path, reader, want_cameras)
+
+
+def read_roster_file(path: Path) -> S.Roster:
+    """`entities: {hands: [{name|id, label}], objects: [...]}` (a topic map's `entities:` with explicit objects
+    also works), optionally `max_entities`."""
+    import yaml
+
+    try:
+        doc = yaml.safe_load(Path(path).read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise GfvlaError(f"{path}: cannot be read as YAML ({str(exc).splitlines()[0]}); fix the file") from None
+    ents = (doc or {}).get("entities", doc) if isinstance(doc, dict) else None
+    if not isinstance(ents, dict) or not isinstance(ents.get("hands"), list) or not isinstance(ents.get("objects"), list):
+        raise GfvlaError(f"{path}: needs 'entities: {{hands: [...], objects: [...]}}' (each item with a name and "
+                         "optional label)")
+    try:
+        def items(lst, kind):
+            return tuple(S.RosterEntity(str(e.get("name", e.get("id"))) if isinstance(e, dict) else str(e), kind,
+                                        str(e.get("label", kind if kind == "hand" else e.get("name", e.get("id"))))
+                                        if isinstance(e, dict) else (kind if kind == "hand" else str(e)))
+                         for e in lst)
+        return S.Roster(items(ents["hands"], "hand"), items(ents["objects"], "object"),
+                        max_entities=ents.get("max_entities", (doc or {}).get("max_entities")))
+    except (AttributeError, TypeError) as exc:
+        raise GfvlaError(f"{path}: an entity is malformed ({exc}); give each a name and optional label") from None
+
+
+def roster_from_probes(probes: list[Probe], where: str) -> S.Roster:
+    seen: dict[str, tuple[str, str]] = {}
+    for p in probes:
+        for name, kind, label in p.entities:
+            prev = seen.get(name)
+            if prev is not None and prev[0] != kind:
+                raise GfvlaError(f"{where}: entity {name!r} is a {kind} in one source and a {prev[0]} in another; "
+                                 "rename one or pass --entities")
+            seen.setdefault(name, (kind, label))
+    hands = tuple(S.RosterEntity(n, k, lab) for n, (k, lab) in seen.items() if k == "hand")
+    objects = tuple(S.RosterEntity(n, k, lab) for n, (k, lab) in seen.items() if k == "object")
+    return S.Roster(hands, objects)
+
+
+def _one_line(exc: BaseException) -> str:
+    if isinstance(exc, GfvlaError):
+        return str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    tb = traceback.extract_tb(exc.__traceback__)
+    at = f" at {Path(tb[-1].filename).name}:{tb[-1].lineno}" if tb else ""
+    first = str(exc).splitlines()[0] if str(exc) else ""
+    return f"internal error {type(exc).__name__}: {first}{at} (please report it)"
+
+
+def plan_run(opts: ConvertOptions) -> RunPlan:
+    """Expand the sources, pre-scan them, fix the dataset spec. Raises GfvlaError (fail) or records skips."""
+    from gfvla_data.config import EngineConfig
+
+    paths = expand_sources(opts.kind, opts.sources)
+    cfg = EngineConfig.from_file(opts.config) if opts.config else EngineConfig()
+    cfg.validate()
+    if opts.kind == "trials":
+        from gfvla_conversion.topic_map import load_topic_map
+
+        load_topic_map(opts.topic_map)  # refuse a bad recipe up front
+        reader = {"topic_map": str(Path(opts.topic_map).resolve())}
+    else:
+        from gfvla_conversion.perception import create_backend
+
+        create_backend(opts.backend, opts.backend_options)  # refuse an unknown back-end or option up front
+        reader = {"backend": opts.backend, "backend_options": opts.backend_options}
+    sources = [PlannedSource(i, str(p.resolve()), source_key(p)) for i, p in enumerate(paths)]
+    explicit = read_roster_file(opts.entities) if opts.entities else None
+    probes, skips = [], []
+    cameras = None
+    fps = None
+    it = sources
+    if opts.progress:
+        from tqdm import tqdm
+
+        it = tqdm(sources, desc="scan sources", unit="src", leave=False)
+    for s in it:
+        try:
+            p = probe_source(opts.kind, Path(s.path), reader, want_cameras=cameras is None)
+        except Exception as exc:  # noqa: BLE001 -- every source error is reported or stops the run
+            if opts.on_error == "fail":
+                raise GfvlaError(f"{s.path}: {_one_line(exc)}") from None
+            skips.append({"index": s.index, "source": s.path, "stage": "scan", "error": _one_line(exc)})
+            continue
+        if cameras is None:
+            cameras, fps = p.cameras, p.fps
+        probes.append(p)
+    if not probes:
+        raise GfvlaError(f"convert {opts.kind}: none of the {len(sources)} source(s) can be read "
+                         f"(first: {skips[0]['source']}: {skips[0]['error']})")
+    roster = explicit or roster_from_probes(probes, f"convert {opts.kind}")
+    if int(fps) != fps:
+        raise GfvlaError(f"{paths[0]}: {fps} fps is not a whole number, which LeRobot needs; resample the sources "
+                         "(trials: set fps in the topic map)")
+    spec = S.DatasetSpec(roster=roster, fps=int(fps), cameras=tuple(cameras), planar=bool(cfg.planar),
+                         robot_type=opts.robot_type or S.DEFAULT_ROBOT_TYPE, vcodec=opts.vcodec)
+    S.build_features(spec)  # refuse bad names now
+    return RunPlan(kind=opts.kind, out=str(opts.out.resolve()), repo_id=opts.repo_id or f"local/{opts.out.name}",
+                   on_error=opts.on_error, sources=sources, spec=spec_to_dict(spec), engine_config=cfg.to_dict(),
+                   reader=reader, encoder_threads=opts.encoder_threads, probe_skips=skips)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# One shard.
+
+
+@dataclass
+class ShardResult:
+    index: int
+    source: str
+    status: str  # "converted" | "skipped" | "done" (complete from an earlier run)
+    episodes: int = 0
+    frames: int = 0
+    seconds: float = 0.0
+    error: str | None = None
+
+
+def shard_state(plan: RunPlan, s: PlannedSource) -> str | None:
+    if (plan.shard_dir(s) / "meta" / "info.json").is_file():
+        return "converted"
+    if plan.skip_file(s).is_file():
+        return "skipped"
+    return None
+
+
+def convert_one(plan: RunPlan, s: PlannedSource) -> ShardResult:
+    """read -> analyze -> write one shard. A GfvlaError in fail mode propagates; in skip mode it is recorded."""
+    from gfvla_conversion.writer import DatasetWriter
+    from gfvla_data.pipeline import analyze
+
+    done = shard_state(plan, s)
+    if done is not None:
+        return ShardResult(s.index, s.path, "done")
+    shard = plan.shard_dir(s)
+    leftover = shard.with_name(shard.name + ".partial")
+    if leftover.exists():  # an incomplete shard of a killed run
+        shutil.rmtree(leftover)
+    t0 = time.perf_counter()
+    try:
+        episode = read_source(plan.kind, s.path, plan.reader)
+        cfg = plan.engine()
+        analysis = analyze(episode.tracks, cfg, episode.instruction)
+        writer = DatasetWriter(shard, plan.dataset_spec(), repo_id=f"local/{s.name}", engine_config=cfg)
+        if plan.encoder_threads and hasattr(writer._ds, "writer") and writer._ds.writer is not None:
+            writer._ds.writer._encoder_threads = plan.encoder_threads  # DatasetWriter takes no such argument yet
+        with writer:
+            writer.add_episode(episode, analysis)
+        frames = episode.num_frames
+    except Exception as exc:  # noqa: BLE001
+        msg = _one_line(exc)
+        if plan.on_error == "fail":
+            raise GfvlaError(f"{s.path}: {msg}") from None
+        atomic_write_json(plan.skip_file(s), {"index": s.index, "source": s.path, "stage": "convert", "error": msg})
+        return ShardResult(s.index, s.path, "skipped", error=msg, seconds=time.perf_counter() - t0)
+    return ShardResult(s.index, s.path, "converted", 1, frames, time.perf_counter() - t0)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Aggregation.
+
+
+def complete_shards(plan: RunPlan) -> list[PlannedSource]:
+    return [s for s in plan.sources if shard_state(plan, s) == "converted"]
+
+
+def skipped(plan: RunPlan) -> list[dict]:
+    out = list(plan.probe_skips)
+    for s in plan.sources:
+        f = plan.skip_file(s)
+        if f.is_file():
+            out.append(json.loads(f.read_text()))
+    return sorted(out, key=lambda d: d["index"])
+
+
+def missing_shards(plan: RunPlan) -> list[PlannedSource]:
+    probed = {d["index"] for d in plan.probe_skips}
+    return [s for s in plan.sources if s.index not in probed and shard_state(plan, s) is None]
+
+
+def aggregate(plan: RunPlan) -> Path:
+    """`aggregate_datasets` of the complete shards, in source order, into `<out>.partial/final`; then the gfvla
+    parts LeRobot's aggregation does not carry (checked, and re-applied from the shards if lost)."""
+    from lerobot.datasets.aggregate import aggregate_datasets
+
+    shards = complete_shards(plan)
+    if not shards:
+        first = skipped(plan)[:1]
+        why = f" (first: {first[0]['source']}: {first[0]['error']})" if first else ""
+        raise GfvlaError(f"{plan.out}: no source could be converted{why}; see the report and fix the sources")
+    final = plan.final
+    if final.exists():  # killed during an earlier aggregation
+        shutil.rmtree(final)
+    aggregate_datasets([f"local/{s.name}" for s in shards], plan.repo_id,
+                       roots=[plan.shard_dir(s) for s in shards], aggr_root=final)
+    _restore_gf_parts(final, [plan.shard_dir(s) for s in shards])
+    return final
+
+
+def _restore_gf_parts(final: Path, shard_roots: list[Path]) -> None:
+    """Language rows and meta/episodes gf.* columns of the aggregated dataset, re-applied when missing."""
+    import pyarrow.parquet as pq
+    from lerobot.datasets.language import LANGUAGE_PERSISTENT
+
+    from gfvla_conversion.dataset_meta import restore_episode_columns, write_language_columns
+
+    info = json.loads((final / "meta" / "info.json").read_text())
+    data_files = sorted((final / "data").rglob("*.parquet"))
+    has_language = LANGUAGE_PERSISTENT in info["features"] and all(
+        LANGUAGE_PERSISTENT in pq.read_schema(f).names for f in data_files)
+    if not has_language:
+        rows: dict[int, list[dict]] = {}
+        offset = 0
+        for root in shard_roots:
+            n = 0
+            for f in sorted((root / "data").rglob("*.parquet")):
+                t = pq.read_table(f, columns=["episode_index", LANGUAGE_PERSISTENT])
+                for e, r in zip(t.column("episode_index").to_pylist(), t.column(LANGUAGE_PERSISTENT).to_pylist()):
+                    rows.setdefault(offset + e, r)
+                    n = max(n, e + 1)
+            offset += n
+        write_language_columns(final, rows)
+    ep_files = sorted((final / "meta" / "episodes").rglob("*.parquet"))
+    if not all(set(S.EP_COLUMNS) <= set(pq.read_schema(f).names) for f in ep_files):
+        restore_episode_columns(final)
+
+
+def finish(plan: RunPlan, report_path: Path | None = None, validate: bool = True) -> dict:
+    """Aggregate, validate, write the report, rename final -> out, remove the partial directory."""
+    out = Path(plan.out)
+    final = aggregate(plan)
+    if validate:
+        from gfvla_conversion.validate import has_errors, validate_dataset
+
+        findings = validate_dataset(final, check_videos=False)
+        if has_errors(findings):
+            errs = [str(f) for f in findings if f.severity == "error"]
+            raise GfvlaError(f"{out}: the aggregated dataset fails validation ({errs[0]}; {len(errs)} error(s)); "
+                             f"this is a bug, please report it (kept in {final})")
+    report = build_report(plan)
+    atomic_write_json(report_path or out.with_name(out.name + ".report.json"), report)
+    final.rename(out)
+    shutil.rmtree(plan.partial, ignore_errors=True)
+    return report
+
+
+def build_report(plan: RunPlan) -> dict:
+    shards = complete_shards(plan)
+    frames = 0
+    for s in shards:
+        frames += json.loads((plan.shard_dir(s) / "meta" / "info.json").read_text())["total_frames"]
+    return {"schema": "gfvla.convert_report/1", "dataset": plan.out, "repo_id": plan.repo_id, "kind": plan.kind,
+            "sources": len(plan.sources), "episodes": len(shards), "frames": frames,
+            "skipped": skipped(plan)}
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# The whole run.
+
+
+def prepare(opts: ConvertOptions) -> RunPlan:
+    """Refuse an existing output; start a fresh run or continue one (--resume)."""
+    out, partial = opts.out, opts.partial
+    if opts.resume and partial.exists() and (partial / "run.json").exists() and out.exists() \
+            and not (partial / "final").exists():
+        # killed after renaming final -> out but before removing the partial directory: the run is complete
+        shutil.rmtree(partial)
+        raise _AlreadyDone(out)
+    if out.exists():
+        raise GfvlaError(f"{out}: already exists; choose a new --out or remove it")
+    if partial.exists():
+        if not opts.resume:
+            raise GfvlaError(f"{partial}: left by an interrupted conversion; rerun the same command with --resume, "
+                             "or remove it to start over")
+        old = RunPlan.load(partial)
+        new = plan_run(opts)
+        if old.identity() != new.identity():
+            diff = sorted(k for k in new.identity() if new.identity()[k] != old.identity().get(k))
+            raise GfvlaError(f"{partial}: was started with other {', '.join(diff)}; rerun the original command with "
+                             f"--resume, or remove {partial} to start over")
+        old.on_error, old.encoder_threads = opts.on_error, opts.encoder_threads
+        old.probe_skips = new.probe_skips
+        old.save()
+        return old
+    if opts.resume:
+        log.info("%s: nothing to resume; starting a new conversion", partial)
+    plan = plan_run(opts)
+    plan.shards.mkdir(parents=True, exist_ok=True)
+    plan.save()
+    return plan
+
+
+class _AlreadyDone(Exception):
+    def __init__(self, out: Path):
+        self.out = out
+
+
+@dataclass
+class RunSummary:
+    out: Path
+    sources: int
+    episodes: int
+    frames: int
+    skipped: list[dict]
+    seconds: float
+    converted_now: int
+    report_path: Path | None
+
+    @property
+    def fps(self) -> float:
+        return self.frames / self.seconds if self.seconds > 0 else 0.0
+
+
+def convert(opts: ConvertOptions, executor: Any = None) -> RunSummary:
+    """Run a whole conversion locally (in-process for 1 worker, datatrove's local executor for more)."""
+    from gfvla_conversion import scaleout
+
+    t0 = time.perf_counter()
+    try:
+        plan = prepare(opts)
+    except _AlreadyDone as done:
+        rep = json.loads(opts.report_path.read_text()) if opts.report_path.exists() else {}
+        return RunSummary(done.out, rep.get("sources", 0), rep.get("episodes", 0), rep.get("frames", 0),
+                          rep.get("skipped", []), time.perf_counter() - t0, 0, opts.report_path)
+    try:
+        results = scaleout.run_local(plan, workers=opts.workers, progress=opts.progress)
+        missing = missing_shards(plan)
+        if missing:
+            raise GfvlaError(f"{plan.partial}: {len(missing)} source(s) were not converted (first: {missing[0].path}); "
+                             "see the task logs in logs/ and rerun with --resume")
+        report = finish(plan, opts.report_path)
+    except Exception:
+        if opts.on_error == "fail":
+            shutil.rmtree(plan.partial, ignore_errors=True)  # nothing half-written
+        raise
+    return RunSummary(Path(plan.out), len(plan.sources), report["episodes"], report["frames"], report["skipped"],
+                      time.perf_counter() - t0, sum(r.status == "converted" for r in results), opts.report_path)

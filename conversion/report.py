@@ -1,0 +1,56 @@
+"""What a conversion prints at the end: the skipped sources and why, then one summary table.
+
+The same content is written as JSON (`<out>.report.json`, schema `gfvla.convert_report/1`: dataset, repo_id,
+kind, sources, episodes, frames, skipped [{index, source, stage, error}]).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def _table(headers: list[str], rows: list[list[str]]) -> str:
+    widths = [max(len(h), *(len(r[i]) for r in rows)) if rows else len(h) for i, h in enumerate(headers)]
+    line = "  ".join(h.ljust(w) for h, w in zip(headers, widths))
+    sep = "  ".join("-" * w for w in widths)
+    body = ["  ".join(c.ljust(w) for c, w in zip(r, widths)) for r in rows]
+    return "\n".join([line, sep, *body])
+
+
+def _short(text: str, width: int) -> str:
+    return text if len(text) <= width else text[: width - 1] + "…"
+
+
+def skipped_table(skipped: list[dict], width: int = 100) -> str:
+    """One row per skipped source: index, source, stage (scan | convert), the one-line reason."""
+    rows = [[str(d["index"]), _short(str(d["source"]), 48), d.get("stage", ""), _short(d["error"], width)]
+            for d in skipped]
+    return _table(["#", "source", "stage", "reason"], rows)
+
+
+def summary_table(*, out: Path | str, sources: int, episodes: int, frames: int, skipped: int, seconds: float,
+                  resumed: int = 0, report: Path | str | None = None) -> str:
+    fps = frames / seconds if seconds > 0 else 0.0
+    rows = [["dataset", str(out)], ["sources", str(sources)], ["episodes", str(episodes)],
+            ["frames", str(frames)], ["skipped", str(skipped)], ["time", f"{seconds:.1f} s"],
+            ["throughput", f"{fps:.1f} frames/s"]]
+    if resumed:
+        rows.insert(5, ["kept from earlier run", str(resumed)])
+    if report:
+        rows.append(["report", str(report)])
+    return _table(["", ""], rows)
+
+
+def print_run(summary, file=None) -> None:
+    """Print the skip table (if any) and the summary table of a `convert.RunSummary`."""
+    import sys
+
+    file = file or sys.stdout
+    if summary.skipped:
+        print(f"\n{len(summary.skipped)} source(s) skipped:", file=file)
+        print(skipped_table(summary.skipped), file=file)
+    print("", file=file)
+    print(summary_table(out=summary.out, sources=summary.sources, episodes=summary.episodes, frames=summary.frames,
+                        skipped=len(summary.skipped), seconds=summary.seconds,
+                        resumed=max(0, summary.episodes - summary.converted_now) if summary.converted_now else 0,
+                        report=summary.report_path), file=file)

@@ -13,6 +13,8 @@ from gfvla_data.errors import GfvlaError
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
+    from gfvla_conversion import commands  # convert demos|trials, enrich
+    commands.add_parser(subparsers)
     p = subparsers.add_parser(
         "validate", help="check a LeRobot dataset (and its gfvla columns); exit 1 with a list of findings",
         description="Check everything LeRobot's loader assumes of a v3.0 dataset (metadata totals, parquet files, "

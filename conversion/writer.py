@@ -287,6 +287,11 @@ def provenance(episode: SourceEpisode, spec: S.DatasetSpec, engine_config: Any) 
         "entities": episode.tracks.names,
         "alignment": [dataclasses.asdict(a) for a in episode.alignment],
         "detection_rate": episode.detection_rate,
+        # Camera intrinsics and extrinsics (the viewer draws the frusta from these).
+        "calibration": {cam: {"width": c.width, "height": c.height, "fx": c.fx, "fy": c.fy, "cx": c.cx, "cy": c.cy,
+                              "distortion": list(c.distortion), "T_world_camera": np.asarray(c.T_world_camera).tolist(),
+                              "depth_scale_m": c.depth_scale_m}
+                        for cam, c in episode.calibration.items()},
         "metadata": episode.metadata,
         **({"extra": spec.extra} if spec.extra else {}),
     }

@@ -10,13 +10,15 @@ from pathlib import Path
 
 import numpy as np
 
-from gfvla_conversion.episode import DUAL_ARM_NAMES, SourceEpisode
+from gfvla_conversion.episode import DUAL_ARM_NAMES, CameraCalibration, SourceEpisode
 from gfvla_conversion.schema import CameraSpec, DatasetSpec, Roster, RosterEntity
 from gfvla_data.config import EngineConfig
 from gfvla_data.tracks import Entity, Tracks, make_tracks
 
 FPS = 10
 H, W = 48, 64
+# Top camera 0.8 m above the table looking straight down (OpenCV camera frame: x right, y down, z forward).
+TOP_CAMERA_POSE = np.array([[1.0, 0, 0, 0], [0, -1.0, 0, 0], [0, 0, -1.0, 0.8], [0, 0, 0, 1]])
 T = 40
 ROSTER = Roster(
     hands=(RosterEntity("left_hand", "hand", "hand"), RosterEntity("right_hand", "hand", "hand")),
@@ -84,6 +86,8 @@ def make_episode(seed: int = 0, depth: bool = False, instruction: str = "put the
         source=src, source_sha256=hashlib.sha256(str(src).encode()).hexdigest(), kind="demo", fps=FPS,
         timestamps=np.arange(T) / FPS, instruction=instruction, tracks=tracks, state=state, action=action,
         cameras={"top": Frames(T, seed)}, depth={"top": Frames(T, seed, depth=True)} if depth else {},
+        calibration={"top": CameraCalibration(width=W, height=H, fx=60.0, fy=60.0, cx=W / 2, cy=H / 2,
+                                              T_world_camera=TOP_CAMERA_POSE)},
         perception="tracks", metadata={"success": True, "seed": seed},
     )
 

@@ -109,6 +109,11 @@ def test_enriched_entities_and_rows(enriched_rrd):
                        ("/world/objects/red_cube", "Boxes3D:centers")]:
         frames, _ = column(c, path, name)
         assert frames == list(range(T)), (path, name)
+    # The camera frustum, from the calibration in gf.provenance, sits where the camera is.
+    _, translations = column(c, "/world/cameras/top", "Transform3D:translation", static=True)
+    assert np.allclose(translations[0], [0, 0, 0.8])
+    _, pinholes = column(c, "/world/cameras/top", "Pinhole:image_from_camera", static=True)
+    assert len(pinholes) == 1
     # The camera is the episode's own H.264 span (an asset), not decoded frames.
     _, blobs = column(c, "/cameras/top", "AssetVideo:blob", static=True)
     assert len(blobs) == 1

@@ -393,7 +393,6 @@ def plan_run(opts: ConvertOptions) -> RunPlan:
     """Expand the sources, pre-scan them, fix the dataset spec. Raises GfvlaError (fail) or records skips."""
     from gfvla_data.config import EngineConfig
 
-    paths = expand_sources(opts.kind, opts.sources)
     cfg = EngineConfig.from_file(opts.config) if opts.config else EngineConfig()
     cfg.validate()
     if opts.kind == "trials":
@@ -406,6 +405,7 @@ def plan_run(opts: ConvertOptions) -> RunPlan:
 
         create_backend(opts.backend, opts.backend_options)  # refuse an unknown back-end or option up front
         reader = {"backend": opts.backend, "backend_options": opts.backend_options}
+    paths = expand_sources(opts.kind, opts.sources)
     sources = [PlannedSource(i, str(p.resolve()), source_key(p)) for i, p in enumerate(paths)]
     explicit = read_roster_file(opts.entities) if opts.entities else None
     probes, skips = [], []

@@ -6,7 +6,7 @@
   one worker), with a progress bar counting finished shards.
 * `slurm_executors(plan, ...)`: two `SlurmPipelineExecutor`s, the shard array job and the aggregation job that
   depends on it; `.run()` on the second submits both (completed ranks are skipped on a rerun, through datatrove's
-  completions in `<out>.partial/logs` and the complete shards themselves).
+  completions in `<out>.slurm/` and the complete shards themselves).
 
 Each step counts what it did (`episodes`, `frames`, `skipped`, `already_done`); datatrove prints the counts.
 """
@@ -158,7 +158,9 @@ def slurm_executors(plan: RunPlan, *, partition: str, time: str = "04:00:00", ta
     shard array). `tasks` defaults to one array task per source."""
     from datatrove.executor import SlurmPipelineExecutor
 
-    logs = plan.partial / "logs"
+    # Outside <out>.partial: the aggregation job removes that, and datatrove writes its completions and stats
+    # after the step returns. `<out>.slurm/` keeps the sbatch scripts, task logs and slurm output.
+    logs = Path(plan.out).with_name(Path(plan.out).name + ".slurm")
     n = tasks or len(plan.sources)
     common = dict(partition=partition, qos=qos, venv_path=venv_path, env_command=env_command,
                   sbatch_args=sbatch_args or {})

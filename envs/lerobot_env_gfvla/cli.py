@@ -27,11 +27,13 @@ def add_parser(subparsers) -> None:
     q.add_argument("--height", type=int, default=480)
     q.add_argument("--fps", type=int, default=30)
     q.add_argument("--no-depth", action="store_true", help="skip the top camera's depth PNGs")
+    q.add_argument("--shadows", action="store_true", help="render shadows (about 3x slower on a CPU)")
     q = sub.add_parser("record-trials", help="dual-arm robot trials, one ROS 2 MCAP per trial")
     common(q)
     q.add_argument("--out", required=True, type=Path, help="new output directory (must not exist)")
     q.add_argument("--width", type=int, default=640)
     q.add_argument("--height", type=int, default=480)
+    q.add_argument("--shadows", action="store_true", help="render shadows (about 3x slower on a CPU)")
     q = sub.add_parser("eval-expert", help="success rate of the scripted expert, as one JSON line")
     common(q, episodes_default=20)
     sub.add_parser("tasks", help="list task names, families and instructions")
@@ -64,14 +66,15 @@ def run(args: argparse.Namespace) -> int:
         from lerobot_env_gfvla.record_demos import record_demos
 
         stats = record_demos(args.task, args.episodes, args.out, seed=args.seed, width=args.width, height=args.height,
-                             fps=args.fps, depth=not args.no_depth)
+                             fps=args.fps, depth=not args.no_depth, shadows=args.shadows)
         print(json.dumps({"out": str(args.out), "demos": len(stats), "frames": sum(s["frames"] for s in stats)}))
         return 0
     if args.sim_command == "record-trials":
         _size(args)
         from lerobot_env_gfvla.record_trials import record_trials
 
-        res = record_trials(args.task, args.episodes, args.out, seed=args.seed, width=args.width, height=args.height)
+        res = record_trials(args.task, args.episodes, args.out, seed=args.seed, width=args.width, height=args.height,
+                            shadows=args.shadows)
         print(json.dumps({"out": str(args.out), "trials": len(res), "successes": sum(r["success"] for r in res)}))
         return 0
     if args.sim_command == "eval-expert":

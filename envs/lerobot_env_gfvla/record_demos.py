@@ -25,7 +25,7 @@ MAX_DEMO_S = 240.0
 
 
 def record_demo(task: str, seed: int, out: Path, width: int = 640, height: int = 480, fps: int = 30,
-                depth: bool = True, shadowsize: int = 256) -> dict:
+                depth: bool = True, shadowsize: int = 256, shadows: bool = False) -> dict:
     """Record one demonstration into the existing empty folder `out`; returns timing figures."""
     layout = make_layout(task, seed)
     world = BlockWorld(layout, "hands", shadowsize=shadowsize)
@@ -33,7 +33,7 @@ def record_demo(task: str, seed: int, out: Path, width: int = 640, height: int =
     t0 = world.time
     rng = np.random.default_rng([seed, 1])
     demo = Demonstrator(world, rng)
-    renderer = SceneRenderer(world.model, width, height)
+    renderer = SceneRenderer(world.model, width, height, shadows=shadows)
     cams = list(layout.cameras)
     writers, depth_dirs = {}, {}
     for cam in cams:
@@ -106,7 +106,7 @@ def record_demo(task: str, seed: int, out: Path, width: int = 640, height: int =
 
 
 def record_demos(task: str, episodes: int, out: Path, seed: int = 0, width: int = 640, height: int = 480,
-                 fps: int = 30, depth: bool = True, progress: bool = True) -> list[dict]:
+                 fps: int = 30, depth: bool = True, progress: bool = True, shadows: bool = False) -> list[dict]:
     make_layout(task, seed)  # unknown task names fail here, before anything is written
     if episodes < 1:
         raise GfvlaError(f"--episodes {episodes}: need at least 1 episode")
@@ -115,5 +115,5 @@ def record_demos(task: str, episodes: int, out: Path, seed: int = 0, width: int 
         for i in tqdm(range(episodes), desc=f"demos {task}", disable=not progress):
             d = tmp / f"demo_{i:06d}"
             d.mkdir()
-            stats.append(record_demo(task, seed + i, d, width, height, fps, depth))
+            stats.append(record_demo(task, seed + i, d, width, height, fps, depth, shadows=shadows))
     return stats

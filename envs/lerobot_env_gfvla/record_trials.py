@@ -48,13 +48,14 @@ class StreamClock:
         return stamp, stamp + int(round((self.delay_s + abs(self.rng.normal(0, 0.001))) * 1e9))
 
 
-def record_trial(task: str, seed: int, path: Path, width: int = 640, height: int = 480, jpeg_quality: int = 90) -> dict:
+def record_trial(task: str, seed: int, path: Path, width: int = 640, height: int = 480, jpeg_quality: int = 90,
+                 shadows: bool = False) -> dict:
     env = GfvlaBlocksEnv(task, obs_type="agent_pos")
     env.reset(seed=seed)
     expert = ScriptedExpert(env)
     expert.reset()
     w = env.world
-    renderer = SceneRenderer(w.model, width, height)
+    renderer = SceneRenderer(w.model, width, height, shadows=shadows)
     rng = np.random.default_rng([seed, 2])
     clocks: dict[str, StreamClock] = {}
 
@@ -159,12 +160,12 @@ def record_trial(task: str, seed: int, path: Path, width: int = 640, height: int
 
 
 def record_trials(task: str, episodes: int, out: Path, seed: int = 0, width: int = 640, height: int = 480,
-                  progress: bool = True) -> list[dict]:
+                  progress: bool = True, shadows: bool = False) -> list[dict]:
     make_layout(task, seed)
     if episodes < 1:
         raise GfvlaError(f"--episodes {episodes}: need at least 1 episode")
     results = []
     with atomic_dir(Path(out)) as tmp:
         for i in tqdm(range(episodes), desc=f"trials {task}", disable=not progress):
-            results.append(record_trial(task, seed + i, tmp / f"trial_{i:06d}.mcap", width, height))
+            results.append(record_trial(task, seed + i, tmp / f"trial_{i:06d}.mcap", width, height, shadows=shadows))
     return results

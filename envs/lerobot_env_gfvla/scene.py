@@ -69,7 +69,7 @@ class CameraSpec:
 
 
 DEFAULT_CAMERAS = (
-    CameraSpec("top", (0.0, -0.05, 0.95), (0.0, -0.05, 0.0), up_hint=(0.0, 1.0, 0.0), depth=True),
+    CameraSpec("top", (0.0, -0.06, 0.95), (0.0, -0.06, 0.0), up_hint=(0.0, 1.0, 0.0), depth=True),
     CameraSpec("oblique", (0.0, -0.85, 0.65), (0.0, 0.05, 0.0), up_hint=(0.0, 0.0, 1.0)),
 )
 
@@ -231,7 +231,7 @@ def build_xml(spec: WorldSpec) -> tuple[str, list[Marker]]:
   <compiler angle="radian" autolimits="true"/>
   <option timestep="0.002" integrator="implicitfast" cone="elliptic" impratio="10"/>
   <visual><quality shadowsize="{spec.shadowsize}" offsamples="0"/><global offwidth="640" offheight="480"/>
-    <headlight ambient="0.35 0.35 0.35" diffuse="0.4 0.4 0.4"/><map znear="0.01" zfar="50"/></visual>
+    <headlight ambient="0.3 0.3 0.3" diffuse="0.25 0.25 0.25"/><map znear="0.01" zfar="50"/></visual>
   <default>
     <default class="block"><geom condim="4" friction="1 0.01 0.0001" solref="0.004 1"/></default>
     <default class="robot"><geom condim="3" friction="0.8 0.005 0.0001"/></default>
@@ -245,7 +245,7 @@ def build_xml(spec: WorldSpec) -> tuple[str, list[Marker]]:
     {"".join(b.assets)}
   </asset>
   <worldbody>
-    <light name="sun" pos="0.3 -0.3 2.0" dir="-0.15 0.15 -1" directional="true" castshadow="true" diffuse="0.6 0.6 0.6"/>
+    <light name="sun" pos="0.3 -0.3 2.0" dir="-0.15 0.15 -1" directional="true" castshadow="true" diffuse="0.45 0.45 0.45"/>
     <geom name="table" type="box" pos="0 0 -0.02" size="0.6 0.4 0.02" material="table" condim="3" friction="0.8 0.005 0.0001"/>
     {"".join(cams)}
     {"".join(bodies)}

@@ -1,0 +1,81 @@
+"""Crash safety: a conversion SIGKILLed at several points (inside a shard, after k shards, during aggregation) and
+rerun with --resume ends with exactly the episode set of an uninterrupted run (which here runs on datatrove's local
+executor with 2 workers)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from test_convert_pipeline import cli
+from test_convert_sources import TOPIC_MAP, episode_set, make_bags
+
+pytestmark = [pytest.mark.timeout(300), pytest.mark.slow]
+
+
+@pytest.fixture(scope="module")
+def bags(tmp_path_factory):
+    d = tmp_path_factory.mktemp("bags")
+    make_bags(d, n=4, duration=1.0, broken=2)
+    # different content per bag: the episode set tells them apart
+    for i, p in enumerate(sorted(d.glob("*.mcap"))):
+        if i != 2:
+            from test_trials_bagmaker import write_trial
+
+            write_trial(p, duration=1.0 + 0.2 * i)
+    return d
+
+
+@pytest.fixture(scope="module")
+def reference(bags, tmp_path_factory):
+    out = tmp_path_factory.mktemp("ref") / "ref"
+    cli("convert", "trials", bags, "--out", out, "--map", TOPIC_MAP, "--workers", "2", "--no-progress")
+    return episode_set(out)
+
+
+def complete_shards(partial):
+    d = partial / "shards"
+    return [p for p in d.iterdir() if p.is_dir() and not p.name.endswith(".partial")] if d.is_dir() else []
+
+
+POINTS = {
+    "inside the first shard": lambda p: (p / "shards").is_dir() and any(
+        q.name.endswith(".partial") for q in (p / "shards").iterdir()),
+    "after 2 shards": lambda p: len(complete_shards(p)) >= 2,
+    "during aggregation": lambda p: (p / "final").exists(),
+}
+
+
+@pytest.mark.parametrize("point", list(POINTS))
+def test_sigkill_then_resume_gives_the_same_episodes(point, bags, reference, tmp_path):
+    out = tmp_path / "ds"
+    partial = tmp_path / "ds.partial"
+    cmd = [sys.executable, "-m", "gfvla_data.cli", "convert", "trials", str(bags), "--out", str(out),
+           "--map", str(TOPIC_MAP), "--no-progress"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    killed = False
+    deadline = time.monotonic() + 240
+    try:
+        while proc.poll() is None and time.monotonic() < deadline:
+            if partial.exists() and POINTS[point](partial):
+                os.kill(proc.pid, signal.SIGKILL)
+                killed = True
+                break
+            time.sleep(0.005)
+    finally:
+        if proc.poll() is None and not killed:
+            proc.kill()
+        proc.wait(timeout=30)
+    assert killed, f"the run ended (rc {proc.returncode}) before reaching {point!r}"
+    assert not out.exists()
+    with pytest.raises(Exception, match="--resume"):
+        cli("convert", "trials", bags, "--out", out, "--map", TOPIC_MAP, "--no-progress")
+    _, rc = cli("convert", "trials", bags, "--out", out, "--map", TOPIC_MAP, "--resume", "--no-progress")
+    assert rc == 0 and not partial.exists()
+    assert episode_set(out) == reference
+    assert len(reference) == 3  # one bag of four is broken and skipped, both times

@@ -160,3 +160,29 @@ def test_eval_expert_prints_one_json_line(capsys):
     out = capsys.readouterr().out.strip().splitlines()
     res = json.loads(out[-1])
     assert res["task"] == "single_hand_move" and res["episodes"] == 2 and res["success_rate"] == 1.0
+
+
+def test_missing_render_backend_is_one_line_error(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "MUJOCO_GL": "nonexistent_backend"}
+    r = subprocess.run([sys.executable, "-m", "gfvla_data.cli", "sim", "record-demos", "--task", "single_hand_move",
+                        "--out", str(tmp_path / "d")], capture_output=True, text=True, env=env, timeout=120)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "MUJOCO_GL" in r.stderr
+    assert not any(tmp_path.iterdir())
+
+
+def test_same_seed_same_demo(tmp_path):
+    """Per-seed determinism of the demonstrator and its physics (same MuJoCo version)."""
+    import pandas as pd
+
+    for name in ("a", "b"):
+        assert gfvla(["sim", "record-demos", "--task", "single_hand_move", "--seed", "11", "--no-depth",
+                      "--width", "32", "--height", "24", "--out", str(tmp_path / name)]) == 0
+    ta = pd.read_parquet(tmp_path / "a" / "demo_000000" / "ground_truth" / "tracks.parquet")
+    tb = pd.read_parquet(tmp_path / "b" / "demo_000000" / "ground_truth" / "tracks.parquet")
+    pd.testing.assert_frame_equal(ta, tb)
+    ga = (tmp_path / "a" / "demo_000000" / "ground_truth" / "graphs.jsonl").read_text()
+    assert ga == (tmp_path / "b" / "demo_000000" / "ground_truth" / "graphs.jsonl").read_text()

@@ -26,3 +26,19 @@ _register_gym()
 # `gfvla sim ...` stays fast.
 if "lerobot" in sys.modules:
     from lerobot_env_gfvla import configuration  # noqa: F401,E402
+
+
+def require_mujoco():
+    """Import MuJoCo, turning a broken rendering set-up (bad MUJOCO_GL, missing GL library) into one line."""
+    from gfvla_data.errors import GfvlaError
+
+    gl = os.environ.get("MUJOCO_GL", "")
+    if gl and gl.lower() not in ("egl", "osmesa", "glfw", "cgl", "wgl"):
+        raise GfvlaError(f"MUJOCO_GL={gl!r} is not a MuJoCo rendering backend; set MUJOCO_GL=egl (or osmesa)")
+    try:
+        import mujoco
+    except Exception as exc:  # MuJoCo imports its GL backend eagerly; PyOpenGL fails in several ways
+        raise GfvlaError(f"MuJoCo cannot load with MUJOCO_GL={gl!r} ({type(exc).__name__}: "
+                         f"{str(exc).splitlines()[0] if str(exc) else ''}); install Mesa EGL (apt-get install libegl1) "
+                         "or OSMesa (apt-get install libosmesa6), or set MUJOCO_GL=egl") from None
+    return mujoco

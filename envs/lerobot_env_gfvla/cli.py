@@ -59,6 +59,9 @@ def run(args: argparse.Namespace) -> int:
         return 0
     if args.episodes < 1:
         raise GfvlaError(f"--episodes {args.episodes}: need at least 1 episode")
+    from lerobot_env_gfvla import require_mujoco
+
+    require_mujoco()
     if args.sim_command == "record-demos":
         _size(args)
         if args.fps < 1 or args.fps > 120:

@@ -5,8 +5,11 @@ comes from `solvePnPGeneric(..., SOLVEPNP_IPPE_SQUARE)`, which returns both solu
 small or distant marker's two solutions reproject almost equally well (the "flip"), so among the solutions within
 `ambiguity_ratio` of the best reprojection error we keep the one closest in rotation to that marker's previous
 pose (temporal consistency). Where depth is present (registered to the RGB camera, z along the optical axis), the
-depth at the marker centre replaces the PnP range along the centre's viewing ray: PnP range errors grow with
-distance, depth does not. Each marker gives an entity pose `T_camera_marker @ inv(T_entity_marker)`, moved to the
+marker pose comes from depth itself: points just inside the four corners, back-projected with their depth, are
+aligned to the marker model (Kabsch), which has neither the flip nor PnP's range error (range errors grow with
+distance; a near-frontal small marker's two IPPE solutions both tilt by tens of degrees). When a corner has no
+depth, the depth at the marker centre still replaces the PnP range. When some camera with depth sees an entity,
+only its depth-aided estimates are fused. Each marker gives an entity pose `T_camera_marker @ inv(T_entity_marker)`, moved to the
 world with `T_world_camera`; the estimates of all markers of an entity in all cameras are fused (weighted by
 confidence, rotation outliers dropped).
 
@@ -35,6 +38,7 @@ class MarkerObservation:
     entity: str
     T_world_entity: np.ndarray
     confidence: float
+    depth_aided: bool = False  # the range (and the flip choice) came from a depth image
 
 
 @dataclass
@@ -90,27 +94,36 @@ class ArucoBackend:
                     continue
                 sols = [from_rvec(rvecs[k], tvecs[k]) for k in range(n)]
                 errs = np.asarray(errs, dtype=float).reshape(-1)[:n]
-                T_cm, ambiguous = tracker.choose(int(mid), i, sols, errs)
-                if depth_m is not None:
-                    T_cm = self._refine_with_depth(T_cm, c, depth_m, K, dist)
+                aided = False
+                T_depth = _pose_from_depth(obj, c, depth_m, K, dist, sols[int(np.argmin(errs))],
+                                           self.depth_tolerance) if depth_m is not None else None
+                if T_depth is not None:
+                    # The marker plane seen by the depth camera: no flip, no range error.
+                    T_cm, ambiguous, aided = T_depth, False, True
+                    tracker.remember(int(mid), i, T_cm)
+                else:
+                    T_cm, ambiguous = tracker.choose(int(mid), i, sols, errs)
+                    if depth_m is not None:
+                        T_cm, aided = self._refine_with_depth(T_cm, c, depth_m, K, dist)
+                        ambiguous = ambiguous and not aided
                 side = float(np.mean(np.linalg.norm(c - np.roll(c, 1, axis=0), axis=1)))
                 conf = min(1.0, side / 40.0) / (1.0 + float(errs.min()))
                 conf *= 0.5 if ambiguous else 1.0
                 T_we = calib.T_world_camera @ T_cm @ invert(spec.T_entity_marker)
-                out.append(MarkerObservation(spec.entity, T_we, conf))
+                out.append(MarkerObservation(spec.entity, T_we, conf, aided))
             yield out
 
     def _refine_with_depth(self, T_cm: np.ndarray, corners: np.ndarray, depth_m: np.ndarray,
-                           K: np.ndarray, dist: np.ndarray) -> np.ndarray:
+                           K: np.ndarray, dist: np.ndarray) -> tuple[np.ndarray, bool]:
         centre = _diagonal_intersection(corners)
         side = float(np.mean(np.linalg.norm(corners - np.roll(corners, 1, axis=0), axis=1)))
         z = median_depth(depth_m, centre[0], centre[1], radius=max(1, int(side / 8)))
         z_pnp = T_cm[2, 3]
         if not np.isfinite(z) or abs(z - z_pnp) > self.depth_tolerance * z_pnp:
-            return T_cm
+            return T_cm, False
         T = T_cm.copy()
         T[:3, 3] = undistort_pixel(centre[0], centre[1], K, dist) * z
-        return T
+        return T, True
 
 
 class FlipResolver:
@@ -133,6 +146,39 @@ class FlipResolver:
                 ambiguous = True
         self.last[marker] = (frame, sols[best][:3, :3])
         return sols[best], ambiguous
+
+    def remember(self, marker: int, frame: int, T: np.ndarray) -> None:
+        """A pose known from elsewhere (depth) becomes the reference for the next ambiguous frame."""
+        self.last[marker] = (frame, T[:3, :3])
+
+
+def _pose_from_depth(obj: np.ndarray, corners: np.ndarray, depth_m: np.ndarray, K: np.ndarray, dist: np.ndarray,
+                     T_pnp: np.ndarray, tolerance: float) -> np.ndarray | None:
+    """Marker pose from depth: points just inside the four corners, back-projected with their measured depth,
+    aligned to the marker model by least squares (Kabsch). Near-frontal small markers are where IPPE's two
+    solutions both tilt by tens of degrees; depth sees the plane directly. None when a probe has no depth, the
+    depth disagrees with PnP's range by more than `tolerance`, or the probes do not lie on the marker's square."""
+    centre = corners.mean(axis=0)
+    probes = corners + 0.2 * (centre - corners)  # inside the marker: edge pixels may see the background
+    model = obj + 0.2 * (obj.mean(axis=0) - obj)
+    side = float(np.mean(np.linalg.norm(corners - np.roll(corners, 1, axis=0), axis=1)))
+    z = np.array([median_depth(depth_m, u, v, radius=max(1, int(side / 16))) for u, v in probes])
+    if not np.all(np.isfinite(z)) or abs(z.mean() - T_pnp[2, 3]) > tolerance * T_pnp[2, 3]:
+        return None
+    pts = np.stack([undistort_pixel(u, v, K, dist) * zi for (u, v), zi in zip(probes, z)])
+    mc, pc = model.mean(axis=0), pts.mean(axis=0)
+    H = (model - mc).T @ (pts - pc)
+    U, _, Vt = np.linalg.svd(H)
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(Vt.T @ U.T))])
+    R = Vt.T @ D @ U.T
+    fit = np.linalg.norm((R @ (model - mc).T).T + pc - pts, axis=1).max()
+    edge = np.linalg.norm(model[0] - model[1])
+    if fit > 0.25 * edge:  # an occluder or the block's edge under a probe
+        return None
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = pc - R @ mc
+    return T
 
 
 def _diagonal_intersection(c: np.ndarray) -> np.ndarray:
@@ -159,6 +205,10 @@ def fuse_observations(entities: list[Entity], per_frame: list[list[MarkerObserva
             by_entity.setdefault(o.entity, []).append(o)
         for ent, group in by_entity.items():
             j = index[ent]
+            aided = [o for o in group if o.depth_aided]
+            # A depth-aided estimate has an exact range; RGB-only ranges of small markers run long (blurred
+            # corners shrink the marker), so they only count where no camera with depth saw the entity.
+            group = aided or group
             T = fuse_poses([o.T_world_entity for o in group], [o.confidence for o in group])
             pos[i, j], ori[i, j] = pose6(T)
             conf[i, j] = max(o.confidence for o in group)

@@ -5,7 +5,7 @@ subtask segments, the plan and the hand used per step. The rules (also in envs/R
 - docked hand -> block: from set-down until the hand has let go and is more than 0.15 m (centre distance) from the
   block, or grasps it again (regrasp).
 - e_oo block -> other: for the block(s) the placement relates to (the slot's reference block, plus any block it
-  touches once settled) that are within 0.2 m at set-down: from the start of the last stretch within 0.2 m before
+  touches at the end of the demo, except blocks placed after it) that are within 0.2 m at set-down: from the start of the last stretch within 0.2 m before
   set-down (not before the last grasp) until the docked relation ends.
 - t_oo block -> other: while the block is carried (coupled_motion), any other block within 0.2 m that is not an
   e_oo partner at that frame (incidental pass-bys).
@@ -51,8 +51,9 @@ def relations(log: DemoLog, fl: FrameLog) -> tuple[list[set[tuple[str, str, str]
     def dist(a: str, b: str) -> np.ndarray:
         return np.linalg.norm(fl.position[:, idx[a]] - fl.position[:, idx[b]], axis=1)
 
-    for sl in log.steps:
+    for n_step, sl in enumerate(log.steps):
         hand, b = f"{sl.step.arm}_hand", sl.step.block
+        later = {x.step.block for x in log.steps[n_step + 1:]}  # blocks put on/next to b afterwards are not its partners
         if not sl.grasps or not sl.setdowns:
             continue
         g = [_frame_at(fl.times, x) for x in sl.grasps]
@@ -73,7 +74,7 @@ def relations(log: DemoLog, fl: FrameLog) -> tuple[list[set[tuple[str, str, str]
                 docked[s0:min(nxt, max(leave, r0))] = True
         dock_end = int(np.flatnonzero(docked)[-1]) + 1 if docked.any() else sdn[-1]
         final_set = sdn[-1]
-        partners = set(fl.contacts_final.get(b, set())) & set(blocks)
+        partners = (set(fl.contacts_final.get(b, set())) & set(blocks)) - later
         if sl.step.slot.ref:
             partners.add(sl.step.slot.ref)
         e_oo: dict[str, tuple[int, int]] = {}

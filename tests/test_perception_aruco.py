@@ -84,3 +84,18 @@ def test_marker_map_errors_name_the_file(tmp_path, text, fix):
     with pytest.raises(GfvlaError, match=fix) as err:
         read_markers(p)
     assert str(p) in str(err.value) and "\n" not in str(err.value)
+
+
+def test_depth_sees_the_plane_of_small_frontal_markers(tmp_path):
+    """3 cm markers 0.9 m under a top-down camera (~20 px): IPPE's two solutions both tilt, depth does not."""
+    scene = default_scene(num_frames=30, seed=3, hand_marker_m=0.03, object_marker_m=0.03, eye=(0.0, -0.02, 0.9))
+    folder = write_demo(scene, tmp_path / "demo_000000")
+    gt = read_tracks(folder / "ground_truth" / "tracks.parquet")
+    with_depth = perception_report(read_demo(folder, "aruco"), gt)
+    rgb_only = perception_report(read_demo(folder, "aruco", backend_options={"aruco": {"use_depth": False}}), gt)
+    for name, e in with_depth.entities.items():
+        assert e.median_rotation_error_rad < np.radians(3), e
+        assert e.median_position_error_m < 0.002, e
+    worst_rgb = max(e.median_rotation_error_rad for e in rgb_only.entities.values())
+    worst_depth = max(e.median_rotation_error_rad for e in with_depth.entities.values())
+    assert worst_rgb > 2 * worst_depth

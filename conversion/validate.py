@@ -449,8 +449,9 @@ def _check_gf(info: dict, eps: dict, tables: dict[str, pa.Table], rep: _Report) 
                 roster_checked = True
                 _check_widths(rel, feats, prov, rep)
         # Per-frame indices and relation codes in range.
-        prim = table.column(S.GF_PRIMITIVE_INDEX).to_pylist()
-        sub = table.column(S.GF_SUBTASK_INDEX).to_pylist()
+        # LeRobot stores a shape-(1,) feature (one hand) as a scalar column, wider ones as lists: read both as (T, H).
+        prim = _per_frame_vectors(table.column(S.GF_PRIMITIVE_INDEX), len(ep))
+        sub = _per_frame_vectors(table.column(S.GF_SUBTASK_INDEX), len(ep))
         rel_codes = np.array(table.column(S.GF_RELATION).to_pylist(), dtype=np.int64).reshape(len(ep), -1, 4) \
             if len(ep) else np.zeros((0, 1, 4), np.int64)
         n_obj = None
@@ -494,6 +495,13 @@ def _check_gf(info: dict, eps: dict, tables: dict[str, pa.Table], rep: _Report) 
                 rep.error(rel, f"episode {ep[j]} frame {fi[j]}: gf.scene_graph edges {dangling} name unknown nodes",
                           key="graph")
     _check_episode_columns(eps, derived, rep)
+
+
+def _per_frame_vectors(column: pa.ChunkedArray, rows: int) -> np.ndarray:
+    """An int column as a (rows, width) array, whether stored as scalars (shape (1,)) or as lists."""
+    values = column.to_pylist()
+    return np.array([v if isinstance(v, list) else [v] for v in values], dtype=np.int64).reshape(rows, -1) \
+        if rows else np.zeros((0, 1), np.int64)
 
 
 def _check_widths(rel: str, feats: dict, prov: dict, rep: _Report) -> None:

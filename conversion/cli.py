@@ -1,4 +1,4 @@
-"""`gfvla` subcommands of the converters' side: `validate` and `restore-meta`.
+"""`gfvla` subcommands of the converters' side: `convert`, `enrich`, `validate`, `restore-meta`, `score`.
 
 `gfvla_data.cli` imports this module and calls `add_parser(subparsers)`; each subcommand sets `func=run(args)->int`.
 """
@@ -15,6 +15,7 @@ from gfvla_data.errors import GfvlaError
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     from gfvla_conversion import commands  # convert demos|trials, enrich
     commands.add_parser(subparsers)
+    add_score_parser(subparsers)
     p = subparsers.add_parser(
         "validate", help="check a LeRobot dataset (and its gfvla columns); exit 1 with a list of findings",
         description="Check everything LeRobot's loader assumes of a v3.0 dataset (metadata totals, parquet files, "
@@ -33,6 +34,31 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("dataset", type=Path, help="dataset root (the folder holding meta/info.json)")
     p.set_defaults(func=run_restore_meta)
+
+
+def add_score_parser(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "score", help="score a converted demo dataset against its sources' ground truth (GRA, TSA, PC, OA, errors)",
+        description="For datasets converted from recordings that carry ground_truth/ (e.g. 'gfvla sim record-demos'): "
+                    "per episode the detection rate and median position error of the perceived poses, GRA (0.5 s "
+                    "tolerance, and frame-exact) of the stored scene graphs, TSA of the stored subtasks, PC/OA of the "
+                    "stored plan. Prints a table; --json writes the rows.",
+    )
+    p.add_argument("dataset", type=Path, help="dataset root (the folder holding meta/info.json)")
+    p.add_argument("--json", type=Path, help="also write the rows as JSON here")
+    p.set_defaults(func=run_score)
+
+
+def run_score(args: argparse.Namespace) -> int:
+    import json
+
+    from gfvla_conversion.quality import print_table, score_dataset
+
+    rows = score_dataset(args.dataset)
+    print_table(rows)
+    if args.json:
+        args.json.write_text(json.dumps([r.to_dict() for r in rows], indent=2))
+    return 0
 
 
 def run_validate(args: argparse.Namespace) -> int:

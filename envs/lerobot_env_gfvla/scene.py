@@ -36,7 +36,7 @@ class CameraSpec:
     lookat: tuple[float, float, float]
     up_hint: tuple[float, float, float] = (0.0, 1.0, 0.0)
     f_ref: float = 615.0  # RealSense D435 colour stream at 640x480
-    depth: bool = False  # whether recordings keep its depth (the top camera is the RGB-D one)
+    depth: bool = False  # whether recordings keep its depth
 
     def axes(self) -> tuple[np.ndarray, np.ndarray]:
         fwd = np.subtract(self.lookat, self.pos)
@@ -70,7 +70,9 @@ class CameraSpec:
 
 DEFAULT_CAMERAS = (
     CameraSpec("top", (0.0, -0.06, 0.95), (0.0, -0.06, 0.0), up_hint=(0.0, 1.0, 0.0), depth=True),
-    CameraSpec("oblique", (0.0, -0.85, 0.65), (0.0, 0.05, 0.0), up_hint=(0.0, 0.0, 1.0)),
+    # Both views are RGB-D (RealSense-like): depth-aided marker poses have no PnP range bias, and the oblique view
+    # sees the side markers of a block whose top the hand covers.
+    CameraSpec("oblique", (0.0, -0.85, 0.65), (0.0, 0.05, 0.0), up_hint=(0.0, 0.0, 1.0), depth=True),
 )
 
 

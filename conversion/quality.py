@@ -1,0 +1,143 @@
+"""Score a converted demo dataset against the ground truth its sources carry (`<demo>/ground_truth/`).
+
+Per episode: the detection rate and median position error of the perceived tracks (the poses in the stored scene
+graphs against `ground_truth/tracks.parquet`), GRA of the stored graphs against `ground_truth/graphs.jsonl`, TSA of
+the stored subtasks against `ground_truth/segments.json`, and PC/OA of the stored plan against
+`ground_truth/plan.json`. Reads only the dataset's gf columns and the sources' ground-truth files, so it scores what
+a user actually has on disk. `gfvla score DATASET` prints the table.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+
+from gfvla_data import metrics
+from gfvla_data.errors import GfvlaError
+from gfvla_data.scene_graph import SceneGraph, read_graphs_jsonl
+from gfvla_data.tracks import read_tracks
+
+GRA_TOLERANCE_S = 0.5  # half the 1 s window, as `gfvla_data.evaluation` uses
+
+
+@dataclass
+class EpisodeQuality:
+    episode_index: int
+    source: str
+    frames: int
+    detection_rate: float  # mean over entities of the fraction of frames with a pose
+    median_position_error_m: float  # over all detected entity-frames
+    gra: float
+    gra_exact: float
+    tsa: float
+    pc: float | None
+    oa: float | None
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def _episode_columns(root: Path) -> dict[int, dict]:
+    cols = ["episode_index", "frame_index", "gf.scene_graph", "gf.segments", "gf.plan", "gf.provenance"]
+    files = sorted((root / "data").rglob("*.parquet"))
+    if not files:
+        raise GfvlaError(f"{root}: no data/*.parquet; pass the root of a dataset written by 'gfvla convert'")
+    out: dict[int, dict] = {}
+    for f in files:
+        try:
+            t = pq.read_table(f, columns=cols)
+        except (KeyError, ValueError) as exc:
+            raise GfvlaError(f"{f}: lacks gfvla columns ({exc}); score a dataset written by 'gfvla convert demos'") from None
+        ep, fr = t["episode_index"].to_pylist(), t["frame_index"].to_pylist()
+        graphs, segs, plans, provs = (t[c].to_pylist() for c in cols[2:])
+        for i in range(len(ep)):
+            d = out.setdefault(ep[i], {"graphs": {}, "segments": segs[i], "plan": plans[i], "provenance": provs[i]})
+            d["graphs"][fr[i]] = graphs[i]
+    return out
+
+
+def score_dataset(root: str | Path, fps: float | None = None) -> list[EpisodeQuality]:
+    root = Path(root)
+    info = root / "meta" / "info.json"
+    if not info.exists():
+        raise GfvlaError(f"{root}: no meta/info.json; pass the root of a LeRobot dataset")
+    fps = fps or float(json.loads(info.read_text())["fps"])
+    results = []
+    for index, cols in sorted(_episode_columns(root).items()):
+        prov = json.loads(cols["provenance"])
+        source = Path(prov["source"])
+        truth_dir = source / "ground_truth"
+        if not truth_dir.is_dir():
+            raise GfvlaError(f"episode {index}: its source {source} has no ground_truth/ folder; scoring needs "
+                             "recordings with ground truth (e.g. from 'gfvla sim record-demos')")
+        frames = [cols["graphs"][f] for f in sorted(cols["graphs"])]
+        pred = [SceneGraph.from_json(g) for g in frames]
+        truth = read_graphs_jsonl(truth_dir / "graphs.jsonl")
+        gt_tracks = read_tracks(truth_dir / "tracks.parquet")
+        det, err = _perception(pred, gt_tracks)
+        k = int(round(GRA_TOLERANCE_S * fps))
+        gra = metrics.graph_accuracy(pred, truth, time_tol_frames=k)
+        gra_exact = metrics.graph_accuracy(pred, truth)
+        seg = json.loads(cols["segments"])
+        truth_seg = json.loads((truth_dir / "segments.json").read_text())
+        label = lambda s: f"{s['hand']}:{s['object']}->{s['target']}"
+        tsa = metrics.temporal_segmentation_accuracy(
+            [(s["start_frame"] / fps, s["end_frame"] / fps, label(s)) for s in seg["subtasks"]],
+            [(s["start_frame"] / fps, s["end_frame"] / fps, label(s)) for s in truth_seg["subtasks"]]).tsa
+        pc = oa = None
+        plan_file = truth_dir / "plan.json"
+        if plan_file.exists():
+            pred_keys = _plan_keys(json.loads(cols["plan"]))
+            truth_keys = _plan_keys(json.loads(plan_file.read_text()))
+            if truth_keys:
+                pc = metrics.plan_coverage(pred_keys, truth_keys)
+                oa = metrics.ordering_accuracy(pred_keys, truth_keys)
+        results.append(EpisodeQuality(index, str(source), len(pred), det, err, gra, gra_exact, tsa, pc, oa))
+    return results
+
+
+def _plan_keys(plan: dict) -> list[tuple[str, str, str]]:
+    keys = []
+    for step in plan.get("steps", []):
+        for side in ("left", "right"):
+            v = step.get("param", {}).get(side)
+            if v is not None:
+                keys.append((step["node"], side, v["object"] if isinstance(v, dict) else v))
+    return keys
+
+
+def _perception(pred: list[SceneGraph], gt) -> tuple[float, float]:
+    """Detection rate and median position error of the graph nodes against the truth tracks (same frames)."""
+    detected, errors = [], []
+    names = gt.names
+    for g in pred:
+        t = g.frame_index - int(gt.frame_index[0])
+        if not 0 <= t < gt.num_frames:
+            continue
+        for n in g.nodes:
+            if n.id not in names:
+                continue
+            detected.append(n.valid)
+            if n.valid:
+                errors.append(float(np.linalg.norm(np.subtract(n.pose[:3], gt.position[t, names.index(n.id)]))))
+    return (float(np.mean(detected)) if detected else 0.0,
+            float(np.median(errors)) if errors else float("nan"))
+
+
+def print_table(rows: list[EpisodeQuality]) -> None:
+    head = f"{'episode':>7s} {'frames':>6s} {'detect':>7s} {'pos err':>8s} {'GRA':>6s} {'GRA ex':>6s} {'TSA':>5s} {'PC':>5s} {'OA':>5s}  source"
+    print(head)
+    print("-" * len(head))
+    fmt = lambda v: " n/a" if v is None else f"{v:5.2f}"
+    for r in rows:
+        print(f"{r.episode_index:7d} {r.frames:6d} {r.detection_rate:7.1%} {r.median_position_error_m * 1000:6.1f}mm "
+              f"{r.gra:6.3f} {r.gra_exact:6.3f} {r.tsa:5.2f} {fmt(r.pc)} {fmt(r.oa)}  {Path(r.source).name}")
+    if rows:
+        print(f"{'mean':>7s} {sum(r.frames for r in rows):6d} {np.mean([r.detection_rate for r in rows]):7.1%} "
+              f"{np.nanmedian([r.median_position_error_m for r in rows]) * 1000:6.1f}mm "
+              f"{np.mean([r.gra for r in rows]):6.3f} {np.mean([r.gra_exact for r in rows]):6.3f} "
+              f"{np.mean([r.tsa for r in rows]):5.2f}")

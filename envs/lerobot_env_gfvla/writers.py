@@ -24,7 +24,7 @@ class H264Writer:
         self.container = av.open(str(path), "w")
         self.stream = self.container.add_stream("libx264", rate=int(fps))
         self.stream.width, self.stream.height, self.stream.pix_fmt = width, height, "yuv420p"
-        self.stream.options = {"preset": "veryfast", "crf": str(crf)}
+        self.stream.options = {"preset": "superfast", "crf": str(crf)}  # ~2 ms/frame at 640x480 (veryfast: ~3)
         self.frames = 0
 
     def write(self, rgb: np.ndarray) -> None:

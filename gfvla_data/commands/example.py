@@ -2,7 +2,12 @@
 
 Stage "engine": synthetic demos of every scenario with 2 mm position noise and 1 % dropped frames -> tracks ->
 scene graphs, segments, plans -> metrics against the exact ground truth, a paper-style PNG per scenario, and a
-summary table. Later stages (simulated recordings, conversion) run when their packages are installed.
+summary table.
+
+Stage "sim" (when the simulated world, lerobot_env_gfvla, is installed): record a few human demonstrations and
+dual-arm robot trials in the MuJoCo block world, convert both into enriched LeRobot datasets (ArUco perception for
+the demos, the shipped topic map for the trials), validate them, and score the converted demos against the
+recordings' ground truth (detection, position error, GRA, TSA, PC, OA).
 """
 
 from __future__ import annotations
@@ -20,6 +25,8 @@ from gfvla_data.errors import GfvlaError
 
 EXAMPLE_NOISE_M = 0.002
 EXAMPLE_DROP_RATE = 0.01
+SIM_TASK = "spatial_next_to"
+SIM_SIZE = ("320", "240")  # width, height of the recordings: small keeps the example within minutes on 2 cores
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -27,6 +34,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        description=__doc__.split("\n\n")[1] if __doc__ else None)
     p.add_argument("--out", type=Path, default=Path("example_output"), help="output folder (replaced if it exists)")
     p.add_argument("--seeds", type=int, default=3, help="synthetic demos per scenario (default 3)")
+    p.add_argument("--sim-task", default=SIM_TASK, help=f"simulated task for the sim stage (default {SIM_TASK})")
+    p.add_argument("--sim-episodes", type=int, default=2, help="demos and trials recorded (default 2 each)")
+    p.add_argument("--no-sim", action="store_true", help="run only the engine stage")
     p.set_defaults(func=run)
 
 
@@ -41,10 +51,69 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True)
     t0 = time.perf_counter()
     summary = {"engine": run_engine_stage(out / "engine", args.seeds)}
+    if not args.no_sim and _sim_installed():
+        summary["sim"] = run_sim_stage(out / "sim", args.sim_task, args.sim_episodes)
     summary["seconds"] = round(time.perf_counter() - t0, 2)
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    print(f"\nwrote {out}/ (summary.json, engine/*/graphs.jsonl, plan.json, figure.png) in {summary['seconds']} s")
+    print(f"\nwrote {out}/ (summary.json, engine/*/ graphs, plans, figures"
+          + (", sim/ recordings and datasets" if "sim" in summary else "") + f") in {summary['seconds']} s")
     return 0
+
+
+def _sim_installed() -> bool:
+    import importlib.util
+
+    if importlib.util.find_spec("lerobot_env_gfvla") is None:
+        print("sim: lerobot_env_gfvla is not installed; skipping the simulated recordings", file=sys.stderr)
+        return False
+    return True
+
+
+def _gfvla(*argv: str) -> None:
+    """Run one gfvla subcommand in-process; a failure stops the example with that command's message."""
+    from gfvla_data.cli import main
+
+    print(f"\n$ gfvla {' '.join(argv)}", file=sys.stderr, flush=True)
+    rc = main(list(argv))
+    if rc != 0:
+        raise GfvlaError(f"'gfvla {' '.join(argv)}' exited {rc}; see its message above")
+
+
+def run_sim_stage(out: Path, task: str, episodes: int) -> dict:
+    from gfvla_conversion.quality import print_table, score_dataset
+
+    out.mkdir(parents=True)
+    w, h = SIM_SIZE
+    t0 = time.perf_counter()
+    n = str(episodes)
+    _gfvla("sim", "record-demos", "--task", task, "--episodes", n, "--out", str(out / "demos"), "--width", w,
+           "--height", h)
+    _gfvla("sim", "record-trials", "--task", task, "--episodes", n, "--out", str(out / "trials"), "--width", w,
+           "--height", h)
+    recorded = time.perf_counter()
+    _gfvla("convert", "demos", str(out / "demos"), "--out", str(out / "demos_dataset"), "--repo-id",
+           "gfvla/example_demos", "--no-progress")
+    _gfvla("convert", "trials", str(out / "trials"), "--out", str(out / "trials_dataset"), "--repo-id",
+           "gfvla/example_trials", "--map", str(_recipe("gfvla_sim_trials.yaml")), "--no-progress")
+    converted = time.perf_counter()
+    _gfvla("validate", str(out / "demos_dataset"), "--quiet")
+    _gfvla("validate", str(out / "trials_dataset"), "--quiet")
+    print("\nconverted demos against the recordings' ground truth:")
+    rows = score_dataset(out / "demos_dataset")
+    print_table(rows)
+    return {
+        "task": task, "episodes": episodes, "size": f"{w}x{h}",
+        "seconds": {"record": round(recorded - t0, 1), "convert": round(converted - recorded, 1),
+                    "validate_and_score": round(time.perf_counter() - converted, 1)},
+        "demos": [r.to_dict() for r in rows],
+        "mean": {k: float(np.mean([getattr(r, k) for r in rows])) for k in ("gra", "gra_exact", "tsa")},
+    }
+
+
+def _recipe(name: str) -> Path:
+    """A shipped recipe: from the checkout (editable install) or the current folder."""
+    here = Path(__file__).resolve().parents[2] / "recipes" / name
+    return here if here.exists() else Path("recipes") / name
 
 
 def run_engine_stage(out: Path, seeds: int) -> dict:

@@ -64,7 +64,7 @@ class Layout:
 
     @property
     def max_steps(self) -> int:
-        return self.task.max_steps or 60 + 45 * len(self.slots)
+        return self.task.max_steps or 60 + 60 * len(self.slots)  # the expert needs ~50 steps (10 s) per block
 
 
 def _z(shape: str, base: float = 0.0) -> float:

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from lerobot_env_gfvla.blocks import SHAPES
-from lerobot_env_gfvla.geometry import rot_from_quat, rotation_error, yaw_error
+from lerobot_env_gfvla.geometry import rotation_error, rpy_from_quat, yaw_error
 from lerobot_env_gfvla.sim import BlockWorld
 from lerobot_env_gfvla.tasks import Layout, Slot
 
@@ -35,13 +35,14 @@ class SlotResult:
 
 
 def _tilt(quat) -> float:
-    z = rot_from_quat(quat).apply([0.0, 0.0, 1.0])
-    return float(np.arccos(np.clip(abs(z[2]), -1, 1)))  # a flipped block counts by its nearest flat face
+    w, x, y, _ = quat
+    zz = 1 - 2 * (x * x + y * y)  # z component of the block's z axis
+    return float(np.arccos(np.clip(abs(zz), 0, 1)))  # a flipped block counts by its nearest flat face
 
 
 def _footprint(pos, quat, shape: str) -> np.ndarray:
     hx, hy, _ = SHAPES[shape].half
-    yaw = rot_from_quat(quat).as_euler("xyz")[2]
+    yaw = rpy_from_quat(quat)[2]
     c, s = np.cos(yaw), np.sin(yaw)
     pts = np.array([[hx, hy], [-hx, hy], [-hx, -hy], [hx, -hy]])
     return pts @ np.array([[c, s], [-s, c]]) + np.asarray(pos[:2])

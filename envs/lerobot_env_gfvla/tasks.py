@@ -155,12 +155,14 @@ def _registry() -> dict[str, TaskSpec]:
         (_b("blue_cuboid"), _b("red_cube"), _b("green_prism")),
         (Slot("blue_cuboid", (0.0, y, 0.025)), Slot("red_cube", (0.025, y, 0.075), 0.0, "blue_cuboid"),
          Slot("green_prism", (0.025, y, 0.12), 0.0, "red_cube")), hold_s=1.0)
-    h = 0.06 * np.sqrt(3) / 2
+    side = 0.07  # 2 cm between base cubes: the finger pads (1 cm thick) need the room
+    h = side * np.sqrt(3) / 2
     t["tower_triangular_base"] = TaskSpec(
         "tower_triangular_base", "towers",
         "Put three square blocks in a triangle and stack the fourth on top of them.",
         (_b("red_cube"), _b("blue_cube"), _b("green_cube"), _b("yellow_cube")),
-        (Slot("red_cube", (-0.03, y - h / 3, 0.025)), Slot("blue_cube", (0.03, y - h / 3, 0.025), 0.0, "red_cube"),
+        (Slot("red_cube", (-side / 2, y - h / 3, 0.025)),
+         Slot("blue_cube", (side / 2, y - h / 3, 0.025), 0.0, "red_cube"),
          Slot("green_cube", (0.0, y + 2 * h / 3, 0.025), 0.0, "blue_cube"),
          Slot("yellow_cube", (0.0, y, 0.075), 0.0, "green_cube")), hold_s=1.0)
     return t

@@ -173,13 +173,13 @@ def _hand_xml(b: _Builder, arm: str, start) -> str:
     plate = b.marker_geom(f"{arm}_hand", "hand", "hand", face)
     return (f'<body name="{arm}_hand" mocap="true" pos="{_v(start[:3])}" quat="{_v(quat_from_rpy(start[3:6]))}">'
             f'<geom type="box" size="{hx} {hy} {hz}" rgba="{skin}" class="ghost"/>{fingers}{thumb}{plate}'
-            f'<site name="{arm}_hand_site" size="0.005"/></body>')
+            f'<site name="{arm}_hand_site" size="0.005" group="4"/></body>')
 
 
 def _gripper_xml(arm: str, start) -> str:
     """A floating gripper whose body frame is the TCP (between the finger pads). Fingers slide along its y axis."""
     base = (f'<body name="{arm}_gripper" pos="{_v(start[:3])}" quat="{_v(quat_from_rpy(start[3:6]))}" gravcomp="1">'
-            f'<freejoint name="{arm}_gripper_free"/><site name="{arm}_tcp" size="0.004" rgba="1 0 0 1"/>'
+            f'<freejoint name="{arm}_gripper_free"/><site name="{arm}_tcp" size="0.004" rgba="1 0 0 1" group="4"/>'
             '<inertial pos="0 0 0.08" mass="0.8" diaginertia="0.003 0.003 0.002"/>')
     if arm == "left":  # parallel two-finger (Robotiq-like)
         body = ('<geom type="box" pos="0 0 0.07" size="0.025 0.06 0.014" rgba="0.15 0.15 0.17 1" class="robot"/>'

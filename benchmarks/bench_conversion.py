@@ -1,20 +1,31 @@
 """Speed of `gfvla convert trials` against a plain LeRobot add_frame loop, and its scale-out.
 
-Synthetic trial bags (tests/test_trials_bagmaker.py with two 240x320 JPEG cameras, 30 fps). Prints
-(1) frames/s of the full conversion (read -> engine -> enriched shard -> aggregate_datasets), 1 worker, against a
-    plain LeRobot loop in the same run that reads the same bags with the same reader and writes the same frames
-    (state, action, both cameras) with the same encoder (h264 ultrafast) through create/add_frame/save_episode/
-    finalize: the enrichment overhead, target <= 10 %;
-(2) the speed-up of `--workers 2` over `--workers 1`, one encoder thread each, target >= 1.7x.
-Exits 1 if a target is missed.
+Synthetic trial bags (tests/test_trials_bagmaker.py with two 240x320 JPEG cameras, 30 fps; default 8 bags x 8 s).
+Every figure is the median of `--repeats` runs in this process, each variant run back to back inside a repeat:
 
-    .venv/bin/python benchmarks/bench_conversion.py [--bags 6] [--seconds 4]
+(a) overhead of `gfvla convert`, 1 worker, over the baseline: a plain LeRobot loop that reads the same bags with
+    the same reader and writes the same frames (state, action, both cameras) with the same encoder (h264
+    ultrafast, 1 encoder thread) through create/add_frame/save_episode/finalize, into one dataset. Target <= +10 %.
+    Split into its parts, each measured on its own:
+      engine      analyze() of every episode's tracks (entropy, MI, relations, segmentation, plan, graphs)
+      gf columns  DatasetWriter with the analyses precomputed minus the plain loop (the gf.* and scene-graph
+                  columns, language rows, episode columns)
+      rest        convert minus both: pre-scan, run plan, manifest, the final quick validation, renames
+    plus the final validation alone (quick, what convert runs; and full, for reference).
+(b) speed-up of `--workers 2` over `--workers 1`, one encoder thread each. Target >= 1.7x (needs 2 idle cores).
+
+Prints `uptime` before and after: on a shared machine the ratios move with the load. Exits 1 if a target is missed.
+
+    .venv/bin/python benchmarks/bench_conversion.py [--bags 8] [--seconds 8] [--repeats 3]
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import shutil
+import statistics
 import sys
 import tempfile
 import time
@@ -70,6 +81,36 @@ def plain_lerobot(bags: list[Path], out: Path, encoder_threads: int = 1) -> tupl
     return time.perf_counter() - t0, frames
 
 
+def engine_only(bags: list[Path]) -> tuple[float, list]:
+    """Seconds spent in analyze() alone (the reader's output prepared outside the clock)."""
+    from gfvla_conversion.trials import read_trial
+    from gfvla_data.config import EngineConfig
+    from gfvla_data.pipeline import analyze
+
+    cfg = EngineConfig()
+    total, out = 0.0, []
+    for b in bags:
+        ep = read_trial(b, TOPIC_MAP)
+        t0 = time.perf_counter()
+        a = analyze(ep.tracks, cfg, ep.instruction)
+        total += time.perf_counter() - t0
+        out.append(a)
+    return total, out
+
+
+def writer_precomputed(bags: list[Path], analyses: list, out: Path, spec) -> float:
+    """Read + DatasetWriter (all gf columns) with the engine's analyses computed beforehand."""
+    from gfvla_conversion.trials import read_trial
+    from gfvla_conversion.writer import DatasetWriter
+    from gfvla_data.config import EngineConfig
+
+    t0 = time.perf_counter()
+    with DatasetWriter(out, spec, engine_config=EngineConfig(), encoder_threads=1) as w:
+        for b, a in zip(bags, analyses):
+            w.add_episode(read_trial(b, TOPIC_MAP), a)
+    return time.perf_counter() - t0
+
+
 def gfvla_convert(bags: Path, out: Path, workers: int) -> tuple[float, int]:
     from gfvla_conversion.convert import ConvertOptions, convert
 
@@ -79,34 +120,90 @@ def gfvla_convert(bags: Path, out: Path, workers: int) -> tuple[float, int]:
     return time.perf_counter() - t0, s.frames
 
 
+def validation(root: Path, level: str) -> float:
+    from gfvla_conversion.validate import has_errors, validate_dataset
+
+    t0 = time.perf_counter()
+    findings = validate_dataset(root, check_videos=False, level=level)
+    dt = time.perf_counter() - t0
+    assert not has_errors(findings), findings[:3]
+    return dt
+
+
+def uptime() -> str:
+    la = os.getloadavg()
+    return f"load average {la[0]:.2f} {la[1]:.2f} {la[2]:.2f} on {os.cpu_count()} CPU(s)"
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--bags", type=int, default=6)
-    ap.add_argument("--seconds", type=float, default=4.0)
+    ap.add_argument("--bags", type=int, default=8)
+    ap.add_argument("--seconds", type=float, default=8.0)
+    ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench_conv_"))
+    print(f"before: {uptime()}", flush=True)
     try:
         bags = make_bags(tmp / "bags", args.bags, args.seconds)
         files = sorted(bags.glob("*.mcap"))
         # warm-up: numba compilation and imports, excluded from every figure
         gfvla_convert(make_bags(tmp / "warm", 1, 1.0), tmp / "warm_out", 1)
-        t_plain, n_plain = plain_lerobot(files, tmp / "plain")
-        t1, n1 = gfvla_convert(bags, tmp / "w1", 1)
-        t2, n2 = gfvla_convert(bags, tmp / "w2", 2)
-        assert n1 == n2 == n_plain, (n1, n2, n_plain)
-        overhead = t1 / t_plain - 1
-        speedup = t1 / t2
-        print(f"{args.bags} bags, {n1} frames, 2 cameras 240x320, h264 ultrafast, 1 encoder thread")
-        print(f"plain LeRobot add_frame loop : {t_plain:6.1f} s  {n_plain / t_plain:7.1f} frames/s")
-        print(f"gfvla convert, 1 worker      : {t1:6.1f} s  {n1 / t1:7.1f} frames/s   overhead {overhead:+.1%} "
-              f"(target <= +10%)")
-        print(f"gfvla convert, 2 workers     : {t2:6.1f} s  {n2 / t2:7.1f} frames/s   speed-up {speedup:.2f}x "
-              f"(target >= 1.7x)")
+        rows: dict[str, list[float]] = {k: [] for k in ("plain", "engine", "writer", "w1", "w2", "vquick", "vfull")}
+        frames = None
+        for r in range(args.repeats):
+            t_plain, n_plain = plain_lerobot(files, tmp / f"plain{r}")
+            t_engine, analyses = engine_only(files)
+            t1, n1 = gfvla_convert(bags, tmp / f"w1_{r}", 1)
+            spec = _spec_of(tmp / f"w1_{r}")
+            t_writer = writer_precomputed(files, analyses, tmp / f"writer{r}", spec)
+            t2, n2 = gfvla_convert(bags, tmp / f"w2_{r}", 2)
+            assert n1 == n2 == n_plain, (n1, n2, n_plain)
+            frames = n1
+            vq, vf = validation(tmp / f"w1_{r}", "quick"), validation(tmp / f"w1_{r}", "full")
+            for k, v in zip(rows, (t_plain, t_engine, t_writer, t1, t2, vq, vf)):
+                rows[k].append(v)
+            print(f"repeat {r}: plain {t_plain:.1f} s, engine {t_engine:.1f} s, writer {t_writer:.1f} s, "
+                  f"convert x1 {t1:.1f} s, convert x2 {t2:.1f} s, validate quick {vq:.2f} s / full {vf:.2f} s "
+                  f"({uptime()})", flush=True)
+            for p in tmp.glob(f"*{r}"):
+                shutil.rmtree(p, ignore_errors=True)
+        m = {k: statistics.median(v) for k, v in rows.items()}
+        overhead = m["w1"] / m["plain"] - 1
+        speedup = m["w1"] / m["w2"]
+        gf_cols = m["writer"] - m["plain"]
+        rest = m["w1"] - m["writer"] - m["engine"]
+        print(f"\n{args.bags} bags x {args.seconds:g} s, {frames} frames, 2 cameras 240x320, h264 ultrafast, "
+              f"1 encoder thread; medians of {args.repeats}")
+        print(f"plain LeRobot add_frame loop : {m['plain']:6.1f} s  {frames / m['plain']:7.1f} frames/s")
+        print(f"gfvla convert, 1 worker      : {m['w1']:6.1f} s  {frames / m['w1']:7.1f} frames/s   overhead "
+              f"{overhead:+.1%} (target <= +10%)")
+        print(f"  engine (analyze)           : {m['engine']:6.2f} s  {m['engine'] / m['plain']:+.1%} of plain")
+        print(f"  gf columns (writer-plain)  : {gf_cols:6.2f} s  {gf_cols / m['plain']:+.1%} of plain")
+        print(f"  rest (scan, plan, checks)  : {rest:6.2f} s  {rest / m['plain']:+.1%} of plain")
+        print(f"  final validation quick     : {m['vquick']:6.2f} s  (full, not run by convert: {m['vfull']:.2f} s)")
+        print(f"gfvla convert, 2 workers     : {m['w2']:6.1f} s  {frames / m['w2']:7.1f} frames/s   speed-up "
+              f"{speedup:.2f}x (target >= 1.7x)")
+        print(f"after: {uptime()}")
         ok = overhead <= 0.10 and speedup >= 1.7
         print("OK" if ok else "TARGET MISSED")
         return 0 if ok else 1
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _spec_of(dataset: Path):
+    """The DatasetSpec convert used (from the roster in the first episode's provenance, cameras from info)."""
+    import pyarrow.parquet as pq
+
+    from gfvla_conversion import schema as S
+
+    f = next((dataset / "data").rglob("*.parquet"))
+    prov = json.loads(pq.read_table(f, columns=[S.GF_PROVENANCE]).column(0)[0].as_py())
+    info = json.loads((dataset / "meta" / "info.json").read_text())
+    cams = tuple(S.CameraSpec(k.rsplit(".", 1)[1], v["shape"][0], v["shape"][1])
+                 for k, v in info["features"].items() if v["dtype"] == "video")
+    return S.DatasetSpec(roster=S.Roster.from_dict(prov["roster"]), fps=info["fps"], cameras=cams,
+                         robot_type=info["robot_type"], vcodec="h264")
 
 
 if __name__ == "__main__":

@@ -28,12 +28,16 @@ def _common(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("scale-out")
     g.add_argument("--workers", type=int, default=1,
                    help="sources converted at once on this machine (datatrove local executor when > 1)")
-    g.add_argument("--encoder-threads", type=int, default=None, help="threads per video encoder")
+    g.add_argument("--encoder-threads", type=int, default=None,
+                   help="threads per video encoder (default: the codec's choice; 1 when workers fill the cores)")
+    g.add_argument("--chunk-episodes", type=int, default=None, metavar="K",
+                   help="sources per chunk dataset, at most (default convert.DEFAULT_CHUNK_EPISODES = 100); a "
+                        "resumed run keeps its chunks")
     g.add_argument("--executor", choices=["local", "slurm"], default="local",
                    help="slurm: submit one array task per shard plus an aggregation job (sbatch)")
     g.add_argument("--partition", default=None, help="slurm partition (required with --executor slurm)")
     g.add_argument("--time", default="04:00:00", help="slurm time limit per task")
-    g.add_argument("--tasks", type=int, default=None, help="slurm array tasks (default: one per source)")
+    g.add_argument("--tasks", type=int, default=None, help="slurm array tasks (default: one per chunk)")
     g.add_argument("--cpus-per-task", type=int, default=2)
     g.add_argument("--mem-per-cpu-gb", type=int, default=4)
     g.add_argument("--qos", default="normal")
@@ -44,8 +48,9 @@ def _common(p: argparse.ArgumentParser) -> None:
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
     conv = subparsers.add_parser(
         "convert", help="convert demo folders or robot trial bags into an enriched LeRobot dataset",
-        description="Each source is read, analysed by the engine and written as its own shard dataset under "
-                    "<out>.partial/shards; the shards are then aggregated (LeRobot aggregate_datasets) into <out>. "
+        description="Each source is read, analysed by the engine and written into a chunk dataset (up to "
+                    "--chunk-episodes sources each, at least one per worker) under <out>.partial/chunks; one chunk "
+                    "becomes <out> as it is, several are aggregated (LeRobot aggregate_datasets) into <out>. "
                     "A run killed at any point continues with --resume.")
     sub = conv.add_subparsers(dest="source_kind", metavar="KIND", required=True)
     d = sub.add_parser("demos", help="human demonstration folders (docs/raw_formats.md)")
@@ -98,6 +103,7 @@ def options_from_args(args: argparse.Namespace):
         backend_options=_backend_options(getattr(args, "backend_options", None)),
         topic_map=getattr(args, "topic_map", None), config=args.config, entities=args.entities,
         vcodec=args.vcodec, robot_type=args.robot_type, workers=args.workers, encoder_threads=args.encoder_threads,
+        **({"chunk_episodes": args.chunk_episodes} if args.chunk_episodes is not None else {}), tasks=args.tasks if args.executor == "slurm" else None,
         report=args.report, progress=not args.no_progress)
 
 

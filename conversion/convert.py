@@ -1,26 +1,38 @@
-"""The convert pipeline: sources -> one small shard dataset per source -> the final dataset (the DROID-port way).
+"""The convert pipeline: sources -> a few chunk datasets (many sources each) -> the final dataset.
 
     gfvla convert demos SRC... --out DATASET --repo-id NAME [--backend aruco] [--config engine.yaml]
     gfvla convert trials BAG... --out DATASET --map recipes/<robot>.yaml
 
-Layout while running (`<out>.partial/`):
+The run plan cuts the sources (in order) into contiguous chunks of at most `--chunk-episodes` sources, and into
+a multiple of the worker count (slurm: tasks) so that every rank gets the same share. Worker rank r of W converts
+chunks r, r+W, ...; each chunk is ONE LeRobot dataset holding its sources' episodes in source order. Layout while
+running (`<out>.partial/`):
 
-    run.json                       the plan: sources (index, path, key), dataset spec (roster, fps, cameras),
-                                   engine config, reader options; --resume refuses a different plan
-    shards/<index>-<key>/          one complete LeRobot dataset per converted source (DatasetWriter builds it in
-                                   `<index>-<key>.partial` and renames it: a shard directory is always complete)
-    shards/<index>-<key>.skipped.json   why a source was skipped (--on-error skip)
-    logs/                          datatrove's logging_dir (task logs, completions, stats)
-    final/                         `aggregate_datasets` of the shards in source order, then renamed to `<out>`
+    run.json                       the plan: sources (index, path, key), chunks (source indices), dataset spec
+                                   (roster, fps, cameras), engine config, reader options; --resume refuses a
+                                   different plan and keeps the original chunks
+    chunks/c<id>.partial/          the chunk being written (DatasetWriter's build directory)
+    chunks/c<id>.json              the chunk's manifest: its sources, which were converted (frames), which skipped
+                                   and why; written just before the chunk dataset is renamed into place
+    chunks/c<id>/                  the complete chunk dataset (absent when every source of the chunk was skipped)
+    chunks/c<id>.progress.json     sources finished so far in a chunk being written (progress bars only)
+    logs/                          datatrove's logging_dir (task logs, stats)
+    final/                         `aggregate_datasets` of several chunks in chunk order, then renamed to `<out>`
 
-Crash safety: every step's result appears by an atomic rename, so a run killed at any point leaves only complete
-shards, skip records and leftovers named `*.partial` / `final`. `--resume` discards the leftovers, keeps the
-complete shards and skip records, converts the rest and aggregates again; the episode set is that of an
-uninterrupted run. `<key>` is sha256(resolved path, size, mtime) of the source, so a source changed between runs
-is converted again rather than silently reused; the content sha256 is in every episode's `gf.provenance`.
+A chunk is complete when its manifest exists and, if it converted any source, its dataset directory too; both
+appear by atomic renames (manifest first). With exactly one complete chunk holding episodes (one worker, up to
+`--chunk-episodes` sources) that chunk IS the final dataset: it is validated and renamed to `<out>`, with no
+aggregation. Several are aggregated into `final/` (LeRobot `aggregate_datasets`), which is then renamed.
 
-The roster (the dataset-wide entity order every fixed-size feature uses) must be known before any shard is written
-(all shards need the same features). It comes from `--entities FILE` or from a cheap pre-scan: trials from the
+Crash safety: a run killed at any point leaves complete chunks, at most one incomplete chunk per worker and maybe
+`final/`. `--resume` discards incomplete chunks (manifest, build and dataset directories) and `final/`, keeps the
+complete chunks, converts the rest and finishes again; since the plan fixes the chunks and each holds contiguous
+sources, the episode set and order are those of an uninterrupted run. `<key>` is sha256(resolved path, size,
+mtime) of the source, so a source changed between runs changes the plan (refused) rather than being silently
+reused; the content sha256 is in every episode's `gf.provenance`.
+
+The roster (the dataset-wide entity order every fixed-size feature uses) must be known before any chunk is written
+(all chunks need the same features). It comes from `--entities FILE` or from a cheap pre-scan: trials from the
 topic map plus the object topics each bag holds; demos from markers.yaml (aruco), the two hands (mediapipe), the
 tracks file header (tracks), and by running the reader for any other back-end.
 """
@@ -43,7 +55,8 @@ from gfvla_data.errors import GfvlaError
 
 log = logging.getLogger(__name__)
 
-RUN_FORMAT = "gfvla.convert_run/1"
+RUN_FORMAT = "gfvla.convert_run/2"  # /2: chunks of many sources
+DEFAULT_CHUNK_EPISODES = 100
 KINDS = ("demos", "trials")
 ON_ERROR = ("skip", "fail")
 
@@ -69,6 +82,8 @@ class ConvertOptions:
     robot_type: str | None = None
     workers: int = 1
     encoder_threads: int | None = None
+    chunk_episodes: int = DEFAULT_CHUNK_EPISODES  # sources per chunk dataset, at most
+    tasks: int | None = None  # slurm array tasks (the chunk layout's parallelism instead of `workers`)
     report: Path | None = None  # default <out>.report.json
     progress: bool = True
 
@@ -81,6 +96,10 @@ class ConvertOptions:
             raise GfvlaError(f"--on-error {self.on_error}: use 'skip' or 'fail'")
         if self.workers < 1:
             raise GfvlaError(f"--workers {self.workers}: must be at least 1")
+        if self.chunk_episodes < 1:
+            raise GfvlaError(f"--chunk-episodes {self.chunk_episodes}: must be at least 1")
+        if self.tasks is not None and self.tasks < 1:
+            raise GfvlaError(f"--tasks {self.tasks}: must be at least 1")
         if self.kind == "trials" and self.topic_map is None:
             raise GfvlaError("convert trials: no topic map; pass --map recipes/<robot>.yaml "
                              "(recipes/gfvla_sim_trials.yaml for the simulated world)")
@@ -117,6 +136,7 @@ class RunPlan:
     spec: dict  # DatasetSpec as JSON
     engine_config: dict
     reader: dict  # demos: backend, backend_options; trials: topic_map
+    chunks: list[list[int]] = field(default_factory=list)  # source indices of each chunk, contiguous, in order
     encoder_threads: int | None = None
     probe_skips: list[dict] = field(default_factory=list)  # sources refused while planning (with --on-error skip)
     format: str = RUN_FORMAT
@@ -128,24 +148,31 @@ class RunPlan:
         return o.with_name(o.name + ".partial")
 
     @property
-    def shards(self) -> Path:
-        return self.partial / "shards"
+    def chunks_dir(self) -> Path:
+        return self.partial / "chunks"
 
     @property
     def final(self) -> Path:
         return self.partial / "final"
 
-    def shard_dir(self, s: PlannedSource) -> Path:
-        return self.shards / s.name
+    def chunk_dir(self, c: int) -> Path:
+        """The complete chunk dataset (DatasetWriter builds it in `<this>.partial`)."""
+        return self.chunks_dir / f"c{c:05d}"
 
-    def skip_file(self, s: PlannedSource) -> Path:
-        return self.shards / f"{s.name}.skipped.json"
+    def manifest_file(self, c: int) -> Path:
+        return self.chunks_dir / f"c{c:05d}.json"
+
+    def progress_file(self, c: int) -> Path:
+        return self.chunks_dir / f"c{c:05d}.progress.json"
+
+    def probe_skipped(self) -> set[int]:
+        return {d["index"] for d in self.probe_skips}
 
     # --- (de)serialisation ---
     def identity(self) -> dict:
-        """What must be equal for --resume to continue a run."""
+        """What must be equal for --resume to continue a run (the chunk layout stays the original run's)."""
         d = self.to_dict()
-        for k in ("on_error", "encoder_threads", "probe_skips"):
+        for k in ("on_error", "encoder_threads", "probe_skips", "chunks"):
             d.pop(k, None)
         return d
 
@@ -195,13 +222,14 @@ def spec_from_dict(d: dict) -> S.DatasetSpec:
                          robot_type=d["robot_type"], use_videos=d["use_videos"], vcodec=d["vcodec"])
 
 
-def atomic_write_json(path: Path, data: Any) -> None:
+def atomic_write_json(path: Path, data: Any, sync: bool = True) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "w") as fh:
         json.dump(data, fh, indent=1, default=str)
-        fh.flush()
-        os.fsync(fh.fileno())
+        if sync:
+            fh.flush()
+            os.fsync(fh.fileno())
     os.replace(tmp, path)
 
 
@@ -439,102 +467,176 @@ def plan_run(opts: ConvertOptions) -> RunPlan:
     S.build_features(spec)  # refuse bad names now
     return RunPlan(kind=opts.kind, out=str(opts.out.resolve()), repo_id=opts.repo_id or f"local/{opts.out.name}",
                    on_error=opts.on_error, sources=sources, spec=spec_to_dict(spec), engine_config=cfg.to_dict(),
-                   reader=reader, encoder_threads=opts.encoder_threads, probe_skips=skips)
+                   reader=reader, encoder_threads=opts.encoder_threads, probe_skips=skips,
+                   # every source, probe-skipped ones too (a chunk skips them): a resume whose pre-scan reads a
+                   # source the first one could not still finds it in a chunk
+                   chunks=chunk_layout([s.index for s in sources], opts.chunk_episodes, opts.tasks or opts.workers))
+
+
+def chunk_layout(indices: list[int], chunk_episodes: int, parallel: int) -> list[list[int]]:
+    """Cut `indices` (in order) into contiguous chunks of at most `chunk_episodes`, as a multiple of `parallel`
+    chunks (every rank the same share) but never more chunks than sources; sizes differ by at most one."""
+    n = len(indices)
+    if n == 0:
+        return []
+    per_rank = -(-n // (chunk_episodes * parallel))  # chunks per rank so that none exceeds chunk_episodes
+    count = min(n, per_rank * parallel)
+    base, extra = divmod(n, count)
+    out, at = [], 0
+    for c in range(count):
+        size = base + (c < extra)
+        out.append(indices[at:at + size])
+        at += size
+    return out
 
 
 # ----------------------------------------------------------------------------------------------------------------
-# One shard.
+# One chunk.
 
 
 @dataclass
-class ShardResult:
+class SourceResult:
     index: int
     source: str
-    status: str  # "converted" | "skipped" | "done" (complete from an earlier run)
+    status: str  # "converted" | "skipped" | "done" (in a chunk completed by an earlier run)
     episodes: int = 0
     frames: int = 0
     seconds: float = 0.0
     error: str | None = None
 
 
-def shard_state(plan: RunPlan, s: PlannedSource) -> str | None:
-    if (plan.shard_dir(s) / "meta" / "info.json").is_file():
-        return "converted"
-    if plan.skip_file(s).is_file():
-        return "skipped"
-    return None
+def read_manifest(plan: RunPlan, c: int) -> dict | None:
+    """The manifest of chunk `c` if the chunk is complete (manifest present and, if it holds episodes, the
+    dataset renamed into place), else None."""
+    f = plan.manifest_file(c)
+    if not f.is_file():
+        return None
+    try:
+        m = json.loads(f.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    if m.get("episodes", 0) and not (plan.chunk_dir(c) / "meta" / "info.json").is_file():
+        return None  # killed between the manifest and the rename
+    return m
 
 
-def convert_one(plan: RunPlan, s: PlannedSource) -> ShardResult:
-    """read -> analyze -> write one shard. A GfvlaError in fail mode propagates; in skip mode it is recorded."""
+def discard_chunk(plan: RunPlan, c: int) -> None:
+    """Remove whatever an interrupted attempt at chunk `c` left (manifest first: it is what marks completion)."""
+    plan.manifest_file(c).unlink(missing_ok=True)
+    d = plan.chunk_dir(c)
+    for p in (d, d.with_name(d.name + ".partial")):
+        if p.exists():
+            shutil.rmtree(p)
+    plan.progress_file(c).unlink(missing_ok=True)
+
+
+def convert_chunk(plan: RunPlan, c: int, on_source=None) -> list[SourceResult]:
+    """read -> analyze -> write every source of chunk `c` into one dataset, then its manifest, then the rename.
+
+    A source error in fail mode propagates (the chunk is discarded); in skip mode it is recorded in the manifest
+    and nothing of that source is kept. `on_source(result)` is called after each source."""
     from gfvla_conversion.writer import DatasetWriter
     from gfvla_data.pipeline import analyze
 
-    done = shard_state(plan, s)
-    if done is not None:
-        return ShardResult(s.index, s.path, "done")
-    shard = plan.shard_dir(s)
-    leftover = shard.with_name(shard.name + ".partial")
-    if leftover.exists():  # an incomplete shard of a killed run
-        shutil.rmtree(leftover)
-    t0 = time.perf_counter()
+    m = read_manifest(plan, c)
+    if m is not None:
+        return [SourceResult(i, plan.sources[i].path, "done") for i in plan.chunks[c]]
+    discard_chunk(plan, c)
+    cfg, spec = plan.engine(), plan.dataset_spec()
+    probed = plan.probe_skipped()
+    writer = None
+    results: list[SourceResult] = []
     try:
-        episode = read_source(plan.kind, s.path, plan.reader)
-        cfg = plan.engine()
-        analysis = analyze(episode.tracks, cfg, episode.instruction)
-        writer = DatasetWriter(shard, plan.dataset_spec(), repo_id=f"local/{s.name}", engine_config=cfg)
-        if plan.encoder_threads and hasattr(writer._ds, "writer") and writer._ds.writer is not None:
-            writer._ds.writer._encoder_threads = plan.encoder_threads  # DatasetWriter takes no such argument yet
-        with writer:
-            writer.add_episode(episode, analysis)
-        frames = episode.num_frames
-    except Exception as exc:  # noqa: BLE001
-        msg = _one_line(exc)
-        if plan.on_error == "fail":
-            raise GfvlaError(f"{s.path}: {msg}") from None
-        atomic_write_json(plan.skip_file(s), {"index": s.index, "source": s.path, "stage": "convert", "error": msg})
-        return ShardResult(s.index, s.path, "skipped", error=msg, seconds=time.perf_counter() - t0)
-    return ShardResult(s.index, s.path, "converted", 1, frames, time.perf_counter() - t0)
+        for i in plan.chunks[c]:
+            if i in probed:
+                continue
+            s = plan.sources[i]
+            t0 = time.perf_counter()
+            try:
+                episode = read_source(plan.kind, s.path, plan.reader)
+                analysis = analyze(episode.tracks, cfg, episode.instruction)
+                if writer is None:
+                    writer = DatasetWriter(plan.chunk_dir(c), spec, repo_id=f"local/{plan.chunk_dir(c).name}",
+                                           engine_config=cfg, encoder_threads=plan.encoder_threads)
+                writer.add_episode(episode, analysis)
+                r = SourceResult(i, s.path, "converted", 1, episode.num_frames, time.perf_counter() - t0)
+            except Exception as exc:  # noqa: BLE001 -- every source error is reported or stops the run
+                msg = _one_line(exc)
+                if plan.on_error == "fail":
+                    raise GfvlaError(f"{s.path}: {msg}") from None
+                r = SourceResult(i, s.path, "skipped", error=msg, seconds=time.perf_counter() - t0)
+            results.append(r)
+            atomic_write_json(plan.progress_file(c), {"done": len(results)}, sync=False)
+            if on_source is not None:
+                on_source(r)
+        converted = [r for r in results if r.status == "converted"]
+        atomic_write_json(plan.manifest_file(c), {
+            "chunk": c, "sources": plan.chunks[c], "episodes": len(converted),
+            "frames": sum(r.frames for r in converted),
+            "converted": [{"index": r.index, "source": r.source, "frames": r.frames} for r in converted],
+            "skipped": [{"index": r.index, "source": r.source, "stage": "convert", "error": r.error}
+                        for r in results if r.status == "skipped"]})
+        if writer is not None:
+            writer.close()  # finalize, gf parts, rename <chunk>.partial -> <chunk>: the chunk is complete
+    except BaseException:
+        if writer is not None:
+            writer.abort()
+        plan.manifest_file(c).unlink(missing_ok=True)
+        raise
+    plan.progress_file(c).unlink(missing_ok=True)
+    return results
+
+
+def sources_finished(plan: RunPlan) -> int:
+    """Sources finished so far (complete chunks plus the progress of chunks being written): progress bars."""
+    n = 0
+    for c, idx in enumerate(plan.chunks):
+        if plan.manifest_file(c).is_file():
+            n += len([i for i in idx if i not in plan.probe_skipped()])
+            continue
+        try:
+            n += json.loads(plan.progress_file(c).read_text())["done"]
+        except (OSError, ValueError, KeyError):
+            pass
+    return n
 
 
 # ----------------------------------------------------------------------------------------------------------------
-# Aggregation.
+# Finishing: one chunk is the dataset; several are aggregated.
 
 
-def complete_shards(plan: RunPlan) -> list[PlannedSource]:
-    return [s for s in plan.sources if shard_state(plan, s) == "converted"]
+def manifests(plan: RunPlan) -> dict[int, dict]:
+    """Complete chunks' manifests by chunk id."""
+    return {c: m for c in range(len(plan.chunks)) if (m := read_manifest(plan, c)) is not None}
+
+
+def complete_chunks(plan: RunPlan) -> list[int]:
+    """Ids of the complete chunks that hold episodes, in chunk (= source) order."""
+    return [c for c, m in manifests(plan).items() if m["episodes"]]
 
 
 def skipped(plan: RunPlan) -> list[dict]:
     out = list(plan.probe_skips)
-    for s in plan.sources:
-        f = plan.skip_file(s)
-        if f.is_file():
-            out.append(json.loads(f.read_text()))
+    for m in manifests(plan).values():
+        out += m["skipped"]
     return sorted(out, key=lambda d: d["index"])
 
 
-def missing_shards(plan: RunPlan) -> list[PlannedSource]:
-    probed = {d["index"] for d in plan.probe_skips}
-    return [s for s in plan.sources if s.index not in probed and shard_state(plan, s) is None]
+def missing_chunks(plan: RunPlan) -> list[int]:
+    return [c for c in range(len(plan.chunks)) if read_manifest(plan, c) is None]
 
 
-def aggregate(plan: RunPlan) -> Path:
-    """`aggregate_datasets` of the complete shards, in source order, into `<out>.partial/final`; then the gfvla
-    parts LeRobot's aggregation does not carry (checked, and re-applied from the shards if lost)."""
+def aggregate(plan: RunPlan, chunks: list[int]) -> Path:
+    """`aggregate_datasets` of the given complete chunks, in order, into `<out>.partial/final`; then the gfvla
+    parts LeRobot's aggregation does not carry (checked, and re-applied from the chunks if lost)."""
     from lerobot.datasets.aggregate import aggregate_datasets
 
-    shards = complete_shards(plan)
-    if not shards:
-        first = skipped(plan)[:1]
-        why = f" (first: {first[0]['source']}: {first[0]['error']})" if first else ""
-        raise GfvlaError(f"{plan.out}: no source could be converted{why}; see the report and fix the sources")
     final = plan.final
     if final.exists():  # killed during an earlier aggregation
         shutil.rmtree(final)
-    aggregate_datasets([f"local/{s.name}" for s in shards], plan.repo_id,
-                       roots=[plan.shard_dir(s) for s in shards], aggr_root=final)
-    _restore_gf_parts(final, [plan.shard_dir(s) for s in shards])
+    roots = [plan.chunk_dir(c) for c in chunks]
+    aggregate_datasets([f"local/{r.name}" for r in roots], plan.repo_id, roots=roots, aggr_root=final)
+    _restore_gf_parts(final, roots)
     return final
 
 
@@ -566,32 +668,45 @@ def _restore_gf_parts(final: Path, shard_roots: list[Path]) -> None:
         restore_episode_columns(final)
 
 
-def finish(plan: RunPlan, report_path: Path | None = None, validate: bool = True) -> dict:
-    """Aggregate, validate, write the report, rename final -> out, remove the partial directory."""
+def finish(plan: RunPlan, report_path: Path | None = None, validate: str | None = "quick") -> dict:
+    """The final dataset (the only chunk, or the aggregate of several), validated (`validate`: a
+    `validate_dataset` level, None for none), the report, the rename to `out`, the partial directory removed."""
     out = Path(plan.out)
-    final = aggregate(plan)
+    chunks = complete_chunks(plan)
+    if not chunks:
+        first = skipped(plan)[:1]
+        why = f" (first: {first[0]['source']}: {first[0]['error']})" if first else ""
+        raise GfvlaError(f"{plan.out}: no source could be converted{why}; see the report and fix the sources")
+    report = build_report(plan)  # before the chunks move
+    final = plan.chunk_dir(chunks[0]) if len(chunks) == 1 else aggregate(plan, chunks)
     if validate:
         from gfvla_conversion.validate import has_errors, validate_dataset
 
-        findings = validate_dataset(final, check_videos=False)
+        findings = validate_dataset(final, check_videos=False, level=validate)
         if has_errors(findings):
             errs = [str(f) for f in findings if f.severity == "error"]
-            raise GfvlaError(f"{out}: the aggregated dataset fails validation ({errs[0]}; {len(errs)} error(s)); "
+            raise GfvlaError(f"{out}: the converted dataset fails validation ({errs[0]}; {len(errs)} error(s)); "
                              f"this is a bug, please report it (kept in {final})")
-    report = build_report(plan)
     atomic_write_json(report_path or out.with_name(out.name + ".report.json"), report)
     final.rename(out)
-    shutil.rmtree(plan.partial, ignore_errors=True)
+    remove_partial(plan.partial)
     return report
 
 
+def remove_partial(partial: Path) -> None:
+    """Remove `<out>.partial` after `<out>` is in place, run.json last (its presence with `<out>` existing is what
+    tells --resume that a killed run had in fact finished)."""
+    for p in sorted(partial.iterdir()) if partial.is_dir() else []:
+        if p.name != "run.json":
+            shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
+    shutil.rmtree(partial, ignore_errors=True)
+
+
 def build_report(plan: RunPlan) -> dict:
-    shards = complete_shards(plan)
-    frames = 0
-    for s in shards:
-        frames += json.loads((plan.shard_dir(s) / "meta" / "info.json").read_text())["total_frames"]
+    ms = manifests(plan)
     return {"schema": "gfvla.convert_report/1", "dataset": plan.out, "repo_id": plan.repo_id, "kind": plan.kind,
-            "sources": len(plan.sources), "episodes": len(shards), "frames": frames,
+            "sources": len(plan.sources), "episodes": sum(m["episodes"] for m in ms.values()),
+            "frames": sum(m["frames"] for m in ms.values()), "chunks": len(complete_chunks(plan)),
             "skipped": skipped(plan)}
 
 
@@ -604,8 +719,8 @@ def prepare(opts: ConvertOptions) -> RunPlan:
     out, partial = opts.out, opts.partial
     if opts.resume and partial.exists() and (partial / "run.json").exists() and out.exists() \
             and not (partial / "final").exists():
-        # killed after renaming final -> out but before removing the partial directory: the run is complete
-        shutil.rmtree(partial)
+        # killed after renaming the final dataset -> out but before removing the partial directory: it is complete
+        remove_partial(partial)
         raise _AlreadyDone(out)
     if out.exists():
         raise GfvlaError(f"{out}: already exists; choose a new --out or remove it")
@@ -626,7 +741,7 @@ def prepare(opts: ConvertOptions) -> RunPlan:
     if opts.resume:
         log.info("%s: nothing to resume; starting a new conversion", partial)
     plan = plan_run(opts)
-    plan.shards.mkdir(parents=True, exist_ok=True)
+    plan.chunks_dir.mkdir(parents=True, exist_ok=True)
     plan.save()
     return plan
 
@@ -665,9 +780,10 @@ def convert(opts: ConvertOptions, executor: Any = None) -> RunSummary:
                           rep.get("skipped", []), time.perf_counter() - t0, 0, opts.report_path)
     try:
         results = scaleout.run_local(plan, workers=opts.workers, progress=opts.progress)
-        missing = missing_shards(plan)
+        missing = missing_chunks(plan)
         if missing:
-            raise GfvlaError(f"{plan.partial}: {len(missing)} source(s) were not converted (first: {missing[0].path}); "
+            first = plan.sources[plan.chunks[missing[0]][0]].path
+            raise GfvlaError(f"{plan.partial}: {len(missing)} chunk(s) were not converted (first from {first}); "
                              "see the task logs in logs/ and rerun with --resume")
         report = finish(plan, opts.report_path)
     except Exception:

@@ -1,14 +1,18 @@
 """The convert pipeline as datatrove steps, and the executors that run them (what to do, separate from where).
 
-* `ConvertShards` (rank r of W converts sources r, r+W, ...: one shard dataset per source, skipping complete
-  shards) and `AggregateShards` (rank 0: `aggregate_datasets` of the shards into the final dataset, rename).
-* `run_local(plan, workers)`: `LocalPipelineExecutor`, one task per source, `workers` at a time (in-process for
-  one worker), with a progress bar counting finished shards.
-* `slurm_executors(plan, ...)`: two `SlurmPipelineExecutor`s, the shard array job and the aggregation job that
-  depends on it; `.run()` on the second submits both (completed ranks are skipped on a rerun, through datatrove's
-  completions in `<out>.slurm/` and the complete shards themselves).
+* `ConvertChunks` (rank r of W converts chunks r, r+W, ... of the run plan: one dataset of many sources each,
+  complete chunks skipped) and `FinishRun` (rank 0: the only chunk renamed, or several aggregated with
+  `aggregate_datasets`; validation, report, rename).
+* `run_local(plan, workers)`: in-process for one worker; otherwise datatrove's `LocalPipelineExecutor` with one
+  task per worker (each worker process imports lerobot once and converts its chunks), and a progress bar counting
+  finished sources.
+* `slurm_executors(plan, ...)`: two `SlurmPipelineExecutor`s, the chunk array job (one task per chunk unless
+  `tasks` says fewer) and the finishing job that depends on it; `.run()` on the second submits both.
 
-Each step counts what it did (`episodes`, `frames`, `skipped`, `already_done`); datatrove prints the counts.
+Which work is done is decided by the chunk manifests in `<out>.partial/chunks/`, never by datatrove's completion
+files (`skip_completed=False`): a rerun with another worker or task count maps ranks to chunks differently, and a
+rank whose chunks are all complete returns at once. Each step counts what it did (`episodes`, `frames`,
+`skipped`, `already_done`); datatrove prints the counts.
 """
 
 from __future__ import annotations
@@ -20,13 +24,13 @@ from typing import Any
 
 from datatrove.pipeline.base import PipelineStep
 
-from gfvla_conversion.convert import RunPlan, ShardResult, convert_one, finish, shard_state
+from gfvla_conversion.convert import RunPlan, SourceResult, convert_chunk, finish, sources_finished
 
 
-class ConvertShards(PipelineStep):
-    """Convert this rank's sources of the run plan in `<partial>`, one shard dataset each."""
+class ConvertChunks(PipelineStep):
+    """Convert this rank's chunks of the run plan in `<partial>`, one dataset of many sources each."""
 
-    name = "gfvla convert shards"
+    name = "gfvla convert chunks"
     type = "GFVLA"
     _requires_dependencies = ["lerobot", "av"]
 
@@ -36,15 +40,14 @@ class ConvertShards(PipelineStep):
 
     def run(self, data: Any = None, rank: int = 0, world_size: int = 1):
         plan = RunPlan.load(self.partial)
-        for s in plan.sources[rank::world_size]:
-            if any(d["index"] == s.index for d in plan.probe_skips):
-                continue
+        for c in range(rank, len(plan.chunks), world_size):
             with self.track_time():
-                r = convert_one(plan, s)
-            self._count(r)
+                results = convert_chunk(plan, c)
+            for r in results:
+                self._count(r)
         return iter(())
 
-    def _count(self, r: ShardResult) -> None:
+    def _count(self, r: SourceResult) -> None:
         if r.status == "converted":
             self.stat_update("episodes", value=r.episodes)
             self.stat_update("frames", value=r.frames)
@@ -54,10 +57,10 @@ class ConvertShards(PipelineStep):
             self.stat_update("already_done")
 
 
-class AggregateShards(PipelineStep):
-    """Rank 0: aggregate the complete shards in source order into the final dataset and move it into place."""
+class FinishRun(PipelineStep):
+    """Rank 0: the final dataset from the complete chunks (renamed or aggregated), validated, moved into place."""
 
-    name = "gfvla aggregate shards"
+    name = "gfvla finish run"
     type = "GFVLA"
     _requires_dependencies = ["lerobot"]
 
@@ -89,34 +92,36 @@ def _quiet_datatrove() -> None:
 def local_executor(plan: RunPlan, workers: int = 1):
     from datatrove.executor import LocalPipelineExecutor
 
-    return LocalPipelineExecutor(pipeline=[ConvertShards(plan.partial)], tasks=len(plan.sources),
-                                 workers=min(workers, max(1, len(plan.sources))),
-                                 logging_dir=str(plan.partial / "logs"), start_method="spawn")
+    n = min(workers, max(1, len(plan.chunks)))
+    return LocalPipelineExecutor(pipeline=[ConvertChunks(plan.partial)], tasks=n, workers=n,
+                                 logging_dir=str(plan.partial / "logs"), skip_completed=False, start_method="spawn")
 
 
-def run_local(plan: RunPlan, workers: int = 1, progress: bool = True) -> list[ShardResult]:
-    """Convert every source of the plan on this machine. One worker runs `convert_one` in this process (exact
-    progress, no datatrove task logs); more run `ConvertShards` on datatrove's `LocalPipelineExecutor`, one task
-    per source, while this thread shows a progress bar counting finished shards."""
-    todo = [s for s in plan.sources if not any(d["index"] == s.index for d in plan.probe_skips)]
-    before = {s.index: shard_state(plan, s) for s in todo}
+def run_local(plan: RunPlan, workers: int = 1, progress: bool = True) -> list[SourceResult]:
+    """Convert every chunk of the plan on this machine. One worker runs `convert_chunk` in this process; more run
+    `ConvertChunks` on datatrove's `LocalPipelineExecutor` (one task per worker) while this thread shows a
+    progress bar counting finished sources."""
+    probed = plan.probe_skipped()
+    total = sum(1 for s in plan.sources if s.index not in probed)
     bar = None
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=len(todo), initial=sum(v is not None for v in before.values()), desc="convert",
-                   unit="src", dynamic_ncols=True)
+        bar = tqdm(total=total, initial=sources_finished(plan), desc="convert", unit="src", dynamic_ncols=True)
     try:
-        if workers == 1:
-            results = []
-            for s in todo:
-                r = convert_one(plan, s)
-                results.append(r)
-                if bar is not None and r.status != "done":
+        if workers == 1 or len(plan.chunks) <= 1:
+            results: list[SourceResult] = []
+
+            def on_source(r: SourceResult) -> None:
+                if bar is not None:
                     bar.update(1)
                     if r.status == "skipped":
-                        bar.write(f"skipped {s.path}: {r.error}")
+                        bar.write(f"skipped {r.source}: {r.error}")
+
+            for c in range(len(plan.chunks)):
+                results += convert_chunk(plan, c, on_source=on_source)
             return results
+        before = {c for c in range(len(plan.chunks)) if plan.manifest_file(c).is_file()}
         executor = local_executor(plan, workers)
         _quiet_datatrove()
         errors: list[BaseException] = []
@@ -133,7 +138,7 @@ def run_local(plan: RunPlan, workers: int = 1, progress: bool = True) -> list[Sh
         while th.is_alive():
             th.join(0.5)
             if bar is not None:
-                bar.n = sum(shard_state(plan, s) is not None for s in todo)
+                bar.n = sources_finished(plan)
                 bar.refresh()
         if errors:
             raise errors[0]
@@ -141,11 +146,17 @@ def run_local(plan: RunPlan, workers: int = 1, progress: bool = True) -> list[Sh
     finally:
         if bar is not None:
             bar.close()
+    from gfvla_conversion.convert import read_manifest
+
     results = []
-    for s in todo:
-        state = shard_state(plan, s)
-        status = "done" if before[s.index] is not None else (state or "missing")
-        results.append(ShardResult(s.index, s.path, status, seconds=elapsed))
+    for c, idx in enumerate(plan.chunks):
+        m = read_manifest(plan, c)
+        if c in before or m is None:
+            results += [SourceResult(i, plan.sources[i].path, "done" if m else "missing") for i in idx]
+            continue
+        results += [SourceResult(d["index"], d["source"], "converted", 1, d["frames"], elapsed)
+                    for d in m["converted"]]
+        results += [SourceResult(d["index"], d["source"], "skipped", error=d["error"]) for d in m["skipped"]]
     return results
 
 
@@ -154,22 +165,23 @@ def slurm_executors(plan: RunPlan, *, partition: str, time: str = "04:00:00", ta
                     job_name: str = "gfvla_convert", venv_path: str | None = None, env_command: str | None = None,
                     sbatch_args: dict | None = None, report: str | Path | None = None,
                     slurm_logs_folder: str | None = None):
-    """(shards executor, aggregate executor): run `aggregate.run()` to submit both (the aggregation depends on the
-    shard array). `tasks` defaults to one array task per source."""
+    """(chunks executor, finishing executor): run `aggregate.run()` to submit both (the finishing job depends on
+    the chunk array). `tasks` defaults to one array task per chunk (the plan's chunk count)."""
     from datatrove.executor import SlurmPipelineExecutor
 
     # Outside <out>.partial: the aggregation job removes that, and datatrove writes its completions and stats
     # after the step returns. `<out>.slurm/` keeps the sbatch scripts, task logs and slurm output.
     logs = Path(plan.out).with_name(Path(plan.out).name + ".slurm")
-    n = tasks or len(plan.sources)
+    n = min(tasks or len(plan.chunks), max(1, len(plan.chunks)))
     common = dict(partition=partition, qos=qos, venv_path=venv_path, env_command=env_command,
                   sbatch_args=sbatch_args or {})
     shards = SlurmPipelineExecutor(
-        pipeline=[ConvertShards(plan.partial)], tasks=n, workers=workers, time=time, cpus_per_task=cpus_per_task,
+        pipeline=[ConvertChunks(plan.partial)], tasks=n, workers=workers, time=time, cpus_per_task=cpus_per_task,
+        skip_completed=False,
         mem_per_cpu_gb=mem_per_cpu_gb, job_name=job_name, logging_dir=str(logs / "shards"),
         slurm_logs_folder=slurm_logs_folder or str(logs / "slurm" / "shards"), **common)
     aggregate = SlurmPipelineExecutor(
-        pipeline=[AggregateShards(plan.partial, report)], tasks=1, workers=1, time=time,
+        pipeline=[FinishRun(plan.partial, report)], tasks=1, workers=1, time=time,
         cpus_per_task=cpus_per_task, mem_per_cpu_gb=mem_per_cpu_gb, job_name=f"{job_name}_aggregate",
         logging_dir=str(logs / "aggregate"), slurm_logs_folder=slurm_logs_folder or str(logs / "slurm" / "aggregate"),
         depends=shards, **common)

@@ -188,8 +188,11 @@ def _data_path(info: dict, chunk: int, file: int) -> str:
     return info["data_path"].format(chunk_index=int(chunk), file_index=int(file))
 
 
-def _check_data(root: Path, info: dict, eps: dict, rep: _Report) -> dict[str, pa.Table]:
-    """Read every data file; check columns, widths and per-episode frame bookkeeping. Returns the readable tables."""
+def _check_data(root: Path, info: dict, eps: dict, rep: _Report, quick: bool = False) -> dict[str, pa.Table]:
+    """Read every data file; check columns, widths and per-episode frame bookkeeping. Returns the readable tables.
+
+    `quick` reads only what the checks need: not gf.scene_graph, and not the fixed-size vector columns whose
+    width the parquet schema shows (the returned tables then lack those columns)."""
     feats = info["features"]
     fps = info["fps"]
     stored = [k for k, ft in feats.items() if ft.get("dtype") != "video"]
@@ -206,26 +209,34 @@ def _check_data(root: Path, info: dict, eps: dict, rep: _Report) -> dict[str, pa
             rep.error(rel, f"missing (episodes {[int(eps['episode_index'][i]) for i in rows][:5]} point to it)")
             continue
         try:
-            table = pq.read_table(path)
+            schema = pq.read_schema(path)
+            names = list(schema.names)
+            if quick:
+                keep = {S.GF_RELATION, S.GF_PRIMITIVE_INDEX, S.GF_SUBTASK_INDEX}  # range-checked per frame
+                skip = {S.GF_SCENE_GRAPH} | {n for n in names if n not in keep
+                                             and pa.types.is_fixed_size_list(schema.field(n).type)}
+                table = pq.read_table(path, columns=[n for n in names if n not in skip])
+            else:
+                table = pq.read_table(path)
         except Exception as exc:
             rep.error(rel, f"cannot be read ({_short(exc)}); the file is truncated or damaged, reconvert the dataset")
             continue
         tables[rel] = table
-        missing = [k for k in stored if k not in table.column_names]
+        missing = [k for k in stored if k not in names]
         if missing:
             rep.error(rel, f"columns {missing} declared in meta/info.json are missing")
-        extra = [k for k in table.column_names if k not in feats]
+        extra = [k for k in names if k not in feats]
         if extra:
             rep.error(rel, f"columns {extra} are not declared in meta/info.json features")
         for key in stored:
-            if key not in table.column_names:
+            if key not in names:
                 continue
             shape = tuple(feats[key].get("shape") or ())
-            typ = table.schema.field(key).type
+            typ = schema.field(key).type
             if len(shape) == 1 and shape[0] > 1 and feats[key].get("dtype") not in ("string", "language", "image"):
                 if pa.types.is_fixed_size_list(typ):
                     ok = typ.list_size == shape[0]
-                elif pa.types.is_list(typ) or pa.types.is_large_list(typ):
+                elif (pa.types.is_list(typ) or pa.types.is_large_list(typ)) and key in table.column_names:
                     # merge/aggregate rewrites fixed-size lists as plain lists: check every row's length
                     lengths = pc.list_value_length(table.column(key)).to_numpy(zero_copy_only=False)
                     ok = bool(np.all(lengths == shape[0]))
@@ -387,7 +398,7 @@ def _expected_widths(roster: S.Roster, axes: int) -> dict[str, int]:
     }
 
 
-def _check_gf(info: dict, eps: dict, tables: dict[str, pa.Table], rep: _Report) -> None:
+def _check_gf(info: dict, eps: dict, tables: dict[str, pa.Table], rep: _Report, quick: bool = False) -> None:
     import jsonschema
 
     from gfvla_data.plan import Plan
@@ -406,7 +417,7 @@ def _check_gf(info: dict, eps: dict, tables: dict[str, pa.Table], rep: _Report) 
     derived: dict[int, dict] = {}
     roster_checked = False
     for rel, table in tables.items():
-        if any(k not in table.column_names for k in need):
+        if any(k not in table.column_names for k in need if not (quick and k in (S.GF_SCENE_GRAPH, S.GF_ENTROPY))):
             continue  # already reported as missing columns
         ep = table.column("episode_index").to_numpy()
         fi = table.column("frame_index").to_numpy()
@@ -473,8 +484,8 @@ def _check_gf(info: dict, eps: dict, tables: dict[str, pa.Table], rep: _Report) 
             for j in np.flatnonzero(~(codes_ok.all(axis=(1, 2)) & slot_ok.all(axis=(1, 2))))[:MAX_FINDINGS_PER_CHECK]:
                 rep.error(rel, f"episode {ep[j]} frame {fi[j]}: gf.relation holds an unknown code or object slot",
                           key="relation")
-        # Scene graphs against the JSON Schema.
-        for j, text in enumerate(table.column(S.GF_SCENE_GRAPH).to_pylist()):
+        # Scene graphs against the JSON Schema (the costly part: --quick skips it).
+        for j, text in enumerate([] if quick else table.column(S.GF_SCENE_GRAPH).to_pylist()):
             try:
                 g = json.loads(text)
             except (TypeError, json.JSONDecodeError) as exc:
@@ -549,8 +560,18 @@ def _norm(v):
 # ----------------------------------------------------------------------------------------------------------------
 
 
-def validate_dataset(root: str | Path, check_videos: bool = True) -> list[Finding]:
-    """All findings for the dataset at `root` (empty when it is sound)."""
+VALIDATION_LEVELS = ("full", "quick")
+
+
+def validate_dataset(root: str | Path, check_videos: bool = True, level: str = "full") -> list[Finding]:
+    """All findings for the dataset at `root` (empty when it is sound).
+
+    level "full" checks everything; "quick" (what `gfvla convert` runs on its output, whose frames the writer
+    built) skips reading gf.scene_graph against its JSON Schema and reading fixed-size vector columns (their width
+    is in the parquet schema); every metadata, bookkeeping, constant, index and episode-column check remains."""
+    if level not in VALIDATION_LEVELS:
+        raise GfvlaError(f"validation level {level!r}: use one of {VALIDATION_LEVELS}")
+    quick = level == "quick"
     root = Path(root)
     if not root.is_dir():
         raise GfvlaError(f"{root}: no such dataset directory; pass the folder that holds meta/info.json")
@@ -563,11 +584,11 @@ def validate_dataset(root: str | Path, check_videos: bool = True) -> list[Findin
     eps = _load_episodes(root, info, rep)
     if eps is None:
         return rep.findings
-    tables = _check_data(root, info, eps, rep)
+    tables = _check_data(root, info, eps, rep, quick=quick)
     if check_videos:
         _check_videos(root, info, eps, rep)
     _check_language(info, tables, rep)
-    _check_gf(info, eps, tables, rep)
+    _check_gf(info, eps, tables, rep, quick=quick)
     return rep.findings
 
 

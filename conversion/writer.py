@@ -323,10 +323,14 @@ def _remove_empty_dirs(top: Path) -> None:
 
 
 class DatasetWriter:
-    """Builds `<out>.partial` episode by episode; `close()` finishes it and renames it to `<out>`."""
+    """Builds `<out>.partial` episode by episode; `close()` finishes it and renames it to `<out>`.
+
+    `encoder_threads` goes to `LeRobotDataset.create(encoder_threads=...)`: threads per video encoder (None lets
+    the codec choose; 1 per worker when several workers share the machine)."""
 
     def __init__(self, out: str | Path, spec: S.DatasetSpec, *, repo_id: str | None = None,
-                 engine_config: Any = None, image_writer_threads: int = 0, parallel_encoding: bool = False):
+                 engine_config: Any = None, image_writer_threads: int = 0, parallel_encoding: bool = False,
+                 encoder_threads: int | None = None):
         from lerobot.configs.video import RGBEncoderConfig
         from lerobot.datasets import LeRobotDataset
 
@@ -348,6 +352,7 @@ class DatasetWriter:
             repo_id or f"local/{self.out.name}", fps=int(spec.fps), features=self.features, root=self.partial,
             robot_type=spec.robot_type, use_videos=spec.use_videos, video_backend="pyav",
             rgb_encoder=encoder if spec.use_videos else None, image_writer_threads=image_writer_threads,
+            encoder_threads=encoder_threads,
         )
         self._language: dict[int, list[dict]] = {}
         self._episode_columns: dict[int, dict] = {}

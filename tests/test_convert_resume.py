@@ -1,6 +1,6 @@
-"""Crash safety: a conversion SIGKILLed at several points (inside a shard, after k shards, during aggregation) and
-rerun with --resume ends with exactly the episode set of an uninterrupted run (which here runs on datatrove's local
-executor with 2 workers)."""
+"""Crash safety: a conversion SIGKILLed at several points (inside the only chunk of a one-worker run, after k
+complete chunks, during the aggregation of several chunks) and rerun with --resume ends with exactly the episode set
+of an uninterrupted run (which here runs on datatrove's local executor with 2 workers: two chunks, aggregated)."""
 
 from __future__ import annotations
 
@@ -38,16 +38,17 @@ def reference(bags, tmp_path_factory):
     return episode_set(out)
 
 
-def complete_shards(partial):
-    d = partial / "shards"
+def complete_chunks(partial):
+    d = partial / "chunks"
     return [p for p in d.iterdir() if p.is_dir() and not p.name.endswith(".partial")] if d.is_dir() else []
 
 
+# kill point -> (reached?, extra convert options: one source per chunk gives several chunks on one worker)
 POINTS = {
-    "inside the first shard": lambda p: (p / "shards").is_dir() and any(
-        q.name.endswith(".partial") for q in (p / "shards").iterdir()),
-    "after 2 shards": lambda p: len(complete_shards(p)) >= 2,
-    "during aggregation": lambda p: (p / "final").exists(),
+    "inside the only chunk": (lambda p: (p / "chunks").is_dir() and any(
+        q.name.endswith(".partial") for q in (p / "chunks").iterdir()), []),
+    "after 2 chunks": (lambda p: len(complete_chunks(p)) >= 2, ["--chunk-episodes", "1"]),
+    "during aggregation": (lambda p: (p / "final").exists(), ["--chunk-episodes", "1"]),
 }
 
 
@@ -55,14 +56,15 @@ POINTS = {
 def test_sigkill_then_resume_gives_the_same_episodes(point, bags, reference, tmp_path):
     out = tmp_path / "ds"
     partial = tmp_path / "ds.partial"
+    reached, extra = POINTS[point]
     cmd = [sys.executable, "-m", "gfvla_data.cli", "convert", "trials", str(bags), "--out", str(out),
-           "--map", str(TOPIC_MAP), "--no-progress"]
+           "--map", str(TOPIC_MAP), "--no-progress", *extra]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     killed = False
     deadline = time.monotonic() + 240
     try:
         while proc.poll() is None and time.monotonic() < deadline:
-            if partial.exists() and POINTS[point](partial):
+            if partial.exists() and reached(partial):
                 os.kill(proc.pid, signal.SIGKILL)
                 killed = True
                 break
@@ -74,8 +76,8 @@ def test_sigkill_then_resume_gives_the_same_episodes(point, bags, reference, tmp
     assert killed, f"the run ended (rc {proc.returncode}) before reaching {point!r}"
     assert not out.exists()
     with pytest.raises(Exception, match="--resume"):
-        cli("convert", "trials", bags, "--out", out, "--map", TOPIC_MAP, "--no-progress")
-    _, rc = cli("convert", "trials", bags, "--out", out, "--map", TOPIC_MAP, "--resume", "--no-progress")
+        cli("convert", "trials", bags, "--out", out, "--map", TOPIC_MAP, "--no-progress", *extra)
+    _, rc = cli("convert", "trials", bags, "--out", out, "--map", TOPIC_MAP, "--resume", "--no-progress", *extra)
     assert rc == 0 and not partial.exists()
     assert episode_set(out) == reference
     assert len(reference) == 3  # one bag of four is broken and skipped, both times

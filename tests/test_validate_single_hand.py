@@ -38,6 +38,7 @@ def test_single_hand_dataset_validates(one_hand):
            if f.name == GF_PRIMITIVE_INDEX]
     assert not pa.types.is_list(f.type) and not pa.types.is_fixed_size_list(f.type)  # the case being tested
     assert validate_dataset(one_hand) == []
+    assert validate_dataset(one_hand, check_videos=False, level="quick") == []  # what gfvla convert runs
 
 
 def test_single_hand_index_out_of_range_is_caught(one_hand, tmp_path):
@@ -52,6 +53,7 @@ def test_single_hand_index_out_of_range_is_caught(one_hand, tmp_path):
     i = t.schema.get_field_index(GF_PRIMITIVE_INDEX)
     t = t.set_column(i, t.schema.field(i), pa.array([99] * t.num_rows, t.schema.field(i).type))
     pq.write_table(t, f)
-    findings = validate_dataset(bad, check_videos=False)
-    assert has_errors(findings)
-    assert any("gf.primitive_index" in x.message for x in findings)
+    for level in ("full", "quick"):
+        findings = validate_dataset(bad, check_videos=False, level=level)
+        assert has_errors(findings), level
+        assert any("gf.primitive_index" in x.message for x in findings), level

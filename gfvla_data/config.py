@@ -55,11 +55,13 @@ class EngineConfig:
     smoothing_samples: int = 5
     """Centred moving-average length applied to positions before quantization; 1 = none (the paper's literal
     rule). Default 5 samples (1/6 s at 30 fps): it divides sensor noise by about 2.2."""
-    deadband_m: float = 0.005
+    deadband_m: float = 0.003
     """Dead-band (hysteresis) quantization margin: a coordinate's symbol changes only when it goes this far past
     its bin's edge, so a resting block's sensor noise does not flicker across bin edges (with plug-in MI a single
-    flicker while the hand moves reads as Coupled-Motion); 0 = plain floor (the paper's literal rule). Default
-    half a quantum. See `gfvla_data.denoise` and README, "Noise"."""
+    flicker while the hand moves reads as Coupled-Motion); 0 = plain floor (the paper's literal rule). Default 3 mm:
+    over 3 sigma of 2 mm noise after the 5-sample average, yet small enough that the last millimetres of a
+    set-down still change the symbol promptly (a wider band delays Docked). See `gfvla_data.denoise` and README,
+    "Noise"."""
     confirm_eoo_by_release: bool = True
     """Offline only: an E-OO run that ends without the hand docking or releasing the manipulated object near
     the other object (a pass-by) is relabelled T-OO. See README, "Pass-bys"."""

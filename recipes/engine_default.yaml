@@ -10,6 +10,6 @@ window_mode: centered  # centered (offline) | causal (online)
 planar: false          # x, y only
 estimator: plugin      # plugin | miller_madow
 smoothing_samples: 5   # moving average before quantization (1 = none)
-deadband_m: 0.005      # hysteresis margin of the quantizer (0 = plain floor)
+deadband_m: 0.003      # hysteresis margin of the quantizer (0 = plain floor)
 confirm_eoo_by_release: true
 min_segment_s: 0.0

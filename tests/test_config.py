@@ -34,7 +34,7 @@ def test_open_choice_defaults():
     assert c.planar is False
     assert c.estimator == "plugin"
     assert c.smoothing_samples == 5
-    assert c.deadband_m == pytest.approx(c.quantum_m / 2)
+    assert c.deadband_m == pytest.approx(0.003)
     assert c.confirm_eoo_by_release is True
     assert c.min_segment_s == 0.0
     names = [f.name for f in dataclasses.fields(EngineConfig)]

@@ -101,7 +101,9 @@ def relations(log: DemoLog, fl: FrameLog) -> tuple[list[set[tuple[str, str, str]
                 if not (o in e_oo and e_oo[o][0] <= k < e_oo[o][1]):
                     edges[k].add((b, o, "t_oo"))
         start = g[0]
-        end = min(t_count, (rel[-1] if rel else dock_end) + 1)
+        # A subtask ends where its HO relation ends: the hand has let go and left reach (the paper's "Docked
+        # ends when the hand leaves"), which is also what a tracker can observe.
+        end = min(t_count, dock_end)
         seq = []
         for k in range(start, end):
             for (s, tgt, r) in sorted(edges[k], key=lambda e: (RELATIONS.index(e[2]), e)):

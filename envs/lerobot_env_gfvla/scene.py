@@ -23,7 +23,9 @@ TEX_PX = 64  # marker texture side: 8 cells of 8 px (6 marker cells + 1 white ma
 REF_WIDTH, REF_HEIGHT = 640, 480
 FINGER_MAX = 0.045  # half-opening of a fully open gripper (m): 9 cm between the pads
 FINGER_MIN = 0.003  # pads never meet, so no self-contact when closing on nothing
-HAND_PALM_HALF = (0.045, 0.05, 0.012)
+# The palm proxy is barely wider than a block: a wider palm hides the held block's side markers from the
+# oblique camera (35 deg elevation) and its neighbours' top markers from the top camera.
+HAND_PALM_HALF = (0.028, 0.03, 0.012)
 ARMS = ("left", "right")
 
 
@@ -166,7 +168,7 @@ def _hand_xml(b: _Builder, arm: str, start) -> str:
     skin = "0.87 0.7 0.58 1"
     fingers = "".join(
         f'<geom type="capsule" fromto="{x:.3f} {hy:.3f} 0 {x:.3f} {hy + 0.07:.3f} -0.01" size="0.009" rgba="{skin}" class="ghost"/>'
-        for x in (-0.033, -0.011, 0.011, 0.033))
+        for x in (-0.021, -0.007, 0.007, 0.021))
     tx = -1 if arm == "right" else 1  # thumbs point inward
     thumb = f'<geom type="capsule" fromto="{tx * hx:.3f} -0.01 0 {tx * (hx + 0.045):.3f} 0.03 -0.015" size="0.01" rgba="{skin}" class="ghost"/>'
     face = MarkerFace((0, 0, hz + 0.0003), (0, 0, 1), (0, 1, 0), 0.048)

@@ -231,8 +231,9 @@ def test_tracks_resample(synth, tmp_path, capsys):
 
 def test_example_engine_accuracy(tmp_path, capsys):
     out = tmp_path / "example"
-    assert main(["example", "--seeds", "1", "--out", str(out)]) == 0
+    assert main(["example", "--seeds", "1", "--no-sim", "--out", str(out)]) == 0
     summary = json.loads((out / "summary.json").read_text())
+    assert "sim" not in summary
     engine = summary["engine"]
     assert engine["seeds"] == 1 and engine["noise_m"] > 0 and engine["drop_rate"] > 0
     assert len(engine["scenarios"]) == 5
@@ -244,6 +245,20 @@ def test_example_engine_accuracy(tmp_path, capsys):
         assert (d / "figure.png").read_bytes()[:8] == PNG_SIGNATURE
         assert json.loads((d / "plan.json").read_text())["schema"] == PLAN_SCHEMA
     assert "mean" in capsys.readouterr().out
+
+
+def test_example_sim_stage_records_converts_validates_and_scores(tmp_path, capsys):
+    """The README's main job end to end on one simulated demo and one trial (the default records two of each)."""
+    out = tmp_path / "example"
+    assert main(["example", "--seeds", "1", "--sim-episodes", "1", "--out", str(out)]) == 0
+    sim = json.loads((out / "summary.json").read_text())["sim"]
+    assert sim["episodes"] == 1 and len(sim["demos"]) == 1
+    demo = sim["demos"][0]
+    assert demo["detection_rate"] > 0.95 and demo["median_position_error_m"] < 0.005
+    assert sim["mean"]["gra"] >= 0.9 and sim["mean"]["tsa"] == 1.0, sim["mean"]
+    for name in ("demos_dataset", "trials_dataset"):
+        assert (out / "sim" / name / "meta" / "info.json").exists()
+    assert "converted demos against the recordings' ground truth" in capsys.readouterr().out
 
 
 def test_example_refuses_a_foreign_folder_and_bad_seeds(tmp_path, capsys):

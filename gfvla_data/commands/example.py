@@ -26,7 +26,7 @@ from gfvla_data.errors import GfvlaError
 EXAMPLE_NOISE_M = 0.002
 EXAMPLE_DROP_RATE = 0.01
 SIM_TASK = "spatial_next_to"
-SIM_SIZE = ("320", "240")  # width, height of the recordings: small keeps the example within minutes on 2 cores
+SIM_SIZE = ("640", "480")  # width, height of the recordings (ArUco needs ~15 px markers: 320x240 loses the side ones)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:

@@ -18,3 +18,19 @@ def shared_dir() -> Path:
         if candidate.is_dir():
             return candidate
     return REPO.parent / "shared"
+
+
+def one_line_error(kind: type[Exception], call, *needles: str) -> str:
+    """`call()` raises `kind` (a GfvlaError) whose message is one line holding every needle; returns the message."""
+    import pytest
+
+    from gfvla_data.errors import GfvlaError
+
+    with pytest.raises(kind) as info:
+        call()
+    msg = str(info.value)
+    assert isinstance(info.value, GfvlaError)
+    assert "\n" not in msg, msg
+    for n in needles:
+        assert n in msg, f"{n!r} not in {msg!r}"
+    return msg

@@ -4,20 +4,14 @@ import dataclasses
 import json
 
 import pytest
+from conftest import one_line_error
 
 from gfvla_data.config import EngineConfig
-from gfvla_data.errors import ConfigError, GfvlaError
+from gfvla_data.errors import ConfigError
 
 
 def refuses(call, *needles) -> str:
-    with pytest.raises(ConfigError) as info:
-        call()
-    msg = str(info.value)
-    assert isinstance(info.value, GfvlaError)
-    assert "\n" not in msg, msg
-    for n in needles:
-        assert n in msg, f"{n!r} not in {msg!r}"
-    return msg
+    return one_line_error(ConfigError, call, *needles)
 
 
 def test_paper_defaults():

@@ -5,9 +5,10 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import one_line_error
 from scipy.spatial.transform import Rotation
 
-from gfvla_data.errors import GfvlaError, TracksError
+from gfvla_data.errors import TracksError
 from gfvla_data.tracks import Entity, make_tracks, read_tracks, resample_tracks, tracks_from_frame, write_tracks
 
 FPS = 10.0
@@ -31,17 +32,9 @@ def row_of(df: pd.DataFrame, frame: int, entity: str) -> int:
 
 def refuses(df_or_path, *needles) -> str:
     """The table (or file) is refused with a one-line TracksError containing every needle."""
-    with pytest.raises(TracksError) as info:
-        if isinstance(df_or_path, pd.DataFrame):
-            tracks_from_frame(df_or_path, source="demo.parquet")
-        else:
-            read_tracks(df_or_path)
-    msg = str(info.value)
-    assert isinstance(info.value, GfvlaError)
-    assert "\n" not in msg, msg
-    for n in needles:
-        assert n in msg, f"{n!r} not in {msg!r}"
-    return msg
+    if isinstance(df_or_path, pd.DataFrame):
+        return one_line_error(TracksError, lambda: tracks_from_frame(df_or_path, source="demo.parquet"), *needles)
+    return one_line_error(TracksError, lambda: read_tracks(df_or_path), *needles)
 
 
 def sample_tracks(t0: float = 0.0) -> "Tracks":  # noqa: F821

@@ -11,22 +11,14 @@ import test_trials_bagmaker as bm
 from gfvla_conversion.errors import ConversionError, TopicMapError
 from gfvla_conversion.topic_map import load_topic_map, topic_map_from_dict
 from gfvla_conversion.trials import read_trial
-from gfvla_data.errors import GfvlaError
-from conftest import shared_dir
+from conftest import one_line_error, shared_dir
 
 RECIPE = Path(__file__).resolve().parents[1] / "recipes" / "gfvla_sim_trials.yaml"
 REAL = shared_dir() / "fixtures" / "real"
 
 
 def fails(call, *needles, kind=ConversionError) -> str:
-    with pytest.raises(kind) as info:
-        call()
-    msg = str(info.value)
-    assert isinstance(info.value, GfvlaError)
-    assert "\n" not in msg, msg
-    for n in needles:
-        assert n in msg, f"{n!r} not in {msg!r}"
-    return msg
+    return one_line_error(kind, call, *needles)
 
 
 def recipe(**changes) -> dict:

@@ -130,7 +130,7 @@ def demote_unconfirmed_eoo(labels: FrameLabels) -> None:
         key = np.where(rel != NONE, (rel.astype(np.int64) * 65536 + ho_obj) * 65536 + obj, -1)
         change = np.flatnonzero(np.diff(key) != 0) + 1
         bounds = np.concatenate([[0], change, [t_count]])
-        prev_end, prev_key = -1, -1
+        prev_start, prev_end, prev_key = 0, -1, -1
         for s, e in zip(bounds[:-1], bounds[1:]):
             k = key[s]
             if k >= 0 and rel[s] == E_OO:

@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from gfvla_data.config import EngineConfig
-from gfvla_data.interactions import DOCKED, E_OO, NONE, RELATION_NAMES, FrameLabels
+from gfvla_data.interactions import E_OO, NONE, RELATION_NAMES, FrameLabels
 from gfvla_data.tracks import Tracks
 
 SEGMENTS_SCHEMA = "gfvla.segments/1"

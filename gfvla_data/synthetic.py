@@ -24,7 +24,7 @@ import numpy as np
 
 from gfvla_data.config import EngineConfig
 from gfvla_data.errors import GfvlaError
-from gfvla_data.interactions import COUPLED_MOTION, DOCKED, E_OO, NONE, T_OO, FrameLabels
+from gfvla_data.interactions import COUPLED_MOTION, DOCKED, E_OO, T_OO, FrameLabels
 from gfvla_data.tracks import Entity, Tracks, make_tracks
 
 BLOCK_HALF_HEIGHT = 0.025

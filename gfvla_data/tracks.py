@@ -12,7 +12,7 @@ never invented. Reading validates once; everything downstream trusts a `Tracks`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 

@@ -19,7 +19,7 @@ could not be resolved (two near-equal solutions and no previous pose).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 

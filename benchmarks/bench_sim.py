@@ -1,7 +1,7 @@
 """Speed of the simulated block world on one core.
 
 Prints
-(1) the wall time to render and record a human demonstration at 640x480 (top RGB-D + oblique RGB, H.264 + 16-bit
+(1) the wall time to render and record a human demonstration at 640x480 (both cameras RGB-D: H.264 + 16-bit
     depth PNGs + ground truth), scaled to a 20 s demonstration; target <= 30 s;
 (2) env steps/s with one camera (top, 320x240) under the scripted expert; target >= 20;
 (3) for information: RGB render fps at 640x480 and a robot-trial MCAP recording's speed (x real time).

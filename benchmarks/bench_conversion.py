@@ -6,17 +6,23 @@ Every figure is the median of `--repeats` runs in this process, each variant run
 (a) overhead of `gfvla convert`, 1 worker, over the baseline: a plain LeRobot loop that reads the same bags with
     the same reader and writes the same frames (state, action, both cameras) with the same encoder (h264
     ultrafast, 1 encoder thread) through create/add_frame/save_episode/finalize, into one dataset. Target <= +10 %.
+    Two baselines: the loop as LeRobot ships it ("plain", the target's), and the same loop inside
+    `gfvla_conversion.writer.skip_noop_embed` ("plain+skip", which our writer uses: LeRobot's row-by-row
+    `embed_images` map skipped when nothing needs embedding), so the gf columns' own cost is visible too.
     Split into its parts, each measured on its own:
       engine      analyze() of every episode's tracks (entropy, MI, relations, segmentation, plan, graphs)
       gf columns  DatasetWriter with the analyses precomputed minus the plain loop (the gf.* and scene-graph
                   columns, language rows, episode columns)
       rest        convert minus both: pre-scan, run plan, manifest, the final quick validation, renames
     plus the final validation alone (quick, what convert runs; and full, for reference).
-(b) speed-up of `--workers 2` over `--workers 1`, one encoder thread each. Target >= 1.7x (needs 2 idle cores).
+(b) speed-up of `--workers 2` over `--workers 1`, one encoder thread each, on a larger workload (`--scale-bags`,
+    default 16 bags x 8 s) so that the worker processes' start-up (each imports lerobot/torch) is small next to
+    the work. Target >= 1.7x (needs 2 idle cores: the load average is printed with every repeat).
 
 Prints `uptime` before and after: on a shared machine the ratios move with the load. Exits 1 if a target is missed.
 
-    .venv/bin/python benchmarks/bench_conversion.py [--bags 8] [--seconds 8] [--repeats 3]
+    .venv/bin/python benchmarks/bench_conversion.py [--bags 8] [--scale-bags 16] [--seconds 8] [--repeats 3]
+                                                    [--only overhead|scaling]
 """
 
 from __future__ import annotations
@@ -46,14 +52,19 @@ def make_bags(folder: Path, n: int, seconds: float) -> Path:
     return folder
 
 
-def plain_lerobot(bags: list[Path], out: Path, encoder_threads: int = 1) -> tuple[float, int]:
-    """The baseline: same reader, same frames, same encoder; no engine, no gf columns, one dataset."""
+def plain_lerobot(bags: list[Path], out: Path, encoder_threads: int = 1, skip_embed: bool = False) -> tuple[float, int]:
+    """The baseline: same reader, same frames, same encoder; no engine, no gf columns, one dataset.
+    `skip_embed`: save episodes inside `skip_noop_embed()`, as our writer does."""
+    import contextlib
+
     import numpy as np
     from lerobot.configs.video import RGBEncoderConfig
     from lerobot.datasets import LeRobotDataset
 
     from gfvla_conversion.trials import read_trial
+    from gfvla_conversion.writer import skip_noop_embed
 
+    scope = skip_noop_embed if skip_embed else contextlib.nullcontext
     t0 = time.perf_counter()
     ds = None
     frames = 0
@@ -75,7 +86,8 @@ def plain_lerobot(bags: list[Path], out: Path, encoder_threads: int = 1) -> tupl
             for n in cams:
                 row[f"observation.images.{n}"] = next(cams[n])
             ds.add_frame(row)
-        ds.save_episode(parallel_encoding=False)
+        with scope():
+            ds.save_episode(parallel_encoding=False)
         frames += ep.num_frames
     ds.finalize()
     return time.perf_counter() - t0, frames
@@ -137,58 +149,95 @@ def uptime() -> str:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--bags", type=int, default=8)
+    ap.add_argument("--bags", type=int, default=8, help="bags of the overhead measurement (a)")
+    ap.add_argument("--scale-bags", type=int, default=16, help="bags of the 2-worker measurement (b)")
     ap.add_argument("--seconds", type=float, default=8.0)
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--only", choices=("overhead", "scaling"))
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench_conv_"))
     print(f"before: {uptime()}", flush=True)
+    ok = True
     try:
-        bags = make_bags(tmp / "bags", args.bags, args.seconds)
-        files = sorted(bags.glob("*.mcap"))
         # warm-up: numba compilation and imports, excluded from every figure
         gfvla_convert(make_bags(tmp / "warm", 1, 1.0), tmp / "warm_out", 1)
-        rows: dict[str, list[float]] = {k: [] for k in ("plain", "engine", "writer", "w1", "w2", "vquick", "vfull")}
-        frames = None
-        for r in range(args.repeats):
-            t_plain, n_plain = plain_lerobot(files, tmp / f"plain{r}")
-            t_engine, analyses = engine_only(files)
-            t1, n1 = gfvla_convert(bags, tmp / f"w1_{r}", 1)
-            spec = _spec_of(tmp / f"w1_{r}")
-            t_writer = writer_precomputed(files, analyses, tmp / f"writer{r}", spec)
-            t2, n2 = gfvla_convert(bags, tmp / f"w2_{r}", 2)
-            assert n1 == n2 == n_plain, (n1, n2, n_plain)
-            frames = n1
-            vq, vf = validation(tmp / f"w1_{r}", "quick"), validation(tmp / f"w1_{r}", "full")
-            for k, v in zip(rows, (t_plain, t_engine, t_writer, t1, t2, vq, vf)):
-                rows[k].append(v)
-            print(f"repeat {r}: plain {t_plain:.1f} s, engine {t_engine:.1f} s, writer {t_writer:.1f} s, "
-                  f"convert x1 {t1:.1f} s, convert x2 {t2:.1f} s, validate quick {vq:.2f} s / full {vf:.2f} s "
-                  f"({uptime()})", flush=True)
-            for p in tmp.glob(f"*{r}"):
-                shutil.rmtree(p, ignore_errors=True)
-        m = {k: statistics.median(v) for k, v in rows.items()}
-        overhead = m["w1"] / m["plain"] - 1
-        speedup = m["w1"] / m["w2"]
-        gf_cols = m["writer"] - m["plain"]
-        rest = m["w1"] - m["writer"] - m["engine"]
-        print(f"\n{args.bags} bags x {args.seconds:g} s, {frames} frames, 2 cameras 240x320, h264 ultrafast, "
-              f"1 encoder thread; medians of {args.repeats}")
-        print(f"plain LeRobot add_frame loop : {m['plain']:6.1f} s  {frames / m['plain']:7.1f} frames/s")
-        print(f"gfvla convert, 1 worker      : {m['w1']:6.1f} s  {frames / m['w1']:7.1f} frames/s   overhead "
-              f"{overhead:+.1%} (target <= +10%)")
-        print(f"  engine (analyze)           : {m['engine']:6.2f} s  {m['engine'] / m['plain']:+.1%} of plain")
-        print(f"  gf columns (writer-plain)  : {gf_cols:6.2f} s  {gf_cols / m['plain']:+.1%} of plain")
-        print(f"  rest (scan, plan, checks)  : {rest:6.2f} s  {rest / m['plain']:+.1%} of plain")
-        print(f"  final validation quick     : {m['vquick']:6.2f} s  (full, not run by convert: {m['vfull']:.2f} s)")
-        print(f"gfvla convert, 2 workers     : {m['w2']:6.1f} s  {frames / m['w2']:7.1f} frames/s   speed-up "
-              f"{speedup:.2f}x (target >= 1.7x)")
+        if args.only != "scaling":
+            ok &= overhead(tmp, args)
+        if args.only != "overhead":
+            ok &= scaling(tmp, args)
         print(f"after: {uptime()}")
-        ok = overhead <= 0.10 and speedup >= 1.7
         print("OK" if ok else "TARGET MISSED")
         return 0 if ok else 1
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def overhead(tmp: Path, args) -> bool:
+    bags = make_bags(tmp / "bags", args.bags, args.seconds)
+    files = sorted(bags.glob("*.mcap"))
+    keys = ("plain", "plain_skip", "engine", "writer", "w1", "vquick", "vfull")
+    rows: dict[str, list[float]] = {k: [] for k in keys}
+    frames = None
+    for r in range(args.repeats):
+        t_plain, n_plain = plain_lerobot(files, tmp / f"plain{r}")
+        t_skip, _ = plain_lerobot(files, tmp / f"plainskip{r}", skip_embed=True)
+        t_engine, analyses = engine_only(files)
+        t1, n1 = gfvla_convert(bags, tmp / f"w1_{r}", 1)
+        spec = _spec_of(tmp / f"w1_{r}")
+        t_writer = writer_precomputed(files, analyses, tmp / f"writer{r}", spec)
+        assert n1 == n_plain, (n1, n_plain)
+        frames = n1
+        vq, vf = validation(tmp / f"w1_{r}", "quick"), validation(tmp / f"w1_{r}", "full")
+        for k, v in zip(keys, (t_plain, t_skip, t_engine, t_writer, t1, vq, vf)):
+            rows[k].append(v)
+        print(f"repeat {r}: plain {t_plain:.1f} s, plain+skip {t_skip:.1f} s, engine {t_engine:.1f} s, "
+              f"writer {t_writer:.1f} s, convert x1 {t1:.1f} s, validate quick {vq:.2f} s / full {vf:.2f} s "
+              f"({uptime()})", flush=True)
+        for p in tmp.glob(f"*{r}"):
+            shutil.rmtree(p, ignore_errors=True)
+    m = {k: statistics.median(v) for k, v in rows.items()}
+    over = m["w1"] / m["plain"] - 1
+    over_skip = m["w1"] / m["plain_skip"] - 1
+    gf_cols = m["writer"] - m["plain_skip"]
+    rest = m["w1"] - m["writer"] - m["engine"]
+    print(f"\n(a) {args.bags} bags x {args.seconds:g} s, {frames} frames, 2 cameras 240x320, h264 ultrafast, "
+          f"1 encoder thread; medians of {args.repeats}")
+    print(f"plain LeRobot add_frame loop : {m['plain']:6.1f} s  {frames / m['plain']:7.1f} frames/s")
+    print(f"  same, embed map skipped    : {m['plain_skip']:6.1f} s  {frames / m['plain_skip']:7.1f} frames/s")
+    print(f"gfvla convert, 1 worker      : {m['w1']:6.1f} s  {frames / m['w1']:7.1f} frames/s   overhead "
+          f"{over:+.1%} vs plain (target <= +10%), {over_skip:+.1%} vs plain+skip")
+    print(f"  engine (analyze)           : {m['engine']:6.2f} s  {m['engine'] / m['plain_skip']:+.1%} of plain+skip")
+    print(f"  gf columns (writer-p+skip) : {gf_cols:6.2f} s  {gf_cols / m['plain_skip']:+.1%} of plain+skip")
+    print(f"  rest (scan, plan, checks)  : {rest:6.2f} s  {rest / m['plain_skip']:+.1%} of plain+skip")
+    print(f"  final validation quick     : {m['vquick']:6.2f} s  (full, not run by convert: {m['vfull']:.2f} s)",
+          flush=True)
+    return over <= 0.10
+
+
+def scaling(tmp: Path, args) -> bool:
+    bags = make_bags(tmp / "sbags", args.scale_bags, args.seconds)
+    t1s, t2s = [], []
+    frames = None
+    for r in range(args.repeats):
+        load0 = uptime()
+        t1, n1 = gfvla_convert(bags, tmp / f"s1_{r}", 1)
+        t2, n2 = gfvla_convert(bags, tmp / f"s2_{r}", 2)
+        assert n1 == n2, (n1, n2)
+        frames = n1
+        t1s.append(t1)
+        t2s.append(t2)
+        print(f"repeat {r}: convert x1 {t1:.1f} s, x2 {t2:.1f} s, ratio {t1 / t2:.2f} "
+              f"(before: {load0}; after: {uptime()})", flush=True)
+        for p in tmp.glob(f"s?_{r}"):
+            shutil.rmtree(p, ignore_errors=True)
+    m1, m2 = statistics.median(t1s), statistics.median(t2s)
+    speedup = m1 / m2
+    print(f"\n(b) {args.scale_bags} bags x {args.seconds:g} s, {frames} frames; medians of {args.repeats}")
+    print(f"gfvla convert, 1 worker      : {m1:6.1f} s  {frames / m1:7.1f} frames/s")
+    print(f"gfvla convert, 2 workers     : {m2:6.1f} s  {frames / m2:7.1f} frames/s   speed-up {speedup:.2f}x "
+          f"(target >= 1.7x; median of per-repeat ratios {statistics.median(a / b for a, b in zip(t1s, t2s)):.2f}x)",
+          flush=True)
+    return speedup >= 1.7
 
 
 def _spec_of(dataset: Path):

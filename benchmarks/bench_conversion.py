@@ -17,7 +17,9 @@ Every figure is the median of `--repeats` runs in this process, each variant run
     plus the final validation alone (quick, what convert runs; and full, for reference).
 (b) speed-up of `--workers 2` over `--workers 1`, one encoder thread each, on a larger workload (`--scale-bags`,
     default 16 bags x 8 s) so that the worker processes' start-up (each imports lerobot/torch) is small next to
-    the work. Target >= 1.7x (needs 2 idle cores: the load average is printed with every repeat).
+    the work. Measured twice: in this process (warm: the 1-worker run pays no imports, each 2-worker process
+    does) and as the `gfvla convert` command in fresh interpreters (both pay their imports once; the target is
+    checked on this one). Target >= 1.7x (needs 2 idle cores: the load average is printed with every repeat).
 
 Prints `uptime` before and after: on a shared machine the ratios move with the load. Exits 1 if a target is missed.
 
@@ -132,6 +134,18 @@ def gfvla_convert(bags: Path, out: Path, workers: int) -> tuple[float, int]:
     return time.perf_counter() - t0, s.frames
 
 
+def gfvla_cli(bags: Path, out: Path, workers: int) -> float:
+    """`gfvla convert trials` as a user runs it: a fresh interpreter that pays its own imports (so does each of
+    the 2-worker run's worker processes)."""
+    import subprocess
+
+    cmd = [str(Path(sys.executable).with_name("gfvla")), "convert", "trials", str(bags), "--out", str(out),
+           "--map", str(TOPIC_MAP), "--workers", str(workers), "--encoder-threads", "1", "--no-progress"]
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return time.perf_counter() - t0
+
+
 def validation(root: Path, level: str) -> float:
     from gfvla_conversion.validate import has_errors, validate_dataset
 
@@ -215,28 +229,34 @@ def overhead(tmp: Path, args) -> bool:
 
 
 def scaling(tmp: Path, args) -> bool:
+    """In this (warm) process, whose imports the 1-worker run never pays while each 2-worker process does, and as
+    the `gfvla convert` command (fresh interpreters: both pay their imports). The target is checked on the CLI."""
     bags = make_bags(tmp / "sbags", args.scale_bags, args.seconds)
-    t1s, t2s = [], []
+    t = {k: [] for k in ("w1", "w2", "cli1", "cli2")}
     frames = None
     for r in range(args.repeats):
         load0 = uptime()
         t1, n1 = gfvla_convert(bags, tmp / f"s1_{r}", 1)
         t2, n2 = gfvla_convert(bags, tmp / f"s2_{r}", 2)
+        c1 = gfvla_cli(bags, tmp / f"c1_{r}", 1)
+        c2 = gfvla_cli(bags, tmp / f"c2_{r}", 2)
         assert n1 == n2, (n1, n2)
         frames = n1
-        t1s.append(t1)
-        t2s.append(t2)
-        print(f"repeat {r}: convert x1 {t1:.1f} s, x2 {t2:.1f} s, ratio {t1 / t2:.2f} "
-              f"(before: {load0}; after: {uptime()})", flush=True)
-        for p in tmp.glob(f"s?_{r}"):
-            shutil.rmtree(p, ignore_errors=True)
-    m1, m2 = statistics.median(t1s), statistics.median(t2s)
-    speedup = m1 / m2
+        for k, v in zip(t, (t1, t2, c1, c2)):
+            t[k].append(v)
+        print(f"repeat {r}: in-process x1 {t1:.1f} s, x2 {t2:.1f} s ({t1 / t2:.2f}x); CLI x1 {c1:.1f} s, "
+              f"x2 {c2:.1f} s ({c1 / c2:.2f}x)  (before: {load0}; after: {uptime()})", flush=True)
+        for p in list(tmp.glob(f"s?_{r}*")) + list(tmp.glob(f"c?_{r}*")):
+            shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink()
+    m = {k: statistics.median(v) for k, v in t.items()}
     print(f"\n(b) {args.scale_bags} bags x {args.seconds:g} s, {frames} frames; medians of {args.repeats}")
-    print(f"gfvla convert, 1 worker      : {m1:6.1f} s  {frames / m1:7.1f} frames/s")
-    print(f"gfvla convert, 2 workers     : {m2:6.1f} s  {frames / m2:7.1f} frames/s   speed-up {speedup:.2f}x "
-          f"(target >= 1.7x; median of per-repeat ratios {statistics.median(a / b for a, b in zip(t1s, t2s)):.2f}x)",
-          flush=True)
+    print(f"in-process, 1 worker         : {m['w1']:6.1f} s  {frames / m['w1']:7.1f} frames/s")
+    print(f"in-process, 2 workers        : {m['w2']:6.1f} s  {frames / m['w2']:7.1f} frames/s   speed-up "
+          f"{m['w1'] / m['w2']:.2f}x (the workers import lerobot, this process already has)")
+    print(f"gfvla convert CLI, 1 worker  : {m['cli1']:6.1f} s  {frames / m['cli1']:7.1f} frames/s")
+    speedup = m["cli1"] / m["cli2"]
+    print(f"gfvla convert CLI, 2 workers : {m['cli2']:6.1f} s  {frames / m['cli2']:7.1f} frames/s   speed-up "
+          f"{speedup:.2f}x (target >= 1.7x)", flush=True)
     return speedup >= 1.7
 
 

@@ -79,6 +79,17 @@ class FinishRun(PipelineStep):
         return iter(())
 
 
+def _preload_finish() -> None:
+    try:
+        import lerobot.datasets.aggregate  # noqa: F401 -- what finish() needs for several chunks
+
+        import gfvla_conversion.validate  # noqa: F401
+    except Exception as exc:  # noqa: BLE001 -- only a head start; finish() imports (and reports) it again
+        import logging
+
+        logging.getLogger(__name__).debug("preload failed: %s", exc)
+
+
 def _quiet_datatrove() -> None:
     """datatrove logs every task start/end at INFO to stderr; keep warnings and errors (the task logs keep all)."""
     import sys
@@ -122,6 +133,9 @@ def run_local(plan: RunPlan, workers: int = 1, progress: bool = True) -> list[So
                 results += convert_chunk(plan, c, on_source=on_source)
             return results
         before = {c for c in range(len(plan.chunks)) if plan.manifest_file(c).is_file()}
+        # This process only waits while the workers convert, then aggregates: import LeRobot's aggregation now,
+        # in the background, so that its seconds of import (torch, datasets) are not serial after the workers.
+        threading.Thread(target=_preload_finish, name="gfvla-preload", daemon=True).start()
         executor = local_executor(plan, workers)
         _quiet_datatrove()
         errors: list[BaseException] = []

@@ -22,6 +22,7 @@ from gfvla_conversion.episode import CameraCalibration, FrameSource, SourceEpiso
 from gfvla_conversion.perception import Backend, PerceptionInput, create_backend
 from gfvla_conversion.perception.markers import MarkerMap, read_markers
 from gfvla_data.errors import GfvlaError
+from gfvla_data.fileio import read_document
 
 DEMO_FORMAT = "gfvla.demo/1"
 
@@ -81,10 +82,7 @@ def read_meta(folder: Path) -> dict:
         raise GfvlaError(f"{folder}: no such demonstration folder")
     if not path.exists():
         raise GfvlaError(f"{path}: missing; a demo folder needs meta.json with fps and num_frames (docs/raw_formats.md)")
-    try:
-        meta = json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
-        raise GfvlaError(f"{path}: is not valid JSON ({exc.msg} at line {exc.lineno}); fix the file") from None
+    meta = read_document(path, "json")
     for key in ("fps", "num_frames"):
         if not isinstance(meta.get(key), (int, float)) or meta[key] <= 0:
             raise GfvlaError(f"{path}: needs a positive number {key!r}, got {meta.get(key)!r}")

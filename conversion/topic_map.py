@@ -42,9 +42,9 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-import yaml
 
 from gfvla_conversion.episode import ARM_FIELDS, DUAL_ARM_NAMES
+from gfvla_data.fileio import read_document
 from gfvla_conversion.errors import TopicMapError
 
 FORMAT = "gfvla.topic_map/1"
@@ -225,12 +225,7 @@ def load_topic_map(path: str | Path) -> TopicMap:
     path = Path(path)
     if not path.is_file():
         raise TopicMapError(f"{path}: no such topic map; pass a recipe YAML such as recipes/gfvla_sim_trials.yaml")
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        at = f" at line {mark.line + 1}" if mark is not None else ""
-        raise TopicMapError(f"{path}: not valid YAML{at} ({getattr(exc, 'problem', exc)}); fix the syntax") from None
+    data = read_document(path, "yaml", TopicMapError)
     return topic_map_from_dict(data, source=str(path))
 
 

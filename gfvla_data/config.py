@@ -6,7 +6,6 @@ Choices the paper leaves open are explicit fields; each is documented here and c
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import numbers
 from dataclasses import dataclass
@@ -14,9 +13,9 @@ from pathlib import Path
 from typing import Literal
 
 import numpy as np
-import yaml
 
 from gfvla_data.errors import ConfigError
+from gfvla_data.fileio import read_document
 
 WindowMode = Literal["centered", "causal"]
 TrendRule = Literal["majority", "slope"]
@@ -125,14 +124,9 @@ class EngineConfig:
     @classmethod
     def from_file(cls, path: str | Path) -> "EngineConfig":
         path = Path(path)
-        try:
-            text = path.read_text()
-        except OSError as exc:
-            raise ConfigError(f"{path}: cannot read config ({exc.strerror}); pass an existing YAML or JSON file") from None
-        try:
-            data = json.loads(text) if path.suffix == ".json" else yaml.safe_load(text)
-        except (json.JSONDecodeError, yaml.YAMLError) as exc:
-            raise ConfigError(f"{path}: not valid YAML/JSON ({str(exc).splitlines()[0]}); fix the syntax") from None
+        if not path.is_file():
+            raise ConfigError(f"{path}: cannot read config (no such file); pass an existing YAML or JSON file")
+        data = read_document(path, "auto", ConfigError, label="YAML/JSON")
         if data is None:
             data = {}
         if not isinstance(data, dict):

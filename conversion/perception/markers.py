@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from gfvla_data.errors import GfvlaError
+from gfvla_data.fileio import read_document
 
 
 @dataclass(frozen=True)
@@ -46,15 +47,11 @@ class MarkerMap:
 
 def read_markers(path: str | Path) -> MarkerMap:
     import cv2
-    import yaml
 
     path = Path(path)
     if not path.exists():
         raise GfvlaError(f"{path}: no marker map; the aruco back-end needs markers.yaml (see docs/perception.md)")
-    try:
-        doc = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise GfvlaError(f"{path}: is not valid YAML ({str(exc).splitlines()[0]}); fix the syntax") from None
+    doc = read_document(path, "yaml")
     if not isinstance(doc, dict) or "markers" not in doc or "dictionary" not in doc:
         raise GfvlaError(f"{path}: needs 'dictionary' (e.g. DICT_4X4_50) and a 'markers' list")
     dictionary = str(doc["dictionary"])

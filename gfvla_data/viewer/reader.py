@@ -7,7 +7,6 @@ episode lies in which MP4); `image` features (PNG bytes in the parquet) are read
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterator
@@ -16,6 +15,7 @@ import numpy as np
 import pyarrow.parquet as pq
 
 from gfvla_data.errors import GfvlaError
+from gfvla_data.fileio import read_document
 
 LANGUAGE_COLUMNS = ("language_persistent", "language_events")
 
@@ -94,10 +94,7 @@ def open_dataset(path: str | Path) -> DatasetMeta:
     info_path = root / "meta" / "info.json"
     if not info_path.is_file():
         raise GfvlaError(f"{root}: not a LeRobot dataset (no meta/info.json); pass a dataset root folder")
-    try:
-        info = json.loads(info_path.read_text())
-    except json.JSONDecodeError as exc:
-        raise GfvlaError(f"{info_path}: not valid JSON ({exc.msg}); restore it from the dataset's source") from None
+    info = read_document(info_path, "json")
     version = str(info.get("codebase_version", "?"))
     if not version.startswith("v3."):
         raise GfvlaError(f"{root}: a LeRobot {version} dataset, the viewer reads v3.x; convert it with "

@@ -112,11 +112,18 @@ def label_interactions(features: InfoFeatures, config: EngineConfig) -> FrameLab
     return labels
 
 
+def runs_of(keys: np.ndarray) -> list[tuple[int, int, int]]:
+    """(start, end, key) for every maximal [start, end) run of equal consecutive values of a 1-D integer array."""
+    keys = np.asarray(keys)
+    if keys.size == 0:
+        return []
+    bounds = np.concatenate([[0], np.flatnonzero(np.diff(keys) != 0) + 1, [len(keys)]])
+    return [(int(s), int(e), int(keys[s])) for s, e in zip(bounds[:-1], bounds[1:])]
+
+
 def runs(mask: np.ndarray) -> list[tuple[int, int]]:
     """[start, end) index runs where a 1-D boolean mask is True."""
-    m = np.concatenate([[False], np.asarray(mask, dtype=bool), [False]])
-    edges = np.flatnonzero(m[1:] != m[:-1])
-    return list(zip(edges[0::2].tolist(), edges[1::2].tolist()))
+    return [(s, e) for s, e, k in runs_of(np.asarray(mask, dtype=np.int8)) if k]
 
 
 def demote_unconfirmed_eoo(labels: FrameLabels) -> None:
@@ -128,11 +135,8 @@ def demote_unconfirmed_eoo(labels: FrameLabels) -> None:
         ho_rel, ho_obj = labels.ho_relation[:, h], labels.ho_object[:, h]
         # A run is one relation of one (manipulated object, background object) pair on consecutive frames.
         key = np.where(rel != NONE, (rel.astype(np.int64) * 65536 + ho_obj) * 65536 + obj, -1)
-        change = np.flatnonzero(np.diff(key) != 0) + 1
-        bounds = np.concatenate([[0], change, [t_count]])
         prev_start, prev_end, prev_key = 0, -1, -1
-        for s, e in zip(bounds[:-1], bounds[1:]):
-            k = key[s]
+        for s, e, k in runs_of(key):
             if k >= 0 and rel[s] == E_OO:
                 m = ho_obj[s]
                 docked = np.any((ho_rel[s:e] == DOCKED) & (ho_obj[s:e] == m))

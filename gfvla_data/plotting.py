@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gfvla_data.interactions import COUPLED_MOTION, DOCKED, E_OO, NONE, T_OO
+from gfvla_data.interactions import COUPLED_MOTION, DOCKED, E_OO, NONE, T_OO, runs_of
 
 RELATION_COLORS = {
     COUPLED_MOTION: "#1f77b4",  # blue
@@ -75,14 +75,6 @@ def curves_from_analysis(analysis, title: str = "") -> FigureCurves:
     )
 
 
-def _runs(codes: np.ndarray):
-    codes = np.asarray(codes)
-    change = np.flatnonzero(np.diff(codes) != 0) + 1
-    bounds = np.concatenate([[0], change, [len(codes)]])
-    for s, e in zip(bounds[:-1], bounds[1:]):
-        yield int(s), int(e), int(codes[s])
-
-
 def plot_figure(curves: FigureCurves, path: str | Path, dpi: int = 110) -> Path:
     """Draw the figure to a PNG (written atomically)."""
     import matplotlib
@@ -129,7 +121,7 @@ def plot_figure(curves: FigureCurves, path: str | Path, dpi: int = 110) -> Path:
     row = 0
     for hand, ho_codes, oo_codes in curves.bars:
         for kind, codes in (("HO", ho_codes), ("OO", oo_codes)):
-            for s, e, c in _runs(codes):
+            for s, e, c in runs_of(codes):
                 if c == NONE:
                     continue
                 ax_bar.barh(row, (e - s) * dt, left=t[s], height=0.8, color=RELATION_COLORS[c], edgecolor="none")

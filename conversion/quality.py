@@ -16,12 +16,14 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 
-from gfvla_data import metrics
 from gfvla_data.errors import GfvlaError
+from gfvla_data.evaluation import compare
+from gfvla_data.fileio import read_document
+from gfvla_data.plan import Plan
 from gfvla_data.scene_graph import SceneGraph, read_graphs_jsonl
 from gfvla_data.tracks import read_tracks
 
-GRA_TOLERANCE_S = 0.5  # half the 1 s window, as `gfvla_data.evaluation` uses
+GRA_TOLERANCE_S = 0.5  # half the default 1 s window, as `gfvla_data.evaluation.evaluate` forgives
 
 
 @dataclass
@@ -79,35 +81,18 @@ def score_dataset(root: str | Path, fps: float | None = None) -> list[EpisodeQua
         truth = read_graphs_jsonl(truth_dir / "graphs.jsonl")
         gt_tracks = read_tracks(truth_dir / "tracks.parquet")
         det, err = _perception(pred, gt_tracks)
-        k = int(round(GRA_TOLERANCE_S * fps))
-        gra = metrics.graph_accuracy(pred, truth, time_tol_frames=k)
-        gra_exact = metrics.graph_accuracy(pred, truth)
         seg = json.loads(cols["segments"])
-        truth_seg = json.loads((truth_dir / "segments.json").read_text())
-        label = lambda s: f"{s['hand']}:{s['object']}->{s['target']}"
-        tsa = metrics.temporal_segmentation_accuracy(
-            [(s["start_frame"] / fps, s["end_frame"] / fps, label(s)) for s in seg["subtasks"]],
-            [(s["start_frame"] / fps, s["end_frame"] / fps, label(s)) for s in truth_seg["subtasks"]]).tsa
-        pc = oa = None
+        truth_seg = read_document(truth_dir / "segments.json", "json")
         plan_file = truth_dir / "plan.json"
-        if plan_file.exists():
-            pred_keys = _plan_keys(json.loads(cols["plan"]))
-            truth_keys = _plan_keys(json.loads(plan_file.read_text()))
-            if truth_keys:
-                pc = metrics.plan_coverage(pred_keys, truth_keys)
-                oa = metrics.ordering_accuracy(pred_keys, truth_keys)
+        truth_plan = (Plan.from_dict(read_document(plan_file, "json"), where=str(plan_file)).step_keys()
+                      if plan_file.exists() else None)
+        hands = [n.id for n in pred[0].nodes if n.kind == "hand"] if pred else []
+        scores = compare(pred, seg["subtasks"], Plan.from_dict(json.loads(cols["plan"])).step_keys(), truth,
+                         truth_seg["subtasks"], truth_plan, fps, len(pred), hands,
+                         int(round(GRA_TOLERANCE_S * fps)))
+        gra, gra_exact, tsa, pc, oa = scores.gra, scores.gra_exact, scores.tsa, scores.pc, scores.oa
         results.append(EpisodeQuality(index, str(source), len(pred), det, err, gra, gra_exact, tsa, pc, oa))
     return results
-
-
-def _plan_keys(plan: dict) -> list[tuple[str, str, str]]:
-    keys = []
-    for step in plan.get("steps", []):
-        for side in ("left", "right"):
-            v = step.get("param", {}).get(side)
-            if v is not None:
-                keys.append((step["node"], side, v["object"] if isinstance(v, dict) else v))
-    return keys
 
 
 def _perception(pred: list[SceneGraph], gt) -> tuple[float, float]:

@@ -9,6 +9,7 @@ import numpy as np
 from gfvla_data import metrics
 from gfvla_data.pipeline import Analysis
 from gfvla_data.scene_graph import SceneGraph
+from gfvla_data.segmentation import subtask_label
 
 BACKGROUND = "background"
 
@@ -34,35 +35,38 @@ def subtask_frame_labels(subtasks: list[dict], hands: list[str], num_frames: int
     out = {h: [BACKGROUND] * num_frames for h in hands}
     for s in subtasks:
         for f in range(s["start_frame"], min(s["end_frame"], num_frames)):
-            out[s["hand"]][f] = f"{s['hand']}:{s['object']}->{s['target']}"
+            out[s["hand"]][f] = subtask_label(s["hand"], s["object"], s["target"])
     return out
+
+
+def compare(pred_graphs: list[SceneGraph], pred_subtasks: list[dict], pred_plan: list[tuple[str, str, str]],
+            truth_graphs: list[SceneGraph], truth_subtasks: list[dict], truth_plan: list[tuple[str, str, str]] | None,
+            fps: float, num_frames: int, hands: list[str], gra_tolerance_frames: int) -> EngineScores:
+    """Scores of predicted graphs, subtasks (dicts with start_frame, end_frame (exclusive), hand, object, target)
+    and plan step keys (node, side, object) against the same for the truth; PC/OA are None without a truth plan."""
+    gra = metrics.graph_accuracy(pred_graphs, truth_graphs, time_tol_frames=gra_tolerance_frames)
+    gra_exact = metrics.graph_accuracy(pred_graphs, truth_graphs)
+    segments = lambda subs: [(s["start_frame"] / fps, s["end_frame"] / fps,
+                              subtask_label(s["hand"], s["object"], s["target"])) for s in subs]
+    tsa = metrics.temporal_segmentation_accuracy(segments(pred_subtasks), segments(truth_subtasks)).tsa
+    pred_lab = subtask_frame_labels(pred_subtasks, hands, num_frames)
+    true_lab = subtask_frame_labels(truth_subtasks, hands, num_frames)
+    videos = [(pred_lab[h], true_lab[h]) for h in hands]
+    f1 = metrics.f1_scores_over_videos(videos, background=(BACKGROUND,))
+    edit = float(np.mean([metrics.edit_score(p, t, background=(BACKGROUND,)) for p, t in videos]))
+    pc = oa = None
+    if truth_plan:
+        pc = metrics.plan_coverage(pred_plan, list(truth_plan))
+        oa = metrics.ordering_accuracy(pred_plan, list(truth_plan))
+    return EngineScores(gra=gra, gra_exact=gra_exact, tsa=tsa, f1_10=f1[0.10], f1_25=f1[0.25], f1_50=f1[0.50],
+                        edit=edit, pc=pc, oa=oa)
 
 
 def evaluate(analysis: Analysis, truth_graphs: list[SceneGraph], truth_subtasks: list[dict],
              truth_plan: list[tuple[str, str, str]] | None = None) -> EngineScores:
     """`truth_subtasks`: dicts with start_frame, end_frame (exclusive), hand, object, target; `truth_plan`: step
-    keys (node, side, object), e.g. `plan.step_keys_for(truth subtasks)`."""
-    fps = analysis.tracks.fps
-    half_window = analysis.features.window // 2
-    gra = metrics.graph_accuracy(analysis.graphs, truth_graphs, time_tol_frames=half_window)
-    gra_exact = metrics.graph_accuracy(analysis.graphs, truth_graphs)
+    keys (node, side, object), e.g. `plan.step_keys_for(truth subtasks)`. GRA forgives half a window."""
     seg = analysis.segmentation
-    truth_segments = [(s["start_frame"] / fps, s["end_frame"] / fps, f"{s['hand']}:{s['object']}->{s['target']}")
-                      for s in truth_subtasks]
-    tsa = metrics.temporal_segmentation_accuracy(seg.time_segments(), truth_segments).tsa
-    pred_sub = [{"start_frame": s.start_frame, "end_frame": s.end_frame, "hand": s.hand, "object": s.object,
-                 "target": s.target} for s in seg.subtasks]
-    t_count = analysis.tracks.num_frames
-    pred_lab = subtask_frame_labels(pred_sub, seg.hands, t_count)
-    true_lab = subtask_frame_labels(truth_subtasks, seg.hands, t_count)
-    videos = [(pred_lab[h], true_lab[h]) for h in seg.hands]
-    f1 = metrics.f1_scores_over_videos(videos, background=(BACKGROUND,))
-    edit = float(np.mean([metrics.edit_score(p, t, background=(BACKGROUND,)) for p, t in videos]))
-    pc = oa = None
-    if truth_plan:
-        truth_keys = list(truth_plan)
-        pred_keys = analysis.plan.step_keys()
-        pc = metrics.plan_coverage(pred_keys, truth_keys)
-        oa = metrics.ordering_accuracy(pred_keys, truth_keys)
-    return EngineScores(gra=gra, gra_exact=gra_exact, tsa=tsa, f1_10=f1[0.10], f1_25=f1[0.25], f1_50=f1[0.50],
-                        edit=edit, pc=pc, oa=oa)
+    return compare(analysis.graphs, [s.to_dict() for s in seg.subtasks], analysis.plan.step_keys(), truth_graphs,
+                   truth_subtasks, truth_plan, analysis.tracks.fps, analysis.tracks.num_frames, seg.hands,
+                   analysis.features.window // 2)

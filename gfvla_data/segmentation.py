@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from gfvla_data.config import EngineConfig
-from gfvla_data.interactions import E_OO, NONE, RELATION_NAMES, FrameLabels
+from gfvla_data.interactions import E_OO, NONE, RELATION_NAMES, FrameLabels, runs_of
 from gfvla_data.tracks import Tracks
 
 SEGMENTS_SCHEMA = "gfvla.segments/1"
@@ -39,6 +39,11 @@ class Primitive:
         return f"{self.hand} {verb} {self.objects[0]}"
 
 
+def subtask_label(hand: str, obj: str, target: str | None) -> str:
+    """A subtask's identity for TSA and the frame labels of F1/edit: "hand:object->target"."""
+    return f"{hand}:{obj}->{target}"
+
+
 @dataclass
 class Subtask:
     start_frame: int
@@ -51,7 +56,11 @@ class Subtask:
     @property
     def label(self) -> str:
         """Identity used by TSA: who moved what where."""
-        return f"{self.hand}:{self.object}->{self.target}"
+        return subtask_label(self.hand, self.object, self.target)
+
+    def to_dict(self) -> dict:
+        return {"start_frame": self.start_frame, "end_frame": self.end_frame, "hand": self.hand,
+                "object": self.object, "target": self.target}
 
     @property
     def description(self) -> str:
@@ -94,17 +103,8 @@ class Segmentation:
 
 
 def _runs_of(keys: np.ndarray) -> list[tuple[int, int, int]]:
-    """(start, end, key) runs of equal consecutive keys, keys < 0 skipped."""
-    out = []
-    t_count = len(keys)
-    if t_count == 0:
-        return out
-    change = np.flatnonzero(np.diff(keys) != 0) + 1
-    bounds = np.concatenate([[0], change, [t_count]])
-    for s, e in zip(bounds[:-1], bounds[1:]):
-        if keys[s] >= 0:
-            out.append((int(s), int(e), int(keys[s])))
-    return out
+    """(start, end, key) runs of equal consecutive keys; keys < 0 (no relation) skipped."""
+    return [r for r in runs_of(keys) if r[2] >= 0]
 
 
 def segment(labels: FrameLabels, tracks: Tracks, config: EngineConfig) -> Segmentation:

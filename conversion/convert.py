@@ -767,8 +767,9 @@ class RunSummary:
         return self.frames / self.seconds if self.seconds > 0 else 0.0
 
 
-def convert(opts: ConvertOptions, executor: Any = None) -> RunSummary:
-    """Run a whole conversion locally (in-process for 1 worker, datatrove's local executor for more)."""
+def convert(opts: ConvertOptions) -> RunSummary:
+    """Run a whole conversion locally: rank 0 in this process, ranks 1.. (if any) on datatrove's local executor in a
+    child process (`scaleout.run_local`)."""
     from gfvla_conversion import scaleout
 
     t0 = time.perf_counter()

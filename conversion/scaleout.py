@@ -3,9 +3,11 @@
 * `ConvertChunks` (rank r of W converts chunks r, r+W, ... of the run plan: one dataset of many sources each,
   complete chunks skipped) and `FinishRun` (rank 0: the only chunk renamed, or several aggregated with
   `aggregate_datasets`; validation, report, rename).
-* `run_local(plan, workers)`: in-process for one worker; otherwise datatrove's `LocalPipelineExecutor` with one
-  task per worker (each worker process imports lerobot once and converts its chunks), and a progress bar counting
-  finished sources.
+* `run_local(plan, workers)`: rank 0 in this process; for more workers, ranks 1.. in one child process that runs
+  them on datatrove's `LocalPipelineExecutor` (in the child itself for 2 workers, on a pool of spawned processes
+  for more), started before this process imports LeRobot; a progress bar counts finished sources. Every converting
+  process pays LeRobot's import once; the parent needs it to finish anyway, so it converts too. Children die with
+  the parent (PR_SET_PDEATHSIG), so a SIGKILLed run leaves nobody writing.
 * `slurm_executors(plan, ...)`: two `SlurmPipelineExecutor`s, the chunk array job (one task per chunk unless
   `tasks` says fewer) and the finishing job that depends on it; `.run()` on the second submits both.
 
@@ -34,11 +36,14 @@ class ConvertChunks(PipelineStep):
     type = "GFVLA"
     _requires_dependencies = ["lerobot", "av"]
 
-    def __init__(self, partial: str | Path):
+    def __init__(self, partial: str | Path, die_with_parent: bool = False):
         super().__init__()
         self.partial = str(partial)
+        self.die_with_parent = die_with_parent  # local pool workers: SIGKILLed when their parent is
 
     def run(self, data: Any = None, rank: int = 0, world_size: int = 1):
+        if self.die_with_parent:
+            _die_with_parent()
         plan = RunPlan.load(self.partial)
         for c in range(rank, len(plan.chunks), world_size):
             with self.track_time():
@@ -79,17 +84,6 @@ class FinishRun(PipelineStep):
         return iter(())
 
 
-def _preload_finish() -> None:
-    try:
-        import lerobot.datasets.aggregate  # noqa: F401 -- what finish() needs for several chunks
-
-        import gfvla_conversion.validate  # noqa: F401
-    except Exception as exc:  # noqa: BLE001 -- only a head start; finish() imports (and reports) it again
-        import logging
-
-        logging.getLogger(__name__).debug("preload failed: %s", exc)
-
-
 def _quiet_datatrove() -> None:
     """datatrove logs every task start/end at INFO to stderr; keep warnings and errors (the task logs keep all)."""
     import sys
@@ -100,66 +94,199 @@ def _quiet_datatrove() -> None:
     logger.add(sys.stderr, level="WARNING")
 
 
-def local_executor(plan: RunPlan, workers: int = 1):
+def _die_with_parent(sig: int | None = None) -> None:
+    """Linux: have the kernel send `sig` (default SIGKILL) to this process when the process that started it dies
+    (a SIGKILLed `gfvla convert` must not leave workers writing into `<out>.partial` while the user reruns it with
+    --resume). Not inherited by processes this one starts."""
+    import ctypes
+    import signal
+    import sys
+
+    if sys.platform.startswith("linux"):
+        PR_SET_PDEATHSIG = 1
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL if sig is None else sig)
+        import multiprocessing as mp
+        import os
+
+        parent = mp.parent_process()
+        if parent is not None and not parent.is_alive():  # it died before prctl took effect
+            os._exit(1)
+
+
+def _lead_own_group() -> None:
+    """The ranks child: lead a process group of its own (datatrove's manager and pool processes join it) and kill
+    that whole group when the parent dies (SIGTERM through PR_SET_PDEATHSIG, which alone would only reach this
+    process) or when the parent kills it (`OtherRanks.kill`)."""
+    import os
+    import signal
+
+    os.setpgid(0, 0)
+    signal.signal(signal.SIGTERM, lambda *_: os.killpg(os.getpgrp(), signal.SIGKILL))
+    _die_with_parent(signal.SIGTERM)
+
+
+def other_ranks_executor(partial: str | Path, world: int):
+    """Ranks 1..world-1 of a `world`-rank local run on datatrove's LocalPipelineExecutor (run in-process when that
+    is one rank, else a pool of spawned workers). Rank 0 is the calling `gfvla convert` process's own."""
     from datatrove.executor import LocalPipelineExecutor
 
-    n = min(workers, max(1, len(plan.chunks)))
-    return LocalPipelineExecutor(pipeline=[ConvertChunks(plan.partial)], tasks=n, workers=n,
-                                 logging_dir=str(plan.partial / "logs"), skip_completed=False, start_method="spawn")
+    return LocalPipelineExecutor(pipeline=[ConvertChunks(partial, die_with_parent=world > 2)], tasks=world,
+                                 workers=world - 1, local_tasks=world - 1, local_rank_offset=1,
+                                 logging_dir=str(Path(partial) / "logs"), skip_completed=False, start_method="spawn")
+
+
+def _run_other_ranks(partial: str, world: int, conn) -> None:
+    """Child process: ranks 1..world-1; sends None when done, else the error (as a GfvlaError when it is not
+    picklable) and exits 1."""
+    _lead_own_group()
+    _quiet_datatrove()
+    try:
+        other_ranks_executor(partial, world).run()
+    except BaseException as exc:  # noqa: BLE001 -- handed to the parent, which raises it
+        import pickle
+
+        from gfvla_data.errors import GfvlaError
+
+        try:
+            pickle.dumps(exc)
+        except Exception:  # noqa: BLE001
+            exc = GfvlaError(f"{type(exc).__name__}: {exc}")
+        conn.send(exc)
+        conn.close()
+        raise SystemExit(1) from None
+    conn.send(None)
+    conn.close()
+
+
+class OtherRanks:
+    """Ranks 1..world-1 in one spawned child process (`_run_other_ranks`), started before this process imports
+    LeRobot so that both imports run at once; the child and everything it starts die with this process."""
+
+    def __init__(self, plan: RunPlan, world: int):
+        import multiprocessing as mp
+
+        ctx = mp.get_context("spawn")
+        self._recv, send = ctx.Pipe(duplex=False)
+        self.proc = ctx.Process(target=_run_other_ranks, args=(str(plan.partial), world, send),
+                                name="gfvla-convert-ranks", daemon=False)
+        self.proc.start()
+        send.close()
+        self.error: BaseException | None = None
+        self._done = False
+
+    def poll(self) -> bool:
+        """True once the child has reported (or died without reporting); sets `error`."""
+        if self._done:
+            return True
+        try:
+            if self._recv.poll():
+                self.error = self._recv.recv()
+                self._done = True
+        except (EOFError, OSError):
+            self._done = True
+        if not self._done and not self.proc.is_alive():
+            self.proc.join()
+            self._done = True
+        if self._done and self.error is None and self.proc.exitcode not in (0, None):
+            from gfvla_data.errors import GfvlaError
+
+            self.error = GfvlaError(f"a conversion worker died (exit code {self.proc.exitcode}); see the task logs "
+                                    "in <out>.partial/logs and rerun with --resume")
+        return self._done
+
+    def wait(self) -> BaseException | None:
+        """Block until the child reports (its ranks are done) or dies; its error, if any. Not joined here: its
+        interpreter's teardown (about a second with torch loaded) overlaps this process's aggregation, and
+        multiprocessing joins it at exit."""
+        while not self.poll():
+            time.sleep(0.05)
+        return self.error
+
+    def kill(self) -> None:
+        """SIGKILL the child's process group (it, datatrove's manager and pool); the child alone if it has not yet
+        made its group."""
+        import os
+        import signal
+
+        if self.proc.is_alive():
+            try:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                self.proc.kill()
+        self.proc.join()
 
 
 def run_local(plan: RunPlan, workers: int = 1, progress: bool = True) -> list[SourceResult]:
-    """Convert every chunk of the plan on this machine. One worker runs `convert_chunk` in this process; more run
-    `ConvertChunks` on datatrove's `LocalPipelineExecutor` (one task per worker) while this thread shows a
-    progress bar counting finished sources."""
+    """Convert every chunk of the plan on this machine: rank 0 of `workers` in this process (one worker: all chunks)
+    and, for more, ranks 1.. in a child process on datatrove's `LocalPipelineExecutor`, while a thread shows a
+    progress bar counting finished sources.
+
+    Why rank 0 runs here rather than on a pool of `workers` processes: every process that converts pays LeRobot's
+    import (torch, datasets, transformers: ~5-7 s of CPU); this process needs it anyway to finish (aggregate,
+    validate), so a pool would pay it once more, on the same cores, for nothing. The child is started first so that
+    its import and this process's run side by side."""
+    import _thread
+
+    n = min(workers, max(1, len(plan.chunks)))
     probed = plan.probe_skipped()
     total = sum(1 for s in plan.sources if s.index not in probed)
+    before = {c for c in range(len(plan.chunks)) if plan.manifest_file(c).is_file()}
+    others = OtherRanks(plan, n) if n > 1 else None
+    if others is not None:
+        _quiet_datatrove()
     bar = None
     if progress:
         from tqdm import tqdm
 
         bar = tqdm(total=total, initial=sources_finished(plan), desc="convert", unit="src", dynamic_ncols=True)
-    try:
-        if workers == 1 or len(plan.chunks) <= 1:
-            results: list[SourceResult] = []
+    stop = threading.Event()
+    failed: list[BaseException] = []
 
-            def on_source(r: SourceResult) -> None:
-                if bar is not None:
-                    bar.update(1)
-                    if r.status == "skipped":
-                        bar.write(f"skipped {r.source}: {r.error}")
-
-            for c in range(len(plan.chunks)):
-                results += convert_chunk(plan, c, on_source=on_source)
-            return results
-        before = {c for c in range(len(plan.chunks)) if plan.manifest_file(c).is_file()}
-        # This process only waits while the workers convert, then aggregates: import LeRobot's aggregation now,
-        # in the background, so that its seconds of import (torch, datasets) are not serial after the workers.
-        threading.Thread(target=_preload_finish, name="gfvla-preload", daemon=True).start()
-        executor = local_executor(plan, workers)
-        _quiet_datatrove()
-        errors: list[BaseException] = []
-
-        def target() -> None:
-            try:
-                executor.run()
-            except BaseException as exc:  # noqa: BLE001 -- re-raised in the caller's thread
-                errors.append(exc)
-
-        t0 = time.perf_counter()
-        th = threading.Thread(target=target, daemon=True)
-        th.start()
-        while th.is_alive():
-            th.join(0.5)
+    def watch() -> None:
+        """Progress from the chunks' progress files; stop this process's rank when the child fails."""
+        while not stop.wait(0.5):
             if bar is not None:
                 bar.n = sources_finished(plan)
                 bar.refresh()
-        if errors:
-            raise errors[0]
-        elapsed = time.perf_counter() - t0
+            if others is not None and others.poll() and others.error is not None and plan.on_error == "fail":
+                failed.append(others.error)
+                _thread.interrupt_main()
+                return
+
+    watcher = threading.Thread(target=watch, name="gfvla-progress", daemon=True)
+    watcher.start()
+    def on_source(r: SourceResult) -> None:
+        if bar is not None and r.status == "skipped":
+            bar.write(f"skipped {r.source}: {r.error}")
+
+    t0 = time.perf_counter()
+    try:
+        for c in range(0, len(plan.chunks), n):
+            convert_chunk(plan, c, on_source=on_source)
+        if others is not None and (err := others.wait()) is not None:
+            raise err
+    except KeyboardInterrupt:
+        if others is not None:
+            others.kill()
+        if failed:
+            raise failed[0] from None
+        raise
+    except BaseException:
+        if others is not None:
+            others.kill()
+        raise
     finally:
+        stop.set()
+        watcher.join()
         if bar is not None:
+            bar.n = sources_finished(plan)
             bar.close()
+    elapsed = time.perf_counter() - t0
+    return results_from_manifests(plan, before, elapsed)
+
+
+def results_from_manifests(plan: RunPlan, before: set[int], elapsed: float) -> list[SourceResult]:
+    """Per-source results of a run from the chunk manifests (`before`: chunks complete when it started)."""
     from gfvla_conversion.convert import read_manifest
 
     results = []

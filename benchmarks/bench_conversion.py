@@ -15,15 +15,16 @@ Every figure is the median of `--repeats` runs in this process, each variant run
                   columns, language rows, episode columns)
       rest        convert minus both: pre-scan, run plan, manifest, the final quick validation, renames
     plus the final validation alone (quick, what convert runs; and full, for reference).
-(b) speed-up of `--workers 2` over `--workers 1`, one encoder thread each, on a larger workload (`--scale-bags`,
-    default 16 bags x 8 s) so that the worker processes' start-up (each imports lerobot/torch) is small next to
-    the work. Measured twice: in this process (warm: the 1-worker run pays no imports, each 2-worker process
-    does) and as the `gfvla convert` command in fresh interpreters (both pay their imports once; the target is
-    checked on this one). Target >= 1.7x (needs 2 idle cores: the load average is printed with every repeat).
+(b) speed-up of `--workers 2` over `--workers 1`, one encoder thread each, as the `gfvla convert` command in
+    fresh interpreters (as users run it), on workloads of `--scale-bags` (default 16 and 32 bags x 8 s). Each run
+    has a fixed cost (interpreter start, LeRobot's import: torch, datasets, transformers; planning, the final
+    aggregation and checks, exit) that two workers cannot split; it is printed, derived from the two sizes, with
+    the speed-up it allows. Target >= 1.7x on the largest workload (needs 2 idle cores: the load average is
+    printed with every repeat).
 
 Prints `uptime` before and after: on a shared machine the ratios move with the load. Exits 1 if a target is missed.
 
-    .venv/bin/python benchmarks/bench_conversion.py [--bags 8] [--scale-bags 16] [--seconds 8] [--repeats 3]
+    .venv/bin/python benchmarks/bench_conversion.py [--bags 8] [--scale-bags 16,32] [--seconds 8] [--repeats 3]
                                                     [--only overhead|scaling]
 """
 
@@ -164,7 +165,8 @@ def uptime() -> str:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--bags", type=int, default=8, help="bags of the overhead measurement (a)")
-    ap.add_argument("--scale-bags", type=int, default=16, help="bags of the 2-worker measurement (b)")
+    ap.add_argument("--scale-bags", default="16,32",
+                    help="comma-separated workload sizes (bags) of the 2-worker measurement (b); target on the largest")
     ap.add_argument("--seconds", type=float, default=8.0)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--only", choices=("overhead", "scaling"))
@@ -229,34 +231,44 @@ def overhead(tmp: Path, args) -> bool:
 
 
 def scaling(tmp: Path, args) -> bool:
-    """In this (warm) process, whose imports the 1-worker run never pays while each 2-worker process does, and as
-    the `gfvla convert` command (fresh interpreters: both pay their imports). The target is checked on the CLI."""
-    bags = make_bags(tmp / "sbags", args.scale_bags, args.seconds)
-    t = {k: [] for k in ("w1", "w2", "cli1", "cli2")}
-    frames = None
-    for r in range(args.repeats):
-        load0 = uptime()
-        t1, n1 = gfvla_convert(bags, tmp / f"s1_{r}", 1)
-        t2, n2 = gfvla_convert(bags, tmp / f"s2_{r}", 2)
-        c1 = gfvla_cli(bags, tmp / f"c1_{r}", 1)
-        c2 = gfvla_cli(bags, tmp / f"c2_{r}", 2)
-        assert n1 == n2, (n1, n2)
-        frames = n1
-        for k, v in zip(t, (t1, t2, c1, c2)):
-            t[k].append(v)
-        print(f"repeat {r}: in-process x1 {t1:.1f} s, x2 {t2:.1f} s ({t1 / t2:.2f}x); CLI x1 {c1:.1f} s, "
-              f"x2 {c2:.1f} s ({c1 / c2:.2f}x)  (before: {load0}; after: {uptime()})", flush=True)
-        for p in list(tmp.glob(f"s?_{r}*")) + list(tmp.glob(f"c?_{r}*")):
-            shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink()
-    m = {k: statistics.median(v) for k, v in t.items()}
-    print(f"\n(b) {args.scale_bags} bags x {args.seconds:g} s, {frames} frames; medians of {args.repeats}")
-    print(f"in-process, 1 worker         : {m['w1']:6.1f} s  {frames / m['w1']:7.1f} frames/s")
-    print(f"in-process, 2 workers        : {m['w2']:6.1f} s  {frames / m['w2']:7.1f} frames/s   speed-up "
-          f"{m['w1'] / m['w2']:.2f}x (the workers import lerobot, this process already has)")
-    print(f"gfvla convert CLI, 1 worker  : {m['cli1']:6.1f} s  {frames / m['cli1']:7.1f} frames/s")
-    speedup = m["cli1"] / m["cli2"]
-    print(f"gfvla convert CLI, 2 workers : {m['cli2']:6.1f} s  {frames / m['cli2']:7.1f} frames/s   speed-up "
-          f"{speedup:.2f}x (target >= 1.7x)", flush=True)
+    """`gfvla convert` as a user runs it (fresh interpreters: every converting process pays LeRobot's import), 1
+    worker against 2, on each workload of `--scale-bags`; the target is checked on the largest. The per-process
+    fixed cost F (interpreter, imports, planning, final checks, exit) follows from two workload sizes, since
+    t1(n) = F + n*w: it bounds the speed-up at (F + W) / (F + W/2) however well the work itself splits."""
+    sizes = sorted(int(x) for x in str(args.scale_bags).split(","))
+    med: dict[int, dict[str, float]] = {}
+    frames: dict[int, int] = {}
+    for n in sizes:
+        bags = make_bags(tmp / f"sbags{n}", n, args.seconds)
+        t: dict[str, list[float]] = {"cli1": [], "cli2": []}
+        for r in range(args.repeats):
+            load0 = uptime()
+            c1 = gfvla_cli(bags, tmp / f"c1_{n}_{r}", 1)
+            c2 = gfvla_cli(bags, tmp / f"c2_{n}_{r}", 2)
+            e1, e2 = (json.loads((tmp / f"c{w}_{n}_{r}.report.json").read_text()) for w in (1, 2))
+            assert e1["episodes"] == e2["episodes"] == n and e1["frames"] == e2["frames"], (e1, e2)
+            frames[n] = e1["frames"]
+            t["cli1"].append(c1)
+            t["cli2"].append(c2)
+            print(f"{n} bags, repeat {r}: x1 {c1:.1f} s, x2 {c2:.1f} s ({c1 / c2:.2f}x)  (before: {load0}; after: "
+                  f"{uptime()})", flush=True)
+            for p in list(tmp.glob(f"c?_{n}_{r}*")):
+                shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink()
+        med[n] = {k: statistics.median(v) for k, v in t.items()}
+    print(f"\n(b) `gfvla convert trials --workers 1|2 --encoder-threads 1`, bags of {args.seconds:g} s; medians of "
+          f"{args.repeats}")
+    print(f"{'bags':>5} {'frames':>7} {'1 worker':>10} {'2 workers':>10} {'speed-up':>9}")
+    for n in sizes:
+        m = med[n]
+        print(f"{n:5d} {frames[n]:7d} {m['cli1']:8.1f} s {m['cli2']:8.1f} s {m['cli1'] / m['cli2']:8.2f}x")
+    if len(sizes) >= 2:
+        lo, hi = sizes[0], sizes[-1]
+        w = (med[hi]["cli1"] - med[lo]["cli1"]) / (hi - lo)
+        fixed = med[lo]["cli1"] - lo * w
+        print(f"fixed cost per run F = {fixed:.1f} s, work {w:.2f} s per bag; the bound (F + W) / (F + W/2): "
+              + ", ".join(f"{n} bags {(fixed + n * w) / (fixed + n * w / 2):.2f}x" for n in sizes))
+    speedup = med[sizes[-1]]["cli1"] / med[sizes[-1]]["cli2"]
+    print(f"speed-up on {sizes[-1]} bags: {speedup:.2f}x (target >= 1.7x)", flush=True)
     return speedup >= 1.7
 
 

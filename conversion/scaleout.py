@@ -6,8 +6,9 @@
 * `run_local(plan, workers)`: rank 0 in this process; for more workers, ranks 1.. in one child process that runs
   them on datatrove's `LocalPipelineExecutor` (in the child itself for 2 workers, on a pool of spawned processes
   for more), started before this process imports LeRobot; a progress bar counts finished sources. Every converting
-  process pays LeRobot's import once; the parent needs it to finish anyway, so it converts too. Children die with
-  the parent (PR_SET_PDEATHSIG), so a SIGKILLed run leaves nobody writing.
+  process pays LeRobot's import once; the parent needs it to finish anyway, so it converts too. The child leads a
+  process group that dies with the parent (PR_SET_PDEATHSIG), so a SIGKILLed run leaves nobody writing; its stderr
+  goes to `<out>.partial/logs/ranks.stderr.log` (errors reach the parent through a pipe).
 * `slurm_executors(plan, ...)`: two `SlurmPipelineExecutor`s, the chunk array job (one task per chunk unless
   `tasks` says fewer) and the finishing job that depends on it; `.run()` on the second submits both.
 
@@ -135,10 +136,28 @@ def other_ranks_executor(partial: str | Path, world: int):
                                  logging_dir=str(Path(partial) / "logs"), skip_completed=False, start_method="spawn")
 
 
+STDERR_LOG = "ranks.stderr.log"  # in <out>.partial/logs: what the ranks child and its pool write to stderr
+
+
+def _stderr_to(path: Path) -> None:
+    """Point this process's stderr (fd 2, inherited by what it starts) at `path`: datatrove's per-task INFO lines
+    and LeRobot's warnings from the other ranks would otherwise break the parent's progress bar. Errors still reach
+    the user: the child hands its exception to the parent."""
+    import os
+    import sys
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    sys.stderr.flush()
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+    os.dup2(fd, 2)
+    os.close(fd)
+
+
 def _run_other_ranks(partial: str, world: int, conn) -> None:
     """Child process: ranks 1..world-1; sends None when done, else the error (as a GfvlaError when it is not
     picklable) and exits 1."""
     _lead_own_group()
+    _stderr_to(Path(partial) / "logs" / STDERR_LOG)
     _quiet_datatrove()
     try:
         other_ranks_executor(partial, world).run()
@@ -166,6 +185,7 @@ class OtherRanks:
         import multiprocessing as mp
 
         ctx = mp.get_context("spawn")
+        self.partial = plan.partial
         self._recv, send = ctx.Pipe(duplex=False)
         self.proc = ctx.Process(target=_run_other_ranks, args=(str(plan.partial), world, send),
                                 name="gfvla-convert-ranks", daemon=False)
@@ -190,8 +210,8 @@ class OtherRanks:
         if self._done and self.error is None and self.proc.exitcode not in (0, None):
             from gfvla_data.errors import GfvlaError
 
-            self.error = GfvlaError(f"a conversion worker died (exit code {self.proc.exitcode}); see the task logs "
-                                    "in <out>.partial/logs and rerun with --resume")
+            self.error = GfvlaError(f"a conversion worker died (exit code {self.proc.exitcode}); see "
+                                    f"{self.partial}/logs/{STDERR_LOG} and rerun with --resume")
         return self._done
 
     def wait(self) -> BaseException | None:

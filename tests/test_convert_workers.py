@@ -5,6 +5,7 @@ nothing written; a SIGKILLed parent takes its child with it (nobody keeps writin
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import subprocess
@@ -21,13 +22,25 @@ from test_convert_sources import TOPIC_MAP, episode_set, make_bags
 pytestmark = [pytest.mark.timeout(300), pytest.mark.slow]
 
 
+def _nan_at_50(k, t, msg):
+    if k == 50:
+        msg["pose"]["position"]["x"] = math.nan
+    return t, msg
+
+
 @pytest.fixture(scope="module")
 def bags(tmp_path_factory):
-    d = make_bags(tmp_path_factory.mktemp("bags"), n=4, duration=1.0, broken=1)
+    """t0..t3; t1 has a NaN pose, which the pre-scan does not read: it fails inside a conversion rank."""
     from test_trials_bagmaker import write_trial
+    from test_trials_errors import edit
 
+    d = make_bags(tmp_path_factory.mktemp("bags"), n=4, duration=1.0)
     for i in (0, 2, 3):  # different content per bag: the episode set tells them apart
         write_trial(d / f"t{i}.mcap", duration=1.0 + 0.2 * i)
+    write_trial(d / "t1.mcap", duration=1.0, mutate=edit("/left_arm/ee_pose", _nan_at_50))
+    from gfvla_conversion.convert import probe_source
+
+    probe_source("trials", d / "t1.mcap", {"topic_map": str(TOPIC_MAP)}, want_cameras=True)  # passes the scan
     return d
 
 
@@ -49,13 +62,19 @@ def test_workers_give_the_episodes_of_one_worker(workers, bags, one_worker, tmp_
     assert not logs.exists()
 
 
-def test_a_child_rank_error_stops_a_fail_run(bags, tmp_path):
-    # 4 chunks of one bag on 2 ranks: rank 1 (the child) gets t1.mcap, the broken one
+@pytest.mark.parametrize("order,rank", [(("t0", "t1", "t2", "t3"), 1), (("t1", "t0"), 0)])
+def test_a_rank_error_stops_a_fail_run(order, rank, bags, tmp_path):
+    """One bag per chunk, chunk c on rank c % 2: t1 (NaN pose) on the child's rank 1, or on this process's rank 0
+    (the child is then killed). Either way: t1's one-line error, nothing written, no process left behind."""
+    import multiprocessing as mp
+
     out = tmp_path / "f"
-    with pytest.raises(GfvlaError, match=r"t1\.mcap: .*truncated"):
-        cli("convert", "trials", bags, "--out", out, "--map", TOPIC_MAP, "--workers", "2", "--chunk-episodes", "1",
-            "--on-error", "fail", "--no-progress")
+    with pytest.raises(GfvlaError, match=r"t1\.mcap: .*NaN"):
+        cli("convert", "trials", *[bags / f"{b}.mcap" for b in order], "--out", out, "--map", TOPIC_MAP,
+            "--workers", "2", "--chunk-episodes", "1", "--on-error", "fail", "--no-progress")
+    assert order.index("t1") % 2 == rank
     assert not out.exists() and not out.with_name("f.partial").exists()
+    assert mp.active_children() == []
 
 
 def _children(pid: int) -> list[int]:

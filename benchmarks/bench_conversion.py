@@ -1,7 +1,8 @@
 """Speed of `gfvla convert trials` against a plain LeRobot add_frame loop, and its scale-out.
 
 Synthetic trial bags (tests/test_trials_bagmaker.py with two 240x320 JPEG cameras, 30 fps; default 8 bags x 8 s).
-Every figure is the median of `--repeats` runs in this process, each variant run back to back inside a repeat:
+Every figure is the median of `--repeats` runs, each variant run back to back inside a repeat (in this process for
+(a); as `gfvla` commands started from it for (b)):
 
 (a) overhead of `gfvla convert`, 1 worker, over the baseline: a plain LeRobot loop that reads the same bags with
     the same reader and writes the same frames (state, action, both cameras) with the same encoder (h264

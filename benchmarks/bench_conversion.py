@@ -19,8 +19,8 @@ Every figure is the median of `--repeats` runs, each variant run back to back in
 (b) speed-up of `--workers 2` over `--workers 1`, one encoder thread each, as the `gfvla convert` command in
     fresh interpreters (as users run it), on workloads of `--scale-bags` (default 16 and 32 bags x 8 s). Each run
     has a fixed cost (interpreter start, LeRobot's import: torch, datasets, transformers; planning, the final
-    aggregation and checks, exit) that two workers cannot split; it is printed, derived from the two sizes, with
-    the speed-up it allows. Target >= 1.7x on the largest workload (needs 2 idle cores: the load average is
+    checks, exit) that two workers cannot split; it is printed (from a 1-bag run) with the speed-up it allows, and
+    so is what two workers add on top (the child's start, waiting for the slower rank, the aggregation). Target >= 1.7x on the largest workload (needs 2 idle cores: the load average is
     printed with every repeat).
 
 Prints `uptime` before and after: on a shared machine the ratios move with the load. Exits 1 if a target is missed.
@@ -233,12 +233,18 @@ def overhead(tmp: Path, args) -> bool:
 
 def scaling(tmp: Path, args) -> bool:
     """`gfvla convert` as a user runs it (fresh interpreters: every converting process pays LeRobot's import), 1
-    worker against 2, on each workload of `--scale-bags`; the target is checked on the largest. The per-process
-    fixed cost F (interpreter, imports, planning, final checks, exit) follows from two workload sizes, since
+    worker against 2, on each workload of `--scale-bags`; the target is checked on the largest. The fixed cost F of
+    a run (interpreter, imports, planning, final checks, exit) follows from a 1-bag run and the largest, since
     t1(n) = F + n*w: it bounds the speed-up at (F + W) / (F + W/2) however well the work itself splits."""
     sizes = sorted(int(x) for x in str(args.scale_bags).split(","))
     med: dict[int, dict[str, float]] = {}
     frames: dict[int, int] = {}
+    one = make_bags(tmp / "sbags1", 1, args.seconds)  # the fixed-cost probe: a 1-bag run is almost all fixed cost
+    t_one = []
+    for r in range(args.repeats):
+        t_one.append(gfvla_cli(one, tmp / f"one_{r}", 1))
+        shutil.rmtree(tmp / f"one_{r}", ignore_errors=True)
+    print(f"1 bag, 1 worker: {', '.join(f'{x:.1f} s' for x in t_one)}", flush=True)
     for n in sizes:
         bags = make_bags(tmp / f"sbags{n}", n, args.seconds)
         t: dict[str, list[float]] = {"cli1": [], "cli2": []}
@@ -262,12 +268,14 @@ def scaling(tmp: Path, args) -> bool:
     for n in sizes:
         m = med[n]
         print(f"{n:5d} {frames[n]:7d} {m['cli1']:8.1f} s {m['cli2']:8.1f} s {m['cli1'] / m['cli2']:8.2f}x")
-    if len(sizes) >= 2:
-        lo, hi = sizes[0], sizes[-1]
-        w = (med[hi]["cli1"] - med[lo]["cli1"]) / (hi - lo)
-        fixed = med[lo]["cli1"] - lo * w
-        print(f"fixed cost per run F = {fixed:.1f} s, work {w:.2f} s per bag; the bound (F + W) / (F + W/2): "
-              + ", ".join(f"{n} bags {(fixed + n * w) / (fixed + n * w / 2):.2f}x" for n in sizes))
+    hi, t1 = sizes[-1], statistics.median(t_one)
+    w = (med[hi]["cli1"] - t1) / (hi - 1)  # seconds of work per bag, from the 1-bag and the largest runs
+    fixed = t1 - w
+    print(f"fixed cost per run F = {fixed:.1f} s (the 1-bag run minus one bag of work), work {w:.2f} s per bag; "
+          "the bound (F + W) / (F + W/2): " + ", ".join(f"{n} bags {(fixed + n * w) / (fixed + n * w / 2):.2f}x"
+                                                      for n in sizes))
+    print("what 2 workers add beyond F + W/2 (child start, waiting for the slower rank, aggregate_datasets): "
+          + ", ".join(f"{n} bags {med[n]['cli2'] - fixed - n * w / 2:.1f} s" for n in sizes))
     speedup = med[sizes[-1]]["cli1"] / med[sizes[-1]]["cli2"]
     print(f"speed-up on {sizes[-1]} bags: {speedup:.2f}x (target >= 1.7x)", flush=True)
     return speedup >= 1.7

@@ -193,9 +193,14 @@ class OtherRanks:
         send.close()
         self.error: BaseException | None = None
         self._done = False
+        self._lock = threading.Lock()  # the progress thread and the main thread both poll
 
     def poll(self) -> bool:
         """True once the child has reported (or died without reporting); sets `error`."""
+        with self._lock:
+            return self._poll()
+
+    def _poll(self) -> bool:
         if self._done:
             return True
         try:
@@ -261,6 +266,8 @@ def run_local(plan: RunPlan, workers: int = 1, progress: bool = True) -> list[So
         bar = tqdm(total=total, initial=sources_finished(plan), desc="convert", unit="src", dynamic_ncols=True)
     stop = threading.Event()
     failed: list[BaseException] = []
+    # the progress thread interrupts this thread's conversion (KeyboardInterrupt) only while it is converting
+    converting, converting_lock = [True], threading.Lock()
 
     def watch() -> None:
         """Progress from the chunks' progress files; stop this process's rank when the child fails."""
@@ -269,20 +276,24 @@ def run_local(plan: RunPlan, workers: int = 1, progress: bool = True) -> list[So
                 bar.n = sources_finished(plan)
                 bar.refresh()
             if others is not None and others.poll() and others.error is not None and plan.on_error == "fail":
-                failed.append(others.error)
-                _thread.interrupt_main()
+                with converting_lock:
+                    if converting[0]:
+                        failed.append(others.error)
+                        _thread.interrupt_main()
                 return
 
-    watcher = threading.Thread(target=watch, name="gfvla-progress", daemon=True)
-    watcher.start()
     def on_source(r: SourceResult) -> None:
         if bar is not None and r.status == "skipped":
             bar.write(f"skipped {r.source}: {r.error}")
 
+    watcher = threading.Thread(target=watch, name="gfvla-progress", daemon=True)
+    watcher.start()
     t0 = time.perf_counter()
     try:
         for c in range(0, len(plan.chunks), n):
             convert_chunk(plan, c, on_source=on_source)
+        with converting_lock:
+            converting[0] = False
         if others is not None and (err := others.wait()) is not None:
             raise err
     except KeyboardInterrupt:

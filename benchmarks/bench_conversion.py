@@ -20,8 +20,8 @@ Every figure is the median of `--repeats` runs, each variant run back to back in
     fresh interpreters (as users run it), on workloads of `--scale-bags` (default 16 and 32 bags x 8 s). Each run
     has a fixed cost (interpreter start, LeRobot's import: torch, datasets, transformers; planning, the final
     checks, exit) that two workers cannot split; it is printed (from a 1-bag run) with the speed-up it allows, and
-    so is what two workers add on top (the child's start, waiting for the slower rank, the aggregation). Target >= 1.7x on the largest workload (needs 2 idle cores: the load average is
-    printed with every repeat).
+    so is what two workers add on top (the child's start, waiting for the slower rank, the aggregation). Target
+    >= 1.7x on the largest workload (needs 2 idle cores: the load average is printed with every repeat).
 
 Prints `uptime` before and after: on a shared machine the ratios move with the load. Exits 1 if a target is missed.
 
@@ -276,8 +276,8 @@ def scaling(tmp: Path, args) -> bool:
                                                       for n in sizes))
     print("what 2 workers add beyond F + W/2 (child start, waiting for the slower rank, aggregate_datasets): "
           + ", ".join(f"{n} bags {med[n]['cli2'] - fixed - n * w / 2:.1f} s" for n in sizes))
-    speedup = med[sizes[-1]]["cli1"] / med[sizes[-1]]["cli2"]
-    print(f"speed-up on {sizes[-1]} bags: {speedup:.2f}x (target >= 1.7x)", flush=True)
+    speedup = med[hi]["cli1"] / med[hi]["cli2"]
+    print(f"speed-up on {hi} bags: {speedup:.2f}x (target >= 1.7x)", flush=True)
     return speedup >= 1.7
 
 

@@ -257,8 +257,6 @@ def run_local(plan: RunPlan, workers: int = 1, progress: bool = True) -> list[So
     total = sum(1 for s in plan.sources if s.index not in probed)
     before = {c for c in range(len(plan.chunks)) if plan.manifest_file(c).is_file()}
     others = OtherRanks(plan, n) if n > 1 else None
-    if others is not None:
-        _quiet_datatrove()
     bar = None
     if progress:
         from tqdm import tqdm
@@ -287,7 +285,8 @@ def run_local(plan: RunPlan, workers: int = 1, progress: bool = True) -> list[So
             bar.write(f"skipped {r.source}: {r.error}")
 
     watcher = threading.Thread(target=watch, name="gfvla-progress", daemon=True)
-    watcher.start()
+    if bar is not None or others is not None:  # nothing to watch otherwise
+        watcher.start()
     t0 = time.perf_counter()
     try:
         for c in range(0, len(plan.chunks), n):
@@ -308,7 +307,8 @@ def run_local(plan: RunPlan, workers: int = 1, progress: bool = True) -> list[So
         raise
     finally:
         stop.set()
-        watcher.join()
+        if watcher.is_alive():
+            watcher.join()
         if bar is not None:
             bar.n = sources_finished(plan)
             bar.close()

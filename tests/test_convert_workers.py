@@ -56,10 +56,8 @@ def test_workers_give_the_episodes_of_one_worker(workers, bags, one_worker, tmp_
     out = tmp_path / "ds"
     _, rc = cli("convert", "trials", bags, "--out", out, "--map", TOPIC_MAP, "--workers", str(workers),
                 "--chunk-episodes", "1", "--no-progress")
-    assert rc == 0 and not out.with_name("ds.partial").exists()
+    assert rc == 0 and not out.with_name("ds.partial").exists()  # logs and chunks removed: the run cleaned up
     assert episode_set(out) == one_worker and len(one_worker) == 3
-    logs = out.with_name("ds.partial")  # removed with the partial directory: the run cleaned up after itself
-    assert not logs.exists()
 
 
 @pytest.mark.parametrize("order,rank", [(("t0", "t1", "t2", "t3"), 1), (("t1", "t0"), 0)])
@@ -77,28 +75,25 @@ def test_a_rank_error_stops_a_fail_run(order, rank, bags, tmp_path):
     assert mp.active_children() == []
 
 
-def _children(pid: int) -> list[int]:
-    """Live processes whose parent is `pid` (Linux /proc)."""
-    out = []
-    for p in Path("/proc").iterdir():
-        if not p.name.isdigit():
-            continue
-        try:
-            stat = (p / "stat").read_text()
-        except OSError:
-            continue
-        fields = stat[stat.rindex(")") + 2:].split()
-        if int(fields[1]) == pid and fields[0] != "Z":
-            out.append(int(p.name))
-    return out
-
-
-def _alive(pid: int) -> bool:
+def _stat(pid: int | str) -> tuple[str, int] | None:
+    """(state, parent pid) of a process from /proc/<pid>/stat (Linux), None when it is gone."""
     try:
         stat = Path(f"/proc/{pid}/stat").read_text()
     except OSError:
-        return False
-    return stat[stat.rindex(")") + 2:].split()[0] != "Z"
+        return None
+    fields = stat[stat.rindex(")") + 2:].split()  # after "pid (comm) "
+    return fields[0], int(fields[1])
+
+
+def _alive(pid: int) -> bool:
+    st = _stat(pid)
+    return st is not None and st[0] != "Z"
+
+
+def _children(pid: int) -> list[int]:
+    """Live processes whose parent is `pid`."""
+    return [int(p.name) for p in Path("/proc").iterdir()
+            if p.name.isdigit() and (st := _stat(p.name)) is not None and st[1] == pid and st[0] != "Z"]
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG and /proc are Linux")

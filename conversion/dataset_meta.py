@@ -1,7 +1,9 @@
 """Patches to a finalized LeRobot dataset that LeRobot's writer has no API for, done the way LeRobot's own tools do.
 
-* `write_language_columns`: the `language_persistent` / `language_events` columns of `data/*.parquet` plus their
-  info.json declaration, as `lerobot-annotate` writes them (one row group per episode, atomic rename).
+* `write_frame_columns`: in one rewrite of each `data/*.parquet` (one row group per episode, atomic rename, as
+  `lerobot-annotate` writes them), the `language_persistent` / `language_events` columns and the gfvla string
+  columns kept out of `add_frame` (`EpisodeStrings`), plus their info.json declarations.
+  `write_language_columns` is that rewrite with the language columns only.
 * `write_episode_columns`: extra columns of `meta/episodes/*.parquet` (kept by merge, dropped by delete/split).
 * `episode_columns_from_frames`: re-derive those columns from the per-frame `gf.*` constants
   (what `gfvla restore-meta` runs after `lerobot-edit-dataset delete_episodes / split`).
@@ -10,6 +12,8 @@
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import pyarrow as pa
@@ -30,6 +34,18 @@ EVENT_ROW_TYPE = pa.struct([
 ])
 
 
+@dataclass
+class EpisodeStrings:
+    """One episode's string frame columns: `per_frame` holds one value per frame (in frame_index order), `constant`
+    one value that every frame of the episode carries."""
+
+    per_frame: dict[str, Sequence[str]] = field(default_factory=dict)
+    constant: dict[str, str] = field(default_factory=dict)
+
+    def columns(self) -> list[str]:
+        return [*self.per_frame, *self.constant]
+
+
 def _replace(path: Path, table: pa.Table, one_group_per_episode: bool) -> None:
     """Write `table` next to `path` and rename it into place, so a crash never leaves a half-written file."""
     from lerobot.datasets.io_utils import write_table_one_row_group_per_episode
@@ -48,22 +64,88 @@ def _set_column(table: pa.Table, name: str, values: pa.Array) -> pa.Table:
     return table.append_column(name, values)
 
 
-def write_language_columns(root: Path, persistent: dict[int, list[dict]]) -> None:
-    """Broadcast each episode's persistent rows over its frames; events stay empty. Declares both in info.json."""
+def _string_column(name: str, episodes: list[int], frames: list[int], strings: dict[int, EpisodeStrings],
+                   path: Path) -> pa.Array:
+    values: list[str] = []
+    for e, f in zip(episodes, frames):
+        s = strings.get(e)
+        if s is None:
+            raise ValueError(f"{path}: episode {e} has no value for {name}")
+        if name in s.constant:
+            values.append(s.constant[name])
+        elif f < len(s.per_frame[name]):
+            values.append(s.per_frame[name][f])
+        else:
+            raise ValueError(f"{path}: episode {e} has {len(s.per_frame[name])} values of {name}, no frame {f}")
+    return pa.array(values, type=pa.string())
+
+
+def _ordered_features(info_features: dict, added: dict, declared: dict) -> dict:
+    """info.json's features plus `added`, in `declared` order (info.json's own entries: LeRobot adds video info),
+    then the rest (LeRobot's default columns) in info.json's order."""
+    have = {**info_features, **added}
+    out = {k: have[k] for k in declared if k in have}
+    return {**out, **{k: v for k, v in info_features.items() if k not in out}}
+
+
+def _in_feature_order(table: pa.Table, features: dict, added: dict) -> pa.Table:
+    """`table` with its columns in `features` order (as LeRobot writes a data file: info.json's order without the
+    videos) and the `huggingface` schema metadata (the HF features `datasets` reads back) extended by `added`."""
+    from lerobot.datasets.feature_utils import get_hf_features_from_features
+
+    order = [k for k in features if k in table.column_names]
+    order += [k for k in table.column_names if k not in order]
+    table = table.select(order)
+    meta = dict(table.schema.metadata or {})
+    if added and b"huggingface" in meta:
+        hf = json.loads(meta[b"huggingface"])
+        known = hf.get("info", {}).get("features", {})
+        extra = get_hf_features_from_features(added).to_dict()
+        merged = {**known, **extra}
+        hf.setdefault("info", {})["features"] = {k: merged[k] for k in order if k in merged}
+        meta[b"huggingface"] = json.dumps(hf).encode()
+        table = table.replace_schema_metadata(meta)
+    return table
+
+
+def write_frame_columns(root: Path, persistent: dict[int, list[dict]],
+                        strings: dict[int, EpisodeStrings] | None = None, declared: dict | None = None) -> None:
+    """One rewrite of every data file: each episode's persistent language rows broadcast over its frames (events
+    stay empty) and, from `strings` (episode_index -> its values), the string columns `declared` declares
+    (feature dicts as `schema.build_features` gives them; `declared` also fixes the column order). info.json
+    declares them all. Each file is replaced atomically; info.json is written last."""
     from lerobot.datasets.io_utils import load_info, write_info
     from lerobot.datasets.language import LANGUAGE_EVENTS, LANGUAGE_PERSISTENT, language_feature_info
 
+    strings = strings or {}
+    declared = declared or {}
+    names = sorted({c for s in strings.values() for c in s.columns()})
+    undeclared = [n for n in names if n not in declared or declared[n]["dtype"] != "string"]
+    if undeclared:
+        raise ValueError(f"string columns {undeclared} are not declared as strings")
+    info = load_info(root)
+    added = {k: declared[k] for k in names if k not in info.features}
+    features = {**_ordered_features(info.features, added, declared), **language_feature_info()}
     for path in DatasetFiles(root).data_files():
         table = pq.read_table(path)
         episodes = table.column("episode_index").to_pylist()
+        frames = table.column("frame_index").to_pylist()
+        for name in names:
+            table = _set_column(table, name, _string_column(name, episodes, frames, strings, path))
         rows = pa.array([persistent.get(e, []) for e in episodes], type=pa.list_(PERSISTENT_ROW_TYPE))
         events = pa.array([[] for _ in episodes], type=pa.list_(EVENT_ROW_TYPE))
         table = _set_column(table, LANGUAGE_PERSISTENT, rows)
         table = _set_column(table, LANGUAGE_EVENTS, events)
+        if added:  # new columns go where `declared` puts them, as if LeRobot had written them
+            table = _in_feature_order(table, features, added)
         _replace(path, table, one_group_per_episode=True)
-    info = load_info(root)
-    info.features = {**info.features, **language_feature_info()}
+    info.features = features
     write_info(info, root)
+
+
+def write_language_columns(root: Path, persistent: dict[int, list[dict]]) -> None:
+    """Broadcast each episode's persistent rows over its frames; events stay empty. Declares both in info.json."""
+    write_frame_columns(root, persistent)
 
 
 def write_episode_columns(root: Path, columns: dict[int, dict]) -> None:

@@ -3,9 +3,13 @@
     with EnrichedDatasetWriter(out, spec, engine_config=cfg) as w:
         for episode in episodes:
             w.add_episode(episode, analyze(episode.tracks, cfg))
-    # on leaving the block: finalize, language rows, episode columns, then rename <out>.partial -> <out>
+    # on leaving the block: finalize, string and language columns, episode columns, rename <out>.partial -> <out>
 
-Frames go only through `LeRobotDataset.create / add_frame / save_episode / finalize`. The dataset is built in
+Frames go through `LeRobotDataset.create / add_frame / save_episode / finalize`, all but the gfvla string columns
+(`schema.GF_STRING_COLUMNS`: scene graph, plan, segments, provenance): those LeRobot computes no statistics for, and
+its per-episode `embed_images` map pays per column on every row, so the writer keeps them and writes them after
+`finalize` in the one rewrite of each data file that adds the language columns (`dataset_meta.write_frame_columns`),
+declared in info.json as `schema.build_features` gives them. The dataset is built in
 `<out>.partial` and renamed at the end, so `<out>` either does not exist or is complete. An error inside the block
 removes the partial directory.
 """
@@ -20,7 +24,7 @@ from pathlib import Path
 from typing import Any, Iterator
 
 from gfvla_conversion import schema as S
-from gfvla_conversion.dataset_meta import episode_columns, write_episode_columns, write_language_columns
+from gfvla_conversion.dataset_meta import EpisodeStrings, episode_columns, write_episode_columns, write_frame_columns
 from gfvla_conversion.encoding import EncodingOptions, check_no_drops, depth_encoder, rgb_encoder, wait_for_encoders
 from gfvla_conversion.environment_errors import classify as classify_environment
 from gfvla_conversion.episode import SourceEpisode
@@ -56,6 +60,11 @@ def _no_datasets_progress_bar() -> Iterator[None]:
         datasets.enable_progress_bars()
 
 
+def lerobot_features(features: dict[str, dict]) -> dict[str, dict]:
+    """The features handed to `LeRobotDataset.create`: all but the string columns written after `finalize`."""
+    return {k: v for k, v in features.items() if k not in S.GF_STRING_COLUMNS}
+
+
 def _remove_empty_dirs(top: Path) -> None:
     if top.is_dir() and not any(p.is_file() for p in top.rglob("*")):
         shutil.rmtree(top)
@@ -69,8 +78,9 @@ class EnrichedDatasetWriter:
     the codec choose; 1 per worker when several workers share the machine).
 
     `save_episode` runs LeRobot's per-episode `embed_images` as LeRobot ships it: a row-by-row `datasets` map that
-    rebuilds the HF features from the wide Arrow schema once per row, a no-op for video datasets but a measured
-    cost (`benchmarks/bench_conversion.py --only overhead`). LeRobot 0.6.1 offers no way to skip it."""
+    rebuilds the HF features from the Arrow schema once per row, a no-op for video datasets whose cost grows with
+    the columns (`benchmarks/bench_conversion.py --only overhead`). LeRobot 0.6.1 offers no way to skip it; the
+    string columns, the widest, are kept out of it (held here per episode, written by `close()`)."""
 
     def __init__(self, out: str | Path, spec: S.DatasetSpec, *, repo_id: str | None = None,
                  engine_config: Any = None, image_writer_threads: int = 0, parallel_encoding: bool = False,
@@ -87,11 +97,12 @@ class EnrichedDatasetWriter:
             raise GfvlaError(f"fps {spec.fps}: LeRobot needs a positive whole number; resample the sources")
         self.spec = spec
         self.engine_config = engine_config
-        self.features = S.build_features(spec)
+        self.features = S.build_features(spec)  # what the finished dataset declares
         self.partial.parent.mkdir(parents=True, exist_ok=True)
         self.encoding = encoding or EncodingOptions()
         self._ds = LeRobotDataset.create(
-            repo_id or f"local/{self.out.name}", fps=int(spec.fps), features=self.features, root=self.partial,
+            repo_id or f"local/{self.out.name}", fps=int(spec.fps), features=lerobot_features(self.features),
+            root=self.partial,
             robot_type=spec.robot_type, use_videos=spec.use_videos, video_backend="pyav",
             rgb_encoder=rgb_encoder(spec.vcodec) if spec.use_videos else None,
             depth_encoder=depth_encoder(self.encoding.depth_preset) if spec.use_videos else None,
@@ -100,6 +111,7 @@ class EnrichedDatasetWriter:
             encoder_queue_maxsize=self.encoding.queue_frames,
         )
         self._language: dict[int, list[dict]] = {}
+        self._strings: dict[int, EpisodeStrings] = {}
         self._episode_columns: dict[int, dict] = {}
         self.summaries: list[EpisodeSummary] = []
         # LeRobot forks one encoder process per camera; forking a threaded process can deadlock, so the default
@@ -112,8 +124,13 @@ class EnrichedDatasetWriter:
         constants = episode_constants(episode, analysis, self.spec, getattr(analysis, "config", self.engine_config))
         rows = frame_rows(episode, analysis, self.spec, constants)
         index = self._ds.meta.total_episodes
+        strings = EpisodeStrings(per_frame={S.GF_SCENE_GRAPH: []},
+                                 constant={k: constants[k] for k in S.GF_EPISODE_CONSTANT})
         try:
             for row in rows:
+                strings.per_frame[S.GF_SCENE_GRAPH].append(row.pop(S.GF_SCENE_GRAPH))
+                for key in S.GF_EPISODE_CONSTANT:
+                    del row[key]  # the same value on every frame: `strings.constant`
                 wait_for_encoders(self._ds)  # the streaming encoder drops a frame that finds its queue full
                 self._ds.add_frame(row)
             with _no_datasets_progress_bar():
@@ -127,6 +144,7 @@ class EnrichedDatasetWriter:
             if env is not None:
                 raise env from exc
             raise
+        self._strings[index] = strings
         self._language[index] = language_rows(analysis, self.spec.fps, plan_dict(analysis))
         self._episode_columns[index] = episode_columns(constants[S.GF_PLAN], constants[S.GF_SEGMENTS],
                                                        constants[S.GF_PROVENANCE])
@@ -136,7 +154,7 @@ class EnrichedDatasetWriter:
         return summary
 
     def close(self) -> Path:
-        """Finalize, add language rows and episode columns, and move the dataset into place."""
+        """Finalize, add the string and language columns and the episode columns, move the dataset into place."""
         if self._closed:
             return self.out
         self._closed = True
@@ -144,7 +162,7 @@ class EnrichedDatasetWriter:
             self._ds.finalize()
             if not self.summaries:
                 raise GfvlaError(f"{self.out}: no episode was written; nothing to finalize (check the sources)")
-            write_language_columns(self.partial, self._language)
+            write_frame_columns(self.partial, self._language, self._strings, self.features)
             write_episode_columns(self.partial, self._episode_columns)
             _remove_empty_dirs(self.partial / "images")  # LeRobot's emptied PNG staging folders
         except BaseException:

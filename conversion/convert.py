@@ -49,6 +49,7 @@ import time
 from pathlib import Path
 
 from gfvla_conversion import schema as S
+from gfvla_conversion.background_import import WriterUnavailable, start_writer_imports
 from gfvla_conversion.chunk_manifest import missing_chunks
 from gfvla_conversion.environment_errors import classify as classify_environment
 from gfvla_conversion.errors import WriteFailure, one_line
@@ -65,8 +66,10 @@ log = logging.getLogger(__name__)
 __all__ = ["ConvertOptions", "RunSummary", "build_run_spec", "convert", "prepare"]
 
 
-def build_run_spec(opts: ConvertOptions) -> RunSpec:
-    """Expand the sources, pre-scan them, fix the dataset spec. Raises GfvlaError (fail) or records skips."""
+def build_run_spec(opts: ConvertOptions, write_here: bool = False) -> RunSpec:
+    """Expand the sources, pre-scan them, fix the dataset spec. Raises GfvlaError (fail) or records skips.
+    `write_here`: this process converts next, so the writer's modules are imported meanwhile (after the checks
+    of the options and the source paths, so that their errors come at once)."""
     from gfvla_data.config import EngineConfig
 
     cfg = EngineConfig.from_file(opts.config) if opts.config else EngineConfig()
@@ -76,6 +79,8 @@ def build_run_spec(opts: ConvertOptions) -> RunSpec:
     paths = expand_sources(opts.kind, opts.sources)
     sources = [PlannedSource(i, str(p.resolve()), source_key(p)) for i, p in enumerate(paths)]
     explicit = read_roster_file(opts.entities) if opts.entities else None
+    if write_here:
+        start_writer_imports()
     scan = scan_sources(opts.kind, sources, reader, opts.on_error, opts.progress)
     roster = explicit or scan.roster()
     fps = scan.first.fps
@@ -94,8 +99,9 @@ def build_run_spec(opts: ConvertOptions) -> RunSpec:
                    chunks=chunk_layout([s.index for s in sources], opts.chunk_episodes, opts.tasks or opts.workers))
 
 
-def prepare(opts: ConvertOptions) -> RunSpec:
-    """Refuse an existing output; start a fresh run or continue one (--resume)."""
+def prepare(opts: ConvertOptions, write_here: bool = False) -> RunSpec:
+    """Refuse an existing output; start a fresh run or continue one (--resume). `write_here`: see
+    `build_run_spec`."""
     out, partial = opts.out, opts.partial
     if opts.resume and partial.exists() and (partial / "run.json").exists() and out.exists() \
             and not (partial / "final").exists():
@@ -109,7 +115,7 @@ def prepare(opts: ConvertOptions) -> RunSpec:
             raise GfvlaError(f"{partial}: left by an interrupted conversion; rerun the same command with --resume, "
                              "or remove it to start over")
         old = RunSpec.load(partial)
-        new = build_run_spec(opts)
+        new = build_run_spec(opts, write_here)
         if old.identity() != new.identity():
             diff = sorted(k for k in new.identity() if new.identity()[k] != old.identity().get(k))
             raise GfvlaError(f"{partial}: was started with other {', '.join(diff)}; rerun the original command with "
@@ -121,7 +127,7 @@ def prepare(opts: ConvertOptions) -> RunSpec:
         return old
     if opts.resume:
         log.info("%s: nothing to resume; starting a new conversion", partial)
-    spec = build_run_spec(opts)
+    spec = build_run_spec(opts, write_here)
     spec.chunks_dir.mkdir(parents=True, exist_ok=True)
     spec.save()
     return spec
@@ -144,7 +150,7 @@ def convert(opts: ConvertOptions) -> RunSummary:
         raise classify_environment(exc, opts.out.parent, probe=False) or exc from None
     try:
         try:
-            spec = prepare(opts)
+            spec = prepare(opts, write_here=True)
         except _AlreadyDone as done:
             rep = json.loads(opts.report_path.read_text()) if opts.report_path.exists() else {}
             return RunSummary(done.out, rep.get("sources", 0), rep.get("episodes", 0), rep.get("frames", 0),
@@ -165,6 +171,11 @@ def convert(opts: ConvertOptions) -> RunSummary:
                                  "see the task logs in logs/ and rerun with --resume")
             report = finish(spec, opts.report_path)
         except Exception as exc:
+            if isinstance(exc, WriterUnavailable):  # the installation's fault, not the machine's or a source's
+                if not any(spec.manifest_file(c).is_file() for c in range(len(spec.chunks))):
+                    shutil.rmtree(spec.partial, ignore_errors=True)  # nothing converted: nothing to keep
+                    raise
+                raise GfvlaError(f"{exc} with --resume ({spec.partial} keeps the chunks converted so far)") from None
             # A machine failure keeps the run's state, whatever --on-error says: --resume continues it.
             env = classify_environment(exc, spec.partial)
             if env is not None:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import time
 
+from gfvla_conversion.background_import import writer_class
 from gfvla_conversion.chunk_manifest import (
     ChunkManifest, SourceResult, discard_chunk, read_manifest, write_manifest, write_progress,
 )
@@ -23,7 +24,6 @@ def convert_chunk(spec: RunSpec, c: int, on_source=None) -> list[SourceResult]:
     A source error in fail mode propagates (the chunk is discarded); in skip mode it is recorded in the manifest
     and nothing of that source is kept. `on_source(result)` is called after each source."""
     from gfvla_conversion.timebase import to_dataset_frames
-    from gfvla_conversion.writer import EnrichedDatasetWriter
     from gfvla_data.pipeline import analyze
 
     if read_manifest(spec, c) is not None:
@@ -42,10 +42,14 @@ def convert_chunk(spec: RunSpec, c: int, on_source=None) -> list[SourceResult]:
         t0 = time.perf_counter()
         for i, take in prefetched([i for i in spec.chunks[c] if i not in probed], read):
             s = spec.sources[i]
+            # Here rather than up front: the first source is read (in the background) while LeRobot is imported,
+            # and outside the source's `try`: a failing import stops the run, it does not skip the source.
+            writer_type = writer_class()
+
             try:
                 episode, analysis = take()  # read (perception, engine) while the previous source was written
                 if writer is None:
-                    writer = EnrichedDatasetWriter(
+                    writer = writer_type(
                         spec.chunk_dir(c), dataset_spec, repo_id=f"local/{spec.chunk_dir(c).name}", engine_config=cfg,
                         encoder_threads=spec.encoder_threads, encoding=EncodingOptions.from_dict(spec.encoding))
                 try:

@@ -27,6 +27,7 @@ from typing import Any
 
 from datatrove.pipeline.base import PipelineStep
 
+from gfvla_conversion.background_import import start_writer_imports
 from gfvla_conversion.chunk_manifest import SourceResult, run_results, sources_finished
 from gfvla_conversion.convert_chunk import convert_chunk, rank_chunks
 from gfvla_conversion.environment_errors import EnvironmentFailure
@@ -49,6 +50,7 @@ class ConvertChunks(PipelineStep):
     def run(self, data: Any = None, rank: int = 0, world_size: int = 1):
         if self.die_with_parent:
             _die_with_parent()
+        start_writer_imports()  # while the first source is read
         spec = RunSpec.load(self.partial)
         for c in rank_chunks(spec, rank, world_size):
             with self.track_time():

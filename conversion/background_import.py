@@ -1,0 +1,91 @@
+"""Import the dataset writer's modules (LeRobot: torch, datasets, transformers; seconds of a fresh interpreter's
+start) in a background thread while the command does what does not need them: the pre-scan and reading the first
+source, mostly C code (mcap decompression, video decoding, OpenCV) that releases the GIL.
+
+The thread only warms `sys.modules`: whoever needs the writer imports it as before. That import waits on Python's
+per-module lock while the thread is still importing the module, returns the module once it is there, and, when the
+thread's import failed (Python drops a module whose import raised), imports it again and raises the same error at
+the same place as a run without the thread would. So an import failure reaches the user as before, and nothing
+depends on the thread having run.
+
+Two threads importing at once can deadlock on Python's module locks only when each holds a module the other one
+needs: Python then hands one of them a partly initialized module or raises its `_DeadlockError`. The modules both
+sides load (`SHARED`: the numeric and file-format libraries the readers and the engine use, which LeRobot's import
+loads too) are therefore imported in the calling thread before the background thread starts, so that the two
+threads then import disjoint sets of modules.
+"""
+
+from __future__ import annotations
+
+import importlib
+import logging
+import threading
+
+from gfvla_data.errors import GfvlaError
+
+log = logging.getLogger(__name__)
+
+# What the writer needs that a fresh `gfvla convert` process has not loaded yet, heaviest first.
+WRITER_MODULES = ("lerobot.datasets", "gfvla_conversion.writer")
+# Loaded both by the writer's modules and by the readers / engine (demos: PyAV; trials: zstd/lz4 mcap chunks; the
+# engine: scipy, numba): imported in the calling thread first (see the module docstring).
+SHARED_MODULES = (
+    "numpy", "scipy.linalg", "scipy.sparse", "scipy.spatial", "scipy.special", "numba", "yaml", "av",
+    "zstandard", "lz4.frame", "concurrent.futures", "charset_normalizer", "gfvla_data.pipeline",
+)
+
+_lock = threading.Lock()
+_thread: threading.Thread | None = None
+
+
+def _import_all(names: tuple[str, ...]) -> None:
+    for name in names:
+        try:
+            importlib.import_module(name)
+        except BaseException as exc:  # noqa: BLE001 -- the importing caller raises it again, where it is handled
+            log.debug("background import of %s failed (%s); it is imported again where it is needed", name, exc)
+            return
+
+
+def start_writer_imports() -> threading.Thread | None:
+    """Start importing `WRITER_MODULES` in a daemon thread (once per process; later calls return the same thread).
+    Returns None, doing nothing more, when they are all loaded already or a shared module cannot be imported (the
+    reader or the writer then raises that error where it imports it)."""
+    global _thread
+    import sys
+
+    with _lock:
+        if _thread is not None:
+            return _thread
+        if all(name in sys.modules for name in WRITER_MODULES):
+            return None
+        try:
+            for name in SHARED_MODULES:
+                importlib.import_module(name)
+        except ImportError as exc:
+            log.debug("not importing the writer in the background: %s", exc)
+            return None
+        _thread = threading.Thread(target=_import_all, args=(WRITER_MODULES,), name="gfvla-import", daemon=True)
+        _thread.start()
+        return _thread
+
+
+class WriterUnavailable(GfvlaError):
+    """The dataset writer's modules (LeRobot and what it imports) cannot be imported: the installation's fault,
+    before anything of a chunk is written."""
+
+
+def writer_class():
+    """`EnrichedDatasetWriter`, its modules imported in the calling thread (which waits for the background import
+    while it runs). Raises `WriterUnavailable` with the failed import's first line."""
+    from gfvla_conversion.errors import exception_line
+
+    try:
+        for name in WRITER_MODULES:
+            importlib.import_module(name)
+    except Exception as exc:  # noqa: BLE001 -- any failure of a library's import (ImportError, OSError of a .so)
+        raise WriterUnavailable(f"LeRobot's dataset writer cannot be imported ({exception_line(exc)}); repair the "
+                                "installation (make setup) and run the command again") from exc
+    from gfvla_conversion.writer import EnrichedDatasetWriter
+
+    return EnrichedDatasetWriter

@@ -1,12 +1,21 @@
 """Lazy camera streams of a demonstration folder: RGB from an MP4 (PyAV) or an image folder, depth from 16-bit PNGs.
 
-Each object opens its file(s) only while iterated and yields one frame at a time, so an episode's video is never
-held decoded in RAM (a background thread decodes a few frames ahead: `prefetch.read_ahead`). Problems the user can
-fix (truncated or unreadable video, wrong frame count, bad depth PNG) raise a one-line `GfvlaError` naming the file.
+Each object opens its file(s) only while iterated and yields one frame at a time (a background thread decodes a
+few frames ahead: `prefetch.read_ahead`). Problems the user can fix (truncated or unreadable video, wrong frame
+count, bad depth PNG) raise a one-line `GfvlaError` naming the file.
+
+A demo's streams are read twice, by perception and then by the dataset writer; decoding them costs as much as the
+ArUco detection. `KeptFrames` keeps the frames of perception's pass and hands the same frames to the writer, so
+each frame is decoded once, within `FRAME_BUDGET` (decoded frames held at once by the whole process; at 640x480
+RGB-D two cameras take 1.5 MB a frame, 46 MB a second of video). A stream that does not fit is decoded again, as
+before: what is written is the same either way.
 """
 
 from __future__ import annotations
 
+import threading
+import weakref
+from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Iterator
@@ -159,3 +168,138 @@ def _read_depth(path: Path) -> np.ndarray:
         raise GfvlaError(f"{path}: depth must be a single-channel 16-bit PNG in millimetres, got {img.dtype} "
                          f"with {1 if img.ndim == 2 else img.shape[2]} channel(s); re-export it")
     return img
+
+
+class FrameBudget:
+    """Bytes of decoded frames that `KeptFrames` may hold at once, shared by every stream of the process; a
+    reservation is also refused when it would take more than half of the memory the system reports available."""
+
+    def __init__(self, limit_bytes: int) -> None:
+        self.limit = limit_bytes
+        self.used = 0
+        self._lock = threading.Lock()
+
+    def reserve(self, nbytes: int) -> bool:
+        with self._lock:
+            if self.used + nbytes > self.limit:
+                return False
+            available = available_memory()
+            if available is not None and nbytes > available // 2:
+                return False
+            self.used += nbytes
+            return True
+
+    def release(self, nbytes: int) -> None:
+        with self._lock:
+            self.used -= nbytes
+
+
+def available_memory() -> int | None:
+    """MemAvailable of /proc/meminfo in bytes; None where the system does not report it."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return None
+
+
+FRAME_BUDGET = FrameBudget(2 << 30)  # 2 GiB: a 10 s two-camera RGB-D demo at 640x480 takes 0.9 GiB
+
+
+class _Reservation:
+    """The bytes one stream holds of a budget; whatever is left is given back when the stream is dropped."""
+
+    def __init__(self, budget: FrameBudget, nbytes: int) -> None:
+        self.budget, self.nbytes = budget, nbytes
+
+    def give_back(self, nbytes: int | None = None) -> None:
+        n = self.nbytes if nbytes is None else min(nbytes, self.nbytes)
+        self.nbytes -= n
+        self.budget.release(n)
+
+
+class KeptFrames:
+    """A camera stream (`FrameSource`) whose frames, decoded by the first complete pass over it (perception's), are
+    kept and yielded again by the first pass after `end_perception()` (the writer's), then released frame by frame.
+
+    Before `end_perception()` a pass gets read-only views, so perception cannot change what the writer receives;
+    further perception passes (joined back-ends) replay the kept frames too. A pass stopped early keeps nothing.
+    When the budget has no room for the whole stream (`frame_bytes` x frames) nothing is kept and every pass
+    decodes, as the plain stream does."""
+
+    def __init__(self, source, frame_bytes: int, budget: FrameBudget = FRAME_BUDGET) -> None:
+        self.source = source
+        self.height, self.width = source.height, source.width
+        self.frame_bytes = frame_bytes
+        self.budget = budget
+        self._kept: deque[np.ndarray] | None = None  # complete once len == len(source)
+        self._reservation: _Reservation | None = None
+        self._tried = False  # a pass has tried to keep the frames (once only)
+        self._perceiving = True
+
+    def __len__(self) -> int:
+        return len(self.source)
+
+    @property
+    def kept(self) -> bool:
+        """Whether the frames are held, complete, for a replay."""
+        return self._kept is not None and len(self._kept) == len(self.source)
+
+    def end_perception(self) -> None:
+        """Perception is done: the next pass replays the kept frames (if complete) and releases them."""
+        self._perceiving = False
+        if not self.kept:
+            self._drop()
+
+    def __iter__(self) -> Iterator[np.ndarray]:
+        if self.kept:
+            return self._replay() if self._perceiving else self._hand_over()
+        if self._perceiving and not self._tried:
+            self._tried = True
+            return self._keep()
+        return iter(self.source)
+
+    def _keep(self) -> Iterator[np.ndarray]:
+        n = len(self.source)
+        if not self.budget.reserve(self.frame_bytes * n):
+            yield from self.source
+            return
+        reservation = _Reservation(self.budget, self.frame_bytes * n)
+        weakref.finalize(self, reservation.give_back)  # a stream dropped unread (a skipped source) gives it back
+        self._reservation, self._kept = reservation, deque()
+        try:
+            for frame in self.source:
+                self._kept.append(frame)
+                view = frame.view()
+                view.flags.writeable = False
+                yield view
+        finally:
+            if not self.kept:
+                self._drop()
+
+    def _replay(self) -> Iterator[np.ndarray]:
+        for frame in list(self._kept or ()):
+            view = frame.view()
+            view.flags.writeable = False
+            yield view
+
+    def _hand_over(self) -> Iterator[np.ndarray]:
+        frames, reservation = self._kept, self._reservation
+        self._kept, self._reservation = None, None
+        try:
+            while frames:
+                frame = frames.popleft()
+                reservation.give_back(self.frame_bytes)
+                yield frame
+        finally:
+            frames.clear()
+            reservation.give_back()
+
+    def _drop(self) -> None:
+        self._kept = None
+        if self._reservation is not None:
+            self._reservation.give_back()
+            self._reservation = None

@@ -2,7 +2,8 @@
 
     episode = read_demo("demo_000000", backend="aruco")            # or "mediapipe", "mediapipe+aruco", "tracks", ...
 
-Cameras and depth stay lazy `FrameSource`s. The perception back-end turns the cameras into tracks of hands and
+Cameras and depth stay lazy `FrameSource`s; the frames perception decodes are kept for the writer within a memory
+budget (`demo_frames.KeptFrames`), so each is decoded once. The perception back-end turns the cameras into tracks of hands and
 objects (`gfvla_conversion.perception`); undetected frames stay masked and are counted in `detection_rate`.
 `state`/`action` follow `demo_state` (hands in the 14-D dual-arm layout, action = next state). `ground_truth/`
 is never read here.
@@ -16,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gfvla_conversion.demo_frames import DepthFrames, ImageFolderFrames, VideoFrames
+from gfvla_conversion.demo_frames import DepthFrames, ImageFolderFrames, KeptFrames, VideoFrames
 from gfvla_conversion.demo_state import UNKNOWN_GRIPPER, demo_hand_state
 from gfvla_conversion.episode import CameraCalibration, FrameSource, SourceEpisode
 from gfvla_conversion.perception import Backend, PerceptionInput, create_backend
@@ -58,8 +59,12 @@ def read_demo(
     markers: MarkerMap | None = read_markers(folder / "markers.yaml") if (folder / "markers.yaml").exists() else None
 
     be = create_backend(backend, backend_options) if isinstance(backend, str) else backend
+    rgb = {cam: KeptFrames(src, src.height * src.width * 3) for cam, src in rgb.items()}
+    depth = {cam: KeptFrames(src, src.height * src.width * 2) for cam, src in depth.items()}
     inp = PerceptionInput(folder, fps, n, rgb, depth, calib, markers)
     det = be.detect(inp)
+    for stream in (*rgb.values(), *depth.values()):
+        stream.end_perception()  # the writer's pass gets the frames perception decoded
     tracks = det.tracks
     if tracks.num_frames != n:
         raise GfvlaError(f"{folder}: perception gave {tracks.num_frames} frames for a {n}-frame video")

@@ -20,7 +20,10 @@ from gfvla_data.tracks import Entity, Tracks, make_tracks
 
 @dataclass
 class PerceptionInput:
-    """One demonstration as a back-end sees it (all streams lazy, all on one grid of `num_frames`)."""
+    """One demonstration as a back-end sees it (all streams lazy, all on one grid of `num_frames`).
+
+    A stream's frames may be read-only (`read_demo` hands the same frames to the dataset writer afterwards): a
+    back-end that changes a frame, or gives it to a library that wants a writable array, copies it first."""
 
     source: Path
     fps: float

@@ -93,7 +93,8 @@ class Sam2Backend:
         for i, (rgb, d) in enumerate(zip(inp.cameras[cam], inp.depth[cam])):
             if i >= n:
                 break
-            batch = processor(images=rgb, input_points=[[[p.tolist()] for p in points]],
+            # A writable copy: the frame may be read-only (PerceptionInput), and torch warns on those.
+            batch = processor(images=np.array(rgb), input_points=[[[p.tolist()] for p in points]],
                               input_labels=[[[1] for _ in names]], return_tensors="pt").to(self.device)
             with torch.no_grad():
                 out = model(**batch, multimask_output=False)

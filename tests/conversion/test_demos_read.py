@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import gc
 import json
 import shutil
 
 import numpy as np
 import pytest
 
-from gfvla_conversion.demo_frames import VideoFrames
+from gfvla_conversion.demo_frames import FRAME_BUDGET, DepthFrames, VideoFrames
 from gfvla_conversion.demo_state import UNKNOWN_GRIPPER, demo_hand_state
 from gfvla_conversion.demos import read_demo
 from gfvla_conversion.episode import DUAL_ARM_NAMES
@@ -35,7 +36,7 @@ def test_episode_shape_and_lazy_cameras(demo):
     assert ep.kind == "demo" and ep.perception == "aruco" and ep.num_frames == 24 and ep.fps == 30.0
     assert ep.instruction == "stack the red cube"
     assert np.allclose(ep.timestamps, np.arange(24) / 30.0)
-    assert isinstance(ep.cameras["top"], VideoFrames)  # lazy: decoded only when iterated
+    assert isinstance(ep.cameras["top"].source, VideoFrames)  # lazy: decoded only when iterated
     frames = list(ep.cameras["top"])
     assert len(frames) == 24 and frames[0].shape == (480, 640, 3) and frames[0].dtype == np.uint8
     d = next(iter(ep.depth["top"]))
@@ -43,6 +44,23 @@ def test_episode_shape_and_lazy_cameras(demo):
     assert ep.calibration["top"].fx == 600.0
     assert len(ep.source_sha256) == 64 and ep.source_sha256 == read_demo(demo, "aruco").source_sha256
     assert ep.state.shape == ep.action.shape == (24, len(DUAL_ARM_NAMES)) and ep.state.dtype == np.float32
+
+
+def test_frames_perception_decoded_are_the_writers(demo):
+    """The aruco back-end's pass is kept: the next pass (the writer's) gets a fresh decode's frames without one."""
+    ep = read_demo(demo, "aruco")
+    assert all(s.kept for s in (*ep.cameras.values(), *ep.depth.values()))
+    rgb = VideoFrames.open(demo / "cameras" / "top" / "rgb.mp4", 24)
+    depth = DepthFrames.open(demo / "cameras" / "top" / "depth", 24)
+    decode = ep.cameras["top"].source._decode
+    ep.cameras["top"].source._decode = lambda: pytest.fail("the writer's pass decoded the video again")
+    assert all(np.array_equal(a, b) for a, b in zip(ep.cameras["top"], rgb, strict=True))
+    assert all(np.array_equal(a, b) for a, b in zip(ep.depth["top"], depth, strict=True))
+    ep.cameras["top"].source._decode = decode
+    assert not ep.cameras["top"].kept and len(list(ep.cameras["top"])) == 24  # released; a later pass decodes
+    del ep
+    gc.collect()
+    assert FRAME_BUDGET.used == 0
 
 
 def test_state_is_the_hands_and_action_the_next_state(demo):

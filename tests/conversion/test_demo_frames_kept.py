@@ -1,0 +1,112 @@
+"""KeptFrames: the frames perception decoded are handed to the writer, decoded once, within the memory budget."""
+
+import gc
+
+import numpy as np
+import pytest
+
+from gfvla_conversion.demo_frames import FrameBudget, KeptFrames
+
+
+class CountingSource:
+    """A FrameSource of `n` distinct 4x5 RGB frames that counts how often a frame is decoded."""
+
+    height, width = 4, 5
+
+    def __init__(self, n: int = 6) -> None:
+        self.n = n
+        self.decoded = 0
+
+    def __len__(self) -> int:
+        return self.n
+
+    def __iter__(self):
+        for i in range(self.n):
+            self.decoded += 1
+            yield np.full((4, 5, 3), i, dtype=np.uint8)
+
+
+def expected(n: int = 6) -> list[np.ndarray]:
+    return [np.full((4, 5, 3), i, dtype=np.uint8) for i in range(n)]
+
+
+FRAME = 4 * 5 * 3
+
+
+def same(frames, n: int = 6) -> bool:
+    return len(frames) == n and all(np.array_equal(a, b) for a, b in zip(frames, expected(n)))
+
+
+def test_perception_pass_is_kept_and_handed_to_the_writer_once():
+    src, budget = CountingSource(), FrameBudget(10 * FRAME)
+    kept = KeptFrames(src, FRAME, budget)
+    assert same([f.copy() for f in kept]) and kept.kept and budget.used == 6 * FRAME
+    kept.end_perception()
+    assert same(list(kept)) and src.decoded == 6  # the writer's pass decoded nothing
+    assert budget.used == 0 and not kept.kept
+    assert same(list(kept)) and src.decoded == 12  # a later pass decodes again
+
+
+def test_perception_gets_read_only_frames_and_the_writer_its_own():
+    kept = KeptFrames(CountingSource(), FRAME, FrameBudget(10 * FRAME))
+    first = next(iter(kept))
+    with pytest.raises(ValueError):
+        first[0, 0, 0] = 99  # perception cannot change what the writer receives
+    kept = KeptFrames(CountingSource(), FRAME, FrameBudget(10 * FRAME))
+    list(kept)
+    kept.end_perception()
+    frames = list(kept)
+    frames[0][0, 0, 0] = 99  # the writer owns its frames
+    assert frames[0].flags.writeable
+
+
+def test_joined_back_ends_share_one_decode():
+    src = CountingSource()
+    kept = KeptFrames(src, FRAME, FrameBudget(10 * FRAME))
+    assert same([f.copy() for f in kept]) and same([f.copy() for f in kept])
+    kept.end_perception()
+    assert same(list(kept)) and src.decoded == 6
+
+
+def test_no_room_in_the_budget_decodes_twice_with_the_same_frames():
+    src, budget = CountingSource(), FrameBudget(5 * FRAME)  # one frame short of the stream
+    kept = KeptFrames(src, FRAME, budget)
+    assert same([f.copy() for f in kept]) and not kept.kept and budget.used == 0
+    kept.end_perception()
+    assert same(list(kept)) and src.decoded == 12
+
+
+def test_a_pass_stopped_early_keeps_nothing():
+    src, budget = CountingSource(), FrameBudget(10 * FRAME)
+    kept = KeptFrames(src, FRAME, budget)
+    it = iter(kept)
+    next(it), next(it)
+    it.close()
+    assert not kept.kept and budget.used == 0
+    kept.end_perception()
+    assert same(list(kept)) and src.decoded == 2 + 6
+
+
+def test_a_stream_never_replayed_or_replayed_in_part_gives_its_budget_back():
+    budget = FrameBudget(10 * FRAME)
+    kept = KeptFrames(CountingSource(), FRAME, budget)
+    list(kept)
+    kept.end_perception()
+    assert budget.used == 6 * FRAME
+    del kept  # a source skipped after perception: its frames and its reservation go with it
+    gc.collect()
+    assert budget.used == 0
+    kept = KeptFrames(CountingSource(), FRAME, budget)
+    list(kept)
+    kept.end_perception()
+    it = iter(kept)
+    next(it)
+    it.close()  # the writer failed after one frame
+    assert budget.used == 0
+
+
+def test_a_back_end_that_reads_no_frames_keeps_nothing():
+    src, budget = CountingSource(), FrameBudget(10 * FRAME)
+    kept = KeptFrames(src, FRAME, budget)
+    kept.end_perception()
+    assert same(list(kept)) and src.decoded == 6 and budget.used == 0

@@ -8,6 +8,12 @@ thread's import failed (Python drops a module whose import raised), imports it a
 the same place as a run without the thread would. So an import failure reaches the user as before, and nothing
 depends on the thread having run.
 
+A half-imported torch is a hazard of its own: some libraries ask `sys.modules` whether torch is loaded and then
+read its attributes (SciPy's array-API layer checks every array against `torch.Tensor`, from the readers' and the
+engine's rotation and interpolation code), and torch takes seconds to import. So torch is imported first, and
+`wait_for_torch` (called before a source is read) waits until it is complete; the pre-scan, which needs no SciPy,
+runs meanwhile.
+
 Two threads importing at once can deadlock on Python's module locks only when each holds a module the other one
 needs: Python then hands one of them a partly initialized module or raises its `_DeadlockError`. The modules both
 sides load (`SHARED`: the numeric and file-format libraries the readers and the engine use, which LeRobot's import
@@ -25,8 +31,8 @@ from gfvla_data.errors import GfvlaError
 
 log = logging.getLogger(__name__)
 
-# What the writer needs that a fresh `gfvla convert` process has not loaded yet, heaviest first.
-WRITER_MODULES = ("lerobot.datasets", "gfvla_conversion.writer")
+# What the writer needs that a fresh `gfvla convert` process has not loaded yet: torch first (see above).
+WRITER_MODULES = ("torch", "lerobot.datasets", "gfvla_conversion.writer")
 # Loaded both by the writer's modules and by the readers / engine (demos: PyAV; trials: zstd/lz4 mcap chunks; the
 # engine: scipy, numba): imported in the calling thread first (see the module docstring).
 SHARED_MODULES = (
@@ -36,15 +42,25 @@ SHARED_MODULES = (
 
 _lock = threading.Lock()
 _thread: threading.Thread | None = None
+_torch_done = threading.Event()  # torch imported (or failed to) by the background thread
 
 
 def _import_all(names: tuple[str, ...]) -> None:
-    for name in names:
-        try:
+    try:
+        for name in names:
             importlib.import_module(name)
-        except BaseException as exc:  # noqa: BLE001 -- the importing caller raises it again, where it is handled
-            log.debug("background import of %s failed (%s); it is imported again where it is needed", name, exc)
-            return
+            if name == "torch":
+                _torch_done.set()
+    except BaseException as exc:  # noqa: BLE001 -- the importing caller raises it again, where it is handled
+        log.debug("background import failed (%s); the modules are imported again where they are needed", exc)
+    finally:
+        _torch_done.set()  # a failed import leaves no half-initialized torch in sys.modules
+
+
+def wait_for_torch() -> None:
+    """Wait while the background thread is importing torch (at once when there is none, or it is done)."""
+    if _thread is not None:
+        _torch_done.wait()
 
 
 def start_writer_imports() -> threading.Thread | None:

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from gfvla_conversion import schema as S
+from gfvla_conversion.background_import import wait_for_torch
 from gfvla_conversion.errors import naming, one_line
 from gfvla_data.errors import GfvlaError
 from gfvla_data.tracks import Entity
@@ -82,6 +83,7 @@ def reader_options(kind: str, *, topic_map: Path | None, backend: str, backend_o
 
 def read_source(kind: str, path: str | Path, reader: dict):
     """The SourceEpisode of one source."""
+    wait_for_torch()  # the readers' SciPy calls look at torch: never at a half-imported one
     if kind == "trials":
         from gfvla_conversion.trials import read_trial
 

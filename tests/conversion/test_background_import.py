@@ -79,3 +79,21 @@ def test_ctrl_c_during_the_import_says_to_resume(tmp_path):
     assert proc.returncode == 130, err[-2000:]
     assert "--resume" in err.strip().splitlines()[-1]
     assert not out.exists()
+
+
+def test_a_source_read_during_the_import_sees_no_half_imported_torch(tmp_path):
+    # SciPy's rotation code (the trial reader's slerp) checks arrays against torch.Tensor once torch is in
+    # sys.modules: reading while torch is half imported fails unless the read waits for it.
+    bags = make_bags(tmp_path / "bags", n=1, duration=1.0)
+    code = (
+        "import sys\n"
+        "from gfvla_conversion.background_import import start_writer_imports\n"
+        "from gfvla_conversion.sources import read_source\n"
+        "assert 'torch' not in sys.modules\n"
+        "assert start_writer_imports() is not None\n"
+        "episode = read_source('trials', sys.argv[1], {'topic_map': sys.argv[2], 'dataset_fps': None})\n"
+        "assert episode.num_frames > 0 and 'torch' in sys.modules\n"
+    )
+    r = subprocess.run([sys.executable, "-c", code, str(next(bags.glob("*.mcap"))), str(TOPIC_MAP)],
+                       capture_output=True, text=True, timeout=240)
+    assert r.returncode == 0, r.stderr[-2000:]

@@ -9,12 +9,14 @@ Every figure is the median of `--repeats` runs, each variant run back to back in
     ultrafast, 1 encoder thread) through create/add_frame/save_episode/finalize, into one dataset. Target <= +10 %.
     The baseline is the loop as LeRobot ships it ("plain"). gfvla's writer, like the loop, runs LeRobot's row-by-row
     `embed_images` map on every episode (a no-op for video datasets whose cost grows with the columns; LeRobot has no
-    supported way to skip it): both are run once more inside `embed_skip.skip_noop_embed` (benchmark-only) to show
-    what that map costs each ("+skip").
+    supported way to skip it) over the columns it hands LeRobot: all but the four string columns, which it writes
+    after `finalize`. Both are run once more inside `embed_skip.skip_noop_embed` (benchmark-only) to show what that
+    map costs each ("+skip").
     Split into its parts, each measured on its own:
       engine      analyze() of every episode's tracks (entropy, MI, relations, segmentation, plan, graphs)
       gf columns  EnrichedDatasetWriter with the analyses precomputed minus the plain loop (the gf.* and scene-graph
-                  columns, language rows, episode columns, and the embed map's extra cost over their width)
+                  columns, the embed map's extra cost over the numeric ones' width, the rewrite after finalize that
+                  adds the string columns and language rows, episode columns)
       rest        convert minus both: pre-scan, run plan, manifest, the final quick validation, renames
     plus the final validation alone (quick, what convert runs; and full, for reference).
 (b) speed-up of `--workers 2` over `--workers 1`, one encoder thread each, as the `gfvla convert` command in

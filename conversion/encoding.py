@@ -9,12 +9,21 @@
   output is bit-exact at every preset: the preset trades only speed for file size. `ultrafast` is the default here
   (several times faster than x265's default `medium`; files somewhat larger: `benchmarks/bench_conversion.py`
   prints both).
+
+Streaming stays the default for trials too (two 240x320 JPEG cameras), chosen by measurement. In process, 4 trial
+bags x 8 s (956 frames), process CPU medians of 3 back-to-back pairs: streaming 13.4 s, batch 11.8 s (-12 %).
+Almost all of the difference is LeRobot's: its streaming encoder threads update `RunningQuantileStats` with every
+frame of every camera (3.1 ms per frame per camera at this size, 7.0 of the 13.4 s), where batch encoding samples
+100 frames per episode and pays a PNG written and read back per frame instead. But batch encoding runs on the
+converting thread (10.0 of its 11.8 s there, against 3.6 s beside the encoder threads when streaming), so one
+worker's wall time is longer with it; and the two modes do not write the same dataset: the frames, videos and
+rows are identical, the image statistics in `meta/stats.json` are not (all frames against a sample). A kind's
+datasets must not depend on such a setting, so there is one default. `streaming=False` remains for measurement.
 """
 
 from __future__ import annotations
 
 import os
-import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -73,19 +82,23 @@ def _streaming_encoder(dataset: Any) -> Any:
     return getattr(getattr(dataset, "writer", None), "_streaming_encoder", None)
 
 
-def wait_for_encoders(dataset: Any, poll_s: float = 0.002) -> None:
+def wait_for_encoders(dataset: Any, check_s: float = 0.1) -> None:
     """Block until every camera's frame queue of `dataset`'s streaming encoder has room (no-op without one).
 
-    A dead encoder thread ends the wait at once: LeRobot's next `feed_frame` then raises its error."""
+    Waits on the queue's own "not full" condition, which the encoder thread signals as it takes a frame, so the
+    writer wakes the moment there is room instead of polling (polling woke the converting thread hundreds of
+    times a second, each time taking the GIL from the encoder threads). Every `check_s` it looks whether the
+    encoder thread still runs: a dead one ends the wait at once, and LeRobot's next `feed_frame` raises its error."""
     enc = _streaming_encoder(dataset)
     if enc is None:
         return
     for key, q in list(enc._frame_queues.items()):
-        while q.full():
-            thread = enc._threads.get(key)
-            if thread is None or not thread.is_alive():
-                break
-            time.sleep(poll_s)
+        with q.not_full:
+            while 0 < q.maxsize <= q._qsize():  # q.full() would take the mutex held here
+                thread = enc._threads.get(key)
+                if thread is None or not thread.is_alive():
+                    break
+                q.not_full.wait(check_s)
 
 
 def check_no_drops(dataset: Any, where: str) -> None:

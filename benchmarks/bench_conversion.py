@@ -32,11 +32,17 @@ Every figure is the median of `--repeats` runs, each variant run back to back in
     for the lossless depth, one camera at a time in perception), back to back in each repeat: the ratio is the
     figure that survives a loaded machine. The depth videos' size at each preset is printed (the preset's cost), and
     the process CPU time per frame of today's settings, with the frames/s it allows on the machine's cores at best.
+(d) trials against the code of commit 68fb969 (issue 13's "today's figure": target >= 2x): `gfvla convert trials`
+    of `--trials-bags` (default 4) bags x `--seconds` as a user runs it (fresh interpreters, default options), the
+    68fb969 tree (exported with `git archive` into a temporary folder, run with this .venv) beside today's, back to
+    back in each repeat; wall and CPU (user+sys of the command, its children included) medians, and their ratios.
+    Skipped with a note when git or the commit is not available (a source archive without history).
 
 Prints `uptime` before and after: on a shared machine the ratios move with the load. Exits 1 if a target is missed.
 
     .venv/bin/python benchmarks/bench_conversion.py [--bags 8] [--scale-bags 16,32] [--seconds 8] [--repeats 3]
-                                                    [--only overhead|scaling|demos] [--demos DIR]
+                                                    [--only overhead|scaling|demos|trials] [--demos DIR]
+                                                    [--trials-bags 4] [--baseline-commit 68fb969]
 """
 
 from __future__ import annotations
@@ -44,8 +50,10 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import shutil
 import statistics
+import subprocess
 import sys
 import tempfile
 import time
@@ -185,7 +193,9 @@ def main() -> int:
                     help="comma-separated workload sizes (bags) of the 2-worker measurement (b); target on the largest")
     ap.add_argument("--seconds", type=float, default=8.0)
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--only", choices=("overhead", "scaling", "demos"))
+    ap.add_argument("--only", choices=("overhead", "scaling", "demos", "trials"))
+    ap.add_argument("--trials-bags", type=int, default=4, help="bags of the trials A/B against the old code (d)")
+    ap.add_argument("--baseline-commit", default="68fb969", help="the old code of (d)")
     ap.add_argument("--demos", type=Path, default=None,
                     help="(c): demo folders to convert (default: record --demo-episodes of --demo-task)")
     ap.add_argument("--demo-task", default="shape_cube")
@@ -203,6 +213,8 @@ def main() -> int:
             ok &= scaling(tmp, args)
         if args.only in (None, "demos"):
             ok &= demos(tmp, args)
+        if args.only in (None, "trials"):
+            ok &= trials_ab(tmp, args)
         print(f"after: {uptime()}")
         print("OK" if ok else "TARGET MISSED")
         return 0 if ok else 1
@@ -377,6 +389,75 @@ def scaling(tmp: Path, args) -> bool:
     speedup = med[hi]["cli1"] / med[hi]["cli2"]
     print(f"speed-up on {hi} bags: {speedup:.2f}x (target >= 1.7x)", flush=True)
     return speedup >= 1.7
+
+
+def old_tree(commit: str, dest: Path) -> tuple[Path, Path] | None:
+    """`commit`'s tree exported into `dest/tree`, and a folder whose symlinks name its packages as they are imported
+    (`gfvla_data`, `gfvla_conversion` -> conversion/) for PYTHONPATH; None when git or the commit is missing."""
+    if shutil.which("git") is None:
+        return None
+    try:
+        archive = subprocess.run(["git", "-C", str(ROOT), "archive", commit], check=True, capture_output=True).stdout
+    except subprocess.CalledProcessError:
+        return None
+    tree = dest / "tree"
+    tree.mkdir(parents=True)
+    subprocess.run(["tar", "-x", "-C", str(tree)], input=archive, check=True)
+    path = dest / "path"
+    path.mkdir()
+    (path / "gfvla_data").symlink_to(tree / "gfvla_data")
+    (path / "gfvla_conversion").symlink_to(tree / "conversion")
+    return tree, path
+
+
+def timed_command(cmd: list[str], cwd: Path | None = None, env: dict | None = None) -> tuple[float, float]:
+    """(wall s, CPU s: user+sys of the command and its children) of one command run to the end."""
+    r0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    subprocess.run(cmd, check=True, cwd=cwd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    wall = time.perf_counter() - t0
+    r1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (r1.ru_utime - r0.ru_utime) + (r1.ru_stime - r0.ru_stime)
+
+
+def trials_ab(tmp: Path, args) -> bool:
+    """`gfvla convert trials` today against the same command of `--baseline-commit`, fresh interpreters, back to
+    back; the target (old wall / new wall >= 2) is issue 13's."""
+    old = old_tree(args.baseline_commit, tmp / "old")
+    if old is None:
+        print(f"(d) skipped: no git, or no commit {args.baseline_commit} in {ROOT} (a checkout with history runs it)")
+        return True
+    tree, path = old
+    bags = make_bags(tmp / "abbags", args.trials_bags, args.seconds)
+    py = sys.executable
+    env_old = {**os.environ, "PYTHONPATH": str(path)}
+    t: dict[str, list[tuple[float, float]]] = {"old": [], "new": []}
+    frames = None
+    for r in range(args.repeats):
+        load0 = uptime()
+        t["old"].append(timed_command(
+            [py, "-c", "import sys; from gfvla_data.cli import main; sys.exit(main())", "convert", "trials",
+             str(bags), "--out", str(tmp / f"ab_old{r}"), "--map", str(tree / "recipes" / "gfvla_sim_trials.yaml"),
+             "--no-progress"], cwd=tree, env=env_old))
+        t["new"].append(timed_command(
+            [str(Path(py).with_name("gfvla")), "convert", "trials", str(bags), "--out", str(tmp / f"ab_new{r}"),
+             "--map", str(TOPIC_MAP), "--no-progress"]))
+        reports = [json.loads((tmp / f"ab_{v}{r}.report.json").read_text()) for v in ("old", "new")]
+        assert reports[0]["frames"] == reports[1]["frames"], reports
+        frames = reports[1]["frames"]
+        (ow, oc), (nw, nc) = t["old"][-1], t["new"][-1]
+        print(f"trials repeat {r}: {args.baseline_commit} {ow:.1f} s wall / {oc:.1f} s CPU, today {nw:.1f} s / "
+              f"{nc:.1f} s ({ow / nw:.2f}x wall)  (before: {load0}; after: {uptime()})", flush=True)
+        for p in list(tmp.glob(f"ab_*{r}*")):
+            shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink()
+    m = {v: (statistics.median(w for w, _ in x), statistics.median(c for _, c in x)) for v, x in t.items()}
+    ratio = m["old"][0] / m["new"][0]
+    print(f"\n(d) `gfvla convert trials`, {args.trials_bags} bags x {args.seconds:g} s, {frames} frames, 2 cameras "
+          f"240x320, default options, fresh interpreters; medians of {args.repeats}")
+    print(f"{args.baseline_commit:>12}: {m['old'][0]:6.1f} s wall  {m['old'][1]:6.1f} s CPU")
+    print(f"{'today':>12}: {m['new'][0]:6.1f} s wall  {m['new'][1]:6.1f} s CPU")
+    print(f"speed-up {ratio:.2f}x wall (target >= 2x), CPU today / old {m['new'][1] / m['old'][1]:.2f}", flush=True)
+    return ratio >= 2.0
 
 
 def _spec_of(dataset: Path):

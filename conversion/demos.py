@@ -3,8 +3,9 @@
     episode = read_demo("demo_000000", backend="aruco")            # or "mediapipe", "mediapipe+aruco", "tracks", ...
 
 Cameras and depth stay lazy `FrameSource`s; the frames perception decodes are kept for the writer within a memory
-budget (`demo_frames.KeptFrames`), so each is decoded once. The perception back-end turns the cameras into tracks of hands and
-objects (`gfvla_conversion.perception`); undetected frames stay masked and are counted in `detection_rate`.
+budget (`demo_frames.KeptFrames`), so each is decoded once. The perception back-end turns the cameras into tracks
+of hands and objects (`gfvla_conversion.perception`); undetected frames stay masked and are counted in
+`detection_rate`.
 `state`/`action` follow `demo_state` (hands in the 14-D dual-arm layout, action = next state). `ground_truth/`
 is never read here.
 """

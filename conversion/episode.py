@@ -2,7 +2,8 @@
 
 Readers (`trials` for ROS 2 bags, `demos` for demonstration folders with a perception back-end) produce a
 `SourceEpisode`; the dataset writer enriches it with the engine (features, graphs, segments, plan) and writes it
-through `LeRobotDataset.add_frame`. Images stay lazy (`FrameSource`) so that no episode is ever held decoded in RAM.
+through `LeRobotDataset.add_frame`. Images stay lazy (`FrameSource`): an episode is held decoded in RAM only where a reader keeps its
+frames for the writer within a fixed budget (`demo_frames.KeptFrames`).
 """
 
 from __future__ import annotations

@@ -4,9 +4,10 @@ LeRobot 0.6.1's `DatasetWriter._save_episode_data` runs `embed_images` on every 
 `datasets` map that rebuilds the HF features from the Arrow schema once per row. For a video dataset it changes
 nothing, but its cost grows with the number of columns, and gfvla's writer keeps it (LeRobot has no supported way
 to skip it; `bench_conversion.py --only overhead` shows its share of a whole conversion). Here it is timed alone on
-the rows of one converted trial (`gfvla convert trials` of a synthetic bag, two 240x320 cameras), once over every
-column LeRobot's writer maps and once over the plain loop's columns only (state, action and LeRobot's defaults),
-interleaved; medians of `--repeats`. No target: the figures are the cost.
+the rows of one converted trial (`gfvla convert trials` of a synthetic bag, two 240x320 cameras), over the columns
+gfvla's writer hands LeRobot (all but the string columns, which it writes after `finalize`), over those plus the
+four string columns (what the map paid when they went through `add_frame`), and over the plain loop's columns only
+(state, action and LeRobot's defaults), interleaved; medians of `--repeats`. No target: the figures are the cost.
 
     .venv/bin/python benchmarks/bench_embed_map.py [--seconds 8] [--repeats 5]
 """
@@ -38,7 +39,9 @@ def main() -> int:
     from lerobot.datasets.io_utils import embed_images
 
     from fixtures import bagmaker
+    from gfvla_conversion import schema as S
     from gfvla_conversion.convert import ConvertOptions, convert
+    from gfvla_conversion.writer import lerobot_features
     from gfvla_dataset import DatasetFiles
 
     datasets.disable_progress_bars()
@@ -53,9 +56,14 @@ def main() -> int:
         files = DatasetFiles(tmp / "ds")
         features = files.info()["features"]
         table = pq.read_table(files.data_files()[0])
-        mapped = [k for k in get_hf_features_from_features(features) if k in table.column_names]
+        # What LeRobot's writer maps: its features as created (no language columns: those come after finalize).
+        created = {k: v for k, v in features.items() if not k.startswith("language_")}
+        mapped = [k for k in get_hf_features_from_features(lerobot_features(created)) if k in table.column_names]
+        with_strings = [k for k in get_hf_features_from_features(created) if k in table.column_names]
         plain = [k for k in mapped if k in PLAIN_COLUMNS]
-        variants = {"gfvla": datasets.Dataset(table.select(mapped)), "plain": datasets.Dataset(table.select(plain))}
+        variants = {"gfvla": datasets.Dataset(table.select(mapped)),
+                    "strings": datasets.Dataset(table.select(with_strings)),
+                    "plain": datasets.Dataset(table.select(plain))}
         times: dict[str, list[float]] = {k: [] for k in variants}
         print(f"before: load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPU(s)", flush=True)
         for _ in range(args.repeats):
@@ -66,9 +74,11 @@ def main() -> int:
         m = {k: statistics.median(v) for k, v in times.items()}
         n = table.num_rows
         print(f"one episode, {n} frames; medians of {args.repeats}")
-        for name, label in (("gfvla", f"gfvla's {len(mapped)} columns"), ("plain", f"the plain {len(plain)} columns")):
+        for name, label in (("gfvla", f"gfvla's {len(mapped)} columns"),
+                            ("strings", f"those + {len(S.GF_STRING_COLUMNS)} strings"),
+                            ("plain", f"the plain {len(plain)} columns")):
             print(f"embed_images over {label:22s}: {m[name]:6.3f} s  {1000 * m[name] / n:6.2f} ms/frame")
-        print(f"ratio {m['gfvla'] / m['plain']:.1f}x")
+        print(f"ratio to plain: gfvla {m['gfvla'] / m['plain']:.1f}x, with the strings {m['strings'] / m['plain']:.1f}x")
         print(f"after: load average {os.getloadavg()[0]:.2f}")
     return 0
 

@@ -29,7 +29,8 @@ Every figure is the median of `--repeats` runs, each variant run back to back in
     `--demo-task shape_cube`, 2 episodes, two RGB-D cameras at 640x480, ArUco back-end). Frames/s of the command
     as a user runs it (a fresh interpreter, imports included; target >= 30), and, in this process, the conversion
     with today's settings against the previous ones (temporary PNGs and LeRobot's batch encoding, x265 `medium`
-    for the lossless depth, one camera at a time in perception), back to back in each repeat: the ratio is the
+    for the lossless depth, one camera at a time in perception, every frame decoded again for the writer), back to
+    back in each repeat: the ratio is the
     figure that survives a loaded machine. The depth videos' size at each preset is printed (the preset's cost), and
     the process CPU time per frame of today's settings, with the frames/s it allows on the machine's cores at best.
 (d) trials against the code of commit 68fb969 (issue 13's "today's figure": target >= 2x): `gfvla convert trials`
@@ -287,11 +288,18 @@ def convert_demos(demos: Path, out: Path, previous: bool) -> tuple[float, int, f
     from gfvla_conversion.convert import ConvertOptions, convert
     from gfvla_conversion.encoding import EncodingOptions
 
+    from gfvla_conversion.demo_frames import FRAME_BUDGET
+
     enc = EncodingOptions(streaming=False, depth_preset="medium") if previous else EncodingOptions()
     backend = {"aruco": {"threads": 1}} if previous else {}
-    t0, c0 = time.perf_counter(), time.process_time()
-    s = convert(ConvertOptions("demos", [demos], out, encoding=enc, backend_options=backend, progress=False))
-    return time.perf_counter() - t0, s.frames, time.process_time() - c0
+    limit = FRAME_BUDGET.limit
+    FRAME_BUDGET.limit = 0 if previous else limit  # no room: the writer decodes every frame again
+    try:
+        t0, c0 = time.perf_counter(), time.process_time()
+        s = convert(ConvertOptions("demos", [demos], out, encoding=enc, backend_options=backend, progress=False))
+        return time.perf_counter() - t0, s.frames, time.process_time() - c0
+    finally:
+        FRAME_BUDGET.limit = limit
 
 
 def demos_cli(demos: Path, out: Path) -> float:

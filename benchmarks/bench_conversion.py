@@ -30,8 +30,9 @@ Every figure is the median of `--repeats` runs, each variant run back to back in
     as a user runs it (a fresh interpreter, imports included; target >= 30), and, in this process, the conversion
     with today's settings against the previous ones (temporary PNGs and LeRobot's batch encoding, x265 `medium`
     for the lossless depth, one camera at a time in perception, every frame decoded again for the writer), back to
-    back in each repeat: the ratio is the figure that survives a loaded machine. The depth videos' size at each preset is printed (the preset's cost), and
-    the process CPU time per frame of today's settings, with the frames/s it allows on the machine's cores at best.
+    back in each repeat: the ratio is the figure that survives a loaded machine. The depth videos' size at each
+    preset is printed (the preset's cost), and the process CPU time per frame of today's settings, with the
+    frames/s it allows on the machine's cores at best.
 (d) trials against the code of commit 68fb969 (issue 13's "today's figure": target >= 2x): `gfvla convert trials`
     of `--trials-bags` (default 4) bags x `--seconds` as a user runs it (fresh interpreters, default options), the
     68fb969 tree (exported with `git archive` into a temporary folder, run with this .venv) beside today's, back to

@@ -110,3 +110,17 @@ def test_a_back_end_that_reads_no_frames_keeps_nothing():
     kept = KeptFrames(src, FRAME, budget)
     kept.end_perception()
     assert same(list(kept)) and src.decoded == 6 and budget.used == 0
+
+
+def test_nothing_is_kept_beyond_half_of_the_available_memory(monkeypatch):
+    import gfvla_conversion.demo_frames as demo_frames
+
+    monkeypatch.setattr(demo_frames, "available_memory", lambda: 2 * 6 * FRAME - 1)  # half is just short
+    src, budget = CountingSource(), FrameBudget(10 * FRAME)
+    kept = KeptFrames(src, FRAME, budget)
+    list(kept)
+    assert not kept.kept and budget.used == 0
+    monkeypatch.setattr(demo_frames, "available_memory", lambda: 2 * 6 * FRAME)
+    kept = KeptFrames(CountingSource(), FRAME, budget)
+    list(kept)
+    assert kept.kept

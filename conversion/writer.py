@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator
 
+from gfvla_conversion import image_stats
 from gfvla_conversion import schema as S
 from gfvla_conversion.dataset_meta import EpisodeStrings, episode_columns, write_episode_columns, write_frame_columns
 from gfvla_conversion.encoding import EncodingOptions, check_no_drops, depth_encoder, rgb_encoder, wait_for_encoders
@@ -100,6 +101,8 @@ class EnrichedDatasetWriter:
         self.features = S.build_features(spec)  # what the finished dataset declares
         self.partial.parent.mkdir(parents=True, exist_ok=True)
         self.encoding = encoding or EncodingOptions()
+        if self.encoding.streaming and spec.use_videos:
+            image_stats.install()  # LeRobot's per-frame image statistics, same numbers, one compiled pass
         self._ds = LeRobotDataset.create(
             repo_id or f"local/{self.out.name}", fps=int(spec.fps), features=lerobot_features(self.features),
             root=self.partial,

@@ -2,8 +2,9 @@
 
 * `write_frame_columns`: in one rewrite of each `data/*.parquet` (one row group per episode, atomic rename, as
   `lerobot-annotate` writes them), the `language_persistent` / `language_events` columns and the gfvla string
-  columns kept out of `add_frame` (`EpisodeStrings`), plus their info.json declarations.
-  `write_language_columns` is that rewrite with the language columns only.
+  columns kept out of `add_frame` (`EpisodeStrings`) and the engine's numeric columns, plus their info.json
+  declarations; `write_episode_stats` adds the numeric columns' statistics where LeRobot keeps them (meta/episodes
+  `stats/...` columns, meta/stats.json). `write_language_columns` is that rewrite with the language columns only.
 * `write_episode_columns`: extra columns of `meta/episodes/*.parquet` (kept by merge, dropped by delete/split).
 * `episode_columns_from_frames`: re-derive those columns from the per-frame `gf.*` constants
   (what `gfvla restore-meta` runs after `lerobot-edit-dataset delete_episodes / split`).
@@ -16,6 +17,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
@@ -108,23 +110,55 @@ def _in_feature_order(table: pa.Table, features: dict, added: dict) -> pa.Table:
     return table
 
 
+def _numeric_column(name: str, episodes: np.ndarray, frames: np.ndarray, numeric: dict[int, dict[str, np.ndarray]],
+                    arrow_type: pa.DataType, path: Path) -> pa.Array:
+    """The values of `name` for the rows (episode, frame) of one data file, as an Arrow array of `arrow_type` (the
+    type `datasets` gives the feature: a fixed-size list, or a scalar for a width-1 feature)."""
+    some = next(iter(numeric.values()))[name]
+    out = np.empty((len(episodes), *some.shape[1:]), some.dtype)
+    for e in np.unique(episodes):
+        at = np.flatnonzero(episodes == e)
+        values = numeric.get(int(e), {}).get(name)
+        if values is None:
+            raise ValueError(f"{path}: episode {e} has no value for {name}")
+        if frames[at].max() >= len(values):
+            raise ValueError(f"{path}: episode {e} has {len(values)} values of {name}, no frame {frames[at].max()}")
+        out[at] = values[frames[at]]
+    if pa.types.is_fixed_size_list(arrow_type):
+        flat = pa.array(out.reshape(-1), type=arrow_type.value_type)
+        return pa.FixedSizeListArray.from_arrays(flat, type=arrow_type)
+    return pa.array(out, type=arrow_type)
+
+
 def write_frame_columns(root: Path, persistent: dict[int, list[dict]],
-                        strings: dict[int, EpisodeStrings] | None = None, declared: dict | None = None) -> None:
+                        strings: dict[int, EpisodeStrings] | None = None, declared: dict | None = None,
+                        numeric: dict[int, dict[str, np.ndarray]] | None = None) -> None:
     """One rewrite of every data file: each episode's persistent language rows broadcast over its frames (events
-    stay empty) and, from `strings` (episode_index -> its values), the string columns `declared` declares
-    (feature dicts as `schema.build_features` gives them; `declared` also fixes the column order). info.json
-    declares them all. Each file is replaced atomically; info.json is written last."""
+    stay empty) and, from `strings` and `numeric` (episode_index -> its values; `numeric`: feature -> one row per
+    frame), the string and numeric columns `declared` declares (feature dicts as `schema.build_features` gives
+    them; `declared` also fixes the column order). info.json declares them all. Each file is replaced atomically;
+    info.json is written last. The numeric columns' statistics are `write_episode_stats`'."""
+    from lerobot.datasets.feature_utils import get_hf_features_from_features
     from lerobot.datasets.io_utils import load_info, write_info
     from lerobot.datasets.language import LANGUAGE_EVENTS, LANGUAGE_PERSISTENT, language_feature_info
 
     strings = strings or {}
+    numeric = numeric or {}
     declared = declared or {}
     names = sorted({c for s in strings.values() for c in s.columns()})
     undeclared = [n for n in names if n not in declared or declared[n]["dtype"] != "string"]
     if undeclared:
         raise ValueError(f"string columns {undeclared} are not declared as strings")
+    numeric_names = [k for k in declared if any(k in cols for cols in numeric.values())]
+    undeclared = sorted({k for cols in numeric.values() for k in cols} - set(numeric_names))
+    undeclared += [k for k in numeric_names if declared[k]["dtype"] in ("string", "image", "video")]
+    if undeclared:
+        raise ValueError(f"numeric columns {undeclared} are not declared as numbers")
+    arrow_types = {f.name: f.type for f in
+                   get_hf_features_from_features({k: declared[k] for k in numeric_names}).arrow_schema} \
+        if numeric_names else {}
     info = load_info(root)
-    added = {k: declared[k] for k in names if k not in info.features}
+    added = {k: declared[k] for k in [*names, *numeric_names] if k not in info.features}
     features = {**_ordered_features(info.features, added, declared), **language_feature_info()}
     for path in DatasetFiles(root).data_files():
         table = pq.read_table(path)
@@ -132,6 +166,11 @@ def write_frame_columns(root: Path, persistent: dict[int, list[dict]],
         frames = table.column("frame_index").to_pylist()
         for name in names:
             table = _set_column(table, name, _string_column(name, episodes, frames, strings, path))
+        if numeric_names:
+            ep_arr, fr_arr = np.asarray(episodes, np.int64), np.asarray(frames, np.int64)
+            for name in numeric_names:
+                table = _set_column(table, name, _numeric_column(name, ep_arr, fr_arr, numeric, arrow_types[name],
+                                                                 path))
         rows = pa.array([persistent.get(e, []) for e in episodes], type=pa.list_(PERSISTENT_ROW_TYPE))
         events = pa.array([[] for _ in episodes], type=pa.list_(EVENT_ROW_TYPE))
         table = _set_column(table, LANGUAGE_PERSISTENT, rows)
@@ -141,6 +180,53 @@ def write_frame_columns(root: Path, persistent: dict[int, list[dict]],
         _replace(path, table, one_group_per_episode=True)
     info.features = features
     write_info(info, root)
+
+
+def _stats_in_feature_order(table: pa.Table, features: dict) -> pa.Table:
+    """`table` (a meta/episodes file) with its `stats/<feature>/<stat>` columns where LeRobot puts them: where the
+    first one was, numeric features in `features` order, then the videos; each feature's own columns in order."""
+    names = table.column_names
+    stats = [n for n in names if n.startswith("stats/")]
+    if not stats:
+        return table
+    ordered_keys = [k for k, f in features.items() if f["dtype"] != "video"]
+    ordered_keys += [k for k, f in features.items() if f["dtype"] == "video"]
+    rank = {k: i for i, k in enumerate(ordered_keys)}
+    stats.sort(key=lambda c: rank.get(c[len("stats/"):].rsplit("/", 1)[0], len(rank)))
+    first = names.index(next(n for n in names if n.startswith("stats/")))
+    rest = [n for n in names if not n.startswith("stats/")]
+    return table.select(rest[:first] + stats + rest[first:])
+
+
+def write_episode_stats(root: Path, episode_stats: dict[int, dict[str, dict[str, np.ndarray]]]) -> None:
+    """Add the statistics of features written after `finalize` (`episode_stats`: episode_index -> feature -> stat
+    -> array, as LeRobot's `compute_episode_stats` gives them) where LeRobot keeps them: the `stats/...` columns of
+    meta/episodes (in LeRobot's column order and Arrow types) and meta/stats.json, aggregated episode after
+    episode with LeRobot's `aggregate_stats` as its writer does."""
+    from lerobot.datasets.compute_stats import aggregate_stats
+    from lerobot.datasets.io_utils import load_info, load_stats, write_stats
+
+    if not episode_stats:
+        return
+    features = load_info(root).features
+    keys = list(next(iter(episode_stats.values())))
+    for path in DatasetFiles(root).episode_files():
+        table = pq.read_table(path)
+        episodes = table.column("episode_index").to_pylist()
+        missing = [e for e in episodes if e not in episode_stats]
+        if missing:
+            raise ValueError(f"{path}: no statistics of {keys} for episodes {missing[:5]}")
+        for key in keys:
+            for stat in episode_stats[episodes[0]][key]:
+                # LeRobot's metadata writer hands pyarrow `.tolist()` values and lets it infer the type
+                values = [episode_stats[e][key][stat].tolist() for e in episodes]
+                table = _set_column(table, f"stats/{key}/{stat}", pa.array(values))
+        _replace(path, _stats_in_feature_order(table, features), one_group_per_episode=False)
+    total = None
+    for e in sorted(episode_stats):
+        total = episode_stats[e] if total is None else aggregate_stats([total, episode_stats[e]])
+    stats = load_stats(root) or {}
+    write_stats({**stats, **total}, root)
 
 
 def write_language_columns(root: Path, persistent: dict[int, list[dict]]) -> None:

@@ -158,16 +158,29 @@ def _check_lengths(episode: SourceEpisode, analysis: AnalysisLike, spec: S.Datas
 
 def frame_rows(episode: SourceEpisode, analysis: AnalysisLike, spec: S.DatasetSpec,
                constants: dict[str, str]) -> Iterator[dict]:
-    """The `add_frame` dicts of one episode, in order (images pulled lazily from the frame sources)."""
+    """Every column of every frame of one episode, in order (images pulled lazily from the frame sources): the
+    recorded ones (`recorded_rows`), the engine's (`graph_rows`) and the episode's constants."""
+    graphs = graph_rows(episode.source, episode.tracks, analysis, spec)
+    for row, graph_row in zip(recorded_rows(episode, analysis, spec), graphs, strict=True):
+        task = row.pop("task")
+        yield {S.STATE: row.pop(S.STATE), S.ACTION: row.pop(S.ACTION), **graph_row, **constants, "task": task, **row}
+
+
+def recorded_rows(episode: SourceEpisode, analysis: AnalysisLike, spec: S.DatasetSpec) -> Iterator[dict]:
+    """The `add_frame` dicts of one episode: state, action, task and the cameras (images pulled lazily from the
+    frame sources), once the episode, its analysis and the dataset are checked to agree (here, before the first
+    row). The engine's columns go in after `finalize` (`graph_columns`)."""
     _check_lengths(episode, analysis, spec)
+    return _recorded_rows(episode, spec)
+
+
+def _recorded_rows(episode: SourceEpisode, spec: S.DatasetSpec) -> Iterator[dict]:
     cams = {c.name: iter(episode.cameras[c.name]) for c in spec.cameras}
     depths = {c.name: iter(episode.depth[c.name]) for c in spec.cameras if c.depth}
-    for t, graph_row in enumerate(graph_rows(episode.source, episode.tracks, analysis, spec)):
+    for t in range(episode.num_frames):
         row = {
             S.STATE: np.asarray(episode.state[t], dtype=np.float32),
             S.ACTION: np.asarray(episode.action[t], dtype=np.float32),
-            **graph_row,
-            **constants,
             "task": episode.instruction or "",
         }
         for c in spec.cameras:
@@ -178,10 +191,28 @@ def frame_rows(episode: SourceEpisode, analysis: AnalysisLike, spec: S.DatasetSp
         yield row
 
 
+@dataclass(frozen=True)
+class GraphColumns:
+    """One episode's engine columns: `numeric` (feature -> (frames, width) array, or (frames,) for a width-1
+    feature, in the dtype `build_features` declares) and one scene-graph JSON per frame."""
+
+    numeric: dict[str, np.ndarray]
+    scene_graphs: list[str]
+
+
 def graph_rows(source: Any, tracks: Tracks, analysis: AnalysisLike, spec: S.DatasetSpec) -> Iterator[dict]:
     """Per frame, the columns the engine's analysis of `tracks` gives (object poses, graph encoding, gf.*), in
     roster order; `source` names the episode in errors. A dataset that already has state, action and cameras
     (`gfvla enrich`) takes only these."""
+    cols = graph_columns(source, tracks, analysis, spec)
+    for t, graph in enumerate(cols.scene_graphs):
+        row = {k: np.atleast_1d(v[t]) for k, v in cols.numeric.items()}
+        yield {S.ENV_STATE: row.pop(S.ENV_STATE), S.GRAPH_ENCODING: row.pop(S.GRAPH_ENCODING),
+               S.GF_SCENE_GRAPH: graph, **row}
+
+
+def graph_columns(source: Any, tracks: Tracks, analysis: AnalysisLike, spec: S.DatasetSpec) -> GraphColumns:
+    """The engine's columns of one episode as whole arrays (what `graph_rows` gives frame by frame)."""
     t_count = tracks.num_frames
     _check_cover(source, t_count, {"analysis features": analysis.features.entropy.shape[0] == t_count,
                                    "scene graphs": len(analysis.graphs) == t_count})
@@ -236,21 +267,24 @@ def graph_rows(source: Any, tracks: Tracks, analysis: AnalysisLike, spec: S.Data
     env[:, sl.entity[obj_cols] - nh] = np.where(tr.valid[:, obj_cols, None], pose[:, obj_cols], 0.0)
 
     enc = r.encoding()
-    for t in range(t_count):
-        g = analysis.graphs[t]
-        yield {
-            S.ENV_STATE: env[t].reshape(-1),
-            S.GRAPH_ENCODING: encode_graph(g, enc),
-            S.GF_SCENE_GRAPH: g.to_json(),
-            S.GF_ENTROPY: entropy[t].reshape(-1),
-            S.GF_MI: ho["mi"][t].reshape(-1),
-            S.GF_HO_DISTANCE: ho["dist"][t].reshape(-1),
-            S.GF_OO_DISTANCE: oo["dist"][t].reshape(-1),
-            S.GF_OO_DISTANCE_ENTROPY: oo["ent"][t].reshape(-1),
-            S.GF_RELATION: rel[t].reshape(-1),
-            S.GF_PRIMITIVE_INDEX: prim[t],
-            S.GF_SUBTASK_INDEX: sub[t],
-        }
+    graphs = analysis.graphs[:t_count]
+    encoding = np.stack([np.asarray(encode_graph(g, enc), dtype=np.float32) for g in graphs]) if t_count \
+        else np.zeros((0, enc.size), np.float32)
+    numeric = {
+        S.ENV_STATE: env.reshape(t_count, -1),
+        S.GRAPH_ENCODING: encoding,
+        S.GF_ENTROPY: entropy.reshape(t_count, -1),
+        S.GF_MI: ho["mi"].reshape(t_count, -1),
+        S.GF_HO_DISTANCE: ho["dist"].reshape(t_count, -1),
+        S.GF_OO_DISTANCE: oo["dist"].reshape(t_count, -1),
+        S.GF_OO_DISTANCE_ENTROPY: oo["ent"].reshape(t_count, -1),
+        S.GF_RELATION: rel.reshape(t_count, -1),
+        S.GF_PRIMITIVE_INDEX: prim,
+        S.GF_SUBTASK_INDEX: sub,
+    }
+    # a width-1 feature is a scalar column in LeRobot's files (`datasets.Value`), one value per frame
+    numeric = {k: v.reshape(t_count) if v.shape[1:] == (1,) else v for k, v in numeric.items()}
+    return GraphColumns(numeric, [g.to_json() for g in graphs])
 
 
 @dataclass

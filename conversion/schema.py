@@ -44,6 +44,10 @@ GF_PROVENANCE = "gf.provenance"
 GF_STRING_COLUMNS = (GF_SCENE_GRAPH, GF_PLAN, GF_SEGMENTS, GF_PROVENANCE)
 # Written once per episode and repeated on every frame (the DROID pattern: every LeRobot tool keeps them).
 GF_EPISODE_CONSTANT = (GF_PLAN, GF_SEGMENTS, GF_PROVENANCE)
+# The engine's numeric columns (episode_rows.graph_columns), which the writer sets after LeRobot's finalize with
+# the statistics LeRobot's own functions compute for them.
+ENGINE_NUMERIC_COLUMNS = (ENV_STATE, GRAPH_ENCODING, GF_ENTROPY, GF_MI, GF_HO_DISTANCE, GF_OO_DISTANCE,
+                          GF_OO_DISTANCE_ENTROPY, GF_RELATION, GF_PRIMITIVE_INDEX, GF_SUBTASK_INDEX)
 
 # Episode-level columns of meta/episodes, derived from the per-frame constants (re-applied by `gfvla restore-meta`
 # after `lerobot-edit-dataset delete_episodes / split`, which drop them).

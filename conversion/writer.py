@@ -5,11 +5,16 @@
             w.add_episode(episode, analyze(episode.tracks, cfg))
     # on leaving the block: finalize, string and language columns, episode columns, rename <out>.partial -> <out>
 
-Frames go through `LeRobotDataset.create / add_frame / save_episode / finalize`, all but the gfvla string columns
-(`schema.GF_STRING_COLUMNS`: scene graph, plan, segments, provenance): those LeRobot computes no statistics for, and
-its per-episode `embed_images` map pays per column on every row, so the writer keeps them and writes them after
-`finalize` in the one rewrite of each data file that adds the language columns (`dataset_meta.write_frame_columns`),
-declared in info.json as `schema.build_features` gives them. The dataset is built in
+Frames go through `LeRobotDataset.create / add_frame / save_episode / finalize` with what was recorded (state,
+action, task, cameras). The engine's columns do not: LeRobot's `add_frame` checks and buffers every column of every
+frame, and its per-episode `embed_images` map pays per column on every row (with them, a plain loop of the same
+frames took 28 % longer: 11.2 s against 8.7 s for 8 trial bags of 8 s). The writer keeps them per episode, the
+gfvla string columns (`schema.GF_STRING_COLUMNS`: scene graph, plan, segments, provenance) and the numeric ones
+(`schema.ENGINE_NUMERIC_COLUMNS`, with their statistics computed by LeRobot's own `compute_episode_stats`), and
+writes them after `finalize` in the one rewrite of each data file that adds the language columns
+(`dataset_meta.write_frame_columns`, `write_episode_stats`), declared in info.json as `schema.build_features` gives
+them, so the finished dataset is the one LeRobot writes with every column through `add_frame`
+(`tests/conversion/test_dataset_columns_after_finalize.py` compares the two). The dataset is built in
 `<out>.partial` and renamed at the end, so `<out>` either does not exist or is complete. An error inside the block
 removes the partial directory.
 """
@@ -25,11 +30,13 @@ from typing import Any, Iterator
 
 from gfvla_conversion import image_stats
 from gfvla_conversion import schema as S
-from gfvla_conversion.dataset_meta import EpisodeStrings, episode_columns, write_episode_columns, write_frame_columns
+from gfvla_conversion.dataset_meta import (EpisodeStrings, episode_columns, write_episode_columns, write_episode_stats,
+                                          write_frame_columns)
 from gfvla_conversion.encoding import EncodingOptions, check_no_drops, depth_encoder, rgb_encoder, wait_for_encoders
 from gfvla_conversion.environment_errors import classify as classify_environment
 from gfvla_conversion.episode import SourceEpisode
-from gfvla_conversion.episode_rows import AnalysisLike, episode_constants, frame_rows, language_rows, plan_dict
+from gfvla_conversion.episode_rows import (AnalysisLike, episode_constants, graph_columns, language_rows, plan_dict,
+                                          recorded_rows)
 from gfvla_data.errors import GfvlaError
 
 log = logging.getLogger(__name__)
@@ -61,9 +68,12 @@ def _no_datasets_progress_bar() -> Iterator[None]:
         datasets.enable_progress_bars()
 
 
+AFTER_FINALIZE = frozenset(S.GF_STRING_COLUMNS) | frozenset(S.ENGINE_NUMERIC_COLUMNS)
+
+
 def lerobot_features(features: dict[str, dict]) -> dict[str, dict]:
-    """The features handed to `LeRobotDataset.create`: all but the string columns written after `finalize`."""
-    return {k: v for k, v in features.items() if k not in S.GF_STRING_COLUMNS}
+    """The features handed to `LeRobotDataset.create`: all but the engine's columns, written after `finalize`."""
+    return {k: v for k, v in features.items() if k not in AFTER_FINALIZE}
 
 
 def _remove_empty_dirs(top: Path) -> None:
@@ -115,6 +125,8 @@ class EnrichedDatasetWriter:
         )
         self._language: dict[int, list[dict]] = {}
         self._strings: dict[int, EpisodeStrings] = {}
+        self._numeric: dict[int, dict] = {}
+        self._engine_stats: dict[int, dict] = {}
         self._episode_columns: dict[int, dict] = {}
         self.summaries: list[EpisodeSummary] = []
         # LeRobot forks one encoder process per camera; forking a threaded process can deadlock, so the default
@@ -124,16 +136,18 @@ class EnrichedDatasetWriter:
 
     def add_episode(self, episode: SourceEpisode, analysis: AnalysisLike) -> EpisodeSummary:
         """Write one episode. On a GfvlaError nothing of it is kept and the writer stays usable (skip and go on)."""
+        from lerobot.datasets.compute_stats import compute_episode_stats
+
         constants = episode_constants(episode, analysis, self.spec, getattr(analysis, "config", self.engine_config))
-        rows = frame_rows(episode, analysis, self.spec, constants)
+        rows = recorded_rows(episode, analysis, self.spec)
+        engine = graph_columns(episode.source, episode.tracks, analysis, self.spec)
+        # what LeRobot's save_episode would compute from these columns' stacked frames
+        engine_stats = compute_episode_stats(engine.numeric, self.features)
         index = self._ds.meta.total_episodes
-        strings = EpisodeStrings(per_frame={S.GF_SCENE_GRAPH: []},
+        strings = EpisodeStrings(per_frame={S.GF_SCENE_GRAPH: engine.scene_graphs},
                                  constant={k: constants[k] for k in S.GF_EPISODE_CONSTANT})
         try:
             for row in rows:
-                strings.per_frame[S.GF_SCENE_GRAPH].append(row.pop(S.GF_SCENE_GRAPH))
-                for key in S.GF_EPISODE_CONSTANT:
-                    del row[key]  # the same value on every frame: `strings.constant`
                 wait_for_encoders(self._ds)  # the streaming encoder drops a frame that finds its queue full
                 self._ds.add_frame(row)
             with _no_datasets_progress_bar():
@@ -148,6 +162,8 @@ class EnrichedDatasetWriter:
                 raise env from exc
             raise
         self._strings[index] = strings
+        self._numeric[index] = engine.numeric
+        self._engine_stats[index] = engine_stats
         self._language[index] = language_rows(analysis, self.spec.fps, plan_dict(analysis))
         self._episode_columns[index] = episode_columns(constants[S.GF_PLAN], constants[S.GF_SEGMENTS],
                                                        constants[S.GF_PROVENANCE])
@@ -165,7 +181,8 @@ class EnrichedDatasetWriter:
             self._ds.finalize()
             if not self.summaries:
                 raise GfvlaError(f"{self.out}: no episode was written; nothing to finalize (check the sources)")
-            write_frame_columns(self.partial, self._language, self._strings, self.features)
+            write_frame_columns(self.partial, self._language, self._strings, self.features, self._numeric)
+            write_episode_stats(self.partial, self._engine_stats)
             write_episode_columns(self.partial, self._episode_columns)
             _remove_empty_dirs(self.partial / "images")  # LeRobot's emptied PNG staging folders
         except BaseException:

@@ -60,8 +60,7 @@ def test_strings_are_not_handed_to_lerobot(written):
     _, created, frame_keys = written
     assert len(created) == 1
     assert not set(S.GF_STRING_COLUMNS) & set(created[0])
-    assert set(created[0]) == set(S.build_features(spec())) - set(S.GF_STRING_COLUMNS)
-    assert S.GF_ENTROPY in frame_keys and not set(S.GF_STRING_COLUMNS) & frame_keys
+    assert not set(S.GF_STRING_COLUMNS) & frame_keys and S.STATE in frame_keys
 
 
 def test_strings_hold_the_values_frame_rows_gives(written):

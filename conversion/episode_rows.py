@@ -5,6 +5,7 @@ LeRobot I/O)."""
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,15 +34,23 @@ class AnalysisLike(Protocol):
 
 
 def _versions() -> dict:
+    return dict(_installed_versions())
+
+
+@functools.cache
+def _installed_versions() -> tuple[tuple[str, str | None], ...]:
+    """gfvla's and LeRobot's installed versions, looked up once per process: `importlib.metadata` scans every
+    distribution on sys.path, and beside LeRobot's busy encoder threads each of its many small file operations
+    waits for the interpreter lock."""
     from importlib.metadata import PackageNotFoundError, version
 
-    out = {}
+    out = []
     for dist in ("gfvla", "lerobot"):
         try:
-            out[dist] = version(dist)
+            out.append((dist, version(dist)))
         except PackageNotFoundError:
-            out[dist] = None
-    return out
+            out.append((dist, None))
+    return tuple(out)
 
 
 def _jsonable(value: Any) -> Any:

@@ -5,9 +5,10 @@ LeRobot 0.6.1's `DatasetWriter._save_episode_data` runs `embed_images` on every 
 nothing, but its cost grows with the number of columns, and gfvla's writer keeps it (LeRobot has no supported way
 to skip it; `bench_conversion.py --only overhead` shows its share of a whole conversion). Here it is timed alone on
 the rows of one converted trial (`gfvla convert trials` of a synthetic bag, two 240x320 cameras), over the columns
-gfvla's writer hands LeRobot (all but the string columns, which it writes after `finalize`), over those plus the
-four string columns (what the map paid when they went through `add_frame`), and over the plain loop's columns only
-(state, action and LeRobot's defaults), interleaved; medians of `--repeats`. No target: the figures are the cost.
+gfvla's writer hands LeRobot (what was recorded; the engine's string and numeric columns are written after
+`finalize`), over every column of gfvla's schema (what the map paid when they all went through `add_frame`), and
+over the plain loop's columns only (state, action and LeRobot's defaults), interleaved; medians of `--repeats`. No
+target: the figures are the cost.
 
     .venv/bin/python benchmarks/bench_embed_map.py [--seconds 8] [--repeats 5]
 """
@@ -39,7 +40,6 @@ def main() -> int:
     from lerobot.datasets.io_utils import embed_images
 
     from fixtures import bagmaker
-    from gfvla_conversion import schema as S
     from gfvla_conversion.convert import ConvertOptions, convert
     from gfvla_conversion.writer import lerobot_features
     from gfvla_dataset import DatasetFiles
@@ -75,10 +75,10 @@ def main() -> int:
         n = table.num_rows
         print(f"one episode, {n} frames; medians of {args.repeats}")
         for name, label in (("gfvla", f"gfvla's {len(mapped)} columns"),
-                            ("strings", f"those + {len(S.GF_STRING_COLUMNS)} strings"),
+                            ("strings", f"all {len(with_strings)} of the schema"),
                             ("plain", f"the plain {len(plain)} columns")):
             print(f"embed_images over {label:22s}: {m[name]:6.3f} s  {1000 * m[name] / n:6.2f} ms/frame")
-        print(f"ratio to plain: gfvla {m['gfvla'] / m['plain']:.1f}x, with the strings {m['strings'] / m['plain']:.1f}x")
+        print(f"ratio to plain: gfvla {m['gfvla'] / m['plain']:.1f}x, every column {m['strings'] / m['plain']:.1f}x")
         print(f"after: load average {os.getloadavg()[0]:.2f}")
     return 0
 

@@ -10,15 +10,14 @@
   (several times faster than x265's default `medium`; files somewhat larger: `benchmarks/bench_conversion.py`
   prints both).
 
-Streaming stays the default for trials too (two 240x320 JPEG cameras), chosen by measurement. In process, 4 trial
-bags x 8 s (956 frames), process CPU medians of 3 back-to-back pairs: streaming 13.4 s, batch 11.8 s (-12 %).
-Almost all of the difference is LeRobot's: its streaming encoder threads update `RunningQuantileStats` with every
-frame of every camera (3.1 ms per frame per camera at this size, 7.0 of the 13.4 s), where batch encoding samples
-100 frames per episode and pays a PNG written and read back per frame instead. But batch encoding runs on the
-converting thread (10.0 of its 11.8 s there, against 3.6 s beside the encoder threads when streaming), so one
-worker's wall time is longer with it; and the two modes do not write the same dataset: the frames, videos and
-rows are identical, the image statistics in `meta/stats.json` are not (all frames against a sample). A kind's
-datasets must not depend on such a setting, so there is one default. `streaming=False` remains for measurement.
+Streaming is the default for trials too (two 240x320 JPEG cameras), chosen by measurement. In process, 4 trial
+bags x 8 s (956 frames), medians of 3 back-to-back pairs on 17 December: streaming 6.3 s wall / 8.8 s process CPU,
+LeRobot's batch encoding 10.8 s / 10.8 s (temporary PNGs written and read back, on the converting thread). Before
+`image_stats` (LeRobot's per-frame image statistics in one compiled pass, the same numbers) streaming cost 12 % more
+CPU than batch: its encoder threads spent 3.1 ms per frame per camera on those statistics, holding the interpreter
+lock. The two modes do not write the same dataset: the frames, videos and rows are identical, the image statistics
+in `meta/stats.json` are not (all frames against a sample of 100 per episode); a kind's datasets must not depend on
+such a setting, so there is one default. `streaming=False` remains for measurement.
 """
 
 from __future__ import annotations

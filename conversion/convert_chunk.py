@@ -4,6 +4,7 @@ then the rename that completes it (what every rank does for each of its chunks).
 from __future__ import annotations
 
 import time
+from contextlib import closing
 
 from gfvla_conversion.background_import import writer_class
 from gfvla_conversion.chunk_manifest import (
@@ -40,41 +41,43 @@ def convert_chunk(spec: RunSpec, c: int, on_source=None) -> list[SourceResult]:
             return to_dataset_frames(episode, analysis)  # source rate -> dataset rate
 
         t0 = time.perf_counter()
-        for i, take in prefetched([i for i in spec.chunks[c] if i not in probed], read):
-            s = spec.sources[i]
-            # Here rather than up front: the first source is read (in the background) while LeRobot is imported,
-            # and outside the source's `try`: a failing import stops the run, it does not skip the source.
-            writer_type = writer_class()
+        with closing(prefetched([i for i in spec.chunks[c] if i not in probed], read)) as ahead:
+            for i, take in ahead:
+                s = spec.sources[i]
+                # Here rather than up front: the first source is read (in the background) while LeRobot is imported,
+                # and outside the source's `try`: a failing import stops the run, it does not skip the source.
+                writer_type = writer_class()
 
-            try:
-                episode, analysis = take()  # read (perception, engine) while the previous source was written
-                if writer is None:
-                    writer = writer_type(
-                        spec.chunk_dir(c), dataset_spec, repo_id=f"local/{spec.chunk_dir(c).name}", engine_config=cfg,
-                        encoder_threads=spec.encoder_threads, encoding=EncodingOptions.from_dict(spec.encoding))
                 try:
-                    writer.add_episode(episode, analysis)
-                except GfvlaError:
-                    raise  # the writer's verdict on this source (its frames do not fit the dataset)
-                except Exception as exc:  # noqa: BLE001 -- LeRobot, the encoders, the disk: not the source's fault
-                    raise classify_environment(exc, spec.partial) or WriteFailure(s.path, exc) from exc
-                r = SourceResult(i, s.path, "converted", 1, episode.num_frames, time.perf_counter() - t0,
-                                 detection_rate=dict(episode.detection_rate))
-            except WriteFailure:
-                raise
-            except Exception as exc:  # noqa: BLE001 -- every source error is reported or stops the run
-                env = classify_environment(exc, spec.partial)
-                if env is not None:  # the machine's fault (disk full, read-only...): stop, never blame the source
-                    raise env from None
-                msg = one_line(exc)
-                if spec.on_error == "fail":
-                    raise GfvlaError(naming(s.path, msg)) from None
-                r = SourceResult(i, s.path, "skipped", error=msg, seconds=time.perf_counter() - t0)
-            results.append(r)
-            write_progress(spec, c, len(results))
-            if on_source is not None:
-                on_source(r)
-            t0 = time.perf_counter()
+                    episode, analysis = take()  # read (perception, engine) while the previous source was written
+                    if writer is None:
+                        writer = writer_type(
+                            spec.chunk_dir(c), dataset_spec, repo_id=f"local/{spec.chunk_dir(c).name}",
+                            engine_config=cfg, encoder_threads=spec.encoder_threads,
+                            encoding=EncodingOptions.from_dict(spec.encoding))
+                    try:
+                        writer.add_episode(episode, analysis)
+                    except GfvlaError:
+                        raise  # the writer's verdict on this source (its frames do not fit the dataset)
+                    except Exception as exc:  # noqa: BLE001 -- LeRobot, the encoders, the disk: not the source's fault
+                        raise classify_environment(exc, spec.partial) or WriteFailure(s.path, exc) from exc
+                    r = SourceResult(i, s.path, "converted", 1, episode.num_frames, time.perf_counter() - t0,
+                                     detection_rate=dict(episode.detection_rate))
+                except WriteFailure:
+                    raise
+                except Exception as exc:  # noqa: BLE001 -- every source error is reported or stops the run
+                    env = classify_environment(exc, spec.partial)
+                    if env is not None:  # the machine's fault (disk full, read-only...): stop, never blame the source
+                        raise env from None
+                    msg = one_line(exc)
+                    if spec.on_error == "fail":
+                        raise GfvlaError(naming(s.path, msg)) from None
+                    r = SourceResult(i, s.path, "skipped", error=msg, seconds=time.perf_counter() - t0)
+                results.append(r)
+                write_progress(spec, c, len(results))
+                if on_source is not None:
+                    on_source(r)
+                t0 = time.perf_counter()
         write_manifest(spec, ChunkManifest.from_results(c, spec.chunks[c], results))
         if writer is not None:
             writer.close()  # finalize, gf parts, rename <chunk>.partial -> <chunk>: the chunk is complete

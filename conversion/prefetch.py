@@ -23,8 +23,10 @@ class _Failed:
 
 def prefetched(items: Iterable[T], read: Callable[[T], R]) -> Iterator[tuple[T, Callable[[], R]]]:
     """Yield `(item, take)` in order, where `take()` returns `read(item)` or raises what it raised; `read` of the
-    next item runs in a background thread meanwhile. Stopping early leaves at most one read running, which ends on
-    its own (a daemon thread: it never keeps the process alive)."""
+    next item runs in a background thread meanwhile. Closing the generator early (use `contextlib.closing`, so that
+    an exception closes it at once) waits for the read in progress to end: a thread still inside native code when
+    the interpreter exits is killed there, and in C++ code that catches everything (OpenCV, LLVM) that aborts the
+    process (`FATAL: exception not rethrown`) instead of letting it exit with its message."""
     items = list(items)
     results: queue.Queue = queue.Queue(maxsize=1)
     stop = threading.Event()
@@ -58,6 +60,7 @@ def prefetched(items: Iterable[T], read: Callable[[T], R]) -> Iterator[tuple[T, 
             yield item, take
     finally:
         stop.set()
+        thread.join()
 
 
 _END = object()
@@ -69,7 +72,8 @@ def read_ahead(frames: Iterable[T], depth: int = 8) -> Iterator[T]:
     For camera streams: decoding (PyAV, OpenCV's imread/imdecode) releases the GIL, so it runs beside the
     consumer's work (detection, LeRobot's add_frame) instead of between its steps. Items come in order; an
     exception raised by the stream is raised where its item would have been; when the consumer stops early the
-    thread stops too and closes the stream's iterator (its file)."""
+    thread stops too (after the item it is decoding, waited for as in `prefetched`) and closes the stream's
+    iterator (its file)."""
     items: queue.Queue = queue.Queue(maxsize=max(1, depth))
     stop = threading.Event()
 
@@ -109,3 +113,4 @@ def read_ahead(frames: Iterable[T], depth: int = 8) -> Iterator[T]:
             yield item
     finally:
         stop.set()
+        thread.join()

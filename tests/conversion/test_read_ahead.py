@@ -62,3 +62,49 @@ def test_stopping_early_stops_the_thread_and_closes_the_stream():
     assert closed.wait(5)
     worker.join(5)
     assert not worker.is_alive()
+
+
+def _alive(name: str) -> list[threading.Thread]:
+    return [t for t in threading.enumerate() if t.name == name and t.is_alive()]
+
+
+def test_closing_the_source_prefetch_waits_for_the_read_in_progress():
+    """A read still running in native code when the interpreter exits is killed there (OpenCV's and LLVM's C++
+    catches then abort the process): closing the prefetch returns only once the read in progress has ended."""
+    from contextlib import closing
+
+    from gfvla_conversion.prefetch import prefetched
+
+    started, finished = threading.Event(), threading.Event()
+
+    def read(i):
+        if i == 1:
+            started.set()
+            time.sleep(0.5)
+            finished.set()
+        return i
+
+    with closing(prefetched(range(5), read)) as ahead:
+        for i, take in ahead:
+            assert take() == 0
+            assert started.wait(5)
+            break
+    assert finished.is_set() and not _alive("gfvla-read-ahead")
+
+
+def test_a_run_stopped_by_an_error_leaves_no_reader_running(tmp_path, monkeypatch):
+    """`gfvla convert` stopped after its first source (the dataset writer cannot be imported): when the error
+    reaches the caller no source is still being read in the background."""
+    from fixtures.sources import TOPIC_MAP, make_bags
+    from gfvla_conversion import convert_chunk
+    from gfvla_conversion.background_import import WriterUnavailable
+    from gfvla_conversion.convert import ConvertOptions, convert
+
+    def unavailable():
+        raise WriterUnavailable("LeRobot's dataset writer cannot be imported (test)")
+
+    monkeypatch.setattr(convert_chunk, "writer_class", unavailable)
+    bags = make_bags(tmp_path / "bags", n=4, duration=1.0)
+    with pytest.raises(WriterUnavailable):
+        convert(ConvertOptions("trials", [bags], tmp_path / "ds", topic_map=TOPIC_MAP, workers=1, progress=False))
+    assert not _alive("gfvla-read-ahead")

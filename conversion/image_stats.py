@@ -61,15 +61,7 @@ def _mean_like_numpy(total: np.ndarray, n: int) -> np.ndarray:
     return np.true_divide(total, np.intp(n), out=total, casting="unsafe")
 
 
-def _base_class() -> type:
-    from lerobot.datasets import compute_stats
-
-    return getattr(compute_stats, "_LEROBOT_RUNNING_QUANTILE_STATS", compute_stats.RunningQuantileStats)
-
-
-def _build_class() -> type:
-    base = _base_class()
-
+def _build_class(base: type) -> type:
     class CompiledQuantileStats(base):
         """LeRobot's `RunningQuantileStats` with the per-frame pass compiled for integer images of 2+ channels."""
 
@@ -134,21 +126,26 @@ def _build_class() -> type:
     return CompiledQuantileStats
 
 
+_lerobot: type | None = None  # LeRobot's class, kept when the compiled one first replaces it
 _compiled: type | None = None
 
 
 def install() -> type:
     """Make LeRobot's encoder threads use `CompiledQuantileStats` (the class is built once); returns it."""
-    global _compiled
+    global _lerobot, _compiled
     from lerobot.datasets import compute_stats
 
     if _compiled is None:
-        compute_stats._LEROBOT_RUNNING_QUANTILE_STATS = _base_class()
-        _compiled = _build_class()
+        _lerobot = compute_stats.RunningQuantileStats
+        _compiled = _build_class(_lerobot)
     compute_stats.RunningQuantileStats = _compiled
     return _compiled
 
 
 def lerobot_class() -> type:
     """LeRobot's own `RunningQuantileStats`, installed or not."""
-    return _base_class()
+    if _lerobot is not None:
+        return _lerobot
+    from lerobot.datasets import compute_stats
+
+    return compute_stats.RunningQuantileStats

@@ -7,8 +7,8 @@
 
 Frames go through `LeRobotDataset.create / add_frame / save_episode / finalize` with what was recorded (state,
 action, task, cameras). The engine's columns do not: LeRobot's `add_frame` checks and buffers every column of every
-frame, and its per-episode `embed_images` map pays per column on every row (with them, a plain loop of the same
-frames took 28 % longer: 11.2 s against 8.7 s for 8 trial bags of 8 s). The writer keeps them per episode, the
+frame, and its per-episode `embed_images` map pays per column on every row (over all of gfvla's columns 3.4x
+what it pays over the recorded ones: `benchmarks/bench_embed_map.py`). The writer keeps them per episode, the
 gfvla string columns (`schema.GF_STRING_COLUMNS`: scene graph, plan, segments, provenance) and the numeric ones
 (`schema.ENGINE_NUMERIC_COLUMNS`, with their statistics computed by LeRobot's own `compute_episode_stats`), and
 writes them after `finalize` in the one rewrite of each data file that adds the language columns
@@ -91,7 +91,7 @@ class EnrichedDatasetWriter:
     `save_episode` runs LeRobot's per-episode `embed_images` as LeRobot ships it: a row-by-row `datasets` map that
     rebuilds the HF features from the Arrow schema once per row, a no-op for video datasets whose cost grows with
     the columns (`benchmarks/bench_conversion.py --only overhead`). LeRobot 0.6.1 offers no way to skip it; the
-    string columns, the widest, are kept out of it (held here per episode, written by `close()`)."""
+    engine's columns are kept out of it (held here per episode, written by `close()`)."""
 
     def __init__(self, out: str | Path, spec: S.DatasetSpec, *, repo_id: str | None = None,
                  engine_config: Any = None, image_writer_threads: int = 0, parallel_encoding: bool = False,
@@ -173,7 +173,8 @@ class EnrichedDatasetWriter:
         return summary
 
     def close(self) -> Path:
-        """Finalize, add the string and language columns and the episode columns, move the dataset into place."""
+        """Finalize, add the engine's and the language columns, their statistics and the episode columns, move the
+        dataset into place."""
         if self._closed:
             return self.out
         self._closed = True

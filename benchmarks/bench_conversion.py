@@ -40,11 +40,15 @@ Every figure is the median of `--repeats` runs, each variant run back to back in
     68fb969 tree (exported with `git archive` into a temporary folder, run with this .venv) beside today's, back to
     back in each repeat; wall and CPU (user+sys of the command, its children included) medians, and their ratios.
     Skipped with a note when git or the commit is not available (a source archive without history).
+(e) encoding modes for trials: `gfvla_conversion.convert` of `--trials-bags` bags in this process with LeRobot's
+    streaming encoder (the default) and with its batch encoding (temporary PNGs), back to back in each repeat; wall
+    and process CPU medians. No target: it is the measurement behind the default (`conversion/encoding.py`).
 
 Prints `uptime` before and after: on a shared machine the ratios move with the load. Exits 1 if a target is missed.
 
     .venv/bin/python benchmarks/bench_conversion.py [--bags 8] [--scale-bags 16,32] [--seconds 8] [--repeats 3]
-                                                    [--only overhead|scaling|demos|trials] [--demos DIR]
+                                                    [--only overhead|scaling|demos|trials|encoding]
+                                                    [--demos DIR]
                                                     [--trials-bags 4] [--baseline-commit 68fb969]
 """
 
@@ -213,7 +217,7 @@ def main() -> int:
                     help="comma-separated workload sizes (bags) of the 2-worker measurement (b); target on the largest")
     ap.add_argument("--seconds", type=float, default=8.0)
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--only", choices=("overhead", "scaling", "demos", "trials"))
+    ap.add_argument("--only", choices=("overhead", "scaling", "demos", "trials", "encoding"))
     ap.add_argument("--trials-bags", type=int, default=4, help="bags of the trials A/B against the old code (d)")
     ap.add_argument("--baseline-commit", default="68fb969", help="the old code of (d)")
     ap.add_argument("--demos", type=Path, default=None,
@@ -236,6 +240,8 @@ def main() -> int:
             ok &= demos(tmp, args)
         if args.only in (None, "trials"):
             ok &= trials_ab(tmp, args)
+        if args.only in (None, "encoding"):
+            encoding_modes(tmp, args)
         print(f"after: {uptime()}")
         print("OK" if ok else "TARGET MISSED")
         return 0 if ok else 1
@@ -492,6 +498,33 @@ def trials_ab(tmp: Path, args) -> bool:
     print(f"{'today':>12}: {m['new'][0]:6.1f} s wall  {m['new'][1]:6.1f} s CPU")
     print(f"speed-up {ratio:.2f}x wall (target >= 2x), CPU today / old {m['new'][1] / m['old'][1]:.2f}", flush=True)
     return ratio >= 2.0
+
+
+def encoding_modes(tmp: Path, args) -> None:
+    """(e) streaming against batch encoding of the same trial bags, in this process, back to back."""
+    from gfvla_conversion.convert import ConvertOptions, convert
+    from gfvla_conversion.encoding import EncodingOptions
+
+    bags = make_bags(tmp / "encbags", args.trials_bags, args.seconds)
+    t: dict[str, list[tuple[float, float]]] = {"streaming": [], "batch": []}
+    frames = 0
+    for r in range(args.repeats):
+        for mode in t:
+            t0, c0 = time.perf_counter(), time.process_time()
+            s = convert(ConvertOptions("trials", [bags], tmp / f"enc_{mode}{r}", topic_map=TOPIC_MAP, encoder_threads=1,
+                                       progress=False, encoding=EncodingOptions(streaming=mode == "streaming")))
+            t[mode].append((time.perf_counter() - t0, time.process_time() - c0))
+            frames = s.frames
+            shutil.rmtree(tmp / f"enc_{mode}{r}", ignore_errors=True)
+        print(f"encoding repeat {r}: streaming {t['streaming'][-1][0]:.1f} s, batch {t['batch'][-1][0]:.1f} s "
+              f"({uptime()})", flush=True)
+    m = {k: (statistics.median(w for w, _ in v), statistics.median(c for _, c in v)) for k, v in t.items()}
+    print(f"\n(e) trials, {args.trials_bags} bags x {args.seconds:g} s, {frames} frames, in this process; medians of "
+          f"{args.repeats}")
+    for k, (w, c) in m.items():
+        print(f"{k:>10}: {w:6.1f} s wall  {c:6.1f} s CPU")
+    print(f"streaming / batch: {m['streaming'][0] / m['batch'][0]:.2f} wall, {m['streaming'][1] / m['batch'][1]:.2f} "
+          f"CPU", flush=True)
 
 
 def _spec_of(dataset: Path):

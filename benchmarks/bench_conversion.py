@@ -8,12 +8,10 @@ Every figure is the median of `--repeats` runs, each variant run back to back in
     the same reader and writes the same frames (state, action, both cameras) with the same encoder (h264
     ultrafast, 1 encoder thread) through create/add_frame/save_episode/finalize, into one dataset. Target <= +10 %.
     The baseline is the loop with gfvla's encoder-side image statistics (`gfvla_conversion.image_stats`: LeRobot's
-    per-frame statistics in one compiled pass, the same numbers), so both use the same encoder code; the loop as
-    LeRobot ships it ("plain") is printed beside it. gfvla's writer, like the loop, runs LeRobot's row-by-row
-    `embed_images` map on every episode (a no-op for video datasets whose cost grows with the columns; LeRobot has no
-    supported way to skip it) over the columns it hands LeRobot: all but the four string columns, which it writes
-    after `finalize`. Both are run once more inside `embed_skip.skip_noop_embed` (benchmark-only) to show what that
-    map costs each ("+skip").
+    per-frame statistics in one compiled pass, the same numbers) and LeRobot's per-episode `embed_images` map skipped
+    where it changes nothing (`gfvla_conversion.embed_noop`: no feature to embed, as in every video dataset), as
+    gfvla's writer does, so both run the same LeRobot code: the strict baseline. The loop with LeRobot's map, and
+    the loop as LeRobot ships it ("plain"), are printed beside it.
     Split into its parts, each measured on its own:
       engine      analyze() of every episode's tracks (entropy, MI, relations, segmentation, plan, graphs)
       gf columns  EnrichedDatasetWriter with the analyses precomputed minus the plain loop (the gf.* and scene-graph
@@ -85,11 +83,10 @@ def plain_lerobot(bags: list[Path], out: Path, encoder_threads: int = 1, skip_em
                   streaming: bool = True, compiled_stats: bool = False) -> tuple[float, int]:
     """The baseline: same reader, same frames, same encoder settings (h264 ultrafast, LeRobot's streaming encoder
     fed without dropping frames, as our writer does); no engine, no gf columns, one dataset.
-    `skip_embed`: save episodes inside `embed_skip.skip_noop_embed()` (what skipping the embed map would save).
+    `skip_embed`: save episodes inside `embed_skip.skip_noop_embed()` (the map skipped where it changes nothing, as
+    gfvla's writer does); otherwise inside `embed_skip.lerobot_embed()` (LeRobot's map as shipped).
     `compiled_stats`: the encoder threads' image statistics computed by `gfvla_conversion.image_stats` (as gfvla's
     writer does; same numbers) instead of LeRobot's own class."""
-    import contextlib
-
     import numpy as np
     from lerobot.configs.video import RGBEncoderConfig
     from lerobot.datasets import LeRobotDataset, compute_stats
@@ -97,10 +94,10 @@ def plain_lerobot(bags: list[Path], out: Path, encoder_threads: int = 1, skip_em
     from gfvla_conversion import image_stats
     from gfvla_conversion.encoding import wait_for_encoders
     from gfvla_conversion.trials import read_trial
-    from embed_skip import skip_noop_embed
+    from embed_skip import lerobot_embed, skip_noop_embed
 
     compute_stats.RunningQuantileStats = image_stats.install() if compiled_stats else image_stats.lerobot_class()
-    scope = skip_noop_embed if skip_embed else contextlib.nullcontext
+    scope = skip_noop_embed if skip_embed else lerobot_embed
     t0 = time.perf_counter()
     ds = None
     frames = 0
@@ -252,9 +249,7 @@ def main() -> int:
 def overhead(tmp: Path, args) -> bool:
     bags = make_bags(tmp / "bags", args.bags, args.seconds)
     files = sorted(bags.glob("*.mcap"))
-    from embed_skip import skip_noop_embed
-
-    keys = ("plain", "plain_stats", "plain_skip", "engine", "writer", "w1", "w1_skip", "vquick", "vfull")
+    keys = ("plain", "plain_stats", "plain_skip", "engine", "writer", "w1", "vquick", "vfull")
     rows: dict[str, list[float]] = {k: [] for k in keys}
     frames = None
     for r in range(args.repeats):
@@ -263,43 +258,40 @@ def overhead(tmp: Path, args) -> bool:
         t_skip, _ = plain_lerobot(files, tmp / f"plainskip{r}", skip_embed=True, compiled_stats=True)
         t_engine, analyses = engine_only(files)
         t1, n1 = gfvla_convert(bags, tmp / f"w1_{r}", 1)
-        with skip_noop_embed():
-            t1_skip, _ = gfvla_convert(bags, tmp / f"w1skip_{r}", 1)
         spec = _spec_of(tmp / f"w1_{r}")
         t_writer = writer_precomputed(files, analyses, tmp / f"writer{r}", spec)
         assert n1 == n_plain, (n1, n_plain)
         frames = n1
         vq, vf = validation(tmp / f"w1_{r}", "quick"), validation(tmp / f"w1_{r}", "full")
-        for k, v in zip(keys, (t_plain, t_stats, t_skip, t_engine, t_writer, t1, t1_skip, vq, vf)):
+        for k, v in zip(keys, (t_plain, t_stats, t_skip, t_engine, t_writer, t1, vq, vf)):
             rows[k].append(v)
         print(f"repeat {r}: plain {t_plain:.1f} s, plain+compiled stats {t_stats:.1f} s, plain+compiled "
               f"stats+skip {t_skip:.1f} s, engine {t_engine:.1f} s, "
-              f"writer {t_writer:.1f} s, convert x1 {t1:.1f} s, convert x1+skip {t1_skip:.1f} s, "
+              f"writer {t_writer:.1f} s, convert x1 {t1:.1f} s, "
               f"validate quick {vq:.2f} s / full {vf:.2f} s "
               f"({uptime()})", flush=True)
         for p in tmp.glob(f"*{r}"):
             shutil.rmtree(p, ignore_errors=True)
     m = {k: statistics.median(v) for k, v in rows.items()}
-    over = m["w1"] / m["plain_stats"] - 1
+    over = m["w1"] / m["plain_skip"] - 1  # strict: the loop with gfvla's encoder-side statistics and embed skip
+    over_map = m["w1"] / m["plain_stats"] - 1
     over_shipped = m["w1"] / m["plain"] - 1
-    over_skip = m["w1_skip"] / m["plain_skip"] - 1
-    gf_cols = m["writer"] - m["plain_stats"]
+    gf_cols = m["writer"] - m["plain_skip"]
     rest = m["w1"] - m["writer"] - m["engine"]
     print(f"\n(a) {args.bags} bags x {args.seconds:g} s, {frames} frames, 2 cameras 240x320, h264 ultrafast, "
           f"1 encoder thread; medians of {args.repeats}")
     print(f"plain LeRobot add_frame loop : {m['plain']:6.1f} s  {frames / m['plain']:7.1f} frames/s   (LeRobot as "
           f"shipped)")
     print(f"  same, compiled image stats : {m['plain_stats']:6.1f} s  {frames / m['plain_stats']:7.1f} frames/s   "
-          f"(gfvla's encoder-side statistics, same numbers: the baseline with gfvla's encoder settings)")
-    print(f"  same, embed map skipped    : {m['plain_skip']:6.1f} s  {frames / m['plain_skip']:7.1f} frames/s")
+          f"(gfvla's encoder-side statistics, same numbers)")
+    print(f"  same, embed map skipped    : {m['plain_skip']:6.1f} s  {frames / m['plain_skip']:7.1f} frames/s   "
+          f"(and the no-op embed map skipped, as gfvla's writer does: the baseline with gfvla's settings)")
     print(f"gfvla convert, 1 worker      : {m['w1']:6.1f} s  {frames / m['w1']:7.1f} frames/s   overhead "
-          f"{over:+.1%} vs plain with compiled stats (target <= +10%); {over_shipped:+.1%} vs plain as shipped")
-    print(f"  same, embed map skipped    : {m['w1_skip']:6.1f} s  {frames / m['w1_skip']:7.1f} frames/s   overhead "
-          f"{over_skip:+.1%} vs plain+stats+skip; the map costs convert {m['w1'] / m['w1_skip'] - 1:+.1%}, "
-          f"the plain loop {m['plain_stats'] / m['plain_skip'] - 1:+.1%}")
-    print(f"  engine (analyze)           : {m['engine']:6.2f} s  {m['engine'] / m['plain_stats']:+.1%} of plain")
-    print(f"  gf columns (writer-plain)  : {gf_cols:6.2f} s  {gf_cols / m['plain_stats']:+.1%} of plain")
-    print(f"  rest (scan, plan, checks)  : {rest:6.2f} s  {rest / m['plain_stats']:+.1%} of plain")
+          f"{over:+.1%} vs plain with compiled stats and the skip (strict; target <= +10%); {over_map:+.1%} vs "
+          f"plain with compiled stats and LeRobot's map; {over_shipped:+.1%} vs plain as shipped")
+    print(f"  engine (analyze)           : {m['engine']:6.2f} s  {m['engine'] / m['plain_skip']:+.1%} of plain")
+    print(f"  gf columns (writer-plain)  : {gf_cols:6.2f} s  {gf_cols / m['plain_skip']:+.1%} of plain")
+    print(f"  rest (scan, plan, checks)  : {rest:6.2f} s  {rest / m['plain_skip']:+.1%} of plain")
     print(f"  final validation quick     : {m['vquick']:6.2f} s  (full, not run by convert: {m['vfull']:.2f} s)",
           flush=True)
     return over <= 0.10

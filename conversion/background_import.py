@@ -1,4 +1,4 @@
-"""Import the dataset writer's modules (LeRobot: torch, datasets, transformers; seconds of a fresh interpreter's
+"""Import the dataset writer's modules (LeRobot: torch, torchvision, HF datasets; seconds of a fresh interpreter's
 start) in a background thread while the command does what does not need them: the pre-scan and reading the first
 source, mostly C code (mcap decompression, video decoding, OpenCV) that releases the GIL.
 
@@ -19,6 +19,9 @@ needs: Python then hands one of them a partly initialized module or raises its `
 sides load (`SHARED`: the numeric and file-format libraries the readers and the engine use, which LeRobot's import
 loads too) are therefore imported in the calling thread before the background thread starts, so that the two
 threads then import disjoint sets of modules.
+
+LeRobot's dataset modules are imported without transformers, which they load only for a tokenizer step that a
+conversion never builds (`deferred_transformers`: 40 % of the import).
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ import importlib
 import logging
 import threading
 
+from gfvla_conversion.deferred_transformers import import_deferring_transformers
 from gfvla_data.errors import GfvlaError
 
 log = logging.getLogger(__name__)
@@ -48,7 +52,7 @@ _torch_done = threading.Event()  # torch imported (or failed to) by the backgrou
 def _import_all(names: tuple[str, ...]) -> None:
     try:
         for name in names:
-            importlib.import_module(name)
+            import_deferring_transformers(name)
             if name == "torch":
                 _torch_done.set()
     except BaseException as exc:  # noqa: BLE001 -- the importing caller raises it again, where it is handled
@@ -98,7 +102,7 @@ def writer_class():
 
     try:
         for name in WRITER_MODULES:
-            importlib.import_module(name)
+            import_deferring_transformers(name)
     except Exception as exc:  # noqa: BLE001 -- any failure of a library's import (ImportError, OSError of a .so)
         raise WriterUnavailable(f"LeRobot's dataset writer cannot be imported ({exception_line(exc)}); repair the "
                                 "installation (make setup) and run the command again") from exc

@@ -254,6 +254,24 @@ class KeptFrames:
         if not self.kept:
             self._drop()
 
+    def keep_now(self) -> bool:
+        """Decode the whole stream now, in the calling thread, and keep it for the writer's pass (as a perception
+        pass followed by `end_perception()` does). Decodes nothing and returns False when the budget has no room
+        (the writer's pass then decodes, as the plain stream does). Raises what decoding raises."""
+        n = len(self.source)
+        if self._tried or not self.budget.reserve(self.frame_bytes * n):
+            self.end_perception()
+            return False
+        self._tried = True
+        reservation = _Reservation(self.budget, self.frame_bytes * n)
+        weakref.finalize(self, reservation.give_back)
+        self._reservation, self._kept = reservation, deque()
+        try:
+            self._kept.extend(self.source)
+        finally:
+            self.end_perception()  # drops the frames unless they are complete
+        return self.kept
+
     def __iter__(self) -> Iterator[np.ndarray]:
         if self.kept:
             return self._replay() if self._perceiving else self._hand_over()

@@ -253,7 +253,7 @@ def run_local(spec: RunSpec, workers: int = 1, progress: bool = True) -> list[So
     progress bar counting finished sources.
 
     Why rank 0 runs here rather than on a pool of `workers` processes: every process that converts pays LeRobot's
-    import (torch, datasets, transformers: ~5-7 s of CPU); this process needs it anyway to finish (aggregate,
+    import (torch, torchvision, HF datasets: ~4 s of CPU); this process needs it anyway to finish (aggregate,
     validate), so a pool would pay it once more, on the same cores, for nothing. The child is started first so that
     its import and this process's run side by side."""
     import _thread

@@ -81,13 +81,26 @@ def reader_options(kind: str, *, topic_map: Path | None, backend: str, backend_o
     return {"backend": backend, "backend_options": backend_options, "dataset_fps": fps}
 
 
+def decode_cameras_now(episode):
+    """The episode with its camera frames decoded now, in the reading thread, where `FRAME_BUDGET` has room (a
+    trial's images are otherwise decoded from the bag while the writer adds its frames, on the path every episode
+    waits for). The frames are the same either way; a stream that does not fit is decoded by the writer."""
+    from gfvla_conversion.demo_frames import KeptFrames
+
+    for name, stream in list(episode.cameras.items()):
+        kept = KeptFrames(stream, stream.height * stream.width * 3)
+        if kept.keep_now():
+            episode.cameras[name] = kept
+    return episode
+
+
 def read_source(kind: str, path: str | Path, reader: dict):
     """The SourceEpisode of one source."""
     wait_for_torch()  # the readers' SciPy calls look at torch: never at a half-imported one
     if kind == "trials":
         from gfvla_conversion.trials import read_trial
 
-        return read_trial(path, reader["topic_map"], reader.get("dataset_fps"))
+        return decode_cameras_now(read_trial(path, reader["topic_map"], reader.get("dataset_fps")))
     from gfvla_conversion.demos import read_demo
 
     episode = read_demo(path, reader["backend"], backend_options=reader.get("backend_options") or None)

@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator
 
-from gfvla_conversion import image_stats
+from gfvla_conversion import embed_noop, image_stats
 from gfvla_conversion import schema as S
 from gfvla_conversion.dataset_meta import (EpisodeStrings, episode_columns, write_episode_columns, write_episode_stats,
                                           write_frame_columns)
@@ -88,10 +88,9 @@ class EnrichedDatasetWriter:
     `encoder_threads` goes to `LeRobotDataset.create(encoder_threads=...)`: threads per video encoder (None lets
     the codec choose; 1 per worker when several workers share the machine).
 
-    `save_episode` runs LeRobot's per-episode `embed_images` as LeRobot ships it: a row-by-row `datasets` map that
-    rebuilds the HF features from the Arrow schema once per row, a no-op for video datasets whose cost grows with
-    the columns (`benchmarks/bench_conversion.py --only overhead`). LeRobot 0.6.1 offers no way to skip it; the
-    engine's columns are kept out of it (held here per episode, written by `close()`)."""
+    LeRobot's per-episode `embed_images` (a row-by-row `datasets` map, a no-op for video datasets, whose cost grows
+    with the rows and columns) runs only where a feature needs it (`embed_noop`); the engine's columns stay out of
+    LeRobot's per-frame path anyway (held here per episode, written by `close()`)."""
 
     def __init__(self, out: str | Path, spec: S.DatasetSpec, *, repo_id: str | None = None,
                  engine_config: Any = None, image_writer_threads: int = 0, parallel_encoding: bool = False,
@@ -113,6 +112,7 @@ class EnrichedDatasetWriter:
         self.encoding = encoding or EncodingOptions()
         if self.encoding.streaming and spec.use_videos:
             image_stats.install()  # LeRobot's per-frame image statistics, same numbers, one compiled pass
+        embed_noop.install()  # LeRobot's per-row embed map, skipped where it changes nothing (no image features)
         self._ds = LeRobotDataset.create(
             repo_id or f"local/{self.out.name}", fps=int(spec.fps), features=lerobot_features(self.features),
             root=self.partial,

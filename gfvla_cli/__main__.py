@@ -1,5 +1,5 @@
 import sys
 
-from gfvla_cli.main import main
+from gfvla_cli.main import console_main
 
-sys.exit(main())
+sys.exit(console_main())

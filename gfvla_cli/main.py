@@ -7,6 +7,7 @@ Subcommands register themselves through `SUBCOMMANDS`: a module exposing `add_pa
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib
 import sys
 
@@ -67,5 +68,16 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
+def console_main() -> int:
+    """The `gfvla` command: `main()`, then a quick exit. Once the command is done, the collector's last passes at
+    interpreter exit would walk every object that torch's and LeRobot's imports created (0.6 s of a 10 s
+    conversion on a 2-core machine) to find cycles that hold nothing left to write (every file is closed by then);
+    `gc.freeze()` leaves those objects out of them. Only here, where the process ends next: `main()` called from
+    Python keeps the collector as it was."""
+    rc = main()
+    gc.freeze()
+    return rc
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(console_main())

@@ -1,5 +1,6 @@
 """A dataset written without videos stores its camera frames as PNG bytes inside the parquet files (LeRobot's
-per-episode `embed_images`, which the writer runs as LeRobot ships it), not as paths to the emptied staging folder."""
+per-episode `embed_images`, which the writer runs whenever a feature needs it: here the images), not as paths
+to the emptied staging folder."""
 
 from __future__ import annotations
 

@@ -124,3 +124,32 @@ def test_nothing_is_kept_beyond_half_of_the_available_memory(monkeypatch):
     kept = KeptFrames(CountingSource(), FRAME, budget)
     list(kept)
     assert kept.kept
+
+
+def test_keep_now_decodes_in_the_calling_thread_for_the_writer():
+    src, budget = CountingSource(), FrameBudget(10 * FRAME)
+    kept = KeptFrames(src, FRAME, budget)
+    assert kept.keep_now() and src.decoded == 6 and budget.used == 6 * FRAME
+    assert same(list(kept)) and src.decoded == 6  # the writer's pass decoded nothing
+    assert budget.used == 0
+
+
+def test_keep_now_without_room_decodes_nothing_and_the_writer_decodes():
+    src, budget = CountingSource(), FrameBudget(5 * FRAME)
+    kept = KeptFrames(src, FRAME, budget)
+    assert not kept.keep_now() and src.decoded == 0 and budget.used == 0
+    assert same(list(kept)) and src.decoded == 6
+
+
+class FailingSource(CountingSource):
+    def __iter__(self):
+        yield from list(super().__iter__())[:3]
+        raise RuntimeError("corrupt frame 3")
+
+
+def test_keep_now_raises_what_decoding_raises_and_gives_the_budget_back():
+    budget = FrameBudget(10 * FRAME)
+    kept = KeptFrames(FailingSource(), FRAME, budget)
+    with pytest.raises(RuntimeError, match="corrupt frame 3"):
+        kept.keep_now()
+    assert budget.used == 0 and not kept.kept

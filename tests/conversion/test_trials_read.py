@@ -209,3 +209,23 @@ def test_listed_object_absent_from_the_bag_is_masked(bag):
     z = ep.tracks.entity_index("block_z")
     assert not ep.tracks.valid[:, z].any() and ep.metadata["objects_absent"] == ["block_z"]
     assert ep.detection_rate["block_z"] == 0.0
+
+
+def test_read_source_decodes_the_cameras_ahead_with_the_same_frames(bag, episode, monkeypatch):
+    from gfvla_conversion import demo_frames
+    from gfvla_conversion.sources import read_source
+
+    reader = {"topic_map": str(RECIPE), "dataset_fps": None}
+    lazy = {name: [f.copy() for f in cam] for name, cam in episode.cameras.items()}
+    ahead = read_source("trials", bag, reader)
+    assert set(ahead.cameras) == set(lazy)
+    for name, cam in ahead.cameras.items():
+        assert isinstance(cam, demo_frames.KeptFrames) and cam.kept  # decoded in the reading thread
+        frames = list(cam)
+        assert len(frames) == len(lazy[name]) and all(np.array_equal(a, b) for a, b in zip(frames, lazy[name]))
+    assert demo_frames.FRAME_BUDGET.used == 0  # handed over and released
+    monkeypatch.setattr(demo_frames.FRAME_BUDGET, "limit", 0)  # no room: the writer decodes from the bag
+    lazy_again = read_source("trials", bag, reader)
+    assert all(not isinstance(c, demo_frames.KeptFrames) or not c.kept for c in lazy_again.cameras.values())
+    for name, cam in lazy_again.cameras.items():
+        assert all(np.array_equal(a, b) for a, b in zip(cam, lazy[name]))

@@ -1,0 +1,129 @@
+"""LeRobot's dataset modules imported without transformers (`deferred_transformers`): a conversion never loads it,
+LeRobot's tokenizer step still builds a real tokenizer afterwards, and whatever else asks for transformers while
+the stand-in is registered (another name, a submodule, another thread) gets the real one.
+
+Each case runs in a fresh interpreter: they are about what `sys.modules` holds."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from fixtures.sources import TOPIC_MAP, make_bags
+
+pytestmark = pytest.mark.timeout(300)
+
+
+def run(code: str, *args: str) -> str:
+    r = subprocess.run([sys.executable, "-c", textwrap.dedent(code), *args], capture_output=True, text=True,
+                       timeout=280)
+    assert r.returncode == 0, r.stderr[-3000:]
+    return r.stdout
+
+
+def test_lerobot_datasets_import_without_transformers_and_the_tokenizer_step_still_works(tmp_path):
+    out = run("""
+        import sys
+        from gfvla_conversion.deferred_transformers import DeferredName, import_deferring_transformers
+        import_deferring_transformers("lerobot.datasets")
+        import lerobot.processor.tokenizer_processor as tp
+        assert "transformers" not in sys.modules, "transformers was imported"
+        assert isinstance(tp.AutoTokenizer, DeferredName) and isinstance(tp.AutoProcessor, DeferredName)
+
+        # a tiny word-level tokenizer saved to disk, loaded by LeRobot's step through the deferred name
+        from tokenizers import Tokenizer, models, pre_tokenizers
+        tok = Tokenizer(models.WordLevel({"[UNK]": 0, "[PAD]": 1, "pick": 2, "the": 3, "cube": 4}, unk_token="[UNK]"))
+        tok.pre_tokenizer = pre_tokenizers.Whitespace()
+        from transformers import PreTrainedTokenizerFast
+        assert type(sys.modules["transformers"]).__name__ == "_LazyModule"  # the real one, after the import
+        PreTrainedTokenizerFast(tokenizer_object=tok, unk_token="[UNK]", pad_token="[PAD]").save_pretrained(sys.argv[1])
+        step = tp.TokenizerProcessorStep(tokenizer_name=sys.argv[1], max_length=6)
+        import transformers
+        assert isinstance(step.input_tokenizer, transformers.PreTrainedTokenizerBase)
+        assert isinstance(step.input_tokenizer, tp.AutoTokenizer.from_pretrained(sys.argv[1]).__class__)
+        ids = step.input_tokenizer("pick the cube", padding="max_length", max_length=6)["input_ids"]
+        assert ids == [2, 3, 4, 1, 1, 1], ids
+        assert tp.AutoTokenizer.from_pretrained == transformers.AutoTokenizer.from_pretrained
+        print("ok", repr(tp.AutoTokenizer))
+    """, str(tmp_path / "tok"))
+    assert "ok <transformers.AutoTokenizer, imported>" in out
+
+
+def test_other_requests_during_the_import_get_the_real_transformers(tmp_path):
+    # A module imported through the stand-in that also asks for another name and a submodule, while another
+    # thread asks for a third name: all three are the real objects, the two deferred names stay deferred.
+    (tmp_path / "probe_mod.py").write_text(textwrap.dedent("""
+        import sys, threading
+        from transformers import AutoProcessor, AutoTokenizer
+        STAND_IN = type(sys.modules["transformers"]).__name__
+        got = {}
+        def other_thread():
+            from transformers import PreTrainedTokenizerBase
+            got["thread"] = PreTrainedTokenizerBase
+        t = threading.Thread(target=other_thread)
+        t.start()
+        t.join()
+        import transformers.utils.versions as versions
+        from transformers import __version__ as VERSION
+    """))
+    out = run("""
+        import sys
+        sys.path.insert(0, sys.argv[1])
+        from gfvla_conversion.deferred_transformers import DeferredName, import_deferring_transformers
+        probe = import_deferring_transformers("probe_mod")
+        assert probe.STAND_IN == "_StandIn", probe.STAND_IN
+        import transformers
+        assert type(transformers).__name__ == "_LazyModule"
+        assert probe.got["thread"] is transformers.PreTrainedTokenizerBase
+        assert probe.versions is sys.modules["transformers.utils.versions"]
+        assert probe.VERSION == transformers.__version__
+        assert isinstance(probe.AutoTokenizer, DeferredName)
+        assert probe.AutoTokenizer.register == transformers.AutoTokenizer.register
+        print("ok")
+    """, str(tmp_path))
+    assert "ok" in out
+
+
+def test_a_failing_import_leaves_no_stand_in(tmp_path):
+    (tmp_path / "broken_mod.py").write_text("from transformers import AutoTokenizer\nraise RuntimeError('boom')\n")
+    run("""
+        import sys
+        sys.path.insert(0, sys.argv[1])
+        from gfvla_conversion.deferred_transformers import import_deferring_transformers
+        try:
+            import_deferring_transformers("broken_mod")
+        except RuntimeError as exc:
+            assert str(exc) == "boom"
+        else:
+            raise AssertionError("the import's error was lost")
+        assert "transformers" not in sys.modules and "broken_mod" not in sys.modules
+        import transformers
+        assert type(transformers).__name__ == "_LazyModule"
+    """, str(tmp_path))
+
+
+def test_with_transformers_already_imported_nothing_is_deferred():
+    run("""
+        import sys, transformers
+        from gfvla_conversion.deferred_transformers import import_deferring_transformers
+        import_deferring_transformers("lerobot.datasets")
+        import lerobot.processor.tokenizer_processor as tp
+        assert tp.AutoTokenizer is transformers.AutoTokenizer
+    """)
+
+
+def test_a_conversion_never_imports_transformers(tmp_path):
+    bags = make_bags(tmp_path / "bags", n=2, duration=1.0)
+    out = run("""
+        import sys
+        from pathlib import Path
+        from gfvla_conversion.convert import ConvertOptions, convert
+        s = convert(ConvertOptions("trials", [Path(sys.argv[1])], Path(sys.argv[2]), topic_map=Path(sys.argv[3]),
+                                   progress=False))
+        assert s.episodes == 2, s
+        print("transformers imported:", "transformers" in sys.modules)
+    """, str(bags), str(tmp_path / "out"), str(TOPIC_MAP))
+    assert "transformers imported: False" in out

@@ -21,7 +21,7 @@ loads too) are therefore imported in the calling thread before the background th
 threads then import disjoint sets of modules.
 
 LeRobot's dataset modules are imported without transformers, which they load only for a tokenizer step that a
-conversion never builds (`deferred_transformers`: 40 % of the import).
+conversion never builds (`deferred_imports`: 2.9 of the import's 7 s).
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ import importlib
 import logging
 import threading
 
-from gfvla_conversion.deferred_transformers import import_deferring_transformers
+from gfvla_conversion.deferred_imports import import_deferring
 from gfvla_data.errors import GfvlaError
 
 log = logging.getLogger(__name__)
@@ -52,7 +52,7 @@ _torch_done = threading.Event()  # torch imported (or failed to) by the backgrou
 def _import_all(names: tuple[str, ...]) -> None:
     try:
         for name in names:
-            import_deferring_transformers(name)
+            import_deferring(name)
             if name == "torch":
                 _torch_done.set()
     except BaseException as exc:  # noqa: BLE001 -- the importing caller raises it again, where it is handled
@@ -102,7 +102,7 @@ def writer_class():
 
     try:
         for name in WRITER_MODULES:
-            import_deferring_transformers(name)
+            import_deferring(name)
     except Exception as exc:  # noqa: BLE001 -- any failure of a library's import (ImportError, OSError of a .so)
         raise WriterUnavailable(f"LeRobot's dataset writer cannot be imported ({exception_line(exc)}); repair the "
                                 "installation (make setup) and run the command again") from exc

@@ -1,4 +1,4 @@
-"""LeRobot's dataset modules imported without transformers (`deferred_transformers`): a conversion never loads it,
+"""LeRobot's dataset modules imported without transformers (`deferred_imports`): a conversion never loads it,
 LeRobot's tokenizer step still builds a real tokenizer afterwards, and whatever else asks for transformers while
 the stand-in is registered (another name, a submodule, another thread) gets the real one.
 
@@ -27,8 +27,8 @@ def run(code: str, *args: str) -> str:
 def test_lerobot_datasets_import_without_transformers_and_the_tokenizer_step_still_works(tmp_path):
     out = run("""
         import sys
-        from gfvla_conversion.deferred_transformers import DeferredName, import_deferring_transformers
-        import_deferring_transformers("lerobot.datasets")
+        from gfvla_conversion.deferred_imports import DeferredName, import_deferring
+        import_deferring("lerobot.datasets")
         import lerobot.processor.tokenizer_processor as tp
         assert "transformers" not in sys.modules, "transformers was imported"
         assert isinstance(tp.AutoTokenizer, DeferredName) and isinstance(tp.AutoProcessor, DeferredName)
@@ -72,8 +72,8 @@ def test_other_requests_during_the_import_get_the_real_transformers(tmp_path):
     out = run("""
         import sys
         sys.path.insert(0, sys.argv[1])
-        from gfvla_conversion.deferred_transformers import DeferredName, import_deferring_transformers
-        probe = import_deferring_transformers("probe_mod")
+        from gfvla_conversion.deferred_imports import DeferredName, import_deferring
+        probe = import_deferring("probe_mod")
         assert probe.STAND_IN == "_StandIn", probe.STAND_IN
         import transformers
         assert type(transformers).__name__ == "_LazyModule"
@@ -92,9 +92,9 @@ def test_a_failing_import_leaves_no_stand_in(tmp_path):
     run("""
         import sys
         sys.path.insert(0, sys.argv[1])
-        from gfvla_conversion.deferred_transformers import import_deferring_transformers
+        from gfvla_conversion.deferred_imports import import_deferring
         try:
-            import_deferring_transformers("broken_mod")
+            import_deferring("broken_mod")
         except RuntimeError as exc:
             assert str(exc) == "boom"
         else:
@@ -108,8 +108,8 @@ def test_a_failing_import_leaves_no_stand_in(tmp_path):
 def test_with_transformers_already_imported_nothing_is_deferred():
     run("""
         import sys, transformers
-        from gfvla_conversion.deferred_transformers import import_deferring_transformers
-        import_deferring_transformers("lerobot.datasets")
+        from gfvla_conversion.deferred_imports import import_deferring
+        import_deferring("lerobot.datasets")
         import lerobot.processor.tokenizer_processor as tp
         assert tp.AutoTokenizer is transformers.AutoTokenizer
     """)
@@ -127,3 +127,45 @@ def test_a_conversion_never_imports_transformers(tmp_path):
         print("transformers imported:", "transformers" in sys.modules)
     """, str(bags), str(tmp_path / "out"), str(TOPIC_MAP))
     assert "transformers imported: False" in out
+
+
+def test_a_module_and_a_package_stood_in_for_run_only_when_used(tmp_path):
+    # `heavy` (a module) and `heavypkg` (a package) print when their code runs; `probe` takes a name of each
+    (tmp_path / "heavy.py").write_text("print('heavy ran')\nclass Thing:\n    x = 1\nOTHER = 2\n")
+    (tmp_path / "heavypkg").mkdir()
+    (tmp_path / "heavypkg" / "__init__.py").write_text("print('heavypkg ran')\ndef make():\n    return 3\n")
+    (tmp_path / "heavypkg" / "sub.py").write_text("VALUE = 4\n")
+    (tmp_path / "probe.py").write_text("from heavy import Thing\nfrom heavypkg import make\nprint('probe ran')\n")
+    out = run("""
+        import sys
+        sys.path.insert(0, sys.argv[1])
+        from gfvla_conversion.deferred_imports import DeferredName, import_deferring
+        probe = import_deferring("probe", {"heavy": frozenset({"Thing"}), "heavypkg": frozenset({"make"})})
+        assert "heavy" not in sys.modules and "heavypkg" not in sys.modules
+        assert isinstance(probe.Thing, DeferredName) and isinstance(probe.make, DeferredName)
+        print("before use")
+        assert probe.Thing.x == 1 and probe.make() == 3
+        import heavy, heavypkg
+        assert isinstance(heavy.Thing(), probe.Thing) and issubclass(heavy.Thing, probe.Thing)
+        import heavypkg.sub
+        assert heavypkg.sub.VALUE == 4
+    """, str(tmp_path))
+    lines = out.splitlines()
+    assert lines.index("probe ran") < lines.index("before use") < lines.index("heavy ran")
+    assert lines.count("heavy ran") == 1 and lines.count("heavypkg ran") == 1
+
+
+def test_a_submodule_imported_during_the_import_is_the_real_one(tmp_path):
+    (tmp_path / "heavypkg").mkdir()
+    (tmp_path / "heavypkg" / "__init__.py").write_text("def make():\n    return 3\n")
+    (tmp_path / "heavypkg" / "sub.py").write_text("VALUE = 4\n")
+    (tmp_path / "probe2.py").write_text("from heavypkg import make\nimport heavypkg.sub as sub\n")
+    run("""
+        import sys
+        sys.path.insert(0, sys.argv[1])
+        from gfvla_conversion.deferred_imports import import_deferring
+        probe = import_deferring("probe2", {"heavypkg": frozenset({"make"})})
+        import heavypkg
+        assert type(heavypkg).__name__ == "module" and probe.sub.VALUE == 4 and heavypkg.sub is probe.sub
+        assert probe.make() == 3
+    """, str(tmp_path))

@@ -243,26 +243,39 @@ def decode_image(msg: Any, type_: str, where: str) -> np.ndarray:
 
 class BagFrames:
     """`FrameSource` of one image topic on the episode grid: frame i is image message `indices[i]` of that topic
-    (its index in log-time order). Iterating re-reads the bag and decodes each needed message once."""
+    (its index in log-time order). Iterating decodes each needed message once: from `kept` (that topic's
+    `(file, decoded CompressedImage)` pairs in log-time order, kept by the reader's pass) when given, otherwise
+    from a new pass over the bag."""
 
-    def __init__(self, bag: Bag, topic: str, indices: np.ndarray, height: int, width: int):
+    def __init__(self, bag: Bag, topic: str, indices: np.ndarray, height: int, width: int,
+                 kept: list | None = None):
         self.bag, self.topic = bag, topic
         self.indices = indices
         self.height, self.width = height, width
+        self.kept = kept
 
     def __len__(self) -> int:
         return int(len(self.indices))
 
+    def _messages(self) -> Iterator[tuple[Path, str, Callable[[], Any]]]:
+        """(file, type, decode) of the topic's messages in log-time order; `decode()` gives the message."""
+        if self.kept is not None:
+            for f, msg in self.kept:
+                yield f, "sensor_msgs/msg/CompressedImage", (lambda msg=msg: msg)
+            return
+        for m in self.bag.messages([self.topic]):
+            yield m.file, m.type, m.decode
+
     def __iter__(self) -> Iterator[np.ndarray]:
         wanted = self.indices
         i, n = 0, len(wanted)
-        for k, m in enumerate(self.bag.messages([self.topic])):
+        for k, (f, type_, decode) in enumerate(self._messages()):
             if i >= n:
                 return
             if k < wanted[i]:
                 continue
-            where = f"{m.file}: {self.topic} message {k}"
-            img = decode_image(m.decode(), m.type, where)
+            where = f"{f}: {self.topic} message {k}"
+            img = decode_image(decode(), type_, where)
             if img.shape[:2] != (self.height, self.width):
                 raise ConversionError(f"{where} is {img.shape[1]}x{img.shape[0]}, the stream started at "
                                       f"{self.width}x{self.height}; a camera stream must keep one size")

@@ -1,7 +1,8 @@
 """Dual-arm robot trials: a ROS 2 bag plus a topic map -> `SourceEpisode` (kind "trial").
 
-One streaming pass collects timestamps and the small numeric streams (poses, joints); images stay in the bag and
-are decoded frame by frame by `BagFrames` when the writer iterates a camera. Times are header stamps (sensor
+One streaming pass collects timestamps and the small numeric streams (poses, joints), and keeps the compressed
+camera messages (up to `KEEP_COMPRESSED_BYTES`); `BagFrames` decodes a camera's images from those, or reads them from
+the bag again (raw images, or a bag over the cap). Times are header stamps (sensor
 time); a stream whose header stamps are all zero falls back to log time and is listed in
 `metadata["log_time_topics"]`.
 
@@ -35,6 +36,11 @@ JOINTS = ("sensor_msgs/msg/JointState",)
 INFO = ("sensor_msgs/msg/CameraInfo",)
 STRING = ("std_msgs/msg/String",)
 TRIAL_METADATA = "gfvla_trial"
+COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
+# The compressed camera messages the first pass keeps for the writer, all cameras of a bag together (JPEG at
+# 640x480 is about 50 kB a frame: 256 MiB hold 40 s of two cameras at 30 fps); a bag with more, or with raw images,
+# has its camera messages read from the bag again when the writer decodes them.
+KEEP_COMPRESSED_BYTES = 256 << 20
 
 
 @dataclass
@@ -48,6 +54,8 @@ class _Samples:
     rows: list[list[float]] = field(default_factory=list)  # pose: x y z qx qy qz qw; joints: wanted names
     frame_ids: dict[str, int] = field(default_factory=dict)  # frame_id -> first message index
     first: object = None  # first decoded message (camera_info, instruction) or first image (H, W)
+    # compressed camera messages (file, decoded message) in log-time order, kept from this pass for the writer
+    images: list | None = field(default_factory=list)
     messages: list = field(default_factory=list)  # every decoded message of a static-transform topic
     times_s: np.ndarray | None = None  # chosen stamps, s from the episode base
     used_log_time: bool = False
@@ -96,7 +104,7 @@ def read_trial(path: str | Path, topic_map: TopicMap | str | Path, dataset_fps: 
         _require(src, tm, s, a, frames, cam.max_gap_s)
         note(cam.topic, "nearest", a)
         h, w = s.first
-        cameras[cam.name] = BagFrames(bag, cam.topic, a.values, h, w)
+        cameras[cam.name] = BagFrames(bag, cam.topic, a.values, h, w, kept=s.images)
         if cam.info_topic and cam.info_topic in samples:
             calibration[cam.name] = _calibration(src, cam, samples[cam.info_topic], _world_frame(tm, samples),
                                                  _static_transforms(samples))
@@ -208,6 +216,7 @@ def _collect(bag: Bag, tm: TopicMap, kinds: dict[str, tuple[str, ...]], channels
             names = joint_names.setdefault(st.topic, [])
             names += [j.joint for j in st.joints if j.joint not in names]
     samples = {t: _Samples(t, channels[t]) for t in kinds}
+    kept_bytes = 0
     for m in bag.messages(kinds):
         s = samples[m.topic]
         k = len(s.log_ns)
@@ -229,8 +238,16 @@ def _collect(bag: Bag, tm: TopicMap, kinds: dict[str, tuple[str, ...]], channels
             s.rows.append([p.x, p.y, p.z, q.x, q.y, q.z, q.w])
         elif s.type in JOINTS:
             s.rows.append(_joint_row(m, msg, joint_names[m.topic], k))
-        elif s.type in IMAGE_TYPES and s.first is None:
-            s.first = decode_image(msg, s.type, f"{m.file}: {m.topic} message 0").shape[:2]
+        elif s.type in IMAGE_TYPES:
+            if s.first is None:
+                s.first = decode_image(msg, s.type, f"{m.file}: {m.topic} message 0").shape[:2]
+            if s.images is not None:
+                kept_bytes += len(msg.data)
+                if s.type == COMPRESSED_IMAGE and kept_bytes <= KEEP_COMPRESSED_BYTES:
+                    s.images.append((m.file, msg))
+                else:  # raw images, or more than the cap: the writer reads them from the bag again
+                    for other in samples.values():
+                        other.images = None
     return samples
 
 

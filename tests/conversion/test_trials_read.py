@@ -229,3 +229,17 @@ def test_read_source_decodes_the_cameras_ahead_with_the_same_frames(bag, episode
     assert all(not isinstance(c, demo_frames.KeptFrames) or not c.kept for c in lazy_again.cameras.values())
     for name, cam in lazy_again.cameras.items():
         assert all(np.array_equal(a, b) for a, b in zip(cam, lazy[name]))
+
+
+@pytest.mark.parametrize("cap", [0, 1500], ids=["none-kept", "over-the-cap"])
+def test_camera_frames_are_the_same_from_the_kept_messages_and_from_the_bag(bag, episode, monkeypatch, cap):
+    import gfvla_conversion.trials as trials
+
+    assert all(cam.kept is not None for cam in episode.cameras.values())  # the default keeps this bag's JPEGs
+    monkeypatch.setattr(trials, "KEEP_COMPRESSED_BYTES", cap)  # nothing (or not all) fits: read the bag again
+    again = read_trial(bag, RECIPE)
+    assert all(cam.kept is None for cam in again.cameras.values())
+    for name, cam in episode.cameras.items():
+        kept_frames, bag_frames = list(cam), list(again.cameras[name])
+        assert len(kept_frames) == len(bag_frames) == episode.num_frames
+        assert all(np.array_equal(a, b) for a, b in zip(kept_frames, bag_frames))

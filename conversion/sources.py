@@ -208,5 +208,5 @@ def scan_sources(kind: str, sources: list, reader: dict, on_error: str, progress
         probes[s.path] = p
     if not probes:
         raise GfvlaError(f"convert {kind}: none of the {len(sources)} source(s) can be read "
-                         f"(first: {skips[0]['source']}: {skips[0]['error']})")
+                         f"(first: {naming(skips[0]['source'], skips[0]['error'])})")
     return Scan(probes, skips)

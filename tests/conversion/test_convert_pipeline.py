@@ -98,8 +98,10 @@ def test_user_errors_are_one_line(bags, tmp_path):
         from gfvla_conversion.convert import ConvertOptions
 
         ConvertOptions("trials", [bags], tmp_path / "o")
-    with pytest.raises(GfvlaError, match="none of the 1 source"):
+    with pytest.raises(GfvlaError, match="none of the 1 source") as err:
         cli("convert", "trials", bags / "t1.mcap", "--out", tmp_path / "o", "--map", TOPIC_MAP, "--no-progress")
+    src = str(bags / "t1.mcap")
+    assert f"(first: {src}: " in str(err.value) and f"{src}: {src}:" not in str(err.value)  # not "X: X: ..."
     with pytest.raises(GfvlaError, match="unknown perception back-end"):
         cli("convert", "demos", bags, "--out", tmp_path / "o", "--backend", "nope")
 

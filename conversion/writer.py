@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator
 
-from gfvla_conversion import embed_noop, image_stats
+from gfvla_conversion import depth_quantize, embed_noop, image_stats
 from gfvla_conversion import schema as S
 from gfvla_conversion.dataset_meta import (EpisodeStrings, episode_columns, write_episode_columns, write_episode_stats,
                                           write_frame_columns)
@@ -112,6 +112,7 @@ class EnrichedDatasetWriter:
         self.encoding = encoding or EncodingOptions()
         if self.encoding.streaming and spec.use_videos:
             image_stats.install()  # LeRobot's per-frame image statistics, same numbers, one compiled pass
+            depth_quantize.install()  # LeRobot's depth codes, looked up in a table LeRobot's function fills
         embed_noop.install()  # LeRobot's per-row embed map, skipped where it changes nothing (no image features)
         self._ds = LeRobotDataset.create(
             repo_id or f"local/{self.out.name}", fps=int(spec.fps), features=lerobot_features(self.features),

@@ -208,7 +208,8 @@ def open_bag(path: str | Path) -> Bag:
     return Bag(path, files)
 
 
-IMAGE_TYPES = ("sensor_msgs/msg/CompressedImage", "sensor_msgs/msg/Image")
+COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
+IMAGE_TYPES = (COMPRESSED_IMAGE, "sensor_msgs/msg/Image")
 _RAW_CHANNELS = {"rgb8": 3, "bgr8": 3, "rgba8": 4, "bgra8": 4, "mono8": 1}
 
 
@@ -216,7 +217,7 @@ def decode_image(msg: Any, type_: str, where: str) -> np.ndarray:
     """A CompressedImage (JPEG/PNG) or Image (rgb8/bgr8/rgba8/bgra8/mono8) message as HWC uint8 RGB."""
     import cv2
 
-    if type_ == "sensor_msgs/msg/CompressedImage":
+    if type_ == COMPRESSED_IMAGE:
         buf = np.frombuffer(bytes(msg.data), dtype=np.uint8)
         img = cv2.imdecode(buf, cv2.IMREAD_COLOR) if len(buf) else None
         if img is None:
@@ -261,7 +262,7 @@ class BagFrames:
         """(file, type, decode) of the topic's messages in log-time order; `decode()` gives the message."""
         if self.kept is not None:
             for f, msg in self.kept:
-                yield f, "sensor_msgs/msg/CompressedImage", (lambda msg=msg: msg)
+                yield f, COMPRESSED_IMAGE, (lambda msg=msg: msg)
             return
         for m in self.bag.messages([self.topic]):
             yield m.file, m.type, m.decode

@@ -258,14 +258,10 @@ class KeptFrames:
         """Decode the whole stream now, in the calling thread, and keep it for the writer's pass (as a perception
         pass followed by `end_perception()` does). Decodes nothing and returns False when the budget has no room
         (the writer's pass then decodes, as the plain stream does). Raises what decoding raises."""
-        n = len(self.source)
-        if self._tried or not self.budget.reserve(self.frame_bytes * n):
+        if self._tried or not self._reserve():
             self.end_perception()
             return False
         self._tried = True
-        reservation = _Reservation(self.budget, self.frame_bytes * n)
-        weakref.finalize(self, reservation.give_back)
-        self._reservation, self._kept = reservation, deque()
         try:
             self._kept.extend(self.source)
         finally:
@@ -280,14 +276,20 @@ class KeptFrames:
             return self._keep()
         return iter(self.source)
 
-    def _keep(self) -> Iterator[np.ndarray]:
-        n = len(self.source)
-        if not self.budget.reserve(self.frame_bytes * n):
-            yield from self.source
-            return
-        reservation = _Reservation(self.budget, self.frame_bytes * n)
+    def _reserve(self) -> bool:
+        """Reserve the whole stream's bytes and start an empty store for its frames; False when there is no room."""
+        nbytes = self.frame_bytes * len(self.source)
+        if not self.budget.reserve(nbytes):
+            return False
+        reservation = _Reservation(self.budget, nbytes)
         weakref.finalize(self, reservation.give_back)  # a stream dropped unread (a skipped source) gives it back
         self._reservation, self._kept = reservation, deque()
+        return True
+
+    def _keep(self) -> Iterator[np.ndarray]:
+        if not self._reserve():
+            yield from self.source
+            return
         try:
             for frame in self.source:
                 self._kept.append(frame)

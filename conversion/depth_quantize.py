@@ -56,27 +56,28 @@ def quantize_depth_by_table(depth: Any, depth_min: float | None = None, depth_ma
                             shift: float | None = None, use_log: bool | None = None, pix_fmt: str | None = None,
                             video_backend: str | None = "pyav", input_unit: str = "auto") -> Any:
     """`quantize_depth` with LeRobot's signature and results; uint16 frames through `code_table`."""
-    from lerobot.datasets import depth_utils
+    from lerobot.datasets import depth_utils as du
 
-    lerobot = lerobot_quantize_depth()
-    kwargs = {k: v for k, v in (("depth_min", depth_min), ("depth_max", depth_max), ("shift", shift),
-                                ("use_log", use_log), ("pix_fmt", pix_fmt)) if v is not None}
+    depth_min = du.DEFAULT_DEPTH_MIN if depth_min is None else depth_min
+    depth_max = du.DEFAULT_DEPTH_MAX if depth_max is None else depth_max
+    shift = du.DEFAULT_DEPTH_SHIFT if shift is None else shift
+    use_log = du.DEFAULT_DEPTH_USE_LOG if use_log is None else use_log
+    pix_fmt = du.DEFAULT_DEPTH_PIX_FMT if pix_fmt is None else pix_fmt
     if not (isinstance(depth, np.ndarray) and depth.dtype == np.uint16 and input_unit == "auto"
             and video_backend in ("pyav", None)):
-        return lerobot(depth, video_backend=video_backend, input_unit=input_unit, **kwargs)
-    d = depth_utils.squeeze_single_channel(depth)
-    table = code_table(kwargs.get("depth_min", depth_utils.DEFAULT_DEPTH_MIN),
-                       kwargs.get("depth_max", depth_utils.DEFAULT_DEPTH_MAX),
-                       kwargs.get("shift", depth_utils.DEFAULT_DEPTH_SHIFT),
-                       kwargs.get("use_log", depth_utils.DEFAULT_DEPTH_USE_LOG))
+        return lerobot_quantize_depth()(depth, depth_min=depth_min, depth_max=depth_max, shift=shift,
+                                        use_log=use_log, pix_fmt=pix_fmt, video_backend=video_backend,
+                                        input_unit=input_unit)
+    d = du.squeeze_single_channel(depth)
+    table = code_table(depth_min, depth_max, shift, use_log)
     quantized = np.take(table, d)
     if video_backend != "pyav":
         return quantized
     import av
 
     # as LeRobot's quantize_depth builds the frame from its codes
-    frame = av.VideoFrame.from_ndarray(quantized, format=kwargs.get("pix_fmt", depth_utils.DEFAULT_DEPTH_PIX_FMT))
-    depth_utils.write_u16_plane(frame.planes[0], quantized)
+    frame = av.VideoFrame.from_ndarray(quantized, format=pix_fmt)
+    du.write_u16_plane(frame.planes[0], quantized)
     return frame
 
 

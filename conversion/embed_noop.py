@@ -57,10 +57,3 @@ def install() -> None:
         _lerobot = dataset_writer.embed_images
     dataset_writer.embed_images = embed_images_if_needed
 
-
-def uninstall() -> None:
-    """Give LeRobot's writer its own `embed_images` back."""
-    if _lerobot is not None:
-        from lerobot.datasets import dataset_writer
-
-        dataset_writer.embed_images = _lerobot

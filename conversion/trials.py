@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from gfvla_conversion import alignment, extrinsics, timebase
-from gfvla_conversion.bags import IMAGE_TYPES, Bag, BagFrames, BagMessage, decode_image, open_bag
+from gfvla_conversion.bags import COMPRESSED_IMAGE, IMAGE_TYPES, Bag, BagFrames, BagMessage, decode_image, open_bag
 from gfvla_conversion.episode import DUAL_ARM_NAMES, CameraCalibration, SourceEpisode, StreamAlignment
 from gfvla_conversion.errors import ConversionError
 from gfvla_conversion.topic_map import JointStream, ObjectStream, PoseStream, Stream, TopicMap, load_topic_map
@@ -36,7 +36,6 @@ JOINTS = ("sensor_msgs/msg/JointState",)
 INFO = ("sensor_msgs/msg/CameraInfo",)
 STRING = ("std_msgs/msg/String",)
 TRIAL_METADATA = "gfvla_trial"
-COMPRESSED_IMAGE = "sensor_msgs/msg/CompressedImage"
 # The compressed camera messages the first pass keeps for the writer, all cameras of a bag together (JPEG at
 # 640x480 is about 50 kB a frame: 256 MiB hold 40 s of two cameras at 30 fps); a bag with more, or with raw images,
 # has its camera messages read from the bag again when the writer decodes them.

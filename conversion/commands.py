@@ -7,6 +7,7 @@ import json
 import sys
 from pathlib import Path
 
+from gfvla_conversion.encoding import DEFAULT_DEPTH_CTU, DEPTH_CTU_SIZES
 from gfvla_conversion.schema import DEFAULT_VCODEC
 from gfvla_data.errors import GfvlaError
 
@@ -33,6 +34,9 @@ def _common(p: argparse.ArgumentParser) -> None:
     g.add_argument("--depth-preset", default="ultrafast", metavar="PRESET",
                    help="x265 preset of the lossless depth videos (default ultrafast; the frames are bit-exact at "
                         "every preset, slower ones only make smaller files)")
+    g.add_argument("--depth-ctu", default=str(DEFAULT_DEPTH_CTU), choices=[*map(str, DEPTH_CTU_SIZES), "preset"],
+                   help=f"x265's largest coding unit in the depth videos, px (default {DEFAULT_DEPTH_CTU}: about a "
+                        "third faster than the preset's 32 or 64 for files about 8 %% larger; 'preset': the preset's)")
     g.add_argument("--encoder-threads", type=int, default=None,
                    help="threads per video encoder (default: the codec's choice; 1 when workers fill the cores)")
     g.add_argument("--chunk-episodes", type=int, default=None, metavar="K",
@@ -119,7 +123,8 @@ def options_from_args(args: argparse.Namespace):
         topic_map=getattr(args, "topic_map", None), fps=getattr(args, "fps", None), config=args.config,
         entities=args.entities,
         vcodec=args.vcodec, robot_type=args.robot_type, workers=args.workers, encoder_threads=args.encoder_threads,
-        encoding=EncodingOptions(depth_preset=args.depth_preset),
+        encoding=EncodingOptions(depth_preset=args.depth_preset,
+                                 depth_ctu=None if args.depth_ctu == "preset" else int(args.depth_ctu)),
         **({"chunk_episodes": args.chunk_episodes} if args.chunk_episodes is not None else {}), tasks=args.tasks if args.executor == "slurm" else None,
         report=args.report, progress=not args.no_progress)
 

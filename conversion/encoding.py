@@ -8,7 +8,11 @@
 * **Presets.** RGB: h264 `ultrafast` (as before). Depth: LeRobot's 12-bit HEVC (x265) with `lossless=1`, whose
   output is bit-exact at every preset: the preset trades only speed for file size. `ultrafast` is the default here
   (several times faster than x265's default `medium`; files somewhat larger: `benchmarks/bench_conversion.py`
-  prints both).
+  prints both). Its largest coding unit is 16 px instead of the preset's 32 (`depth_ctu`): LeRobot keeps a
+  keyframe every second frame (`g=2`, for random access while training), so half the depth frames are lossless
+  intra frames, and on those x265 spends most of its time choosing between 32 and 16 px units. Measured on the
+  simulated 640x480 depth streams (one thread): 11.6 -> 7.6 ms per frame, files 8 % larger, the decoded frames
+  bit-exact either way; in a whole demo conversion x265 was a third of the CPU before.
 
 Streaming is the default for trials too (two 240x320 JPEG cameras), chosen by measurement
 (`benchmarks/bench_conversion.py --only encoding`): in process, 4 trial bags x 8 s (956 frames), medians of 3
@@ -32,20 +36,27 @@ from gfvla_data.errors import GfvlaError
 X265_PRESETS = ("ultrafast", "superfast", "veryfast", "faster", "fast", "medium", "slow", "slower", "veryslow",
                 "placebo")
 DEFAULT_DEPTH_PRESET = "ultrafast"
+DEPTH_CTU_SIZES = (16, 32, 64)  # x265's --ctu
+DEFAULT_DEPTH_CTU = 16
 
 
 @dataclass(frozen=True)
 class EncodingOptions:
     streaming: bool = True  # encode while frames arrive (no temporary PNGs)
     depth_preset: str = DEFAULT_DEPTH_PRESET  # x265 preset of the lossless depth streams
+    depth_ctu: int | None = DEFAULT_DEPTH_CTU  # x265's largest coding unit (px); None: the preset's own
     queue_frames: int = 30  # frames buffered per camera before the writer waits
 
     def __post_init__(self) -> None:
         if self.depth_preset not in X265_PRESETS:
             raise GfvlaError(f"--depth-preset {self.depth_preset}: use one of {', '.join(X265_PRESETS)}")
+        if self.depth_ctu is not None and self.depth_ctu not in DEPTH_CTU_SIZES:
+            raise GfvlaError(f"--depth-ctu {self.depth_ctu}: use one of {', '.join(map(str, DEPTH_CTU_SIZES))} "
+                             "or preset")
 
     def to_dict(self) -> dict:
-        return {"streaming": self.streaming, "depth_preset": self.depth_preset, "queue_frames": self.queue_frames}
+        return {"streaming": self.streaming, "depth_preset": self.depth_preset, "depth_ctu": self.depth_ctu,
+                "queue_frames": self.queue_frames}
 
     @classmethod
     def from_dict(cls, d: dict | None) -> "EncodingOptions":
@@ -65,9 +76,10 @@ def native_log_level() -> str:
     return os.environ.get("GFVLA_NATIVE_LOG_LEVEL", "info")
 
 
-def depth_encoder(preset: str = DEFAULT_DEPTH_PRESET) -> Any:
-    """LeRobot's lossless 12-bit HEVC depth encoder at `preset`, with x265's own console output at the level the
-    command asked for (`GFVLA_NATIVE_LOG_LEVEL`, set by `gfvla`; x265's default, info, when unset)."""
+def depth_encoder(preset: str = DEFAULT_DEPTH_PRESET, ctu: int | None = DEFAULT_DEPTH_CTU) -> Any:
+    """LeRobot's lossless 12-bit HEVC depth encoder at `preset` with coding units of at most `ctu` px (None: the
+    preset's), with x265's own console output at the level the command asked for (`GFVLA_NATIVE_LOG_LEVEL`, set by
+    `gfvla`; x265's default, info, when unset)."""
     from lerobot.configs.video import DepthEncoderConfig
 
     level = native_log_level()
@@ -75,7 +87,8 @@ def depth_encoder(preset: str = DEFAULT_DEPTH_PRESET) -> Any:
         import av.logging
 
         av.logging.set_libav_level(av.logging.ERROR)  # FFmpeg's own printing, once LeRobot restores it after an encode
-    return DepthEncoderConfig(preset=preset, extra_options={"x265-params": f"lossless=1:log-level={level}"})
+    params = f"lossless=1:log-level={level}" + (f":ctu={ctu}" if ctu is not None else "")
+    return DepthEncoderConfig(preset=preset, extra_options={"x265-params": params})
 
 
 def _streaming_encoder(dataset: Any) -> Any:

@@ -1,0 +1,72 @@
+"""The depth videos' x265 settings: coding units of at most 16 px by default (`EncodingOptions.depth_ctu`), the
+preset's own on request, bad values refused in one line; the video stays lossless (it decodes to exactly the 12-bit
+codes LeRobot's quantization gives each frame)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fixtures.datasets import CONFIG, analyze, make_episode, spec
+from gfvla_conversion.encoding import EncodingOptions, depth_encoder
+from gfvla_data.errors import GfvlaError
+
+pytestmark = pytest.mark.timeout(240)
+
+
+def x265_params(enc) -> dict[str, str]:
+    return dict(kv.split("=", 1) for kv in enc.extra_options["x265-params"].split(":"))
+
+
+def test_coding_units_of_16_px_by_default_and_the_presets_on_request():
+    assert EncodingOptions().depth_ctu == 16
+    assert x265_params(depth_encoder())["ctu"] == "16"
+    assert x265_params(depth_encoder("medium", 64))["ctu"] == "64"
+    params = x265_params(depth_encoder("medium", None))
+    assert "ctu" not in params and params["lossless"] == "1"
+
+
+def test_the_command_line_passes_the_choice_and_refuses_others():
+    from gfvla_conversion.commands import options_from_args
+    from gfvla_cli.main import build_parser
+
+    def encoding(*extra):
+        return options_from_args(build_parser().parse_args(["convert", "demos", "d", "--out", "o", *extra])).encoding
+
+    assert encoding().depth_ctu == 16
+    assert encoding("--depth-ctu", "32").depth_ctu == 32
+    assert encoding("--depth-ctu", "preset").depth_ctu is None
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["convert", "demos", "d", "--out", "o", "--depth-ctu", "8"])
+    with pytest.raises(GfvlaError, match="--depth-ctu 8: use one of 16, 32, 64 or preset"):
+        EncodingOptions(depth_ctu=8)
+
+
+def test_options_of_an_earlier_run_spec_get_the_defaults():
+    old = {"streaming": True, "depth_preset": "ultrafast", "queue_frames": 30}  # written before depth_ctu
+    assert EncodingOptions.from_dict(old).depth_ctu == 16
+    assert EncodingOptions.from_dict(EncodingOptions(depth_ctu=None).to_dict()).depth_ctu is None
+
+
+@pytest.mark.parametrize("ctu", [16, None], ids=["ctu16", "preset"])
+def test_the_depth_video_is_lossless_and_encoded_as_asked(tmp_path, ctu):
+    import av
+
+    from gfvla_conversion import depth_quantize
+    from gfvla_conversion.writer import EnrichedDatasetWriter
+
+    ep = make_episode(0, depth=True)
+    with EnrichedDatasetWriter(tmp_path / "ds", spec(depth=True), engine_config=CONFIG,
+                               encoding=EncodingOptions(depth_ctu=ctu)) as w:
+        w.add_episode(ep, analyze(ep.tracks))
+    (video,) = [p for p in (tmp_path / "ds" / "videos").rglob("*.mp4") if p.parent.parent.name.endswith("_depth")]
+    with av.open(str(video)) as c:
+        decoded = [f.to_ndarray() for f in c.decode(c.streams.video[0])]
+    quantize = depth_quantize.lerobot_quantize_depth()
+    expected = [quantize(d, video_backend=None) for d in ep.depth["top"]]
+    assert len(decoded) == len(expected) == ep.num_frames
+    assert all(np.array_equal(a, b) for a, b in zip(decoded, expected))
+    # x265 writes the options it encoded with into the stream (an SEI message)
+    options = video.read_bytes().split(b"options: ", 1)[1].split(b"\x00", 1)[0].split()
+    assert (b"ctu=16" in options) == (ctu == 16)
+    assert b"ctu=32" in options or ctu == 16  # ultrafast's own

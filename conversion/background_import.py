@@ -21,7 +21,8 @@ loads too) are therefore imported in the calling thread before the background th
 threads then import disjoint sets of modules.
 
 LeRobot's dataset modules are imported without transformers, which they load only for a tokenizer step that a
-conversion never builds (`deferred_imports`: 2.9 of the import's 7 s).
+conversion never builds (`deferred_imports`: 2.9 of the import's 7 s), and, in a process that ends with its
+conversion (`conversion_only_process`: the `gfvla convert` command and its worker process), without torchvision.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ import importlib
 import logging
 import threading
 
-from gfvla_conversion.deferred_imports import import_deferring
+from gfvla_conversion.deferred_imports import DEFERRED, IMAGE_TRANSFORMS, import_deferring
 from gfvla_data.errors import GfvlaError
 
 log = logging.getLogger(__name__)
@@ -45,14 +46,24 @@ SHARED_MODULES = (
 )
 
 _lock = threading.Lock()
+_deferred: dict[str, frozenset[str]] = DEFERRED  # what the writer's modules are imported without
 _thread: threading.Thread | None = None
 _torch_done = threading.Event()  # torch imported (or failed to) by the background thread
+
+
+def conversion_only_process() -> None:
+    """Declare that this process ends when its conversion does: the writer's modules are then imported without
+    torchvision and LeRobot's image transforms too (`deferred_imports.IMAGE_TRANSFORMS`: 1.2-1.8 s of each
+    process's start), which leaves LeRobot's `DatasetConfig` unparsable by draccus in this process. Call it before
+    the writer's modules are imported."""
+    global _deferred
+    _deferred = {**DEFERRED, **IMAGE_TRANSFORMS}
 
 
 def _import_all(names: tuple[str, ...]) -> None:
     try:
         for name in names:
-            import_deferring(name)
+            import_deferring(name, _deferred)
             if name == "torch":
                 _torch_done.set()
     except BaseException as exc:  # noqa: BLE001 -- the importing caller raises it again, where it is handled
@@ -102,7 +113,7 @@ def writer_class():
 
     try:
         for name in WRITER_MODULES:
-            import_deferring(name)
+            import_deferring(name, _deferred)
     except Exception as exc:  # noqa: BLE001 -- any failure of a library's import (ImportError, OSError of a .so)
         raise WriterUnavailable(f"LeRobot's dataset writer cannot be imported ({exception_line(exc)}); repair the "
                                 "installation (make setup) and run the command again") from exc

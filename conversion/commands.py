@@ -130,9 +130,12 @@ def options_from_args(args: argparse.Namespace):
 
 
 def run_convert(args: argparse.Namespace) -> int:
+    from gfvla_conversion.background_import import conversion_only_process
     from gfvla_conversion.convert import convert
     from gfvla_conversion.report import print_run
 
+    if getattr(args, "own_process", False):  # the `gfvla` executable: the process ends with the conversion
+        conversion_only_process()
     opts = options_from_args(args)
     if args.executor == "slurm":
         return submit_slurm(opts, args)

@@ -5,8 +5,15 @@
 runs `from transformers import AutoProcessor, AutoTokenizer` (transformers' own import, its model registry,
 scikit-learn, scans of every installed distribution), and uses the two names only in
 `AutoTokenizer.from_pretrained(...)` / `AutoProcessor.from_pretrained(...)` when a tokenizer step is built.
-(The next largest, torch._dynamo at 1.1 s, cannot be left out the same way: torchvision's `tv_tensors` runs
-`torch.compiler.disable` as it is imported, which imports it.)
+
+The next largest part is torchvision (1.2-1.8 s, most of it `torch._dynamo`, which `torchvision.ops` imports), which
+LeRobot's dataset modules import for code a conversion never runs either: `lerobot.configs.default` takes
+`ImageTransformsConfig` from `lerobot.transforms` (torchvision's v2 transforms) as the type and default factory of
+`DatasetConfig.image_transforms`, `lerobot.datasets.factory` takes `ImageTransforms`, `io_utils` takes
+`torchvision.transforms` and `hil_processor` `torchvision.transforms.functional`, all used only in functions that
+build a training set. `IMAGE_TRANSFORMS` stands in for those, with one cost: `DatasetConfig`'s field then keeps the
+stand-in as its type for the rest of the process, which draccus cannot parse (`TrainPipelineConfig` from a command
+line). So it is only for processes that end with their conversion (`background_import.conversion_only_process`).
 
 `import_deferring(name)` imports a module while a stand-in is registered in `sys.modules` under each top-level
 module name of `DEFERRED`. A stand-in's listed names are `DeferredName`s: each stands for the real object and
@@ -15,6 +22,10 @@ imports its module the first time anything is asked of it (an attribute, a call,
 stand-in (another name, `__version__`, a submodule to import, from any thread) imports the real module at once and
 answers from it. The stand-ins leave `sys.modules` when the import ends, whether it succeeded or not; a later
 import of those modules is the real one.
+
+A stand-in for a submodule (`torchvision.transforms.functional`) is what its stood-in parent gives for the name, so
+`import torchvision.transforms.functional as F` binds F to it; any later use of F imports the real module. Finding
+a submodule's spec imports no parent package.
 
 A module that is already imported, not installed, or stood in for by another thread's import is left alone.
 """
@@ -32,6 +43,13 @@ from typing import Any
 # top-level module -> the names of it that the writer's imports take without using them
 DEFERRED: dict[str, frozenset[str]] = {
     "transformers": frozenset({"AutoProcessor", "AutoTokenizer"}),
+}
+# ... and those of torchvision and LeRobot's image transforms; only for a process that ends with its conversion
+IMAGE_TRANSFORMS: dict[str, frozenset[str]] = {
+    "lerobot.transforms": frozenset({"ImageTransformsConfig", "ImageTransforms"}),
+    "torchvision": frozenset(),
+    "torchvision.transforms": frozenset(),
+    "torchvision.transforms.functional": frozenset(),
 }
 
 # Guards only the swaps of `sys.modules` entries, never an import: a thread that holds a module's import lock and
@@ -124,14 +142,25 @@ class _StandIn(types.ModuleType):
     def __getattr__(self, name: str) -> Any:
         if name in self._deferred_names and sys.modules.get(self.__name__) is self:
             return DeferredName(self.__name__, name)
+        child = sys.modules.get(f"{self.__name__}.{name}")
+        if isinstance(child, _StandIn) and sys.modules.get(self.__name__) is self:
+            return child  # a stood-in submodule
         if name == "__path__":  # asked of a module that is no package: `from m import x` asks it of every m
             raise AttributeError(name)
         return getattr(_real(self.__name__), name)
 
 
 def _find_spec(module: str) -> importlib.machinery.ModuleSpec | None:
+    """`module`'s spec, found without importing it or, for a submodule, its parent package (where the parent is
+    not imported yet, the submodule is looked for in the parent's own search path)."""
     try:
-        return importlib.util.find_spec(module)
+        parent, _, _ = module.rpartition(".")
+        if not parent or parent in sys.modules:
+            return importlib.util.find_spec(module)
+        parent_spec = _find_spec(parent)
+        if parent_spec is None or parent_spec.submodule_search_locations is None:
+            return None
+        return importlib.machinery.PathFinder.find_spec(module, parent_spec.submodule_search_locations)
     except (ImportError, ValueError):
         return None
 

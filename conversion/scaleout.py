@@ -27,7 +27,7 @@ from typing import Any
 
 from datatrove.pipeline.base import PipelineStep
 
-from gfvla_conversion.background_import import start_writer_imports
+from gfvla_conversion.background_import import conversion_only_process, start_writer_imports
 from gfvla_conversion.chunk_manifest import SourceResult, run_results, sources_finished
 from gfvla_conversion.convert_chunk import convert_chunk, rank_chunks
 from gfvla_conversion.environment_errors import EnvironmentFailure
@@ -48,8 +48,9 @@ class ConvertChunks(PipelineStep):
         self.die_with_parent = die_with_parent  # local pool workers: SIGKILLed when their parent is
 
     def run(self, data: Any = None, rank: int = 0, world_size: int = 1):
-        if self.die_with_parent:
+        if self.die_with_parent:  # a local pool worker: a process of its own, for this conversion only
             _die_with_parent()
+            conversion_only_process()
         start_writer_imports()  # while the first source is read
         spec = RunSpec.load(self.partial)
         for c in rank_chunks(spec, rank, world_size):
@@ -163,6 +164,7 @@ def _run_other_ranks(partial: str, world: int, conn) -> None:
     """Child process: ranks 1..world-1; sends None when done, else the error (as a GfvlaError when it is not
     picklable) and exits 1."""
     _lead_own_group()
+    conversion_only_process()
     _stderr_to(Path(partial) / "logs" / STDERR_LOG)
     _quiet_datatrove()
     try:

@@ -51,12 +51,15 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
+def main(argv: list[str] | None = None, own_process: bool = False) -> int:
+    """Run one `gfvla` command. `own_process`: the process ends after it (the `gfvla` executable), so a command
+    may leave the process in a state only it needs (`gfvla convert` imports LeRobot without torchvision)."""
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    args.own_process = own_process
     configure_native_logs(args.verbose)
     try:
         return int(args.func(args) or 0)
@@ -74,7 +77,7 @@ def console_main() -> int:
     conversion on a 2-core machine) to find cycles that hold nothing left to write (every file is closed by then);
     `gc.freeze()` leaves those objects out of them. Only here, where the process ends next: `main()` called from
     Python keeps the collector as it was."""
-    rc = main()
+    rc = main(own_process=True)
     gc.freeze()
     return rc
 

@@ -169,3 +169,82 @@ def test_a_submodule_imported_during_the_import_is_the_real_one(tmp_path):
         assert type(heavypkg).__name__ == "module" and probe.sub.VALUE == 4 and heavypkg.sub is probe.sub
         assert probe.make() == 3
     """, str(tmp_path))
+
+
+def test_a_conversion_only_process_imports_the_writer_without_torchvision():
+    out = run("""
+        import sys
+        from gfvla_conversion import background_import
+        background_import.conversion_only_process()
+        background_import.writer_class()
+        left_out = [m for m in ("torchvision", "torch._dynamo", "lerobot.transforms", "transformers")
+                    if m in sys.modules]
+        print("imported:", left_out)
+
+        # what LeRobot took from the stand-ins still works, through the real modules
+        from lerobot.configs.default import DatasetConfig
+        from lerobot.datasets import factory, io_utils
+        from lerobot.processor import hil_processor
+        cfg = DatasetConfig(repo_id="x")
+        import lerobot.transforms, torchvision.transforms, torchvision.transforms.functional
+        assert type(cfg.image_transforms) is lerobot.transforms.ImageTransformsConfig
+        assert isinstance(factory.ImageTransforms(cfg.image_transforms), lerobot.transforms.ImageTransforms)
+        assert io_utils.transforms.ToTensor is torchvision.transforms.ToTensor
+        assert hil_processor.F.crop is torchvision.transforms.functional.crop
+        print("ok")
+    """)
+    assert "imported: []" in out and "ok" in out
+
+
+def test_the_library_keeps_lerobots_dataset_config_parsable():
+    # gfvla used from Python (tests, notebooks) may train in the same process: there torchvision is imported and
+    # LeRobot's DatasetConfig keeps its real field types, which draccus needs.
+    run("""
+        import sys
+        from gfvla_conversion import background_import
+        background_import.writer_class()
+        assert "torchvision" in sys.modules
+        import draccus
+        from lerobot.configs.default import DatasetConfig
+        cfg = draccus.parse(DatasetConfig, args=["--repo_id=x", "--image_transforms.enable=true"])
+        assert cfg.image_transforms.enable is True
+    """)
+
+
+def test_the_gfvla_command_converts_without_torchvision_and_main_from_python_with_it(tmp_path):
+    bags = make_bags(tmp_path / "bags", n=1, duration=1.0)
+    for entry in ("console_main()", "main(sys.argv[1:])"):
+        out = run(f"""
+            import sys
+            from gfvla_cli.main import console_main, main
+            rc = {entry}
+            print("rc", rc, "torchvision imported:", "torchvision" in sys.modules)
+        """, "convert", "trials", str(bags), "--out", str(tmp_path / entry[:4]), "--map", str(TOPIC_MAP),
+            "--no-progress")
+        imported = entry.startswith("main")
+        assert f"rc 0 torchvision imported: {imported}" in out, out
+
+
+def test_a_stood_in_submodule_is_bound_by_import_as_and_runs_only_when_used(tmp_path):
+    pkg = tmp_path / "heavypkg"
+    (pkg / "sub").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("print('heavypkg ran')\n")
+    (pkg / "sub" / "__init__.py").write_text("print('heavypkg.sub ran')\n")
+    (pkg / "sub" / "leaf.py").write_text("print('leaf ran')\nVALUE = 5\n")
+    (tmp_path / "probe3.py").write_text("import heavypkg.sub.leaf as F\nfrom heavypkg import sub\n"
+                                        "print('probe ran')\ndef value():\n    return F.VALUE\n")
+    out = run("""
+        import sys
+        sys.path.insert(0, sys.argv[1])
+        from gfvla_conversion.deferred_imports import import_deferring
+        none = frozenset()
+        probe = import_deferring("probe3", {"heavypkg": none, "heavypkg.sub": none, "heavypkg.sub.leaf": none})
+        assert not any(m.startswith("heavypkg") for m in sys.modules), sorted(sys.modules)
+        print("before use")
+        assert probe.value() == 5
+        import heavypkg.sub.leaf
+        assert heavypkg.sub.leaf.VALUE == 5 and probe.sub.leaf is heavypkg.sub.leaf
+    """, str(tmp_path))
+    lines = out.splitlines()
+    assert lines.index("probe ran") < lines.index("before use") < lines.index("leaf ran")
+    assert lines.count("heavypkg ran") == 1 and lines.count("leaf ran") == 1

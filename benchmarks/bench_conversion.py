@@ -167,16 +167,12 @@ def gfvla_convert(bags: Path, out: Path, workers: int) -> tuple[float, int]:
     return time.perf_counter() - t0, s.frames
 
 
-def gfvla_cli(bags: Path, out: Path, workers: int) -> float:
+def gfvla_cli(bags: Path, out: Path, workers: int) -> tuple[float, float]:
     """`gfvla convert trials` as a user runs it: a fresh interpreter that pays its own imports (so does each of
-    the 2-worker run's worker processes)."""
-    import subprocess
-
+    the 2-worker run's worker processes); (wall s, CPU s of the command and its worker processes)."""
     cmd = [str(Path(sys.executable).with_name("gfvla")), "convert", "trials", str(bags), "--out", str(out),
            "--map", str(TOPIC_MAP), "--workers", str(workers), "--encoder-threads", "1", "--no-progress"]
-    t0 = time.perf_counter()
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    return time.perf_counter() - t0
+    return timed_command(cmd)
 
 
 def validation(root: Path, level: str) -> float:
@@ -384,16 +380,18 @@ def scaling(tmp: Path, args) -> bool:
     one = make_bags(tmp / "sbags1", 1, args.seconds)  # the fixed-cost probe: a 1-bag run is almost all fixed cost
     t_one = []
     for r in range(args.repeats):
-        t_one.append(gfvla_cli(one, tmp / f"one_{r}", 1))
+        t_one.append(gfvla_cli(one, tmp / f"one_{r}", 1)[0])
         shutil.rmtree(tmp / f"one_{r}", ignore_errors=True)
     print(f"1 bag, 1 worker: {', '.join(f'{x:.1f} s' for x in t_one)}", flush=True)
     for n in sizes:
         bags = make_bags(tmp / f"sbags{n}", n, args.seconds)
-        t: dict[str, list[float]] = {"cli1": [], "cli2": []}
+        t: dict[str, list[float]] = {"cli1": [], "cli2": [], "cpu1": [], "cpu2": []}
         for r in range(args.repeats):
             load0 = uptime()
-            c1 = gfvla_cli(bags, tmp / f"c1_{n}_{r}", 1)
-            c2 = gfvla_cli(bags, tmp / f"c2_{n}_{r}", 2)
+            c1, cpu1 = gfvla_cli(bags, tmp / f"c1_{n}_{r}", 1)
+            c2, cpu2 = gfvla_cli(bags, tmp / f"c2_{n}_{r}", 2)
+            t["cpu1"].append(cpu1)
+            t["cpu2"].append(cpu2)
             e1, e2 = (json.loads((tmp / f"c{w}_{n}_{r}.report.json").read_text()) for w in (1, 2))
             assert e1["episodes"] == e2["episodes"] == n and e1["frames"] == e2["frames"], (e1, e2)
             frames[n] = e1["frames"]
@@ -418,6 +416,11 @@ def scaling(tmp: Path, args) -> bool:
                                                       for n in sizes))
     print("what 2 workers add beyond F + W/2 (child start, waiting for the slower rank, aggregate_datasets): "
           + ", ".join(f"{n} bags {med[n]['cli2'] - fixed - n * w / 2:.1f} s" for n in sizes))
+    cores = os.cpu_count() or 1
+    print(f"CPU on {hi} bags: 1 worker {med[hi]['cpu1']:.1f} s (it keeps {med[hi]['cpu1'] / med[hi]['cli1']:.2f} of "
+          f"the {cores} cores busy), 2 workers {med[hi]['cpu2']:.1f} s; so on {cores} idle cores 2 workers can be at "
+          f"most {med[hi]['cli1'] / (med[hi]['cpu2'] / cores):.2f}x faster with their CPU, "
+          f"{med[hi]['cli1'] / (med[hi]['cpu1'] / cores):.2f}x if they needed no more CPU than 1 worker")
     speedup = med[hi]["cli1"] / med[hi]["cli2"]
     print(f"speed-up on {hi} bags: {speedup:.2f}x (target >= 1.7x)", flush=True)
     return speedup >= 1.7

@@ -15,8 +15,8 @@ build a training set. `IMAGE_TRANSFORMS` stands in for those, with one cost: `Da
 stand-in as its type for the rest of the process, which draccus cannot parse (`TrainPipelineConfig` from a command
 line). So it is only for processes that end with their conversion (`background_import.conversion_only_process`).
 
-`import_deferring(name)` imports a module while a stand-in is registered in `sys.modules` under each top-level
-module name of `DEFERRED`. A stand-in's listed names are `DeferredName`s: each stands for the real object and
+`import_deferring(name)` imports a module while a stand-in is registered in `sys.modules` under each module name
+of `DEFERRED` (or the table it is given). A stand-in's listed names are `DeferredName`s: each stands for the real object and
 imports its module the first time anything is asked of it (an attribute, a call, an isinstance check), so
 `AutoTokenizer.from_pretrained(p)` through it returns what the real class returns. Anything else asked of a
 stand-in (another name, `__version__`, a submodule to import, from any thread) imports the real module at once and
@@ -27,7 +27,8 @@ A stand-in for a submodule (`torchvision.transforms.functional`) is what its sto
 `import torchvision.transforms.functional as F` binds F to it; any later use of F imports the real module. Finding
 a submodule's spec imports no parent package.
 
-A module that is already imported, not installed, or stood in for by another thread's import is left alone.
+A module that is already imported, not installed, or stood in for by another thread's import is left alone, and so
+is a submodule whose stood-in-for parent is already imported.
 """
 
 from __future__ import annotations
@@ -173,7 +174,10 @@ def import_deferring(name: str, deferred: dict[str, frozenset[str]] = DEFERRED) 
     specs = {m: _find_spec(m) for m in deferred if m not in sys.modules}
     stand_ins: dict[str, _StandIn] = {}
     with _swap_lock:
-        for module, spec in specs.items():
+        for module, spec in specs.items():  # parents before their submodules
+            parent = module.rpartition(".")[0]
+            if parent in sys.modules and parent not in stand_ins and parent in deferred:
+                continue  # its parent package is imported for real: so is the submodule, when asked for
             if spec is not None and module not in sys.modules:
                 stand_ins[module] = sys.modules[module] = _StandIn(spec, deferred[module])
     try:

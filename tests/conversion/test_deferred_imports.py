@@ -248,3 +248,18 @@ def test_a_stood_in_submodule_is_bound_by_import_as_and_runs_only_when_used(tmp_
     lines = out.splitlines()
     assert lines.index("probe ran") < lines.index("before use") < lines.index("leaf ran")
     assert lines.count("heavypkg ran") == 1 and lines.count("leaf ran") == 1
+
+
+def test_no_stand_in_for_a_submodule_of_a_package_imported_for_real(tmp_path):
+    (tmp_path / "realpkg").mkdir()
+    (tmp_path / "realpkg" / "__init__.py").write_text("")
+    (tmp_path / "realpkg" / "sub.py").write_text("VALUE = 6\n")
+    (tmp_path / "probe4.py").write_text("import realpkg.sub as S\nKIND = type(S).__name__\n")
+    run("""
+        import sys
+        sys.path.insert(0, sys.argv[1])
+        import realpkg
+        from gfvla_conversion.deferred_imports import import_deferring
+        probe = import_deferring("probe4", {"realpkg": frozenset(), "realpkg.sub": frozenset()})
+        assert probe.KIND == "module" and probe.S.VALUE == 6, probe.KIND
+    """, str(tmp_path))

@@ -17,6 +17,24 @@ from fixtures.sources import TOPIC_MAP, make_bags
 pytestmark = pytest.mark.timeout(300)
 
 
+def write_tree(root, files: dict[str, str]) -> str:
+    """Write `files` ({relative path: text}) under `root`; returns `root` as the argument the scripts take."""
+    for rel, text in files.items():
+        (root / rel).parent.mkdir(parents=True, exist_ok=True)
+        (root / rel).write_text(text)
+    return str(root)
+
+
+def run_in(root: str, code: str) -> str:
+    """`run(code)` with `root` first on sys.path (and as sys.argv[1])."""
+    return run("import sys\nsys.path.insert(0, sys.argv[1])\n" + textwrap.dedent(code), root)
+
+
+def assert_in_order(out: str, *lines: str) -> None:
+    at = [out.splitlines().index(line) for line in lines]
+    assert at == sorted(at), out
+
+
 def run(code: str, *args: str) -> str:
     r = subprocess.run([sys.executable, "-c", textwrap.dedent(code), *args], capture_output=True, text=True,
                        timeout=280)
@@ -69,9 +87,7 @@ def test_other_requests_during_the_import_get_the_real_transformers(tmp_path):
         import transformers.utils.versions as versions
         from transformers import __version__ as VERSION
     """))
-    out = run("""
-        import sys
-        sys.path.insert(0, sys.argv[1])
+    out = run_in(str(tmp_path), """
         from gfvla_conversion.deferred_imports import DeferredName, import_deferring
         probe = import_deferring("probe_mod")
         assert probe.STAND_IN == "_StandIn", probe.STAND_IN
@@ -83,15 +99,13 @@ def test_other_requests_during_the_import_get_the_real_transformers(tmp_path):
         assert isinstance(probe.AutoTokenizer, DeferredName)
         assert probe.AutoTokenizer.register == transformers.AutoTokenizer.register
         print("ok")
-    """, str(tmp_path))
+    """)
     assert "ok" in out
 
 
 def test_a_failing_import_leaves_no_stand_in(tmp_path):
     (tmp_path / "broken_mod.py").write_text("from transformers import AutoTokenizer\nraise RuntimeError('boom')\n")
-    run("""
-        import sys
-        sys.path.insert(0, sys.argv[1])
+    run_in(str(tmp_path), """
         from gfvla_conversion.deferred_imports import import_deferring
         try:
             import_deferring("broken_mod")
@@ -102,7 +116,7 @@ def test_a_failing_import_leaves_no_stand_in(tmp_path):
         assert "transformers" not in sys.modules and "broken_mod" not in sys.modules
         import transformers
         assert type(transformers).__name__ == "_LazyModule"
-    """, str(tmp_path))
+    """)
 
 
 def test_with_transformers_already_imported_nothing_is_deferred():
@@ -131,14 +145,12 @@ def test_a_conversion_never_imports_transformers(tmp_path):
 
 def test_a_module_and_a_package_stood_in_for_run_only_when_used(tmp_path):
     # `heavy` (a module) and `heavypkg` (a package) print when their code runs; `probe` takes a name of each
-    (tmp_path / "heavy.py").write_text("print('heavy ran')\nclass Thing:\n    x = 1\nOTHER = 2\n")
-    (tmp_path / "heavypkg").mkdir()
-    (tmp_path / "heavypkg" / "__init__.py").write_text("print('heavypkg ran')\ndef make():\n    return 3\n")
-    (tmp_path / "heavypkg" / "sub.py").write_text("VALUE = 4\n")
-    (tmp_path / "probe.py").write_text("from heavy import Thing\nfrom heavypkg import make\nprint('probe ran')\n")
-    out = run("""
-        import sys
-        sys.path.insert(0, sys.argv[1])
+    root = write_tree(tmp_path, {
+        "heavy.py": "print('heavy ran')\nclass Thing:\n    x = 1\nOTHER = 2\n",
+        "heavypkg/__init__.py": "print('heavypkg ran')\ndef make():\n    return 3\n",
+        "heavypkg/sub.py": "VALUE = 4\n",
+        "probe.py": "from heavy import Thing\nfrom heavypkg import make\nprint('probe ran')\n"})
+    out = run_in(root, """
         from gfvla_conversion.deferred_imports import DeferredName, import_deferring
         probe = import_deferring("probe", {"heavy": frozenset({"Thing"}), "heavypkg": frozenset({"make"})})
         assert "heavy" not in sys.modules and "heavypkg" not in sys.modules
@@ -149,26 +161,21 @@ def test_a_module_and_a_package_stood_in_for_run_only_when_used(tmp_path):
         assert isinstance(heavy.Thing(), probe.Thing) and issubclass(heavy.Thing, probe.Thing)
         import heavypkg.sub
         assert heavypkg.sub.VALUE == 4
-    """, str(tmp_path))
-    lines = out.splitlines()
-    assert lines.index("probe ran") < lines.index("before use") < lines.index("heavy ran")
-    assert lines.count("heavy ran") == 1 and lines.count("heavypkg ran") == 1
+    """)
+    assert_in_order(out, "probe ran", "before use", "heavy ran")
+    assert out.count("heavy ran") == 1 and out.count("heavypkg ran") == 1
 
 
 def test_a_submodule_imported_during_the_import_is_the_real_one(tmp_path):
-    (tmp_path / "heavypkg").mkdir()
-    (tmp_path / "heavypkg" / "__init__.py").write_text("def make():\n    return 3\n")
-    (tmp_path / "heavypkg" / "sub.py").write_text("VALUE = 4\n")
-    (tmp_path / "probe2.py").write_text("from heavypkg import make\nimport heavypkg.sub as sub\n")
-    run("""
-        import sys
-        sys.path.insert(0, sys.argv[1])
+    root = write_tree(tmp_path, {"heavypkg/__init__.py": "def make():\n    return 3\n", "heavypkg/sub.py": "VALUE = 4\n",
+                                 "probe2.py": "from heavypkg import make\nimport heavypkg.sub as sub\n"})
+    run_in(root, """
         from gfvla_conversion.deferred_imports import import_deferring
         probe = import_deferring("probe2", {"heavypkg": frozenset({"make"})})
         import heavypkg
         assert type(heavypkg).__name__ == "module" and probe.sub.VALUE == 4 and heavypkg.sub is probe.sub
         assert probe.make() == 3
-    """, str(tmp_path))
+    """)
 
 
 def test_a_conversion_only_process_imports_the_writer_without_torchvision():
@@ -226,16 +233,12 @@ def test_the_gfvla_command_converts_without_torchvision_and_main_from_python_wit
 
 
 def test_a_stood_in_submodule_is_bound_by_import_as_and_runs_only_when_used(tmp_path):
-    pkg = tmp_path / "heavypkg"
-    (pkg / "sub").mkdir(parents=True)
-    (pkg / "__init__.py").write_text("print('heavypkg ran')\n")
-    (pkg / "sub" / "__init__.py").write_text("print('heavypkg.sub ran')\n")
-    (pkg / "sub" / "leaf.py").write_text("print('leaf ran')\nVALUE = 5\n")
-    (tmp_path / "probe3.py").write_text("import heavypkg.sub.leaf as F\nfrom heavypkg import sub\n"
-                                        "print('probe ran')\ndef value():\n    return F.VALUE\n")
-    out = run("""
-        import sys
-        sys.path.insert(0, sys.argv[1])
+    root = write_tree(tmp_path, {
+        "heavypkg/__init__.py": "print('heavypkg ran')\n", "heavypkg/sub/__init__.py": "print('heavypkg.sub ran')\n",
+        "heavypkg/sub/leaf.py": "print('leaf ran')\nVALUE = 5\n",
+        "probe3.py": "import heavypkg.sub.leaf as F\nfrom heavypkg import sub\nprint('probe ran')\n"
+                     "def value():\n    return F.VALUE\n"})
+    out = run_in(root, """
         from gfvla_conversion.deferred_imports import import_deferring
         none = frozenset()
         probe = import_deferring("probe3", {"heavypkg": none, "heavypkg.sub": none, "heavypkg.sub.leaf": none})
@@ -244,22 +247,17 @@ def test_a_stood_in_submodule_is_bound_by_import_as_and_runs_only_when_used(tmp_
         assert probe.value() == 5
         import heavypkg.sub.leaf
         assert heavypkg.sub.leaf.VALUE == 5 and probe.sub.leaf is heavypkg.sub.leaf
-    """, str(tmp_path))
-    lines = out.splitlines()
-    assert lines.index("probe ran") < lines.index("before use") < lines.index("leaf ran")
-    assert lines.count("heavypkg ran") == 1 and lines.count("leaf ran") == 1
+    """)
+    assert_in_order(out, "probe ran", "before use", "leaf ran")
+    assert out.count("heavypkg ran") == 1 and out.count("leaf ran") == 1
 
 
 def test_no_stand_in_for_a_submodule_of_a_package_imported_for_real(tmp_path):
-    (tmp_path / "realpkg").mkdir()
-    (tmp_path / "realpkg" / "__init__.py").write_text("")
-    (tmp_path / "realpkg" / "sub.py").write_text("VALUE = 6\n")
-    (tmp_path / "probe4.py").write_text("import realpkg.sub as S\nKIND = type(S).__name__\n")
-    run("""
-        import sys
-        sys.path.insert(0, sys.argv[1])
+    root = write_tree(tmp_path, {"realpkg/__init__.py": "", "realpkg/sub.py": "VALUE = 6\n",
+                                 "probe4.py": "import realpkg.sub as S\nKIND = type(S).__name__\n"})
+    run_in(root, """
         import realpkg
         from gfvla_conversion.deferred_imports import import_deferring
         probe = import_deferring("probe4", {"realpkg": frozenset(), "realpkg.sub": frozenset()})
         assert probe.KIND == "module" and probe.S.VALUE == 6, probe.KIND
-    """, str(tmp_path))
+    """)

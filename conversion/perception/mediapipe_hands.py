@@ -28,12 +28,14 @@ from __future__ import annotations
 
 import os
 import sys
+from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from gfvla_conversion.episode import CameraCalibration
+from gfvla_conversion.native_stderr import filtered_native_stderr
 from gfvla_conversion.perception.base import Detections, PerceptionInput, detections_from_arrays
 from gfvla_conversion.perception.geometry import median_depth, pose6, transform, undistort_pixel
 from gfvla_data.errors import GfvlaError
@@ -88,7 +90,8 @@ class MediaPipeHandsBackend:
             base_options=BaseOptions(model_asset_path=str(path)), running_mode=RunningMode.VIDEO, num_hands=2,
             min_hand_detection_confidence=self.min_detection_confidence)
         try:
-            return HandLandmarker.create_from_options(opts)
+            with filtered_native_stderr():  # LiteRT's start-up chatter (see native_stderr)
+                return HandLandmarker.create_from_options(opts)
         except Exception as exc:
             raise GfvlaError(f"{path}: MediaPipe cannot load it ({str(exc).splitlines()[0]}); "
                              "delete it and rerun scripts/setup_mediapipe.sh") from None
@@ -113,14 +116,17 @@ class MediaPipeHandsBackend:
         conf = np.zeros((n, 2))
         openness = {h: np.full(n, np.nan) for h in HANDS}
         depth_iter = iter(depth) if depth is not None else None
-        with self._landmarker() as lm:
+        lm = self._landmarker()
+        try:
             for i, rgb in enumerate(frames):
                 if i >= n:
                     break
                 d = next(depth_iter, None) if depth_iter is not None else None
                 depth_m = d.astype(np.float64) * calib.depth_scale_m if d is not None else None
                 image = mp.Image(image_format=mp.ImageFormat.SRGB, data=np.ascontiguousarray(rgb))
-                res = lm.detect_for_video(image, int(round(i * 1000.0 / inp.fps)))
+                # LiteRT's chatter on the first inference
+                with filtered_native_stderr() if i == 0 else nullcontext():
+                    res = lm.detect_for_video(image, int(round(i * 1000.0 / inp.fps)))
                 for lms, wlms, hd in zip(res.hand_landmarks, res.hand_world_landmarks, res.handedness):
                     label, score = hd[0].category_name.lower(), float(hd[0].score)
                     if self.mirrored:
@@ -136,6 +142,9 @@ class MediaPipeHandsBackend:
                     pos[i, k], ori[i, k] = pose6(calib.world_from_camera(f"{inp.source}/cameras/{cam}") @ est)
                     conf[i, k] = score
                     openness[HANDS[k]][i] = self.openness(world)
+        finally:
+            with filtered_native_stderr():  # LiteRT's goodbyes
+                lm.close()
         ents = [Entity(h, "hand", "hand") for h in HANDS]
         notes = {"perception": self.name, "mediapipe": {"camera": cam, "palm_width_m": self.palm_width_m,
                                                         "mirrored": self.mirrored, "calibrated": cam in inp.calibration,

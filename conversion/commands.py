@@ -7,7 +7,7 @@ import json
 import sys
 from pathlib import Path
 
-from gfvla_conversion.encoding import DEFAULT_DEPTH_CTU, DEPTH_CTU_SIZES
+from gfvla_conversion.encoding import DEFAULT_DEPTH_CTU, DEFAULT_DEPTH_PRESET, DEPTH_CTU_SIZES
 from gfvla_conversion.schema import DEFAULT_VCODEC
 from gfvla_data.errors import GfvlaError
 
@@ -31,9 +31,9 @@ def _common(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("scale-out")
     g.add_argument("--workers", type=int, default=1,
                    help="sources converted at once on this machine (datatrove local executor when > 1)")
-    g.add_argument("--depth-preset", default="ultrafast", metavar="PRESET",
-                   help="x265 preset of the lossless depth videos (default ultrafast; the frames are bit-exact at "
-                        "every preset, slower ones only make smaller files)")
+    g.add_argument("--depth-preset", default=DEFAULT_DEPTH_PRESET, metavar="PRESET",
+                   help=f"x265 preset of the lossless depth videos (default {DEFAULT_DEPTH_PRESET}; the frames are "
+                        "bit-exact at every preset, slower ones only make smaller files)")
     g.add_argument("--depth-ctu", default=str(DEFAULT_DEPTH_CTU), choices=[*map(str, DEPTH_CTU_SIZES), "preset"],
                    help=f"x265's largest coding unit in the depth videos, px (default {DEFAULT_DEPTH_CTU}: about a "
                         "third faster than the preset's 32 or 64 for files about 8 %% larger; 'preset': the preset's)")

@@ -141,11 +141,12 @@ class _StandIn(types.ModuleType):
         self._deferred_names = names
 
     def __getattr__(self, name: str) -> Any:
-        if name in self._deferred_names and sys.modules.get(self.__name__) is self:
-            return DeferredName(self.__name__, name)
-        child = sys.modules.get(f"{self.__name__}.{name}")
-        if isinstance(child, _StandIn) and sys.modules.get(self.__name__) is self:
-            return child  # a stood-in submodule
+        if sys.modules.get(self.__name__) is self:  # still registered: the import is under way
+            if name in self._deferred_names:
+                return DeferredName(self.__name__, name)
+            child = sys.modules.get(f"{self.__name__}.{name}")
+            if isinstance(child, _StandIn):
+                return child  # a stood-in submodule
         if name == "__path__":  # asked of a module that is no package: `from m import x` asks it of every m
             raise AttributeError(name)
         return getattr(_real(self.__name__), name)

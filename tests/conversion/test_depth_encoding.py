@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fixtures.datasets import CONFIG, analyze, make_episode, spec
+from fixtures.datasets import CONFIG, analyze, depth_video_frames, make_episode, spec
 from gfvla_conversion.encoding import EncodingOptions, depth_encoder
 from gfvla_data.errors import GfvlaError
 
@@ -50,8 +50,6 @@ def test_options_of_an_earlier_run_spec_get_the_defaults():
 
 @pytest.mark.parametrize("ctu", [16, None], ids=["ctu16", "preset"])
 def test_the_depth_video_is_lossless_and_encoded_as_asked(tmp_path, ctu):
-    import av
-
     from gfvla_conversion import depth_quantize
     from gfvla_conversion.writer import EnrichedDatasetWriter
 
@@ -59,9 +57,7 @@ def test_the_depth_video_is_lossless_and_encoded_as_asked(tmp_path, ctu):
     with EnrichedDatasetWriter(tmp_path / "ds", spec(depth=True), engine_config=CONFIG,
                                encoding=EncodingOptions(depth_ctu=ctu)) as w:
         w.add_episode(ep, analyze(ep.tracks))
-    (video,) = [p for p in (tmp_path / "ds" / "videos").rglob("*.mp4") if p.parent.parent.name.endswith("_depth")]
-    with av.open(str(video)) as c:
-        decoded = [f.to_ndarray() for f in c.decode(c.streams.video[0])]
+    video, decoded = depth_video_frames(tmp_path / "ds")
     quantize = depth_quantize.lerobot_quantize_depth()
     expected = [quantize(d, video_backend=None) for d in ep.depth["top"]]
     assert len(decoded) == len(expected) == ep.num_frames

@@ -4,12 +4,10 @@ everything else goes to LeRobot's function; a converted dataset's depth video de
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 
-from fixtures.datasets import CONFIG, analyze, make_episode, spec
+from fixtures.datasets import CONFIG, analyze, depth_video_frames, make_episode, spec
 from gfvla_conversion import depth_quantize
 
 pytestmark = pytest.mark.timeout(240)
@@ -52,23 +50,20 @@ def test_other_inputs_go_to_lerobots_function(monkeypatch):
 
 
 def test_a_converted_depth_video_holds_the_same_codes(tmp_path):
-    import av
     from lerobot.datasets import video_utils
 
     from gfvla_conversion.writer import EnrichedDatasetWriter
 
     videos = {}
     for name in ("table", "lerobot"):
-        with EnrichedDatasetWriter(tmp_path / name, dataclasses.replace(spec(depth=True)), engine_config=CONFIG) as w:
+        with EnrichedDatasetWriter(tmp_path / name, spec(depth=True), engine_config=CONFIG) as w:
             if name == "lerobot":  # after the writer installed the table: LeRobot's own function for this run
                 video_utils.quantize_depth = depth_quantize.lerobot_quantize_depth()
             else:
                 assert video_utils.quantize_depth is depth_quantize.quantize_depth_by_table
             ep = make_episode(0, depth=True)
             w.add_episode(ep, analyze(ep.tracks))
-        (video,) = [p for p in (tmp_path / name / "videos").rglob("*.mp4") if p.parent.parent.name.endswith("_depth")]
-        with av.open(str(video)) as c:
-            videos[name] = [f.to_ndarray() for f in c.decode(c.streams.video[0])]
+        videos[name] = depth_video_frames(tmp_path / name)[1]
     video_utils.quantize_depth = depth_quantize.quantize_depth_by_table
     assert len(videos["table"]) == len(videos["lerobot"]) == make_episode(0).num_frames
     assert all(np.array_equal(a, b) for a, b in zip(videos["table"], videos["lerobot"]))

@@ -28,14 +28,15 @@ from __future__ import annotations
 
 import os
 import sys
-from contextlib import nullcontext
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, Iterator
 
 import numpy as np
 
 from gfvla_conversion.episode import CameraCalibration
-from gfvla_conversion.native_stderr import filtered_native_stderr
+from gfvla_conversion.native_stderr import NativeStderrFilter
 from gfvla_conversion.perception.base import Detections, PerceptionInput, detections_from_arrays
 from gfvla_conversion.perception.geometry import median_depth, pose6, transform, undistort_pixel
 from gfvla_data.errors import GfvlaError
@@ -75,7 +76,9 @@ class MediaPipeHandsBackend:
     def entities(self, source: Path) -> list[Entity]:
         return [Entity(h, "hand", "hand") for h in HANDS]
 
-    def _landmarker(self):
+    @contextmanager
+    def _landmarker(self, quiet: NativeStderrFilter) -> Iterator[Any]:
+        """The HandLandmarker, created and closed with LiteRT's chatter kept off the console (see native_stderr)."""
         path = Path(self.model_path) if self.model_path else default_bundle()
         try:
             os.environ.setdefault("GLOG_minloglevel", "2")
@@ -90,11 +93,16 @@ class MediaPipeHandsBackend:
             base_options=BaseOptions(model_asset_path=str(path)), running_mode=RunningMode.VIDEO, num_hands=2,
             min_hand_detection_confidence=self.min_detection_confidence)
         try:
-            with filtered_native_stderr():  # LiteRT's start-up chatter (see native_stderr)
-                return HandLandmarker.create_from_options(opts)
+            with quiet.capturing():
+                landmarker = HandLandmarker.create_from_options(opts)
         except Exception as exc:
             raise GfvlaError(f"{path}: MediaPipe cannot load it ({str(exc).splitlines()[0]}); "
                              "delete it and rerun scripts/setup_mediapipe.sh") from None
+        try:
+            yield landmarker
+        finally:
+            with quiet.capturing():
+                landmarker.close()
 
     def detect(self, inp: PerceptionInput) -> Detections:
         import mediapipe as mp
@@ -116,16 +124,14 @@ class MediaPipeHandsBackend:
         conf = np.zeros((n, 2))
         openness = {h: np.full(n, np.nan) for h in HANDS}
         depth_iter = iter(depth) if depth is not None else None
-        lm = self._landmarker()
-        try:
+        with NativeStderrFilter() as quiet, self._landmarker(quiet) as lm:
             for i, rgb in enumerate(frames):
                 if i >= n:
                     break
                 d = next(depth_iter, None) if depth_iter is not None else None
                 depth_m = d.astype(np.float64) * calib.depth_scale_m if d is not None else None
                 image = mp.Image(image_format=mp.ImageFormat.SRGB, data=np.ascontiguousarray(rgb))
-                # LiteRT's chatter on the first inference
-                with filtered_native_stderr() if i == 0 else nullcontext():
+                with quiet.capturing():  # LiteRT's chatter, on the first inference and on others
                     res = lm.detect_for_video(image, int(round(i * 1000.0 / inp.fps)))
                 for lms, wlms, hd in zip(res.hand_landmarks, res.hand_world_landmarks, res.handedness):
                     label, score = hd[0].category_name.lower(), float(hd[0].score)
@@ -142,9 +148,6 @@ class MediaPipeHandsBackend:
                     pos[i, k], ori[i, k] = pose6(calib.world_from_camera(f"{inp.source}/cameras/{cam}") @ est)
                     conf[i, k] = score
                     openness[HANDS[k]][i] = self.openness(world)
-        finally:
-            with filtered_native_stderr():  # LiteRT's goodbyes
-                lm.close()
         ents = [Entity(h, "hand", "hand") for h in HANDS]
         notes = {"perception": self.name, "mediapipe": {"camera": cam, "palm_width_m": self.palm_width_m,
                                                         "mirrored": self.mirrored, "calibrated": cam in inp.calibration,

@@ -1,6 +1,6 @@
 """LiteRT's console chatter kept off the console (`native_stderr`): while a call runs, fd 2 is captured; afterwards
-everything that is not that chatter reaches the real stderr, in order, even when the call raises; the mediapipe
-back-end prints none of it."""
+everything that is not that chatter reaches the real stderr, in order, even when the call raises; one filter serves
+many captures; the mediapipe back-end prints none of it, whichever inference it comes on."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import textwrap
 import pytest
 
 from conftest import shared_dir
-from gfvla_conversion.native_stderr import filtered_native_stderr, is_litert_chatter
+from gfvla_conversion.native_stderr import NativeStderrFilter, filtered_native_stderr, is_litert_chatter
 
 SEEN_ON_A_REAL_VIDEO = [  # what MediaPipe 0.10 / LiteRT printed converting shared/fixtures/real/human_hand_video.mp4
     "INFO: [environment.cc:36] Creating LiteRT environment with options\n",
@@ -54,6 +54,18 @@ def test_a_call_that_raises_gives_stderr_back_with_what_it_wrote(capfd):
     assert capfd.readouterr().err == "last words\nthen\n"
 
 
+def test_one_filter_serves_many_captures_each_passing_on_its_own_lines_once(capfd):
+    with NativeStderrFilter() as quiet:
+        for i in range(3):
+            with quiet.capturing():
+                os.write(2, SEEN_ON_A_REAL_VIDEO[5].encode() + f"call {i}\n".encode())
+            os.write(2, f"between {i}\n".encode())
+    assert capfd.readouterr().err == "call 0\nbetween 0\ncall 1\nbetween 1\ncall 2\nbetween 2\n"
+    with pytest.raises(RuntimeError, match="outside its with-block"):
+        with quiet.capturing():
+            pass
+
+
 REAL_VIDEO = shared_dir() / "fixtures" / "real" / "human_hand_video.mp4"
 
 
@@ -78,3 +90,35 @@ def test_the_mediapipe_back_end_prints_no_litert_chatter():
     lines = [line for line in r.stderr.splitlines() if "torchcodec" not in line]  # LeRobot's import, not ours
     assert [line for line in lines if line.startswith(("INFO:", "W0000", "I0000", "WARNING:"))] == [], r.stderr
     assert any(line.startswith("hand seen on") for line in lines)
+
+
+def test_the_mediapipe_back_end_filters_every_inference_not_only_the_first():
+    """LiteRT prints its unaligned-input warning on whichever inference first meets an unaligned buffer (on the CI
+    machine a later one); a stand-in inference prints chatter and a line of its own on the sixth frame."""
+    from gfvla_conversion.perception.mediapipe_hands import default_bundle
+
+    if not default_bundle().is_file() or not REAL_VIDEO.exists():
+        pytest.skip("needs the hand landmarker bundle (set-up assembles it) and shared/fixtures/real")
+    code = textwrap.dedent("""
+        import os, sys
+        from pathlib import Path
+        from mediapipe.tasks.python import vision
+        from gfvla_conversion.demo_frames import VideoFrames
+        from gfvla_conversion.perception import PerceptionInput, create_backend
+        real_detect = vision.HandLandmarker.detect_for_video
+        def detect(self, image, timestamp_ms):
+            if timestamp_ms == 167:
+                os.write(2, sys.argv[2].encode() + b"\\nsixth frame\\n")
+            return real_detect(self, image, timestamp_ms)
+        vision.HandLandmarker.detect_for_video = detect
+        video = VideoFrames.open(Path(sys.argv[1]))
+        video.expected = 8
+        be = create_backend("mediapipe", {"mediapipe": {"default_fov_deg": 60}})
+        be.detect(PerceptionInput(Path(sys.argv[1]), 30.0, 8, {"cam": video}))
+    """)
+    chatter = SEEN_ON_A_REAL_VIDEO[5].strip()
+    r = subprocess.run([sys.executable, "-c", code, str(REAL_VIDEO), chatter], capture_output=True, text=True,
+                       timeout=240)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "sixth frame" in r.stderr.splitlines()
+    assert "Input tensor memory is not aligned" not in r.stderr, r.stderr

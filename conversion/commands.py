@@ -37,6 +37,10 @@ def _common(p: argparse.ArgumentParser) -> None:
     g.add_argument("--depth-ctu", default=str(DEFAULT_DEPTH_CTU), choices=[*map(str, DEPTH_CTU_SIZES), "preset"],
                    help=f"x265's largest coding unit in the depth videos, px (default {DEFAULT_DEPTH_CTU}: about a "
                         "third faster than the preset's 32 or 64 for files about 8 %% larger; 'preset': the preset's)")
+    g.add_argument("--depth-gop", type=int, default=None, metavar="N",
+                   help="keyframe interval of the depth videos, frames (default: LeRobot's 2). Longer: faster "
+                        "conversion and smaller files, slower random access when training (up to N-1 more frames "
+                        "decoded per sample)")
     g.add_argument("--encoder-threads", type=int, default=None,
                    help="threads per video encoder (default: the codec's choice; 1 when workers fill the cores)")
     g.add_argument("--chunk-episodes", type=int, default=None, metavar="K",
@@ -124,7 +128,8 @@ def options_from_args(args: argparse.Namespace):
         entities=args.entities,
         vcodec=args.vcodec, robot_type=args.robot_type, workers=args.workers, encoder_threads=args.encoder_threads,
         encoding=EncodingOptions(depth_preset=args.depth_preset,
-                                 depth_ctu=None if args.depth_ctu == "preset" else int(args.depth_ctu)),
+                                 depth_ctu=None if args.depth_ctu == "preset" else int(args.depth_ctu),
+                                 depth_gop=args.depth_gop),
         **({"chunk_episodes": args.chunk_episodes} if args.chunk_episodes is not None else {}), tasks=args.tasks if args.executor == "slurm" else None,
         report=args.report, progress=not args.no_progress)
 

@@ -13,6 +13,10 @@
   intra frames, and on those x265 spends most of its time choosing between 32 and 16 px units. Measured on the
   simulated 640x480 depth streams (one thread): 11.6 -> 7.6 ms per frame, files 8 % larger, the decoded frames
   bit-exact either way; in a whole demo conversion x265 was a third of the CPU before.
+* **Depth keyframes** (`depth_gop`, `--depth-gop`): LeRobot's interval (2) by default. A longer one makes the
+  depth videos cheaper to encode and smaller (one 640x480 stream on one thread: 9.5 ms per frame at 2, 6.8 ms at
+  10, files 47 % smaller), and reading a random frame in training slower: the decoder starts at the keyframe
+  before it, so up to `gop - 1` frames more are decoded per random access. The frames stay bit-exact.
 
 Streaming is the default for trials too (two 240x320 JPEG cameras), chosen by measurement
 (`benchmarks/bench_conversion.py --only encoding`): in process, 4 trial bags x 8 s (956 frames), medians of 3
@@ -45,6 +49,7 @@ class EncodingOptions:
     streaming: bool = True  # encode while frames arrive (no temporary PNGs)
     depth_preset: str = DEFAULT_DEPTH_PRESET  # x265 preset of the lossless depth streams
     depth_ctu: int | None = DEFAULT_DEPTH_CTU  # x265's largest coding unit (px); None: the preset's own
+    depth_gop: int | None = None  # keyframe interval of the depth videos; None: LeRobot's (2)
     queue_frames: int = 30  # frames buffered per camera before the writer waits
 
     def __post_init__(self) -> None:
@@ -53,10 +58,14 @@ class EncodingOptions:
         if self.depth_ctu is not None and self.depth_ctu not in DEPTH_CTU_SIZES:
             raise GfvlaError(f"--depth-ctu {self.depth_ctu}: use one of {', '.join(map(str, DEPTH_CTU_SIZES))} "
                              "or preset")
+        if self.depth_gop is not None and (isinstance(self.depth_gop, bool) or not isinstance(self.depth_gop, int)
+                                           or self.depth_gop < 1):
+            raise GfvlaError(f"--depth-gop {self.depth_gop}: use a whole number of frames >= 1 (1: every frame a "
+                             "keyframe; LeRobot's default is 2)")
 
     def to_dict(self) -> dict:
         return {"streaming": self.streaming, "depth_preset": self.depth_preset, "depth_ctu": self.depth_ctu,
-                "queue_frames": self.queue_frames}
+                "depth_gop": self.depth_gop, "queue_frames": self.queue_frames}
 
     @classmethod
     def from_dict(cls, d: dict | None) -> "EncodingOptions":
@@ -76,10 +85,11 @@ def native_log_level() -> str:
     return os.environ.get("GFVLA_NATIVE_LOG_LEVEL", "info")
 
 
-def depth_encoder(preset: str = DEFAULT_DEPTH_PRESET, ctu: int | None = DEFAULT_DEPTH_CTU) -> Any:
+def depth_encoder(preset: str = DEFAULT_DEPTH_PRESET, ctu: int | None = DEFAULT_DEPTH_CTU,
+                  gop: int | None = None) -> Any:
     """LeRobot's lossless 12-bit HEVC depth encoder at `preset` with coding units of at most `ctu` px (None: the
-    preset's), with x265's own console output at the level the command asked for (`GFVLA_NATIVE_LOG_LEVEL`, set by
-    `gfvla`; x265's default, info, when unset)."""
+    preset's) and a keyframe every `gop` frames (None: LeRobot's default), with x265's own console output at the
+    level the command asked for (`GFVLA_NATIVE_LOG_LEVEL`, set by `gfvla`; x265's default, info, when unset)."""
     from lerobot.configs.video import DepthEncoderConfig
 
     level = native_log_level()
@@ -88,7 +98,8 @@ def depth_encoder(preset: str = DEFAULT_DEPTH_PRESET, ctu: int | None = DEFAULT_
 
         av.logging.set_libav_level(av.logging.ERROR)  # FFmpeg's own printing, once LeRobot restores it after an encode
     params = f"lossless=1:log-level={level}" + (f":ctu={ctu}" if ctu is not None else "")
-    return DepthEncoderConfig(preset=preset, extra_options={"x265-params": params})
+    keyframes = {} if gop is None else {"g": gop}
+    return DepthEncoderConfig(preset=preset, extra_options={"x265-params": params}, **keyframes)
 
 
 def _streaming_encoder(dataset: Any) -> Any:

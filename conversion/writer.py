@@ -119,7 +119,8 @@ class EnrichedDatasetWriter:
             root=self.partial,
             robot_type=spec.robot_type, use_videos=spec.use_videos, video_backend="pyav",
             rgb_encoder=rgb_encoder(spec.vcodec) if spec.use_videos else None,
-            depth_encoder=depth_encoder(self.encoding.depth_preset, self.encoding.depth_ctu) if spec.use_videos else None,
+            depth_encoder=depth_encoder(self.encoding.depth_preset, self.encoding.depth_ctu, self.encoding.depth_gop)
+            if spec.use_videos else None,
             image_writer_threads=image_writer_threads, encoder_threads=encoder_threads,
             streaming_encoding=self.encoding.streaming and spec.use_videos,
             encoder_queue_maxsize=self.encoding.queue_frames,

@@ -1,6 +1,7 @@
 """The depth videos' x265 settings: coding units of at most 16 px by default (`EncodingOptions.depth_ctu`), the
-preset's own on request, bad values refused in one line; the video stays lossless (it decodes to exactly the 12-bit
-codes LeRobot's quantization gives each frame)."""
+preset's own on request; LeRobot's keyframe interval by default, another on request (`depth_gop`); bad values
+refused in one line; the video stays lossless (it decodes to exactly the 12-bit codes LeRobot's quantization gives
+each frame) and has its keyframes where asked."""
 
 from __future__ import annotations
 
@@ -36,26 +37,42 @@ def test_the_command_line_passes_the_choice_and_refuses_others():
     assert encoding().depth_ctu == 16
     assert encoding("--depth-ctu", "32").depth_ctu == 32
     assert encoding("--depth-ctu", "preset").depth_ctu is None
-    with pytest.raises(SystemExit):
-        build_parser().parse_args(["convert", "demos", "d", "--out", "o", "--depth-ctu", "8"])
+    assert encoding().depth_gop is None and encoding("--depth-gop", "10").depth_gop == 10
+    for bad in (["--depth-ctu", "8"], ["--depth-gop", "ten"]):
+        with pytest.raises(SystemExit):
+            build_parser().parse_args(["convert", "demos", "d", "--out", "o", *bad])
     with pytest.raises(GfvlaError, match="--depth-ctu 8: use one of 16, 32, 64 or preset"):
         EncodingOptions(depth_ctu=8)
+    for gop in (0, -2):
+        with pytest.raises(GfvlaError, match=f"--depth-gop {gop}: use a whole number of frames >= 1"):
+            encoding("--depth-gop", str(gop))
+
+
+def test_lerobots_keyframe_interval_by_default_and_another_on_request():
+    from lerobot.configs.video import DepthEncoderConfig
+
+    assert depth_encoder().g == DepthEncoderConfig().g == 2
+    assert depth_encoder(gop=10).g == 10
 
 
 def test_options_of_an_earlier_run_spec_get_the_defaults():
     old = {"streaming": True, "depth_preset": "ultrafast", "queue_frames": 30}  # written before depth_ctu
     assert EncodingOptions.from_dict(old).depth_ctu == 16
+    assert EncodingOptions.from_dict(old).depth_gop is None
+    assert EncodingOptions.from_dict(EncodingOptions(depth_gop=7).to_dict()).depth_gop == 7
     assert EncodingOptions.from_dict(EncodingOptions(depth_ctu=None).to_dict()).depth_ctu is None
 
 
-@pytest.mark.parametrize("ctu", [16, None], ids=["ctu16", "preset"])
-def test_the_depth_video_is_lossless_and_encoded_as_asked(tmp_path, ctu):
+@pytest.mark.parametrize(("ctu", "gop"), [(16, None), (None, 5)], ids=["ctu16", "preset-gop5"])
+def test_the_depth_video_is_lossless_and_encoded_as_asked(tmp_path, ctu, gop):
+    import av
+
     from gfvla_conversion import depth_quantize
     from gfvla_conversion.writer import EnrichedDatasetWriter
 
     ep = make_episode(0, depth=True)
     with EnrichedDatasetWriter(tmp_path / "ds", spec(depth=True), engine_config=CONFIG,
-                               encoding=EncodingOptions(depth_ctu=ctu)) as w:
+                               encoding=EncodingOptions(depth_ctu=ctu, depth_gop=gop)) as w:
         w.add_episode(ep, analyze(ep.tracks))
     video, decoded = depth_video_frames(tmp_path / "ds")
     quantize = depth_quantize.lerobot_quantize_depth()
@@ -66,3 +83,6 @@ def test_the_depth_video_is_lossless_and_encoded_as_asked(tmp_path, ctu):
     options = video.read_bytes().split(b"options: ", 1)[1].split(b"\x00", 1)[0].split()
     assert (b"ctu=16" in options) == (ctu == 16)
     assert b"ctu=32" in options or ctu == 16  # ultrafast's own
+    with av.open(str(video)) as c:  # in display order
+        keyframes = [i for i, frame in enumerate(c.decode(c.streams.video[0])) if frame.key_frame]
+    assert keyframes == list(range(0, ep.num_frames, gop or 2))

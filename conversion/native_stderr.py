@@ -3,11 +3,11 @@
 MediaPipe's hand landmarker runs on LiteRT (TensorFlow Lite), which prints a dozen INFO and WARNING lines straight
 to the process's native stderr (file descriptor 2) when a landmarker is created, on its inferences (mostly the
 first; an unaligned input buffer on whichever meets one) and when it is closed: the environment, the XNNPACK
-delegate, unaligned model buffers. No switch turns them off
-(`GLOG_minloglevel`, `TF_CPP_MIN_LOG_LEVEL`, `ABSL_MIN_LOG_LEVEL` were tried). `NativeStderrFilter.capturing`
-(and `filtered_native_stderr` for a single call) points fd 2 at a temporary file for the duration of such a call and afterwards writes to the real stderr every captured line
-that the filter does not recognise as that chatter, so nothing else is lost: what other threads write meanwhile
-(a progress bar, a warning) arrives when the call ends, and an error line of the runtime itself is kept.
+delegate, unaligned model buffers. No switch turns them off (`GLOG_minloglevel`, `TF_CPP_MIN_LOG_LEVEL`,
+`ABSL_MIN_LOG_LEVEL` were tried). `NativeStderrFilter.capturing` (and `filtered_native_stderr` for a single call)
+points fd 2 at a temporary file for the duration of such a call and afterwards writes to the real stderr every
+captured line that the filter does not recognise as that chatter, so nothing else is lost: what other threads write
+meanwhile (a progress bar, a warning) arrives when the call ends, and an error line of the runtime itself is kept.
 """
 
 from __future__ import annotations

@@ -4,10 +4,10 @@ MediaPipe's hand landmarker runs on LiteRT (TensorFlow Lite), which prints a doz
 to the process's native stderr (file descriptor 2) when a landmarker is created, on its inferences (mostly the
 first; an unaligned input buffer on whichever meets one) and when it is closed: the environment, the XNNPACK
 delegate, unaligned model buffers. No switch turns them off (`GLOG_minloglevel`, `TF_CPP_MIN_LOG_LEVEL`,
-`ABSL_MIN_LOG_LEVEL` were tried). `NativeStderrFilter.capturing` (and `filtered_native_stderr` for a single call)
-points fd 2 at a temporary file for the duration of such a call and afterwards writes to the real stderr every
-captured line that the filter does not recognise as that chatter, so nothing else is lost: what other threads write
-meanwhile (a progress bar, a warning) arrives when the call ends, and an error line of the runtime itself is kept.
+`ABSL_MIN_LOG_LEVEL` were tried). `NativeStderrFilter.capturing` points fd 2 at a temporary file for the duration
+of such a call and afterwards writes to the real stderr every captured line that the filter does not recognise as
+that chatter, so nothing else is lost: what other threads write meanwhile (a progress bar, a warning) arrives when
+the call ends, and an error line of the runtime itself is kept.
 """
 
 from __future__ import annotations
@@ -81,10 +81,3 @@ def _take_all(fd: int) -> str:
     os.ftruncate(fd, 0)
     os.lseek(fd, 0, os.SEEK_SET)
     return b"".join(chunks).decode("utf-8", errors="replace")
-
-
-@contextmanager
-def filtered_native_stderr(drop: Callable[[str], bool] = is_litert_chatter) -> Iterator[None]:
-    """Capture fd 2 while the block runs; then write the captured lines that `drop` does not claim to it."""
-    with NativeStderrFilter(drop) as quiet, quiet.capturing():
-        yield

@@ -12,7 +12,7 @@ import textwrap
 import pytest
 
 from conftest import shared_dir
-from gfvla_conversion.native_stderr import NativeStderrFilter, filtered_native_stderr, is_litert_chatter
+from gfvla_conversion.native_stderr import NativeStderrFilter, is_litert_chatter
 
 SEEN_ON_A_REAL_VIDEO = [  # what MediaPipe 0.10 / LiteRT printed converting shared/fixtures/real/human_hand_video.mp4
     "INFO: [environment.cc:36] Creating LiteRT environment with options\n",
@@ -35,7 +35,7 @@ def test_the_chatter_is_recognised_and_errors_are_not():
 
 
 def test_everything_else_written_meanwhile_reaches_stderr_in_order(capfd):
-    with filtered_native_stderr():
+    with NativeStderrFilter() as quiet, quiet.capturing():
         os.write(2, "".join(SEEN_ON_A_REAL_VIDEO[:3]).encode())
         print("from python", file=sys.stderr)
         os.write(2, b"E0000 00:00:1.5   1 graph.cc:12] real error\n" + SEEN_ON_A_REAL_VIDEO[5].encode())
@@ -47,7 +47,7 @@ def test_everything_else_written_meanwhile_reaches_stderr_in_order(capfd):
 
 def test_a_call_that_raises_gives_stderr_back_with_what_it_wrote(capfd):
     with pytest.raises(RuntimeError, match="boom"):
-        with filtered_native_stderr():
+        with NativeStderrFilter() as quiet, quiet.capturing():
             os.write(2, SEEN_ON_A_REAL_VIDEO[0].encode() + b"last words\n")
             raise RuntimeError("boom")
     os.write(2, b"then\n")

@@ -322,14 +322,11 @@ def convert_demos(demos: Path, out: Path, previous: bool) -> tuple[float, int, f
         FRAME_BUDGET.limit = limit
 
 
-def demos_cli(demos: Path, out: Path) -> float:
-    import subprocess
-
+def demos_cli(demos: Path, out: Path, *extra: str) -> tuple[float, float]:
+    """`gfvla convert demos` as a user runs it, with `extra` options: (wall s, CPU s)."""
     cmd = [str(Path(sys.executable).with_name("gfvla")), "convert", "demos", str(demos), "--out", str(out),
-           "--no-progress"]
-    t0 = time.perf_counter()
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    return time.perf_counter() - t0
+           "--no-progress", *extra]
+    return timed_command(cmd)
 
 
 def _depth_bytes(root: Path) -> int:
@@ -338,18 +335,25 @@ def _depth_bytes(root: Path) -> int:
 
 def demos(tmp: Path, args) -> bool:
     src = args.demos or record_demos(tmp / "demos", args.demo_task, args.demo_episodes)
-    rows: dict[str, list[float]] = {"cli": [], "now": [], "previous": [], "cpu": []}
+    rows: dict[str, list[float]] = {"cli": [], "cli_cpu": [], "gop10": [], "gop10_cpu": [], "now": [], "previous": [],
+                                    "cpu": []}
     frames = 0
     sizes = {}
     for r in range(args.repeats):
-        t_cli = demos_cli(src, tmp / f"dcli{r}")
+        t_cli, cpu_cli = demos_cli(src, tmp / f"dcli{r}")
         print(f"repeat {r}: gfvla convert demos {t_cli:.1f} s ({uptime()})", flush=True)
+        t_gop, cpu_gop = demos_cli(src, tmp / f"dgop{r}", "--depth-gop", "10")
+        print(f"repeat {r}: gfvla convert demos --depth-gop 10 {t_gop:.1f} s ({uptime()})", flush=True)
+        rows["cli_cpu"].append(cpu_cli)
+        rows["gop10"].append(t_gop)
+        rows["gop10_cpu"].append(cpu_gop)
         t_now, frames, cpu_now = convert_demos(src, tmp / f"dnow{r}", previous=False)
         rows["cpu"].append(cpu_now)
         print(f"repeat {r}: in-process now {t_now:.1f} s, {frames} frames ({uptime()})", flush=True)
         t_prev, n_prev, _ = convert_demos(src, tmp / f"dprev{r}", previous=True)
         assert n_prev == frames, (n_prev, frames)
-        sizes = {"ultrafast": _depth_bytes(tmp / f"dnow{r}"), "medium": _depth_bytes(tmp / f"dprev{r}")}
+        sizes = {"ultrafast": _depth_bytes(tmp / f"dnow{r}"), "medium": _depth_bytes(tmp / f"dprev{r}"),
+                 "gop10": _depth_bytes(tmp / f"dgop{r}")}
         for k, v in zip(("cli", "now", "previous"), (t_cli, t_now, t_prev)):
             rows[k].append(v)
         print(f"repeat {r}: gfvla convert demos {t_cli:.1f} s; in-process now {t_now:.1f} s, previous "
@@ -359,6 +363,9 @@ def demos(tmp: Path, args) -> bool:
     m = {k: statistics.median(v) for k, v in rows.items()}
     print(f"\n(c) demos: {frames} frames, two RGB-D cameras; medians of {args.repeats}")
     print(f"gfvla convert demos (command) : {m['cli']:6.1f} s  {frames / m['cli']:6.1f} frames/s (target >= 30)")
+    print(f"  its CPU {m['cli_cpu']:.1f} s; with --depth-gop 10 (not the default: slower random reads in training) "
+          f"{m['gop10']:.1f} s, {frames / m['gop10']:.1f} frames/s, CPU {m['gop10_cpu']:.1f} s, depth videos "
+          f"{sizes['gop10'] / 1e6:.1f} MB")
     print(f"in process, today's settings  : {m['now']:6.1f} s  {frames / m['now']:6.1f} frames/s; CPU "
           f"{1000 * m['cpu'] / frames:.1f} ms/frame over all threads, so at most "
           f"{os.cpu_count() * frames / m['cpu']:.1f} frames/s on {os.cpu_count()} idle cores however well it overlaps")

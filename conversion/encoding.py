@@ -14,9 +14,10 @@
   simulated 640x480 depth streams (one thread): 11.6 -> 7.6 ms per frame, files 8 % larger, the decoded frames
   bit-exact either way; in a whole demo conversion x265 was a third of the CPU before.
 * **Depth keyframes** (`depth_gop`, `--depth-gop`): LeRobot's interval (2) by default. A longer one makes the
-  depth videos cheaper to encode and smaller (one 640x480 stream on one thread: 9.5 ms per frame at 2, 6.8 ms at
-  10, files 47 % smaller), and reading a random frame in training slower: the decoder starts at the keyframe
-  before it, so up to `gop - 1` frames more are decoded per random access. The frames stay bit-exact.
+  depth videos cheaper to encode and smaller (`benchmarks/bench_conversion.py --only demos`: at 10 the command
+  took 10 % less CPU and wrote half the depth bytes), and reading a random frame in training slower: the decoder
+  starts at the keyframe before it, so up to `gop - 1` frames more are decoded per random access. The frames stay
+  bit-exact.
 
 Streaming is the default for trials too (two 240x320 JPEG cameras), chosen by measurement
 (`benchmarks/bench_conversion.py --only encoding`): in process, 4 trial bags x 8 s (956 frames), medians of 3

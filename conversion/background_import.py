@@ -23,10 +23,18 @@ threads then import disjoint sets of modules.
 LeRobot's dataset modules are imported without transformers, which they load only for a tokenizer step that a
 conversion never builds (`deferred_imports`: 2.9 of the import's 7 s), and, in a process that ends with its
 conversion (`conversion_only_process`: the `gfvla convert` command and its worker process), without torchvision.
+
+In such a process the cyclic garbage collector is also paused while the shared modules and then the thread's are
+imported, and what the imports created is then frozen (`gc.freeze`): an import makes about a million long-lived objects, and every collection
+Python starts while the heap grows walks all of them (0.2-0.3 s of torch's 1.6 s import, 0.6-1.4 s of LeRobot's
+dataset modules in a plain interpreter; about 1,200 collections, 12 without them), on the path to the first
+source, which waits for torch. Frozen objects are never collected, which in a process that ends with its
+conversion loses nothing: modules live until exit anyway.
 """
 
 from __future__ import annotations
 
+import gc
 import importlib
 import logging
 import threading
@@ -49,18 +57,21 @@ _lock = threading.Lock()
 _deferred: dict[str, frozenset[str]] = DEFERRED  # what the writer's modules are imported without
 _thread: threading.Thread | None = None
 _torch_done = threading.Event()  # torch imported (or failed to) by the background thread
+_collector_paused = False  # pause the cyclic collector while importing, then freeze (conversion-only processes)
 
 
 def conversion_only_process() -> None:
     """Declare that this process ends when its conversion does: the writer's modules are then imported without
     torchvision and LeRobot's image transforms too (`deferred_imports.IMAGE_TRANSFORMS`: 1.2-1.8 s of each
-    process's start), which leaves LeRobot's `DatasetConfig` unparsable by draccus in this process. Call it before
-    the writer's modules are imported."""
-    global _deferred
+    process's start), which leaves LeRobot's `DatasetConfig` unparsable by draccus in this process, and with the
+    cyclic collector paused, their objects frozen afterwards (see the module docstring). Call it before the
+    writer's modules are imported."""
+    global _deferred, _collector_paused
     _deferred = {**DEFERRED, **IMAGE_TRANSFORMS}
+    _collector_paused = True
 
 
-def _import_all(names: tuple[str, ...]) -> None:
+def _import_all(names: tuple[str, ...], resume_collector: bool = False) -> None:
     try:
         for name in names:
             import_deferring(name, _deferred)
@@ -70,6 +81,13 @@ def _import_all(names: tuple[str, ...]) -> None:
         log.debug("background import failed (%s); the modules are imported again where they are needed", exc)
     finally:
         _torch_done.set()  # a failed import leaves no half-initialized torch in sys.modules
+        if resume_collector:
+            _resume_collector()
+
+
+def _resume_collector() -> None:
+    gc.freeze()
+    gc.enable()
 
 
 def wait_for_torch() -> None:
@@ -90,13 +108,19 @@ def start_writer_imports() -> threading.Thread | None:
             return _thread
         if all(name in sys.modules for name in WRITER_MODULES):
             return None
+        pause_collector = _collector_paused and gc.isenabled()
+        if pause_collector:
+            gc.disable()  # until the background thread is done (see the module docstring)
         try:
             for name in SHARED_MODULES:
                 importlib.import_module(name)
         except ImportError as exc:
             log.debug("not importing the writer in the background: %s", exc)
+            if pause_collector:
+                _resume_collector()
             return None
-        _thread = threading.Thread(target=_import_all, args=(WRITER_MODULES,), name="gfvla-import", daemon=True)
+        _thread = threading.Thread(target=_import_all, args=(WRITER_MODULES, pause_collector), name="gfvla-import",
+                                   daemon=True)
         _thread.start()
         return _thread
 

@@ -7,7 +7,9 @@ import json
 import sys
 from pathlib import Path
 
-from gfvla_conversion.encoding import DEFAULT_DEPTH_CTU, DEFAULT_DEPTH_PRESET, DEPTH_CTU_SIZES
+from gfvla_conversion.encoding import (
+    DEFAULT_DEPTH_CTU, DEFAULT_DEPTH_PRESET, DEFAULT_DEPTH_RD, DEPTH_CTU_SIZES, DEPTH_RD_LEVELS,
+)
 from gfvla_conversion.schema import DEFAULT_VCODEC
 from gfvla_data.errors import GfvlaError
 
@@ -37,6 +39,9 @@ def _common(p: argparse.ArgumentParser) -> None:
     g.add_argument("--depth-ctu", default=str(DEFAULT_DEPTH_CTU), choices=[*map(str, DEPTH_CTU_SIZES), "preset"],
                    help=f"x265's largest coding unit in the depth videos, px (default {DEFAULT_DEPTH_CTU}: about a "
                         "third faster than the preset's 32 or 64 for files about 8 %% larger; 'preset': the preset's)")
+    g.add_argument("--depth-rd", default=str(DEFAULT_DEPTH_RD), choices=[*map(str, DEPTH_RD_LEVELS), "preset"],
+                   help=f"x265's rate-distortion level in the depth videos (default {DEFAULT_DEPTH_RD}: about 6 %% less "
+                        "CPU than ultrafast's 2 for files under 1 %% larger; 'preset': the preset's)")
     g.add_argument("--depth-gop", type=int, default=None, metavar="N",
                    help="keyframe interval of the depth videos, frames (default: LeRobot's 2). Longer: faster "
                         "conversion and smaller files, slower random access when training (up to N-1 more frames "
@@ -129,6 +134,7 @@ def options_from_args(args: argparse.Namespace):
         vcodec=args.vcodec, robot_type=args.robot_type, workers=args.workers, encoder_threads=args.encoder_threads,
         encoding=EncodingOptions(depth_preset=args.depth_preset,
                                  depth_ctu=None if args.depth_ctu == "preset" else int(args.depth_ctu),
+                                 depth_rd=None if args.depth_rd == "preset" else int(args.depth_rd),
                                  depth_gop=args.depth_gop),
         **({"chunk_episodes": args.chunk_episodes} if args.chunk_episodes is not None else {}), tasks=args.tasks if args.executor == "slurm" else None,
         report=args.report, progress=not args.no_progress)

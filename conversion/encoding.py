@@ -12,7 +12,9 @@
   keyframe every second frame (`g=2`, for random access while training), so half the depth frames are lossless
   intra frames, and on those x265 spends most of its time choosing between 32 and 16 px units. Measured on the
   simulated 640x480 depth streams (one thread): 11.6 -> 7.6 ms per frame, files 8 % larger, the decoded frames
-  bit-exact either way; in a whole demo conversion x265 was a third of the CPU before.
+  bit-exact either way; in a whole demo conversion x265 was a third of the CPU before. Its mode decision runs at
+  rate-distortion level 1 instead of the preset's 2 (`depth_rd`): on the same streams 8.2-9.0 -> 7.8-8.1 ms of CPU
+  per frame (x265's threads included, medians of 3, three runs), files 0.7 % larger, the frames bit-exact.
 * **Depth keyframes** (`depth_gop`, `--depth-gop`): LeRobot's interval (2) by default. A longer one makes the
   depth videos cheaper to encode and smaller (`benchmarks/bench_conversion.py --only demos`: at 10 the command
   took 10 % less CPU and wrote half the depth bytes), and reading a random frame in training slower: the decoder
@@ -43,6 +45,8 @@ X265_PRESETS = ("ultrafast", "superfast", "veryfast", "faster", "fast", "medium"
 DEFAULT_DEPTH_PRESET = "ultrafast"
 DEPTH_CTU_SIZES = (16, 32, 64)  # x265's --ctu
 DEFAULT_DEPTH_CTU = 16
+DEPTH_RD_LEVELS = (1, 2, 3, 4, 5, 6)  # x265's --rd
+DEFAULT_DEPTH_RD = 1
 
 
 @dataclass(frozen=True)
@@ -50,6 +54,7 @@ class EncodingOptions:
     streaming: bool = True  # encode while frames arrive (no temporary PNGs)
     depth_preset: str = DEFAULT_DEPTH_PRESET  # x265 preset of the lossless depth streams
     depth_ctu: int | None = DEFAULT_DEPTH_CTU  # x265's largest coding unit (px); None: the preset's own
+    depth_rd: int | None = DEFAULT_DEPTH_RD  # x265's mode-decision (rate-distortion) level; None: the preset's
     depth_gop: int | None = None  # keyframe interval of the depth videos; None: LeRobot's (2)
     queue_frames: int = 30  # frames buffered per camera before the writer waits
 
@@ -59,6 +64,9 @@ class EncodingOptions:
         if self.depth_ctu is not None and self.depth_ctu not in DEPTH_CTU_SIZES:
             raise GfvlaError(f"--depth-ctu {self.depth_ctu}: use one of {', '.join(map(str, DEPTH_CTU_SIZES))} "
                              "or preset")
+        if self.depth_rd is not None and self.depth_rd not in DEPTH_RD_LEVELS:
+            raise GfvlaError(f"--depth-rd {self.depth_rd}: use one of {', '.join(map(str, DEPTH_RD_LEVELS))} "
+                             "or preset")
         if self.depth_gop is not None and (isinstance(self.depth_gop, bool) or not isinstance(self.depth_gop, int)
                                            or self.depth_gop < 1):
             raise GfvlaError(f"--depth-gop {self.depth_gop}: use a whole number of frames >= 1 (1: every frame a "
@@ -66,7 +74,7 @@ class EncodingOptions:
 
     def to_dict(self) -> dict:
         return {"streaming": self.streaming, "depth_preset": self.depth_preset, "depth_ctu": self.depth_ctu,
-                "depth_gop": self.depth_gop, "queue_frames": self.queue_frames}
+                "depth_rd": self.depth_rd, "depth_gop": self.depth_gop, "queue_frames": self.queue_frames}
 
     @classmethod
     def from_dict(cls, d: dict | None) -> "EncodingOptions":
@@ -87,10 +95,11 @@ def native_log_level() -> str:
 
 
 def depth_encoder(preset: str = DEFAULT_DEPTH_PRESET, ctu: int | None = DEFAULT_DEPTH_CTU,
-                  gop: int | None = None) -> Any:
-    """LeRobot's lossless 12-bit HEVC depth encoder at `preset` with coding units of at most `ctu` px (None: the
-    preset's) and a keyframe every `gop` frames (None: LeRobot's default), with x265's own console output at the
-    level the command asked for (`GFVLA_NATIVE_LOG_LEVEL`, set by `gfvla`; x265's default, info, when unset)."""
+                  gop: int | None = None, rd: int | None = DEFAULT_DEPTH_RD) -> Any:
+    """LeRobot's lossless 12-bit HEVC depth encoder at `preset` with coding units of at most `ctu` px and x265's
+    mode decision at level `rd` (None: the preset's, for either), a keyframe every `gop` frames (None: LeRobot's
+    default), with x265's own console output at the level the command asked for (`GFVLA_NATIVE_LOG_LEVEL`, set by
+    `gfvla`; x265's default, info, when unset)."""
     from lerobot.configs.video import DepthEncoderConfig
 
     level = native_log_level()
@@ -98,7 +107,8 @@ def depth_encoder(preset: str = DEFAULT_DEPTH_PRESET, ctu: int | None = DEFAULT_
         import av.logging
 
         av.logging.set_libav_level(av.logging.ERROR)  # FFmpeg's own printing, once LeRobot restores it after an encode
-    params = f"lossless=1:log-level={level}" + (f":ctu={ctu}" if ctu is not None else "")
+    params = (f"lossless=1:log-level={level}" + (f":ctu={ctu}" if ctu is not None else "")
+              + (f":rd={rd}" if rd is not None else ""))
     keyframes = {} if gop is None else {"g": gop}
     return DepthEncoderConfig(preset=preset, extra_options={"x265-params": params}, **keyframes)
 

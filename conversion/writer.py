@@ -28,7 +28,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterator
 
-from gfvla_conversion import depth_quantize, embed_noop, image_stats
+from gfvla_conversion import depth_quantize, embed_noop, image_stats, rgb_handover
 from gfvla_conversion import schema as S
 from gfvla_conversion.dataset_meta import (EpisodeStrings, episode_columns, write_episode_columns, write_episode_stats,
                                           write_frame_columns)
@@ -113,13 +113,15 @@ class EnrichedDatasetWriter:
         if self.encoding.streaming and spec.use_videos:
             image_stats.install()  # LeRobot's per-frame image statistics, same numbers, one compiled pass
             depth_quantize.install()  # LeRobot's depth codes, looked up in a table LeRobot's function fills
+            rgb_handover.install()  # RGB frames to PyAV as the same bytes, without PIL's two repackings
         embed_noop.install()  # LeRobot's per-row embed map, skipped where it changes nothing (no image features)
         self._ds = LeRobotDataset.create(
             repo_id or f"local/{self.out.name}", fps=int(spec.fps), features=lerobot_features(self.features),
             root=self.partial,
             robot_type=spec.robot_type, use_videos=spec.use_videos, video_backend="pyav",
             rgb_encoder=rgb_encoder(spec.vcodec) if spec.use_videos else None,
-            depth_encoder=depth_encoder(self.encoding.depth_preset, self.encoding.depth_ctu, self.encoding.depth_gop)
+            depth_encoder=depth_encoder(self.encoding.depth_preset, self.encoding.depth_ctu, self.encoding.depth_gop,
+                                        self.encoding.depth_rd)
             if spec.use_videos else None,
             image_writer_threads=image_writer_threads, encoder_threads=encoder_threads,
             streaming_encoding=self.encoding.streaming and spec.use_videos,

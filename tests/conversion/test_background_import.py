@@ -97,3 +97,33 @@ def test_a_source_read_during_the_import_sees_no_half_imported_torch(tmp_path):
     r = subprocess.run([sys.executable, "-c", code, str(next(bags.glob("*.mcap"))), str(TOPIC_MAP)],
                        capture_output=True, text=True, timeout=240)
     assert r.returncode == 0, r.stderr[-2000:]
+
+
+_COLLECTIONS_DURING_THE_IMPORT = """
+import gc, sys
+from gfvla_conversion import background_import
+if sys.argv[1] == "conversion-only":
+    background_import.conversion_only_process()
+frozen = gc.get_freeze_count()  # an interpreter may start with a few hundred
+collections = []
+gc.callbacks.append(lambda phase, info: phase == "start" and collections.append(info["generation"]))
+thread = background_import.start_writer_imports()
+thread.join()
+gc.callbacks.clear()
+print(len(collections), gc.isenabled(), gc.get_freeze_count() > frozen + 10000)
+"""
+
+
+@pytest.mark.parametrize(("process", "expected"), [("conversion-only", "0 True True"), ("library", "True False")])
+def test_the_collector_rests_during_the_import_of_a_conversion_only_process(process, expected):
+    # A conversion-only process (the command) pauses the cyclic collector while the writer's modules are imported
+    # and freezes what they created; a library user's process keeps its collector as it was.
+    r = subprocess.run([sys.executable, "-c", _COLLECTIONS_DURING_THE_IMPORT, process], capture_output=True,
+                       text=True, timeout=240)
+    assert r.returncode == 0, r.stderr[-2000:]
+    count, rest = r.stdout.split(None, 1)
+    if process == "library":
+        assert int(count) > 10, r.stdout  # torch and LeRobot's modules make hundreds of collections
+        assert rest.strip() == expected
+    else:
+        assert f"{count} {rest.strip()}" == expected

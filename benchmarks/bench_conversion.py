@@ -310,7 +310,8 @@ def convert_demos(demos: Path, out: Path, previous: bool) -> tuple[float, int, f
 
     from gfvla_conversion.demo_frames import FRAME_BUDGET
 
-    enc = EncodingOptions(streaming=False, depth_preset="medium", depth_ctu=None) if previous else EncodingOptions()
+    enc = (EncodingOptions(streaming=False, depth_preset="medium", depth_ctu=None, depth_rd=None) if previous
+           else EncodingOptions())
     backend = {"aruco": {"threads": 1}} if previous else {}
     limit = FRAME_BUDGET.limit
     FRAME_BUDGET.limit = 0 if previous else limit  # no room: the writer decodes every frame again

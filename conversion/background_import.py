@@ -90,6 +90,11 @@ def _resume_collector() -> None:
     gc.enable()
 
 
+def torch_pending() -> bool:
+    """Whether the background thread is still importing torch (`wait_for_torch` would wait)."""
+    return _thread is not None and not _torch_done.is_set()
+
+
 def wait_for_torch() -> None:
     """Wait while the background thread is importing torch (at once when there is none, or it is done)."""
     if _thread is not None:

@@ -9,6 +9,12 @@ ArUco detection. `KeptFrames` keeps the frames of perception's pass and hands th
 each frame is decoded once, within `FRAME_BUDGET` (decoded frames held at once by the whole process; at 640x480
 RGB-D two cameras take 1.5 MB a frame, 46 MB a second of video). A stream that does not fit is decoded again, as
 before: what is written is the same either way.
+
+`KeptFrames.start_keeping` decodes a whole stream in a background thread at once, and perception takes the frames
+as they arrive. The first demo of a command is read that way: decoding (PyAV, OpenCV's imread) holds the
+interpreter lock only between frames, so its frames are decoded while the command still imports torch, which the
+rest of reading waits for (`background_import`), on the core the import leaves idle. Later demos are decoded as
+perception reads them (all of a demo at once ahead of perception made the conversion no faster and used more CPU).
 """
 
 from __future__ import annotations
@@ -78,8 +84,12 @@ class VideoFrames:
                              "re-encode or re-record it") from None
 
     def __iter__(self) -> Iterator[np.ndarray]:
+        return self.frames()
+
+    def frames(self, ahead: int = 8) -> Iterator[np.ndarray]:
+        """The frames, `ahead` of them decoded in advance by a background thread (0: decoded when asked for)."""
         n = 0
-        for frame in read_ahead(self._decode()):
+        for frame in (read_ahead(self._decode(), ahead) if ahead else self._decode()):
             if n == self.expected:
                 return  # extra trailing frames (encoder padding) are not part of the episode
             yield frame
@@ -117,7 +127,12 @@ class ImageFolderFrames:
         return len(self.files)
 
     def __iter__(self) -> Iterator[np.ndarray]:
-        for f, img in read_ahead((f, _read_rgb(f)) for f in self.files):
+        return self.frames()
+
+    def frames(self, ahead: int = 8) -> Iterator[np.ndarray]:
+        """The frames, `ahead` of them decoded in advance by a background thread (0: decoded when asked for)."""
+        decoded = ((f, _read_rgb(f)) for f in self.files)
+        for f, img in (read_ahead(decoded, ahead) if ahead else decoded):
             if img.shape[:2] != (self.height, self.width):
                 raise GfvlaError(f"{f}: is {img.shape[1]}x{img.shape[0]}, other frames are {self.width}x{self.height}; "
                                  "all frames of a camera need one size")
@@ -155,7 +170,12 @@ class DepthFrames:
         return len(self.files)
 
     def __iter__(self) -> Iterator[np.ndarray]:
-        return read_ahead(_read_depth(f) for f in self.files)
+        return self.frames()
+
+    def frames(self, ahead: int = 8) -> Iterator[np.ndarray]:
+        """The frames, `ahead` of them decoded in advance by a background thread (0: decoded when asked for)."""
+        decoded = (_read_depth(f) for f in self.files)
+        return read_ahead(decoded, ahead) if ahead else decoded
 
 
 def _read_depth(path: Path) -> np.ndarray:
@@ -221,6 +241,60 @@ class _Reservation:
         self.budget.release(n)
 
 
+class _Keeper:
+    """A background thread decoding a whole stream into `store`, which passes read while it grows."""
+
+    def __init__(self, source, store: deque) -> None:
+        self.store = store
+        self.changed = threading.Condition()
+        self.done = False
+        self.error: BaseException | None = None
+        self._stop = threading.Event()
+        frames = source.frames(ahead=0) if hasattr(source, "frames") else iter(source)
+        self._thread = threading.Thread(target=self._run, args=(frames,), name="gfvla-keep-frames", daemon=True)
+        self._thread.start()
+
+    def _run(self, frames: Iterator[np.ndarray]) -> None:
+        try:
+            for frame in frames:
+                if self._stop.is_set():
+                    break
+                with self.changed:
+                    self.store.append(frame)
+                    self.changed.notify_all()
+        except BaseException as exc:  # noqa: BLE001 -- raised by the pass that reaches the frame
+            self.error = exc
+        finally:
+            close = getattr(frames, "close", None)
+            if close is not None:
+                close()
+            with self.changed:
+                self.done = True
+                self.changed.notify_all()
+
+    def frames(self) -> Iterator[np.ndarray]:
+        """Every frame, as soon as it is decoded; raises what decoding raised where its frame would have been."""
+        i = 0
+        while True:
+            with self.changed:
+                while i >= len(self.store) and not self.done:
+                    self.changed.wait()
+                if i < len(self.store):
+                    frame = self.store[i]
+                elif self.error is not None:
+                    raise self.error
+                else:
+                    return
+            i += 1
+            yield frame
+
+    def finish(self, stop: bool = False) -> None:
+        """Wait for the thread to end (at the next frame with `stop`)."""
+        if stop:
+            self._stop.set()
+        self._thread.join()
+
+
 class KeptFrames:
     """A camera stream (`FrameSource`) whose frames, decoded by the first complete pass over it (perception's), are
     kept and yielded again by the first pass after `end_perception()` (the writer's), then released frame by frame.
@@ -228,7 +302,8 @@ class KeptFrames:
     Before `end_perception()` a pass gets read-only views, so perception cannot change what the writer receives;
     further perception passes (joined back-ends) replay the kept frames too. A pass stopped early keeps nothing.
     When the budget has no room for the whole stream (`frame_bytes` x frames) nothing is kept and every pass
-    decodes, as the plain stream does."""
+    decodes, as the plain stream does. `start_keeping()` decodes the whole stream in a background thread instead,
+    from then on: perception's passes take its frames as they arrive, and the writer's gets them all."""
 
     def __init__(self, source, frame_bytes: int, budget: FrameBudget = FRAME_BUDGET) -> None:
         self.source = source
@@ -239,6 +314,7 @@ class KeptFrames:
         self._reservation: _Reservation | None = None
         self._tried = False  # a pass has tried to keep the frames (once only)
         self._perceiving = True
+        self._keeper: _Keeper | None = None  # decoding the stream into _kept (start_keeping)
 
     def __len__(self) -> int:
         return len(self.source)
@@ -248,11 +324,34 @@ class KeptFrames:
         """Whether the frames are held, complete, for a replay."""
         return self._kept is not None and len(self._kept) == len(self.source)
 
+    def start_keeping(self) -> bool:
+        """Start decoding the whole stream in a background thread and keep it (as a complete perception pass would);
+        perception's passes then take the frames as they are decoded. Starts nothing and returns False when a
+        pass has already tried to keep the stream or the budget has no room."""
+        if self._tried or not self._reserve():
+            return False
+        self._tried = True
+        self._keeper = _Keeper(self.source, self._kept)
+        return True
+
     def end_perception(self) -> None:
-        """Perception is done: the next pass replays the kept frames (if complete) and releases them."""
+        """Perception is done: the next pass replays the kept frames (if complete) and releases them. A stream
+        being kept is waited for: the writer needs its frames anyway."""
+        self._finish_keeping()
         self._perceiving = False
         if not self.kept:
             self._drop()
+
+    def close(self) -> None:
+        """Nothing more will be read (the source failed): stop decoding and give back the frames and the budget."""
+        self._finish_keeping(stop=True)
+        self._perceiving = False
+        self._drop()
+
+    def _finish_keeping(self, stop: bool = False) -> None:
+        keeper, self._keeper = self._keeper, None
+        if keeper is not None:
+            keeper.finish(stop)
 
     def keep_now(self) -> bool:
         """Decode the whole stream now, in the calling thread, and keep it for the writer's pass (as a perception
@@ -269,6 +368,8 @@ class KeptFrames:
         return self.kept
 
     def __iter__(self) -> Iterator[np.ndarray]:
+        if self._keeper is not None:
+            return self._follow(self._keeper)
         if self.kept:
             return self._replay() if self._perceiving else self._hand_over()
         if self._perceiving and not self._tried:
@@ -299,6 +400,12 @@ class KeptFrames:
         finally:
             if not self.kept:
                 self._drop()
+
+    def _follow(self, keeper: _Keeper) -> Iterator[np.ndarray]:
+        for frame in keeper.frames():
+            view = frame.view()
+            view.flags.writeable = False
+            yield view
 
     def _replay(self) -> Iterator[np.ndarray]:
         for frame in list(self._kept or ()):

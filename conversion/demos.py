@@ -15,6 +15,7 @@ from __future__ import annotations
 import hashlib
 import json
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -36,8 +37,13 @@ def read_demo(
     backend_options: dict[str, dict] | None = None,
     cameras: list[str] | None = None,
     unknown_gripper: float = UNKNOWN_GRIPPER,
+    wait_while_decoding: Callable[[], None] | None = None,
 ) -> SourceEpisode:
-    """Read one demonstration folder and run perception on it. `cameras` restricts which cameras are used."""
+    """Read one demonstration folder and run perception on it. `cameras` restricts which cameras are used.
+
+    With `wait_while_decoding`, the camera streams start decoding in background threads as soon as they are opened
+    (`KeptFrames.start_keeping`) and it is called then, before anything else is read: `sources.read_source` waits
+    there for torch's import, which leaves a core idle. Otherwise perception decodes the frames as it reads them."""
     folder = Path(folder)
     meta = read_meta(folder)
     fps, n = float(meta["fps"]), int(meta["num_frames"])
@@ -46,7 +52,6 @@ def read_demo(
         raise GfvlaError(f"{folder}: no cameras/<cam>/ folder; a demo needs at least one RGB camera")
     rgb: dict[str, FrameSource] = {}
     depth: dict[str, FrameSource] = {}
-    calib: dict[str, CameraCalibration] = {}
     for cam in names:
         cdir = folder / "cameras" / cam
         rgb[cam] = open_rgb(cdir, n)
@@ -55,16 +60,29 @@ def read_demo(
             if (depth[cam].height, depth[cam].width) != (rgb[cam].height, rgb[cam].width):
                 raise GfvlaError(f"{cdir / 'depth'}: depth is {depth[cam].width}x{depth[cam].height} but RGB is "
                                  f"{rgb[cam].width}x{rgb[cam].height}; depth must be registered to the RGB camera")
-        if (cdir / "calibration.json").exists():
-            calib[cam] = read_calibration(cdir / "calibration.json")
-    markers: MarkerMap | None = read_markers(folder / "markers.yaml") if (folder / "markers.yaml").exists() else None
-
-    be = create_backend(backend, backend_options) if isinstance(backend, str) else backend
     rgb = {cam: KeptFrames(src, src.height * src.width * 3) for cam, src in rgb.items()}
     depth = {cam: KeptFrames(src, src.height * src.width * 2) for cam, src in depth.items()}
-    inp = PerceptionInput(folder, fps, n, rgb, depth, calib, markers)
-    det = be.detect(inp)
-    for stream in (*rgb.values(), *depth.values()):
+    streams = [*rgb.values(), *depth.values()]
+    try:
+        if wait_while_decoding is not None:
+            for stream in streams:
+                stream.start_keeping()
+            wait_while_decoding()
+        calib: dict[str, CameraCalibration] = {}
+        for cam in names:
+            if (folder / "cameras" / cam / "calibration.json").exists():
+                calib[cam] = read_calibration(folder / "cameras" / cam / "calibration.json")
+        markers: MarkerMap | None = read_markers(folder / "markers.yaml") if (folder / "markers.yaml").exists() \
+            else None
+
+        be = create_backend(backend, backend_options) if isinstance(backend, str) else backend
+        inp = PerceptionInput(folder, fps, n, rgb, depth, calib, markers)
+        det = be.detect(inp)
+    except BaseException:
+        for stream in streams:
+            stream.close()  # stops decoding: a bad source's frames are not kept
+        raise
+    for stream in streams:
         stream.end_perception()  # the writer's pass gets the frames perception decoded
     tracks = det.tracks
     if tracks.num_frames != n:

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from gfvla_conversion import schema as S
-from gfvla_conversion.background_import import wait_for_torch
+from gfvla_conversion.background_import import torch_pending, wait_for_torch
 from gfvla_conversion.errors import naming, one_line
 from gfvla_data.errors import GfvlaError
 from gfvla_data.tracks import Entity
@@ -96,14 +96,17 @@ def decode_cameras_now(episode):
 
 def read_source(kind: str, path: str | Path, reader: dict):
     """The SourceEpisode of one source."""
-    wait_for_torch()  # the readers' SciPy calls look at torch: never at a half-imported one
+    # The readers' SciPy calls look at torch: never at a half-imported one. While it is imported, a demo's frames
+    # are decoded (mostly outside the interpreter lock, on the core the import leaves idle).
     if kind == "trials":
         from gfvla_conversion.trials import read_trial
 
+        wait_for_torch()
         return decode_cameras_now(read_trial(path, reader["topic_map"], reader.get("dataset_fps")))
     from gfvla_conversion.demos import read_demo
 
-    episode = read_demo(path, reader["backend"], backend_options=reader.get("backend_options") or None)
+    episode = read_demo(path, reader["backend"], backend_options=reader.get("backend_options") or None,
+                        wait_while_decoding=wait_for_torch if torch_pending() else None)
     if reader.get("dataset_fps"):
         from gfvla_conversion.timebase import demo_at_rate
 

@@ -153,3 +153,66 @@ def test_keep_now_raises_what_decoding_raises_and_gives_the_budget_back():
     with pytest.raises(RuntimeError, match="corrupt frame 3"):
         kept.keep_now()
     assert budget.used == 0 and not kept.kept
+
+
+class SlowSource(CountingSource):
+    """Decodes its frames in whatever thread iterates it, one at a time, recording the thread's name."""
+
+    def __init__(self, n: int = 6) -> None:
+        super().__init__(n)
+        self.threads: set[str] = set()
+
+    def frames(self, ahead: int = 8):
+        import threading
+        import time
+
+        assert ahead == 0  # the keeper is the thread ahead: no second one
+        for frame in super().__iter__():
+            self.threads.add(threading.current_thread().name)
+            time.sleep(0.002)
+            yield frame
+
+
+def test_start_keeping_decodes_in_the_background_and_perception_follows():
+    src, budget = SlowSource(), FrameBudget(10 * FRAME)
+    kept = KeptFrames(src, FRAME, budget)
+    assert kept.start_keeping() and budget.used == 6 * FRAME
+    first = [f.copy() for f in kept]  # frames as they arrive
+    assert same(first) and src.threads == {"gfvla-keep-frames"}
+    with pytest.raises(ValueError):
+        next(iter(kept))[0, 0, 0] = 99  # read-only for perception, as the first pass's frames
+    kept.end_perception()
+    assert same(list(kept)) and src.decoded == 6 and budget.used == 0  # the writer's pass decoded nothing
+    assert not KeptFrames(CountingSource(), FRAME, FrameBudget(5 * FRAME)).start_keeping()  # no room: as before
+
+
+def test_a_stream_being_kept_is_waited_for_by_the_writer():
+    src, budget = SlowSource(), FrameBudget(10 * FRAME)
+    kept = KeptFrames(src, FRAME, budget)
+    kept.start_keeping()
+    kept.end_perception()  # a back-end that read none of its frames
+    assert same(list(kept)) and src.decoded == 6 and budget.used == 0
+
+
+class FailingSlowSource(SlowSource):
+    def frames(self, ahead: int = 8):
+        yield from list(super().frames(ahead))[:3]
+        raise RuntimeError("corrupt frame 3")
+
+
+def test_a_failure_while_keeping_reaches_perception_at_its_frame_and_close_gives_everything_back():
+    budget = FrameBudget(10 * FRAME)
+    kept = KeptFrames(FailingSlowSource(), FRAME, budget)
+    kept.start_keeping()
+    got = []
+    with pytest.raises(RuntimeError, match="corrupt frame 3"):
+        for f in kept:
+            got.append(f)
+    assert len(got) == 3
+    kept.close()
+    assert budget.used == 0 and not kept.kept
+    budget = FrameBudget(1000 * FRAME)
+    kept = KeptFrames(SlowSource(1000), FRAME, budget)
+    assert kept.start_keeping()
+    kept.close()  # stops decoding at the next frame
+    assert budget.used == 0 and 0 < kept.source.decoded < 1000

@@ -166,9 +166,53 @@ def _meta(**kw):
     (lambda f: "", "tracks", "no tracks.parquet"),
     (lambda f: "", "sam2", "no prompts|no checkpoint"),
 ])
-def test_user_errors_are_one_line(copy, damage, backend, fix):
+@pytest.mark.parametrize("ahead", [False, True], ids=["decoded-by-perception", "decoded-ahead"])
+def test_user_errors_are_one_line(copy, damage, backend, fix, ahead):
     name = damage(copy)
+    used = FRAME_BUDGET.used
     with pytest.raises(GfvlaError, match=fix) as err:
-        read_demo(copy, backend)
+        read_demo(copy, backend, wait_while_decoding=(lambda: None) if ahead else None)
     msg = str(err.value)
     assert "\n" not in msg and name in msg
+    assert FRAME_BUDGET.used == used  # nothing of the bad source is kept
+
+
+def test_frames_decoded_ahead_give_the_same_episode_and_decode_during_the_wait(demo, monkeypatch):
+    """`wait_while_decoding` (the wait for torch's import) is called while the streams decode in the background;
+    the episode, its tracks and the writer's frames are those of perception decoding them itself."""
+    import threading
+
+    from gfvla_conversion import demo_frames
+
+    decoded_by: list[str] = []
+    read_depth = demo_frames._read_depth
+    monkeypatch.setattr(demo_frames, "_read_depth",
+                        lambda p: decoded_by.append(threading.current_thread().name) or read_depth(p))
+
+    def wait():
+        for _ in range(1000):  # up to 10 s for the first depth frames to be decoded behind this wait
+            if len(decoded_by) > 2:
+                return
+            threading.Event().wait(0.01)
+        pytest.fail("nothing was decoded while waiting")
+
+    ahead = read_demo(demo, "aruco", wait_while_decoding=wait)
+    assert "gfvla-keep-frames" in decoded_by
+    plain = read_demo(demo, "aruco")
+    assert np.array_equal(ahead.tracks.position, plain.tracks.position, equal_nan=True)
+    assert np.array_equal(ahead.tracks.orientation, plain.tracks.orientation, equal_nan=True)
+    assert np.array_equal(ahead.tracks.valid, plain.tracks.valid) and ahead.detection_rate == plain.detection_rate
+    assert all(s.kept for s in (*ahead.cameras.values(), *ahead.depth.values()))
+    for a, b in ((ahead.cameras["top"], plain.cameras["top"]), (ahead.depth["top"], plain.depth["top"])):
+        assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+
+
+@pytest.mark.parametrize("pending", [True, False])
+def test_a_demo_is_decoded_ahead_only_while_torch_is_being_imported(demo, monkeypatch, pending):
+    from gfvla_conversion import demos, sources
+
+    got = {}
+    monkeypatch.setattr(sources, "torch_pending", lambda: pending)
+    monkeypatch.setattr(demos, "read_demo", lambda *a, **k: got.update(k) or "episode")
+    assert sources.read_source("demos", demo, {"backend": "aruco"}) == "episode"
+    assert (got["wait_while_decoding"] is sources.wait_for_torch) if pending else got["wait_while_decoding"] is None

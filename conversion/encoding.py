@@ -5,6 +5,7 @@
   and the gf columns (PyAV releases the GIL while it encodes). LeRobot built it for live recording, where a frame
   that finds the encoder's queue full is dropped; a conversion must never drop a frame, so `wait_for_encoders`
   blocks until every queue has room before each frame, and `check_no_drops` refuses an episode that lost one.
+  The encoder threads hand RGB frames to PyAV as the array's own bytes instead of through PIL (`rgb_handover`).
 * **Presets.** RGB: h264 `ultrafast` (as before). Depth: LeRobot's 12-bit HEVC (x265) with `lossless=1`, whose
   output is bit-exact at every preset: the preset trades only speed for file size. `ultrafast` is the default here
   (several times faster than x265's default `medium`; files somewhat larger: `benchmarks/bench_conversion.py`
@@ -17,7 +18,7 @@
   per frame (x265's threads included, medians of 3, three runs), files 0.7 % larger, the frames bit-exact.
 * **Depth keyframes** (`depth_gop`, `--depth-gop`): LeRobot's interval (2) by default. A longer one makes the
   depth videos cheaper to encode and smaller (`benchmarks/bench_conversion.py --only demos`: at 10 the command
-  took 10 % less CPU and wrote half the depth bytes), and reading a random frame in training slower: the decoder
+  took 7-10 % less CPU and wrote half the depth bytes), and reading a random frame in training slower: the decoder
   starts at the keyframe before it, so up to `gop - 1` frames more are decoded per random access. The frames stay
   bit-exact.
 

@@ -8,7 +8,8 @@ Every figure is the median of `--repeats` runs, each variant run back to back in
     the same reader and writes the same frames (state, action, both cameras) with the same encoder (h264
     ultrafast, 1 encoder thread) through create/add_frame/save_episode/finalize, into one dataset. Target <= +10 %.
     The target's baseline is the loop with gfvla's encoder settings, encoder-side image statistics included
-    (`gfvla_conversion.image_stats`: LeRobot's per-frame statistics in one compiled pass, the same numbers). Beside
+    (`gfvla_conversion.image_stats`: LeRobot's per-frame statistics in one compiled pass, the same numbers), and
+    so is the RGB frames' hand-over to PyAV without PIL (`gfvla_conversion.rgb_handover`, the same bytes). Beside
     it: the strictest baseline, which also skips LeRobot's per-episode `embed_images` map where it changes nothing
     (`gfvla_conversion.embed_noop`, as gfvla's writer does), so that both run the same LeRobot code; and the loop as
     LeRobot ships it ("plain").
@@ -85,18 +86,23 @@ def plain_lerobot(bags: list[Path], out: Path, encoder_threads: int = 1, skip_em
     fed without dropping frames, as our writer does); no engine, no gf columns, one dataset.
     `skip_embed`: save episodes inside `embed_skip.skip_noop_embed()` (the map skipped where it changes nothing, as
     gfvla's writer does); otherwise inside `embed_skip.lerobot_embed()` (LeRobot's map as shipped).
-    `compiled_stats`: the encoder threads' image statistics computed by `gfvla_conversion.image_stats` (as gfvla's
-    writer does; same numbers) instead of LeRobot's own class."""
+    `compiled_stats`: gfvla's encoder settings, as gfvla's writer installs them: the encoder threads' image
+    statistics computed by `gfvla_conversion.image_stats` (same numbers) instead of LeRobot's own class, and RGB
+    frames handed to PyAV without PIL (`gfvla_conversion.rgb_handover`, same bytes) instead of through it."""
     import numpy as np
     from lerobot.configs.video import RGBEncoderConfig
-    from lerobot.datasets import LeRobotDataset, compute_stats
+    from lerobot.datasets import LeRobotDataset, compute_stats, video_utils
 
-    from gfvla_conversion import image_stats
+    from gfvla_conversion import image_stats, rgb_handover
     from gfvla_conversion.encoding import wait_for_encoders
     from gfvla_conversion.trials import read_trial
     from embed_skip import lerobot_embed, skip_noop_embed
 
     compute_stats.RunningQuantileStats = image_stats.install() if compiled_stats else image_stats.lerobot_class()
+    if compiled_stats:
+        rgb_handover.install()
+    else:  # a gfvla writer earlier in this process installed it
+        video_utils.Image = rgb_handover.lerobot_image_module()
     scope = skip_noop_embed if skip_embed else lerobot_embed
     t0 = time.perf_counter()
     ds = None
@@ -261,8 +267,8 @@ def overhead(tmp: Path, args) -> bool:
         vq, vf = validation(tmp / f"w1_{r}", "quick"), validation(tmp / f"w1_{r}", "full")
         for k, v in zip(keys, (t_plain, t_stats, t_skip, t_engine, t_writer, t1, vq, vf)):
             rows[k].append(v)
-        print(f"repeat {r}: plain {t_plain:.1f} s, plain+compiled stats {t_stats:.1f} s, plain+compiled "
-              f"stats+skip {t_skip:.1f} s, engine {t_engine:.1f} s, "
+        print(f"repeat {r}: plain {t_plain:.1f} s, plain+gfvla's encoders {t_stats:.1f} s, plain+gfvla's "
+              f"encoders+skip {t_skip:.1f} s, engine {t_engine:.1f} s, "
               f"writer {t_writer:.1f} s, convert x1 {t1:.1f} s, "
               f"validate quick {vq:.2f} s / full {vf:.2f} s "
               f"({uptime()})", flush=True)
@@ -278,8 +284,9 @@ def overhead(tmp: Path, args) -> bool:
           f"1 encoder thread; medians of {args.repeats}")
     print(f"plain LeRobot add_frame loop : {m['plain']:6.1f} s  {frames / m['plain']:7.1f} frames/s   (LeRobot as "
           f"shipped)")
-    print(f"  same, compiled image stats : {m['plain_stats']:6.1f} s  {frames / m['plain_stats']:7.1f} frames/s   "
-          f"(gfvla's encoder-side statistics, same numbers: the loop with gfvla's encoder settings)")
+    print(f"  same, gfvla's encoders     : {m['plain_stats']:6.1f} s  {frames / m['plain_stats']:7.1f} frames/s   "
+          f"(compiled image statistics, RGB hand-over without PIL; same numbers and bytes: the loop with gfvla's "
+          f"encoder settings)")
     print(f"  same, embed map skipped    : {m['plain_skip']:6.1f} s  {frames / m['plain_skip']:7.1f} frames/s   "
           f"(and the no-op embed map skipped, as gfvla's writer skips it: the strictest baseline)")
     print(f"gfvla convert, 1 worker      : {m['w1']:6.1f} s  {frames / m['w1']:7.1f} frames/s   overhead "

@@ -25,11 +25,11 @@ conversion never builds (`deferred_imports`: 2.9 of the import's 7 s), and, in a
 conversion (`conversion_only_process`: the `gfvla convert` command and its worker process), without torchvision.
 
 In such a process the cyclic garbage collector is also paused while the shared modules and then the thread's are
-imported, and what the imports created is then frozen (`gc.freeze`): an import makes about a million long-lived objects, and every collection
-Python starts while the heap grows walks all of them (0.2-0.3 s of torch's 1.6 s import, 0.6-1.4 s of LeRobot's
-dataset modules in a plain interpreter; about 1,200 collections, 12 without them), on the path to the first
-source, which waits for torch. Frozen objects are never collected, which in a process that ends with its
-conversion loses nothing: modules live until exit anyway.
+imported, and what the imports created is then frozen (`gc.freeze`): an import makes about a million long-lived
+objects, and every collection Python starts while the heap grows walks all of them (0.2-0.3 s of torch's 1.6 s
+import, 0.6-1.4 s of LeRobot's dataset modules in a plain interpreter; about 1,200 collections, 12 without them),
+on the path to the first source, which waits for torch. Frozen objects are never collected, which in a process
+that ends with its conversion loses nothing: modules live until exit anyway.
 """
 
 from __future__ import annotations

@@ -89,7 +89,7 @@ class VideoFrames:
     def frames(self, ahead: int = 8) -> Iterator[np.ndarray]:
         """The frames, `ahead` of them decoded in advance by a background thread (0: decoded when asked for)."""
         n = 0
-        for frame in (read_ahead(self._decode(), ahead) if ahead else self._decode()):
+        for frame in read_ahead(self._decode(), ahead):
             if n == self.expected:
                 return  # extra trailing frames (encoder padding) are not part of the episode
             yield frame
@@ -131,8 +131,7 @@ class ImageFolderFrames:
 
     def frames(self, ahead: int = 8) -> Iterator[np.ndarray]:
         """The frames, `ahead` of them decoded in advance by a background thread (0: decoded when asked for)."""
-        decoded = ((f, _read_rgb(f)) for f in self.files)
-        for f, img in (read_ahead(decoded, ahead) if ahead else decoded):
+        for f, img in read_ahead(((f, _read_rgb(f)) for f in self.files), ahead):
             if img.shape[:2] != (self.height, self.width):
                 raise GfvlaError(f"{f}: is {img.shape[1]}x{img.shape[0]}, other frames are {self.width}x{self.height}; "
                                  "all frames of a camera need one size")
@@ -174,8 +173,7 @@ class DepthFrames:
 
     def frames(self, ahead: int = 8) -> Iterator[np.ndarray]:
         """The frames, `ahead` of them decoded in advance by a background thread (0: decoded when asked for)."""
-        decoded = (_read_depth(f) for f in self.files)
-        return read_ahead(decoded, ahead) if ahead else decoded
+        return read_ahead((_read_depth(f) for f in self.files), ahead)
 
 
 def _read_depth(path: Path) -> np.ndarray:
@@ -239,6 +237,13 @@ class _Reservation:
         n = self.nbytes if nbytes is None else min(nbytes, self.nbytes)
         self.nbytes -= n
         self.budget.release(n)
+
+
+def _read_only(frame: np.ndarray) -> np.ndarray:
+    """A view of `frame` that perception cannot write through (the writer gets the frame itself later)."""
+    view = frame.view()
+    view.flags.writeable = False
+    return view
 
 
 class _Keeper:
@@ -394,24 +399,18 @@ class KeptFrames:
         try:
             for frame in self.source:
                 self._kept.append(frame)
-                view = frame.view()
-                view.flags.writeable = False
-                yield view
+                yield _read_only(frame)
         finally:
             if not self.kept:
                 self._drop()
 
     def _follow(self, keeper: _Keeper) -> Iterator[np.ndarray]:
         for frame in keeper.frames():
-            view = frame.view()
-            view.flags.writeable = False
-            yield view
+            yield _read_only(frame)
 
     def _replay(self) -> Iterator[np.ndarray]:
         for frame in list(self._kept or ()):
-            view = frame.view()
-            view.flags.writeable = False
-            yield view
+            yield _read_only(frame)
 
     def _hand_over(self) -> Iterator[np.ndarray]:
         frames, reservation = self._kept, self._reservation

@@ -73,8 +73,11 @@ def read_ahead(frames: Iterable[T], depth: int = 8) -> Iterator[T]:
     consumer's work (detection, LeRobot's add_frame) instead of between its steps. Items come in order; an
     exception raised by the stream is raised where its item would have been; when the consumer stops early the
     thread stops too (after the item it is decoding, waited for as in `prefetched`) and closes the stream's
-    iterator (its file)."""
-    items: queue.Queue = queue.Queue(maxsize=max(1, depth))
+    iterator (its file). `depth` 0: no thread, each item is decoded in the consumer's thread when asked for."""
+    if depth < 1:
+        yield from frames
+        return
+    items: queue.Queue = queue.Queue(maxsize=depth)
     stop = threading.Event()
 
     def put(value) -> bool:

@@ -120,8 +120,8 @@ class EnrichedDatasetWriter:
             root=self.partial,
             robot_type=spec.robot_type, use_videos=spec.use_videos, video_backend="pyav",
             rgb_encoder=rgb_encoder(spec.vcodec) if spec.use_videos else None,
-            depth_encoder=depth_encoder(self.encoding.depth_preset, self.encoding.depth_ctu, self.encoding.depth_gop,
-                                        self.encoding.depth_rd)
+            depth_encoder=depth_encoder(self.encoding.depth_preset, ctu=self.encoding.depth_ctu,
+                                        gop=self.encoding.depth_gop, rd=self.encoding.depth_rd)
             if spec.use_videos else None,
             image_writer_threads=image_writer_threads, encoder_threads=encoder_threads,
             streaming_encoding=self.encoding.streaming and spec.use_videos,

@@ -108,3 +108,24 @@ def test_a_run_stopped_by_an_error_leaves_no_reader_running(tmp_path, monkeypatc
     with pytest.raises(WriterUnavailable):
         convert(ConvertOptions("trials", [bags], tmp_path / "ds", topic_map=TOPIC_MAP, workers=1, progress=False))
     assert not _alive("gfvla-read-ahead")
+
+
+def test_depth_zero_decodes_in_the_consumers_thread_when_asked():
+    produced, threads, closed = [], set(), []
+
+    def stream():
+        try:
+            for i in range(5):
+                produced.append(i)
+                threads.add(threading.current_thread().name)
+                yield i
+        finally:
+            closed.append(True)
+
+    it = read_ahead(stream(), depth=0)
+    assert next(it) == 0
+    time.sleep(0.05)
+    assert produced == [0]  # nothing ahead
+    assert next(it) == 1 and threads == {threading.current_thread().name}
+    it.close()
+    assert closed == [True]  # the stream is closed with the consumer

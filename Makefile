@@ -1,5 +1,5 @@
 # The two commands of the README. Each does its own set-up.
-.PHONY: example test setup bench
+.PHONY: example test lint setup bench
 
 setup:
 	@bash scripts/setup.sh
@@ -9,6 +9,10 @@ example: setup
 
 test: setup
 	.venv/bin/python -m pytest -n 2 -q
+
+lint: setup
+	.venv/bin/ruff check .
+	.venv/bin/ruff format --check .
 
 bench: setup
 	.venv/bin/python benchmarks/run_all.py

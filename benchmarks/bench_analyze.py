@@ -32,7 +32,7 @@ import time
 from gfvla_data.config import EngineConfig  # noqa: E402
 from gfvla_data.features import compute_features  # noqa: E402
 from gfvla_data.pipeline import analyze  # noqa: E402
-from gfvla_data.synthetic import make_demo  # noqa: E402
+from gfvla_reproduce.synthetic import make_demo  # noqa: E402
 
 TARGET_FPS = 30_000
 

@@ -8,10 +8,10 @@ Every figure is the median of `--repeats` runs, each variant run back to back in
     the same reader and writes the same frames (state, action, both cameras) with the same encoder (h264
     ultrafast, 1 encoder thread) through create/add_frame/save_episode/finalize, into one dataset. Target <= +10 %.
     The target's baseline is the loop with gfvla's encoder settings, encoder-side image statistics included
-    (`gfvla_conversion.image_stats`: LeRobot's per-frame statistics in one compiled pass, the same numbers), and
-    so is the RGB frames' hand-over to PyAV without PIL (`gfvla_conversion.rgb_handover`, the same bytes). Beside
+    (`gfvla_conversion.lerobot_changes.image_stats`: LeRobot's per-frame statistics in one compiled pass, the same numbers), and
+    so is the RGB frames' hand-over to PyAV without PIL (`gfvla_conversion.lerobot_changes.rgb_handover`, the same bytes). Beside
     it: the strictest baseline, which also skips LeRobot's per-episode `embed_images` map where it changes nothing
-    (`gfvla_conversion.embed_noop`, as gfvla's writer does), so that both run the same LeRobot code; and the loop as
+    (`gfvla_conversion.lerobot_changes.embed_noop`, as gfvla's writer does), so that both run the same LeRobot code; and the loop as
     LeRobot ships it ("plain").
     Split into its parts, each measured on its own:
       engine      analyze() of every episode's tracks (entropy, MI, relations, segmentation, plan, graphs)
@@ -39,9 +39,9 @@ Every figure is the median of `--repeats` runs, each variant run back to back in
     68fb969 tree (exported with `git archive` into a temporary folder, run with this .venv) beside today's, back to
     back in each repeat; wall and CPU (user+sys of the command, its children included) medians, and their ratios.
     Skipped with a note when git or the commit is not available (a source archive without history).
-(e) encoding modes for trials: `gfvla_conversion.convert` of `--trials-bags` bags in this process with LeRobot's
+(e) encoding modes for trials: `gfvla_conversion.run.convert` of `--trials-bags` bags in this process with LeRobot's
     streaming encoder (the default) and with its batch encoding (temporary PNGs), back to back in each repeat; wall
-    and process CPU medians. No target: it is the measurement behind the default (`conversion/encoding.py`).
+    and process CPU medians. No target: it is the measurement behind the default (`conversion/gfvla_conversion/write/encoding.py`).
 
 Prints `uptime` before and after: on a shared machine the ratios move with the load. Exits 1 if a target is missed.
 
@@ -84,26 +84,28 @@ def plain_lerobot(bags: list[Path], out: Path, encoder_threads: int = 1, skip_em
                   streaming: bool = True, compiled_stats: bool = False) -> tuple[float, int]:
     """The baseline: same reader, same frames, same encoder settings (h264 ultrafast, LeRobot's streaming encoder
     fed without dropping frames, as our writer does); no engine, no gf columns, one dataset.
-    `skip_embed`: save episodes inside `embed_skip.skip_noop_embed()` (the map skipped where it changes nothing, as
-    gfvla's writer does); otherwise inside `embed_skip.lerobot_embed()` (LeRobot's map as shipped).
-    `compiled_stats`: gfvla's encoder settings, as gfvla's writer installs them: the encoder threads' image
-    statistics computed by `gfvla_conversion.image_stats` (same numbers) instead of LeRobot's own class, and RGB
-    frames handed to PyAV without PIL (`gfvla_conversion.rgb_handover`, same bytes) instead of through it."""
+    `skip_embed`: LeRobot's per-episode `embed_images` map skipped where it changes nothing, as in a gfvla
+    conversion (`gfvla_conversion.lerobot_changes.embed_noop`); otherwise LeRobot's map as shipped.
+    `compiled_stats`: gfvla's encoder settings, as a gfvla conversion has them: the encoder threads' image
+    statistics computed by `gfvla_conversion.lerobot_changes.image_stats` (same numbers) instead of LeRobot's own
+    class, and RGB frames handed to PyAV without PIL (`gfvla_conversion.lerobot_changes.rgb_handover`, same bytes)
+    instead of through it. Both through the switch a conversion uses (`lerobot_changes.installed`); outside it,
+    LeRobot's own parts."""
+    from gfvla_conversion import lerobot_changes
+
+    changes = (("image_stats", "rgb_handover") if compiled_stats else ()) + (("embed_noop",) if skip_embed else ())
+    with lerobot_changes.installed(only=changes):
+        return _plain_loop(bags, out, encoder_threads, streaming)
+
+
+def _plain_loop(bags: list[Path], out: Path, encoder_threads: int, streaming: bool) -> tuple[float, int]:
     import numpy as np
     from lerobot.configs.video import RGBEncoderConfig
-    from lerobot.datasets import LeRobotDataset, compute_stats, video_utils
+    from lerobot.datasets import LeRobotDataset
 
-    from gfvla_conversion import image_stats, rgb_handover
-    from gfvla_conversion.encoding import wait_for_encoders
-    from gfvla_conversion.trials import read_trial
-    from embed_skip import lerobot_embed, skip_noop_embed
+    from gfvla_conversion.lerobot_changes.streaming_encoder import wait_for_encoders
+    from gfvla_conversion.readers.trials import read_trial
 
-    compute_stats.RunningQuantileStats = image_stats.install() if compiled_stats else image_stats.lerobot_class()
-    if compiled_stats:
-        rgb_handover.install()
-    else:  # a gfvla writer earlier in this process installed it
-        video_utils.Image = rgb_handover.lerobot_image_module()
-    scope = skip_noop_embed if skip_embed else lerobot_embed
     t0 = time.perf_counter()
     ds = None
     frames = 0
@@ -127,8 +129,7 @@ def plain_lerobot(bags: list[Path], out: Path, encoder_threads: int = 1, skip_em
                 row[f"observation.images.{n}"] = next(cams[n])
             wait_for_encoders(ds)
             ds.add_frame(row)
-        with scope():
-            ds.save_episode(parallel_encoding=False)
+        ds.save_episode(parallel_encoding=False)
         frames += ep.num_frames
     ds.finalize()
     return time.perf_counter() - t0, frames
@@ -136,7 +137,7 @@ def plain_lerobot(bags: list[Path], out: Path, encoder_threads: int = 1, skip_em
 
 def engine_only(bags: list[Path]) -> tuple[float, list]:
     """Seconds spent in analyze() alone (the reader's output prepared outside the clock)."""
-    from gfvla_conversion.trials import read_trial
+    from gfvla_conversion.readers.trials import read_trial
     from gfvla_data.config import EngineConfig
     from gfvla_data.pipeline import analyze
 
@@ -153,8 +154,8 @@ def engine_only(bags: list[Path]) -> tuple[float, list]:
 
 def writer_precomputed(bags: list[Path], analyses: list, out: Path, spec) -> float:
     """Read + EnrichedDatasetWriter (all gf columns) with the engine's analyses computed beforehand."""
-    from gfvla_conversion.trials import read_trial
-    from gfvla_conversion.writer import EnrichedDatasetWriter
+    from gfvla_conversion.readers.trials import read_trial
+    from gfvla_conversion.write.writer import EnrichedDatasetWriter
     from gfvla_data.config import EngineConfig
 
     t0 = time.perf_counter()
@@ -165,7 +166,7 @@ def writer_precomputed(bags: list[Path], analyses: list, out: Path, spec) -> flo
 
 
 def gfvla_convert(bags: Path, out: Path, workers: int) -> tuple[float, int]:
-    from gfvla_conversion.convert import ConvertOptions, convert
+    from gfvla_conversion.run.convert import ConvertOptions, convert
 
     t0 = time.perf_counter()
     s = convert(ConvertOptions("trials", [bags], out, topic_map=TOPIC_MAP, workers=workers, encoder_threads=1,
@@ -182,7 +183,7 @@ def gfvla_cli(bags: Path, out: Path, workers: int) -> tuple[float, float]:
 
 
 def validation(root: Path, level: str) -> float:
-    from gfvla_conversion.validate import has_errors, validate_dataset
+    from gfvla_conversion.check.validate import has_errors, validate_dataset
 
     t0 = time.perf_counter()
     findings = validate_dataset(root, check_videos=False, level=level)
@@ -312,10 +313,10 @@ def record_demos(out: Path, task: str, episodes: int) -> Path:
 def convert_demos(demos: Path, out: Path, previous: bool) -> tuple[float, int, float]:
     """In this process: today's settings, or the previous ones (`previous`); (wall s, frames, CPU s of every
     thread of the process)."""
-    from gfvla_conversion.convert import ConvertOptions, convert
-    from gfvla_conversion.encoding import EncodingOptions
+    from gfvla_conversion.run.convert import ConvertOptions, convert
+    from gfvla_conversion.write.encoding import EncodingOptions
 
-    from gfvla_conversion.demo_frames import FRAME_BUDGET
+    from gfvla_conversion.readers.demo_frames import FRAME_BUDGET
 
     enc = (EncodingOptions(streaming=False, depth_preset="medium", depth_ctu=None, depth_rd=None) if previous
            else EncodingOptions())
@@ -443,7 +444,8 @@ def scaling(tmp: Path, args) -> bool:
 
 def old_tree(commit: str, dest: Path) -> tuple[Path, Path] | None:
     """`commit`'s tree exported into `dest/tree`, and a folder whose symlinks name its packages as they are imported
-    (`gfvla_data`, `gfvla_conversion` -> conversion/) for PYTHONPATH; None when git or the commit is missing."""
+    (`gfvla_data`, `gfvla_conversion` -> conversion/gfvla_conversion/, or conversion/ in a tree from before it had
+    rooms) for PYTHONPATH; None when git or the commit is missing."""
     if shutil.which("git") is None:
         return None
     try:
@@ -456,7 +458,8 @@ def old_tree(commit: str, dest: Path) -> tuple[Path, Path] | None:
     path = dest / "path"
     path.mkdir()
     (path / "gfvla_data").symlink_to(tree / "gfvla_data")
-    (path / "gfvla_conversion").symlink_to(tree / "conversion")
+    nested = tree / "conversion" / "gfvla_conversion"
+    (path / "gfvla_conversion").symlink_to(nested if nested.is_dir() else tree / "conversion")
     return tree, path
 
 
@@ -512,8 +515,8 @@ def trials_ab(tmp: Path, args) -> bool:
 
 def encoding_modes(tmp: Path, args) -> None:
     """(e) streaming against batch encoding of the same trial bags, in this process, back to back."""
-    from gfvla_conversion.convert import ConvertOptions, convert
-    from gfvla_conversion.encoding import EncodingOptions
+    from gfvla_conversion.run.convert import ConvertOptions, convert
+    from gfvla_conversion.write.encoding import EncodingOptions
 
     bags = make_bags(tmp / "encbags", args.trials_bags, args.seconds)
     t: dict[str, list[tuple[float, float]]] = {"streaming": [], "batch": []}
@@ -541,7 +544,7 @@ def _spec_of(dataset: Path):
     """The DatasetSpec convert used (from the roster in the first episode's provenance, cameras from info)."""
     import pyarrow.parquet as pq
 
-    from gfvla_conversion import schema as S
+    from gfvla_conversion.common import schema as S
 
     f = next((dataset / "data").rglob("*.parquet"))
     prov = json.loads(pq.read_table(f, columns=[S.GF_PROVENANCE]).column(0)[0].as_py())

@@ -40,8 +40,8 @@ def main() -> int:
     from lerobot.datasets.io_utils import embed_images
 
     from fixtures import bagmaker
-    from gfvla_conversion.convert import ConvertOptions, convert
-    from gfvla_conversion.writer import lerobot_features
+    from gfvla_conversion.run.convert import ConvertOptions, convert
+    from gfvla_conversion.write.writer import lerobot_features
     from gfvla_dataset import DatasetFiles
 
     datasets.disable_progress_bars()

@@ -1,6 +1,6 @@
 """ArUco perception today against the code of an earlier revision: speed and accuracy on the same demos, one process.
 
-The baseline's `conversion/perception/{aruco,geometry,marker_depth}.py` are read from git (`git show REV:...`) into
+The baseline's `conversion/gfvla_conversion/perception/{aruco,geometry,marker_depth}.py` are read from git (`git show REV:...`) into
 a private package and run beside today's back-end, alternating within each repeat, on the same demos (default: 2
 recorded by `gfvla sim record-demos --task shape_cube`). Per variant: wall and process CPU time per frame of
 `read_demo` (decoding, detection, pose and depth fits, fusion; both cameras) and, against the demos' ground truth,
@@ -42,13 +42,13 @@ def baseline_backend(rev: str, folder: Path):
     (pkg / "__init__.py").write_text("")
     present = []
     for name in MODULES:
-        shown = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:conversion/perception/{name}.py"],
+        shown = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:conversion/gfvla_conversion/perception/{name}.py"],
                                capture_output=True, text=True)
         if shown.returncode == 0:
             present.append(name)
             (pkg / f"{name}.py").write_text(shown.stdout)
     if "aruco" not in present:
-        raise SystemExit(f"--baseline {rev}: git has no conversion/perception/aruco.py there; "
+        raise SystemExit(f"--baseline {rev}: git has no conversion/gfvla_conversion/perception/aruco.py there; "
                          "give a revision of this repository")
     for name in present:
         text = (pkg / f"{name}.py").read_text()
@@ -98,7 +98,7 @@ def main() -> int:
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
 
-    from gfvla_conversion.demos import read_demo
+    from gfvla_conversion.readers.demos import read_demo
     from gfvla_conversion.perception.aruco import ArucoBackend
 
     tmp = Path(tempfile.mkdtemp(prefix="bench_perc_"))

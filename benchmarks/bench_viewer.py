@@ -1,6 +1,6 @@
 """Speed of the viewer's columnar logging against logging the same data frame by frame.
 
-A synthetic two-hand demo (gfvla_data.synthetic, 2 hands x 4 blocks), resampled to `--fps`, is analysed by the
+A synthetic two-hand demo (gfvla_reproduce.synthetic, 2 hands x 4 blocks), resampled to `--fps`, is analysed by the
 engine and written as an enriched dataset without cameras (images are not part of this comparison). Its series
 (`viewer.columns.episode_series`: state, action, curves, segmentation lanes, plan, world shapes, scene graph,
 language) are sent to an in-memory recording
@@ -29,12 +29,12 @@ TARGET = 10.0
 
 
 def write_dataset(root: Path, fps: int) -> Path:
-    from gfvla_conversion.episode import DUAL_ARM_NAMES, SourceEpisode
-    from gfvla_conversion.schema import DatasetSpec, Roster
-    from gfvla_conversion.writer import EnrichedDatasetWriter
+    from gfvla_conversion.common.episode import DUAL_ARM_NAMES, SourceEpisode
+    from gfvla_conversion.common.schema import DatasetSpec, Roster
+    from gfvla_conversion.write.writer import EnrichedDatasetWriter
     from gfvla_data.config import EngineConfig
     from gfvla_data.pipeline import analyze
-    from gfvla_data.synthetic import make_demo
+    from gfvla_reproduce.synthetic import make_demo
 
     cfg = EngineConfig()
     demo = make_demo("two_hands", seed=0, fps=fps, noise_m=0.002, config=cfg)

@@ -17,7 +17,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable, Iterator, Literal
+from typing import Iterable, Literal
 
 import numpy as np
 
@@ -241,7 +241,3 @@ def decode_edges(vec: np.ndarray, enc: GraphEncoding) -> set[tuple[str, str, str
         out.add((enc.entity_ids[s], enc.entity_ids[t], RELATIONS[r]))
     return out
 
-
-def iter_edges_by_frame(graphs: list[SceneGraph]) -> Iterator[tuple[int, set[tuple[str, str, str]]]]:
-    for g in graphs:
-        yield g.frame_index, g.edge_set()

@@ -2,7 +2,7 @@
 `meta/episodes` table, the `data/*.parquet` files and where an episode's frames and video spans lie.
 
 Plain files and pyarrow: no `LeRobotDataset`, so no torch. The converters, validation, scoring and the viewer read
-datasets through this one place; writing stays with LeRobot (and `gfvla_conversion.dataset_meta`). The one writer
+datasets through this one place; writing stays with LeRobot (and `gfvla_conversion.write.dataset_meta`). The one writer
 here, `video_writer.H264Writer`, makes the raw MP4s of recordings (demo folders, rollouts) for both the converters'
 synthetic demos and the simulator, which may not import each other.
 """

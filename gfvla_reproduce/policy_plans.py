@@ -179,7 +179,7 @@ def _execute_generated(demos, parsed: dict[int, Plan], executions: dict, study: 
     that scene (a block that is not there, a place before its pick), counts as a failed run in each layout."""
     from lerobot_env_gfvla.execution import ExecutionOptions
 
-    from gfvla_reproduce.run import _execute, _summary
+    from gfvla_reproduce.executions import execute_runs, summarize_runs
 
     first: dict = {}
     for d in demos:
@@ -197,9 +197,9 @@ def _execute_generated(demos, parsed: dict[int, Plan], executions: dict, study: 
             out[task] = {**base, "parsed": False, "tsr": 0.0, "runs": len(seeds)}
             continue
         try:
-            runs = _execute(plan, task, seeds, options or ExecutionOptions())
+            runs = execute_runs(plan, task, seeds, options or ExecutionOptions())
         except GfvlaError as exc:
             out[task] = {**base, "parsed": True, "tsr": 0.0, "runs": len(seeds), "not_executable": str(exc)}
             continue
-        out[task] = {**base, "parsed": True, **_summary(runs), "run_details": runs}
+        out[task] = {**base, "parsed": True, **summarize_runs(runs), "run_details": runs}
     return out

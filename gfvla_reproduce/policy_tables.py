@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gfvla_reproduce.tables import _f
+from gfvla_reproduce.cells import number as _f
 
 LABELS = {"gfvla": "GF-VLA (graph, CoT plan, two heads)", "no_graph": "GF-VLA, no graph (`use_graph=false`)",
           "no_cot": "GF-VLA, no CoT (`use_cot=false`)", "single_head": "GF-VLA, single head (`dual_head=false`)"}

@@ -9,10 +9,10 @@ import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 
-import numpy as np
 
-from gfvla_data.metrics import plan_transferability, task_success_rate, verification_correctness
+from gfvla_data.metrics import plan_transferability, task_success_rate
 from gfvla_data.plan import Plan, PlanStep
+from gfvla_reproduce.executions import execute_runs, summarize_runs
 from gfvla_reproduce.policy_training import PolicyTraining
 from gfvla_reproduce.study import Study
 
@@ -50,8 +50,8 @@ def record(study: Study, out: Path) -> list[Demo]:
 
 
 def convert(demos: list[Demo], out: Path, study: Study, config: Path | None = None) -> Path:
-    from gfvla_conversion.convert import ConvertOptions
-    from gfvla_conversion.convert import convert as run_convert
+    from gfvla_conversion.run.convert import ConvertOptions
+    from gfvla_conversion.run.convert import convert as run_convert
 
     backend = "tracks" if study.perception == "exact" else "aruco"
     summary = run_convert(ConvertOptions(kind="demos", sources=[d.folder for d in demos], out=out, backend=backend,
@@ -61,7 +61,7 @@ def convert(demos: list[Demo], out: Path, study: Study, config: Path | None = No
 
 def score(dataset: Path) -> list[dict]:
     """Exp I / II per episode: GRA (lenient and exact), TSA, PC, OA, with the episode's task and seed."""
-    from gfvla_conversion.quality import score_dataset
+    from gfvla_conversion.check.quality import score_dataset
     from lerobot_env_gfvla.imitation import read_demo_plans
 
     demos = {d.episode: d for d in read_demo_plans(dataset)}
@@ -90,41 +90,6 @@ def object_list_plan(plan: Plan) -> Plan:
     return Plan(plan.task, steps, "object list only")
 
 
-def _execute(plan: Plan, task: str, seeds: list[int], options) -> list[dict]:
-    from lerobot_env_gfvla.env import GfvlaBlocksEnv
-    from lerobot_env_gfvla.execution import execute_plan
-
-    env = GfvlaBlocksEnv(task, obs_type="agent_pos")
-    try:
-        return [execute_plan(plan, task, s, options, env=env).to_dict() for s in seeds]
-    finally:
-        env.close()
-
-
-def _summary(runs: list[dict]) -> dict:
-    """TSR, GSR, PSR (pooled over runs), 6DPE means and the failed nodes of a list of runs."""
-    if not runs:
-        return {"runs": 0}
-    grasps = [r["gsr"] for r in runs if r["gsr"] is not None]
-    places = [r["psr"] for r in runs if r["psr"] is not None]
-    pos = [p["pos_err_m"] for r in runs for p in r["pose_error_6d"]]
-    rot = [p["rot_err_deg"] for r in runs for p in r["pose_error_6d"] if p["rot_err_deg"] is not None]
-    checks = [tuple(v) for r in runs for v in r.get("verifications", [])]
-    rewards = [r["cross_hand"]["mean_reward"] for r in runs if r["cross_hand"].get("mean_reward") is not None]
-    return {
-        "runs": len(runs), "tsr": task_success_rate([r["success"] for r in runs]),
-        "gsr": float(np.mean(grasps)) if grasps else None, "psr": float(np.mean(places)) if places else None,
-        "pos_err_mm": float(np.mean(pos) * 1000) if pos else None, "rot_err_deg": float(np.mean(rot)) if rot else None,
-        "vc": verification_correctness([a for a, _ in checks], [b for _, b in checks]) if checks else None,
-        "cross_hand_reward": float(np.mean(rewards)) if rewards else None,
-        "time_s": float(np.mean([r["time_s"] for r in runs])),
-        "failures": [{"seed": r["seed"], "tree": r["tree_status"], **(r["failed"] or {
-            "reason": "every node verified, the task's own check failed: "
-                      + "; ".join(f"{p['object']} {p['pos_err_m'] * 100:.1f} cm off" for p in r["pose_error_6d"] if not p["ok"])})}
-            for r in runs if not r["success"]],
-    }
-
-
 def execute_demos(dataset: Path, study: Study) -> dict:
     """Exp III / IV: each task's first demo's plan in its own layout and in `new_layouts` new ones, plus the
     ablations in the new layouts. Keyed by task."""
@@ -142,19 +107,19 @@ def execute_demos(dataset: Path, study: Study) -> dict:
         t0 = time.perf_counter()
         demo = first[task]
         full = ExecutionOptions()
-        own = _execute(demo.plan, task, [demo.seed], full)
-        fresh = _execute(demo.plan, task, new, full)
-        entry = {"episode": demo.episode, "demo_seed": demo.seed, "new_seeds": new, "own": _summary(own),
-                 "new": _summary(fresh), "runs": own + fresh}
+        own = execute_runs(demo.plan, task, [demo.seed], full)
+        fresh = execute_runs(demo.plan, task, new, full)
+        entry = {"episode": demo.episode, "demo_seed": demo.seed, "new_seeds": new, "own": summarize_runs(own),
+                 "new": summarize_runs(fresh), "runs": own + fresh}
         tr = plan_transferability([r["success"] for r in fresh], task_success_rate([r["success"] for r in own]))
         entry["ptr"], entry["ptr_ratio"] = tr.ptr, tr.ratio_to_source
         few = new[:study.ablation_layouts]
         if study.ablations and few:
             entry["ablations"] = {
-                "no_verify": _summary(_execute(demo.plan, task, few, replace(full, verify=False))),
-                "no_graph": _summary(_execute(object_list_plan(demo.plan), task, few, full)),
-                "absolute_only": _summary(_execute(demo.plan, task, few, replace(full, placement="absolute"))),
-                "plan_arms": _summary(_execute(demo.plan, task, few, replace(full, arm_choice="plan"))),
+                "no_verify": summarize_runs(execute_runs(demo.plan, task, few, replace(full, verify=False))),
+                "no_graph": summarize_runs(execute_runs(object_list_plan(demo.plan), task, few, full)),
+                "absolute_only": summarize_runs(execute_runs(demo.plan, task, few, replace(full, placement="absolute"))),
+                "plan_arms": summarize_runs(execute_runs(demo.plan, task, few, replace(full, arm_choice="plan"))),
             }
         out[task] = entry
         _log(f"{task}: own layout {'ok' if own[0]['success'] else 'FAILED'}, new layouts TSR "
@@ -171,7 +136,7 @@ def execute_literal(dataset: Path, study: Study) -> dict:
     new = [study.layout_seed0 + j for j in range(study.new_layouts)]
     for d in read_demo_plans(dataset):
         if d.task not in out and new:
-            out[d.task] = _summary(_execute(d.plan, d.task, new, ExecutionOptions()))
+            out[d.task] = summarize_runs(execute_runs(d.plan, d.task, new, ExecutionOptions()))
     return out
 
 

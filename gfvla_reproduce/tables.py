@@ -4,11 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from gfvla_reproduce.cells import number as _f
 from gfvla_reproduce.study import PAPER
-
-
-def _f(v, digits: int = 3) -> str:
-    return "-" if v is None or (isinstance(v, float) and not np.isfinite(v)) else f"{v:.{digits}f}"
 
 
 def _mean(rows: list[dict], key: str) -> float | None:

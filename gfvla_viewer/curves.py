@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from gfvla_data.errors import GfvlaError
-from gfvla_data.plotting import FigureCurves, curves_from_arrays
+from gfvla_viewer.plotting import FigureCurves, curves_from_arrays
 from gfvla_viewer.columns import defined, gf_context
 from gfvla_viewer.reader import Episode
 

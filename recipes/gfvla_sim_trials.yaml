@@ -1,5 +1,5 @@
 # Topic map for the simulated dual-arm world's trial bags (docs/raw_formats.md, "Dual-arm robot trial").
-# Format and every key: conversion/topic_map.py. Read with gfvla_conversion.trials.read_trial(bag, this file).
+# Format and every key: conversion/gfvla_conversion/readers/topic_map.py. Read with gfvla_conversion.readers.trials.read_trial(bag, this file).
 format: gfvla.topic_map/1
 fps: 30
 # The episode is the time all required streams overlap (held command streams do not cut its end).

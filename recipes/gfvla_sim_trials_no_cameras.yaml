@@ -1,6 +1,6 @@
 # Topic map for the simulated dual-arm world's trial bags without their cameras (gfvla_sim_trials.yaml with
 # cameras: {}): a dataset of state, commands, block poses and scene graphs only, for policies trained on a CPU
-# without a vision backbone (recipes/act_baseline_single_hand_move.sh). Format: conversion/topic_map.py.
+# without a vision backbone (recipes/act_baseline_single_hand_move.sh). Format: conversion/gfvla_conversion/readers/topic_map.py.
 format: gfvla.topic_map/1
 fps: 30
 # The episode is the time all required streams overlap (held command streams do not cut its end).

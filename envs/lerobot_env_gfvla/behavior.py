@@ -36,7 +36,7 @@ from lerobot_env_gfvla.scene import ARMS
 from lerobot_env_gfvla.sim import BlockWorld
 from lerobot_env_gfvla.skill_backends import ScriptedSkills, SkillBackend, SkillFailed
 from lerobot_env_gfvla.skills import ArmCommands, Goal
-from lerobot_env_gfvla.success import MAX_TILT, _tilt, check_slot
+from lerobot_env_gfvla.success import MAX_TILT, tilt_of, check_slot
 from lerobot_env_gfvla.tasks import TaskSpec
 
 ARM_CHOICES = ("cross-hand", "plan")
@@ -118,7 +118,7 @@ def placed_check(ex: Execution, o: NodeOutcome) -> tuple[bool, str]:
         yerr = yaw_error(float(pose.rpy[2]), goal.yaw, SHAPES[shape].symmetry)
         if yerr > ex.task.yaw_tol:
             reasons.append(f"yaw {np.degrees(yerr):.1f} deg off (tolerance {np.degrees(ex.task.yaw_tol):.0f} deg)")
-    tilt = _tilt(pose.quat)
+    tilt = tilt_of(pose.quat)
     if tilt > MAX_TILT:
         reasons.append(f"tilted {np.degrees(tilt):.0f} deg")
     if reasons:

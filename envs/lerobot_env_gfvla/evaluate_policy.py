@@ -38,7 +38,7 @@ def _check(opts: PolicyEvalOptions) -> None:
                          "folder, e.g. outputs/RUN/checkpoints/last/pretrained_model")
 
 
-def _policy_inputs_match(policy_cfg, env_cfg) -> None:
+def check_policy_inputs_match(policy_cfg, env_cfg) -> None:
     """One line naming both sides when the policy needs an observation the env does not give."""
     from lerobot.envs.utils import env_to_policy_features
 
@@ -73,7 +73,7 @@ def eval_policy(opts: PolicyEvalOptions) -> dict:
     policy_cfg = PreTrainedConfig.from_pretrained(str(opts.policy_path))
     policy_cfg.pretrained_path = str(opts.policy_path)
     policy_cfg.device = opts.device
-    _policy_inputs_match(policy_cfg, env_cfg)
+    check_policy_inputs_match(policy_cfg, env_cfg)
     envs = make_env(env_cfg, n_envs=1, use_async_envs=False)
     vec = next(iter(next(iter(envs.values())).values()))
     try:

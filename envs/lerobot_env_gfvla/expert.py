@@ -12,13 +12,13 @@ from lerobot_env_gfvla.geometry import rot_from_quat, wrap
 from lerobot_env_gfvla.motion import cartesian_move
 from lerobot_env_gfvla.plan import make_plan
 from lerobot_env_gfvla.scene import FINGER_MAX, FINGER_MIN
-from lerobot_env_gfvla.success import _footprint, polygon_gap
+from lerobot_env_gfvla.success import footprint, polygon_gap
 
 Z_SAFE = 0.25  # TCP height for carrying: clears a 3-block tower with a block in hand
 HOME = {"left": np.array([-0.25, -0.38, 0.25]), "right": np.array([0.25, -0.38, 0.25])}
 
 
-def _fold_yaw(y: float) -> float:
+def fold_yaw(y: float) -> float:
     """Grippers act the same when turned by pi: keep yaw commands in (-pi/2, pi/2] to avoid wrapping."""
     y = float(wrap(y))
     if y > np.pi / 2:
@@ -67,7 +67,7 @@ class ScriptedExpert:
         base = byaw + (np.pi / 2 if shape.grasp_axis == "x" else 0.0)
         options = [base, base + np.pi / 2] if shape.symmetry == 4 else [base]
         if len(options) == 1 or not placed:
-            return _fold_yaw(options[0])
+            return fold_yaw(options[0])
         half = shape.grasp_width() / 2
 
         def clearance(gyaw: float) -> float:
@@ -76,14 +76,14 @@ class ScriptedExpert:
             best = np.inf
             for side in (-1, 1):
                 c = np.asarray(step.slot.pos[:2]) + side * axis * (half + 0.01)
-                pad = _footprint([*c, 0], [np.cos(tool / 2), 0, 0, np.sin(tool / 2)], "cube") * 0 + c + \
+                pad = footprint([*c, 0], [np.cos(tool / 2), 0, 0, np.sin(tool / 2)], "cube") * 0 + c + \
                     np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]]) * 0.012
                 for other in placed:
                     op = w.block_pose(other.block)
-                    best = min(best, polygon_gap(pad, _footprint(op.pos, op.quat, w.block_shape[other.block])))
+                    best = min(best, polygon_gap(pad, footprint(op.pos, op.quat, w.block_shape[other.block])))
             return best
 
-        return _fold_yaw(max(options, key=clearance))
+        return fold_yaw(max(options, key=clearance))
 
     def _script(self) -> Iterator[np.ndarray]:
         w = self.env.world

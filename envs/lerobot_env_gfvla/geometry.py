@@ -28,11 +28,6 @@ def rot_from_quat(q) -> Rotation:
     return Rotation.from_quat([x, y, z, w])
 
 
-def quat_from_rot(r: Rotation) -> np.ndarray:
-    x, y, z, w = r.as_quat()
-    return np.array([w, x, y, z])
-
-
 def matrix(pos, quat) -> np.ndarray:
     t = np.eye(4)
     t[:3, :3] = rot_from_quat(quat).as_matrix()

@@ -10,9 +10,9 @@ subtask segments, the plan and the hand used per step. The rules (also in envs/R
   block placed at an absolute spot (the first block of a letter or tower) has none.
 - t_oo block -> other: while the hand holds the block (coupled_motion or docked) and it is not in its e_oo stretch,
   the nearest other block (centre distance) if it is within 0.2 m (incidental pass-bys, and a block set down at an
-  absolute spot near another one), as `gfvla_data.synthetic` defines it.
+  absolute spot near another one), as `gfvla_reproduce.synthetic` defines it.
 A scene graph relates a manipulated block to at most one other block per frame (the paper's OO relation is with the
-nearest object; `gfvla_data.synthetic` writes its truth the same way), so neither rule lists several blocks at once.
+nearest object; `gfvla_reproduce.synthetic` writes its truth the same way), so neither rule lists several blocks at once.
 - segments: one per plan step, from the first coupled_motion frame to the frame after the final release.
 """
 

@@ -195,7 +195,7 @@ def load_policy_skills(policy_path: Path, task: str, dataset_root: Path | None =
     from lerobot.utils.import_utils import register_third_party_plugins
 
     from lerobot_env_gfvla.configuration import GfvlaBlocksEnvConfig
-    from lerobot_env_gfvla.evaluate_policy import _policy_inputs_match
+    from lerobot_env_gfvla.evaluate_policy import check_policy_inputs_match
 
     env_cfg = GfvlaBlocksEnvConfig(task=task, dataset_root=str(dataset_root) if dataset_root else None)
     register_third_party_plugins()
@@ -206,7 +206,7 @@ def load_policy_skills(policy_path: Path, task: str, dataset_root: Path | None =
                          f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
     policy_cfg.pretrained_path = str(policy_path)
     policy_cfg.device = device
-    _policy_inputs_match(policy_cfg, env_cfg)
+    check_policy_inputs_match(policy_cfg, env_cfg)
     action = policy_cfg.output_features.get("action")
     if action is None or tuple(action.shape) != (14,):
         raise GfvlaError(f"--policy-path {policy_path}: the policy's action has shape "

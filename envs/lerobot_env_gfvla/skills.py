@@ -14,12 +14,12 @@ from typing import Iterator
 import numpy as np
 
 from lerobot_env_gfvla.blocks import SHAPES
-from lerobot_env_gfvla.expert import HOME, Z_SAFE, _fold_yaw
+from lerobot_env_gfvla.expert import HOME, Z_SAFE, fold_yaw
 from lerobot_env_gfvla.geometry import rot_from_quat, wrap
 from lerobot_env_gfvla.motion import cartesian_move
 from lerobot_env_gfvla.scene import ARMS, FINGER_MAX, FINGER_MIN
 from lerobot_env_gfvla.sim import BlockWorld
-from lerobot_env_gfvla.success import _footprint, polygon_gap
+from lerobot_env_gfvla.success import footprint, polygon_gap
 
 Skill = Iterator[None]
 
@@ -61,7 +61,7 @@ def grasp_yaw(world: BlockWorld, block: str, goal: Goal | None, placed: list[str
     base = byaw + (np.pi / 2 if shape.grasp_axis == "x" else 0.0)
     options = [base, base + np.pi / 2] if shape.symmetry == 4 else [base]
     if len(options) == 1 or not placed or goal is None:
-        return _fold_yaw(options[0])
+        return fold_yaw(options[0])
     half = shape.grasp_width() / 2
     square = np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]]) * 0.012
 
@@ -73,10 +73,10 @@ def grasp_yaw(world: BlockWorld, block: str, goal: Goal | None, placed: list[str
             pad = np.asarray(goal.pos[:2]) + side * axis * (half + 0.01) + square
             for other in placed:
                 op = world.block_pose(other)
-                best = min(best, polygon_gap(pad, _footprint(op.pos, op.quat, world.block_shape[other])))
+                best = min(best, polygon_gap(pad, footprint(op.pos, op.quat, world.block_shape[other])))
         return best
 
-    return _fold_yaw(max(options, key=clearance))
+    return fold_yaw(max(options, key=clearance))
 
 
 def pick(world: BlockWorld, cmds: ArmCommands, arm: str, block: str, goal: Goal | None = None,

@@ -34,13 +34,13 @@ class SlotResult:
     rot_err_deg: float
 
 
-def _tilt(quat) -> float:
+def tilt_of(quat) -> float:
     w, x, y, _ = quat
     zz = 1 - 2 * (x * x + y * y)  # z component of the block's z axis
     return float(np.arccos(np.clip(abs(zz), 0, 1)))  # a flipped block counts by its nearest flat face
 
 
-def _footprint(pos, quat, shape: str) -> np.ndarray:
+def footprint(pos, quat, shape: str) -> np.ndarray:
     hx, hy, _ = SHAPES[shape].half
     yaw = rpy_from_quat(quat)[2]
     c, s = np.cos(yaw), np.sin(yaw)
@@ -74,7 +74,7 @@ def check_slot(world: BlockWorld, layout: Layout, slot: Slot) -> SlotResult:
     pose = world.block_pose(slot.block)
     shape = world.block_shape[slot.block]
     sym = SHAPES[shape].symmetry
-    tilt = _tilt(pose.quat)
+    tilt = tilt_of(pose.quat)
     yaw = float(pose.rpy[2])
     if task.check == "location":
         err = float(np.linalg.norm(pose.pos[:2] - slot.pos[:2]))
@@ -83,7 +83,7 @@ def check_slot(world: BlockWorld, layout: Layout, slot: Slot) -> SlotResult:
     if task.check == "next_to":
         ref = world.block_pose(slot.ref)
         start = next(p for p in layout.placements if p.block.id == slot.ref)
-        gap = polygon_gap(_footprint(pose.pos, pose.quat, shape), _footprint(ref.pos, ref.quat, world.block_shape[slot.ref]))
+        gap = polygon_gap(footprint(pose.pos, pose.quat, shape), footprint(ref.pos, ref.quat, world.block_shape[slot.ref]))
         ok = (-0.003 <= gap <= 0.03 and abs(pose.pos[2] - 0.025) <= 0.01 and tilt <= MAX_TILT
               and np.linalg.norm(ref.pos[:2] - np.asarray(start.pos[:2])) <= 0.02)
         err = float(np.linalg.norm(pose.pos - slot.pos))

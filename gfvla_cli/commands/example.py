@@ -80,7 +80,7 @@ def _gfvla(*argv: str) -> None:
 
 
 def run_sim_stage(out: Path, task: str, episodes: int) -> dict:
-    from gfvla_conversion.quality import print_table, score_dataset
+    from gfvla_conversion.check.quality import print_table, score_dataset
 
     out.mkdir(parents=True)
     w, h = SIM_SIZE
@@ -120,9 +120,9 @@ def run_engine_stage(out: Path, seeds: int) -> dict:
     from gfvla_data.evaluation import boundary_shifts, evaluate, format_shift_table, merge_shifts, shift_summary
     from gfvla_data.graphs import build_graphs
     from gfvla_data.pipeline import analyze
-    from gfvla_data.plotting import curves_from_analysis, plot_figure
+    from gfvla_viewer.plotting import curves_from_analysis, plot_figure
     from gfvla_data.scene_graph import write_graphs_jsonl
-    from gfvla_data.synthetic import SCENARIOS, make_demo
+    from gfvla_reproduce.synthetic import SCENARIOS, make_demo
     from gfvla_data.tracks import write_tracks
 
     out.mkdir(parents=True)

@@ -35,7 +35,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from gfvla_data.config import EngineConfig
     from gfvla_data.pipeline import analyze
-    from gfvla_data.plotting import curves_from_analysis, plot_figure
+    from gfvla_viewer.plotting import curves_from_analysis, plot_figure
     from gfvla_data.scene_graph import write_graphs_jsonl
     from gfvla_data.tracks import read_tracks, resample_tracks
 

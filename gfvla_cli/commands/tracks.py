@@ -72,7 +72,7 @@ def run_resample(args) -> int:
 def run_synth(args) -> int:
     from gfvla_data.graphs import build_graphs
     from gfvla_data.scene_graph import write_graphs_jsonl
-    from gfvla_data.synthetic import make_demo
+    from gfvla_reproduce.synthetic import make_demo
     from gfvla_data.tracks import write_tracks
 
     _check_out(args.out, args.force)

@@ -67,7 +67,7 @@ def run(args: argparse.Namespace) -> int:
 
     from dataclasses import replace
 
-    from gfvla_conversion.dataset_source import resolve_dataset
+    from gfvla_conversion.hub.dataset_source import resolve_dataset
 
     source = resolve_dataset(args.dataset)  # a folder, or a Hub repo id read through LeRobot's cache
     meta = replace(open_dataset(source.root), name=source.name)
@@ -104,7 +104,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def run_plot(args: argparse.Namespace) -> int:
-    from gfvla_data.plotting import plot_figure
+    from gfvla_viewer.plotting import plot_figure
     from gfvla_viewer.curves import curves_from_episode
     from gfvla_viewer.reader import open_dataset, read_episode
 
@@ -115,7 +115,7 @@ def run_plot(args: argparse.Namespace) -> int:
         raise GfvlaError(f"{out}: exists; choose another --out path or pass --force")
     if not out.parent.is_dir():
         raise GfvlaError(f"{out}: folder {out.parent} does not exist; create it first")
-    from gfvla_conversion.dataset_source import resolve_dataset
+    from gfvla_conversion.hub.dataset_source import resolve_dataset
 
     ep = read_episode(open_dataset(resolve_dataset(args.dataset).root), args.episode)
     plot_figure(curves_from_episode(ep, title=args.title), out)

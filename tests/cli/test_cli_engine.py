@@ -236,7 +236,7 @@ def test_example_engine_accuracy(tmp_path, capsys):
     assert "sim" not in summary
     engine = summary["engine"]
     assert engine["seeds"] == 1 and engine["noise_m"] > 0 and engine["drop_rate"] > 0
-    from gfvla_data.synthetic import SCENARIOS
+    from gfvla_reproduce.synthetic import SCENARIOS
 
     assert [r["scenario"] for r in engine["scenarios"]] == list(SCENARIOS)
     mean = engine["mean"]

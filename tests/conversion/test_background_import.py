@@ -87,8 +87,8 @@ def test_a_source_read_during_the_import_sees_no_half_imported_torch(tmp_path):
     bags = make_bags(tmp_path / "bags", n=1, duration=1.0)
     code = (
         "import sys\n"
-        "from gfvla_conversion.background_import import start_writer_imports\n"
-        "from gfvla_conversion.sources import read_source\n"
+        "from gfvla_conversion.write.background_import import start_writer_imports\n"
+        "from gfvla_conversion.run.sources import read_source\n"
         "assert 'torch' not in sys.modules\n"
         "assert start_writer_imports() is not None\n"
         "episode = read_source('trials', sys.argv[1], {'topic_map': sys.argv[2], 'dataset_fps': None})\n"
@@ -101,7 +101,7 @@ def test_a_source_read_during_the_import_sees_no_half_imported_torch(tmp_path):
 
 _COLLECTIONS_DURING_THE_IMPORT = """
 import gc, sys
-from gfvla_conversion import background_import
+from gfvla_conversion.write import background_import
 if sys.argv[1] == "conversion-only":
     background_import.conversion_only_process()
 frozen = gc.get_freeze_count()  # an interpreter may start with a few hundred

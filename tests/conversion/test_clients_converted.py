@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from gfvla_conversion import schema as S
+from gfvla_conversion.common import schema as S
 from fixtures.cli import cli
 from fixtures.sources import TOPIC_MAP, make_bags
 

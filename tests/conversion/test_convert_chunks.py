@@ -8,8 +8,8 @@ import json
 
 import pytest
 
-from gfvla_conversion.chunk_manifest import discard_chunk, read_manifest
-from gfvla_conversion.run_spec import PlannedSource, RunSpec, chunk_layout
+from gfvla_conversion.run.chunk_manifest import discard_chunk, read_manifest
+from gfvla_conversion.run.run_spec import PlannedSource, RunSpec, chunk_layout
 from fixtures.cli import cli
 from fixtures.sources import TOPIC_MAP, episode_set, make_bags
 
@@ -59,11 +59,12 @@ def bags(tmp_path_factory):
 
 
 def test_one_chunk_is_the_dataset_several_are_aggregated(bags, tmp_path, monkeypatch):
-    import lerobot.datasets.aggregate as agg
     from lerobot.datasets import LeRobotDataset
 
+    from gfvla_conversion.run import finish
+
     calls, threads = [], []
-    real_aggregate, real_create = agg.aggregate_datasets, LeRobotDataset.create.__func__
+    real_aggregate, real_create = finish.aggregate, LeRobotDataset.create.__func__
 
     def spy_aggregate(*a, **kw):
         calls.append(a)
@@ -73,7 +74,7 @@ def test_one_chunk_is_the_dataset_several_are_aggregated(bags, tmp_path, monkeyp
         threads.append(kw.get("encoder_threads"))
         return real_create(cls, *a, **kw)
 
-    monkeypatch.setattr(agg, "aggregate_datasets", spy_aggregate)
+    monkeypatch.setattr(finish, "aggregate", spy_aggregate)  # gfvla's call of LeRobot's aggregate_datasets
     monkeypatch.setattr(LeRobotDataset, "create", classmethod(spy_create))
     one = tmp_path / "one"
     cli("convert", "trials", bags, "--out", one, "--map", TOPIC_MAP, "--encoder-threads", "1", "--no-progress")
@@ -82,11 +83,11 @@ def test_one_chunk_is_the_dataset_several_are_aggregated(bags, tmp_path, monkeyp
     assert rep["chunks"] == 1 and rep["episodes"] == 2 and len(rep["skipped"]) == 1
     several = tmp_path / "several"
     cli("convert", "trials", bags, "--out", several, "--map", TOPIC_MAP, "--chunk-episodes", "1", "--no-progress")
-    assert len(calls) == 1 and len(calls[0][0]) == 2  # two chunks with episodes (the broken bag's holds none)
+    assert len(calls) == 1 and len(calls[0][1]) == 2  # two chunks with episodes (the broken bag's holds none)
     assert episode_set(several) == episode_set(one)
     eps = [json.loads(p)["source"] for p in _column(several, "gf.provenance")]
     assert [e.rsplit("/", 1)[1] for e in eps] == ["t0.mcap", "t2.mcap"]  # source order
-    from gfvla_conversion.validate import validate_dataset
+    from gfvla_conversion.check.validate import validate_dataset
 
     assert validate_dataset(several, check_videos=False) == []
     assert validate_dataset(one, check_videos=False) == []

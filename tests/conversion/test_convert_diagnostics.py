@@ -13,7 +13,7 @@ import time
 import pytest
 
 from fixtures.cli import cli
-from gfvla_conversion.detection_report import LOW_DETECTION, low_detection, warning_lines
+from gfvla_conversion.run.detection_report import LOW_DETECTION, low_detection, warning_lines
 from fixtures.sources import TOPIC_MAP, make_bags
 
 pytestmark = pytest.mark.timeout(300)

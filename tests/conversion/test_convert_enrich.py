@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from fixtures.datasets import FPS, H, T, W, carry_tracks
-from gfvla_conversion import schema as S
+from gfvla_conversion.common import schema as S
 from gfvla_data.errors import GfvlaError
 from gfvla_data.tracks import write_tracks
 from fixtures.cli import cli
@@ -64,7 +64,7 @@ def test_enrich_adds_the_columns(recorded, tmp_path):
     assert item["language_persistent"][0]["style"] == "plan"
     assert ds.meta.episodes[2]["gf.source"].endswith("episode_000002.parquet")
     assert S.GF_ENTROPY in ds.meta.stats  # stats recomputed for the new numeric columns
-    from gfvla_conversion.validate import has_errors, validate_dataset
+    from gfvla_conversion.check.validate import has_errors, validate_dataset
 
     assert not has_errors(validate_dataset(out, check_videos=False))
     with pytest.raises(GfvlaError, match="already has gfvla columns"):

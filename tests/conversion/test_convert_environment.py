@@ -12,7 +12,7 @@ import uuid
 
 import pytest
 
-from gfvla_conversion.environment_errors import EnvironmentFailure
+from gfvla_conversion.common.environment_errors import EnvironmentFailure
 from gfvla_data.errors import GfvlaError
 from fixtures.cli import cli
 from fixtures.sources import TOPIC_MAP, bags_one_broken, episode_set  # noqa: F401 (the fixture `bags`)
@@ -87,7 +87,7 @@ def test_read_only_output_is_one_line(bags, small_fs):
 
 
 def test_a_live_run_holds_the_output(bags, tmp_path):
-    from gfvla_conversion.output_lock import OutputLock
+    from gfvla_conversion.run.output_lock import OutputLock
 
     out = tmp_path / "ds"
     with OutputLock(out):  # what a conversion running in another process holds

@@ -10,7 +10,7 @@ import json
 import pyarrow.parquet as pq
 import pytest
 
-from gfvla_conversion import schema as S
+from gfvla_conversion.common import schema as S
 from gfvla_data.errors import GfvlaError
 from fixtures.cli import cli
 from fixtures.sources import TOPIC_MAP, bags_one_broken, episode_set, make_demos  # noqa: F401 (the fixture `bags`)
@@ -63,7 +63,7 @@ def test_output_loads_in_lerobot_with_gf_parts(converted):
     assert item["language_persistent"][0]["style"] == "plan"
     for f in (converted / "data").rglob("*.parquet"):
         assert "language_persistent" in pq.read_schema(f).names
-    from gfvla_conversion.validate import has_errors, validate_dataset
+    from gfvla_conversion.check.validate import has_errors, validate_dataset
 
     assert not has_errors(validate_dataset(converted))
 
@@ -85,7 +85,7 @@ def test_existing_output_and_leftovers_refused(converted, bags, tmp_path):
 
 
 def test_resume_refuses_other_sources(bags, tmp_path):
-    from gfvla_conversion.convert import ConvertOptions, prepare
+    from gfvla_conversion.run.convert import ConvertOptions, prepare
 
     out = tmp_path / "r"
     prepare(ConvertOptions("trials", [bags / "t0.mcap"], out, topic_map=TOPIC_MAP, progress=False))
@@ -95,7 +95,7 @@ def test_resume_refuses_other_sources(bags, tmp_path):
 
 def test_user_errors_are_one_line(bags, tmp_path):
     with pytest.raises(GfvlaError, match="--map"):
-        from gfvla_conversion.convert import ConvertOptions
+        from gfvla_conversion.run.convert import ConvertOptions
 
         ConvertOptions("trials", [bags], tmp_path / "o")
     with pytest.raises(GfvlaError, match="none of the 1 source") as err:

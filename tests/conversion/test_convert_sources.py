@@ -10,8 +10,8 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from gfvla_conversion.roster_file import read_roster_file
-from gfvla_conversion.sources import expand_sources, source_key
+from gfvla_conversion.run.roster_file import read_roster_file
+from gfvla_conversion.run.sources import expand_sources, source_key
 from gfvla_data.errors import GfvlaError
 from fixtures.bagmaker import write_rosbag2, write_trial
 
@@ -62,7 +62,7 @@ def test_demo_maker_is_small(tmp_path):
     d = make_demos(tmp_path, n=1, frames=4) / "demo_000000"
     meta = json.loads((d / "meta.json").read_text())
     assert meta["num_frames"] == 4 and (d / "tracks.parquet").exists()
-    from gfvla_conversion.demos import read_demo
+    from gfvla_conversion.readers.demos import read_demo
 
     ep = read_demo(d, "tracks")
     assert next(iter(ep.cameras["top"])).shape == (48, 64, 3) and np.isfinite(ep.state).all()

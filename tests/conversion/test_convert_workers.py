@@ -38,7 +38,7 @@ def bags(tmp_path_factory):
     for i in (0, 2, 3):  # different content per bag: the episode set tells them apart
         write_trial(d / f"t{i}.mcap", duration=1.0 + 0.2 * i)
     write_trial(d / "t1.mcap", duration=1.0, mutate=edit("/left_arm/ee_pose", _nan_at_50))
-    from gfvla_conversion.sources import probe_source
+    from gfvla_conversion.run.sources import probe_source
 
     probe_source("trials", d / "t1.mcap", {"topic_map": str(TOPIC_MAP)}, want_cameras=True)  # passes the scan
     return d

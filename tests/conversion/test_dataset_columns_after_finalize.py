@@ -15,9 +15,9 @@ import pyarrow.parquet as pq
 import pytest
 
 from fixtures.datasets import CONFIG, ROSTER, analyze, make_episode, spec
-from gfvla_conversion import schema as S
-from gfvla_conversion.episode_rows import episode_constants, frame_rows
-from gfvla_conversion.writer import AFTER_FINALIZE, EnrichedDatasetWriter
+from gfvla_conversion.common import schema as S
+from gfvla_conversion.write.episode_rows import episode_constants, frame_rows
+from gfvla_conversion.write.writer import AFTER_FINALIZE, EnrichedDatasetWriter
 from gfvla_dataset import DatasetFiles
 
 pytestmark = pytest.mark.timeout(240)
@@ -41,7 +41,8 @@ def _lerobot(out, sp):
     """Every numeric column through LeRobot's add_frame (no string columns: those are another test's)."""
     from lerobot.datasets import LeRobotDataset
 
-    from gfvla_conversion.encoding import depth_encoder, rgb_encoder, wait_for_encoders
+    from gfvla_conversion.lerobot_changes.streaming_encoder import wait_for_encoders
+    from gfvla_conversion.write.encoding import depth_encoder, rgb_encoder
 
     features = {k: v for k, v in S.build_features(sp).items() if k not in S.GF_STRING_COLUMNS}
     ds = LeRobotDataset.create("local/ref", fps=int(sp.fps), features=features, root=out, robot_type=sp.robot_type,

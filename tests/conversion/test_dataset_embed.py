@@ -10,7 +10,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from fixtures.datasets import CONFIG, analyze, make_episode, spec
-from gfvla_conversion.writer import EnrichedDatasetWriter
+from gfvla_conversion.write.writer import EnrichedDatasetWriter
 
 pytestmark = pytest.mark.timeout(180)
 

@@ -9,16 +9,16 @@ import numpy as np
 import pytest
 
 from fixtures.datasets import Frames
-from gfvla_conversion.episode import DUAL_ARM_NAMES, SourceEpisode
-from gfvla_conversion.quality import score_dataset
-from gfvla_conversion.schema import CameraSpec, DatasetSpec, Roster, RosterEntity
-from gfvla_conversion.writer import EnrichedDatasetWriter
+from gfvla_conversion.common.episode import DUAL_ARM_NAMES, SourceEpisode
+from gfvla_conversion.check.quality import score_dataset
+from gfvla_conversion.common.schema import CameraSpec, DatasetSpec, Roster, RosterEntity
+from gfvla_conversion.write.writer import EnrichedDatasetWriter
 from gfvla_cli.main import main
 from gfvla_data.errors import GfvlaError
 from gfvla_data.graphs import build_graphs
 from gfvla_data.pipeline import analyze
 from gfvla_data.scene_graph import write_graphs_jsonl
-from gfvla_data.synthetic import make_demo
+from gfvla_reproduce.synthetic import make_demo
 from gfvla_data.tracks import write_tracks
 
 H, W = 48, 64

@@ -12,10 +12,10 @@ import pyarrow.parquet as pq
 import pytest
 
 from fixtures.datasets import CONFIG, analyze, make_episode, spec
-from gfvla_conversion import schema as S
-from gfvla_conversion.dataset_meta import EpisodeStrings, write_frame_columns
-from gfvla_conversion.episode_rows import episode_constants, frame_rows
-from gfvla_conversion.writer import EnrichedDatasetWriter
+from gfvla_conversion.common import schema as S
+from gfvla_conversion.write.dataset_meta import EpisodeStrings, write_frame_columns
+from gfvla_conversion.write.episode_rows import episode_constants, frame_rows
+from gfvla_conversion.write.writer import EnrichedDatasetWriter
 from gfvla_dataset import DatasetFiles
 
 pytestmark = pytest.mark.timeout(180)

@@ -17,10 +17,10 @@ from pathlib import Path
 import pytest
 
 from fixtures.datasets import CONFIG, T, analyze, make_episode, spec
-from gfvla_conversion import schema as S
+from gfvla_conversion.common import schema as S
 from gfvla_conversion.cli import add_parser
-from gfvla_conversion.validate import validate_dataset
-from gfvla_conversion.writer import EnrichedDatasetWriter
+from gfvla_conversion.check.validate import validate_dataset
+from gfvla_conversion.write.writer import EnrichedDatasetWriter
 
 pytestmark = pytest.mark.timeout(240)
 

@@ -12,8 +12,8 @@ import pytest
 import torch
 
 from fixtures.datasets import CONFIG, FPS, H, T, W, analyze, make_episode, spec
-from gfvla_conversion import schema as S
-from gfvla_conversion.writer import EnrichedDatasetWriter
+from gfvla_conversion.common import schema as S
+from gfvla_conversion.write.writer import EnrichedDatasetWriter
 from gfvla_data.errors import GfvlaError
 from gfvla_data.scene_graph import SceneGraph, decode_edges
 from gfvla_data.tracks import Entity
@@ -156,7 +156,7 @@ def test_episode_columns_and_filter(dataset):
 
 
 def test_validate_passes(dataset, capsys):
-    from gfvla_conversion.validate import validate_dataset
+    from gfvla_conversion.check.validate import validate_dataset
 
     assert validate_dataset(dataset) == []
     assert cli("validate", dataset) == 0
@@ -231,7 +231,7 @@ def test_gfvla_entry_point_runs_validate(dataset, tmp_path, capsys):
 
 
 def test_spec_for_takes_the_episode_cameras():
-    from gfvla_conversion.episode_rows import spec_for
+    from gfvla_conversion.write.episode_rows import spec_for
 
     s = spec_for(make_episode(0, depth=True), S.Roster.from_tracks(make_episode(0).tracks), vcodec="h264")
     assert s.cameras == (S.CameraSpec("top", H, W, depth=True),) and s.fps == FPS

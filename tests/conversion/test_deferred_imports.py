@@ -45,7 +45,7 @@ def run(code: str, *args: str) -> str:
 def test_lerobot_datasets_import_without_transformers_and_the_tokenizer_step_still_works(tmp_path):
     out = run("""
         import sys
-        from gfvla_conversion.deferred_imports import DeferredName, import_deferring
+        from gfvla_conversion.lerobot_changes.deferred_imports import DeferredName, import_deferring
         import_deferring("lerobot.datasets")
         import lerobot.processor.tokenizer_processor as tp
         assert "transformers" not in sys.modules, "transformers was imported"
@@ -88,7 +88,7 @@ def test_other_requests_during_the_import_get_the_real_transformers(tmp_path):
         from transformers import __version__ as VERSION
     """))
     out = run_in(str(tmp_path), """
-        from gfvla_conversion.deferred_imports import DeferredName, import_deferring
+        from gfvla_conversion.lerobot_changes.deferred_imports import DeferredName, import_deferring
         probe = import_deferring("probe_mod")
         assert probe.STAND_IN == "_StandIn", probe.STAND_IN
         import transformers
@@ -106,7 +106,7 @@ def test_other_requests_during_the_import_get_the_real_transformers(tmp_path):
 def test_a_failing_import_leaves_no_stand_in(tmp_path):
     (tmp_path / "broken_mod.py").write_text("from transformers import AutoTokenizer\nraise RuntimeError('boom')\n")
     run_in(str(tmp_path), """
-        from gfvla_conversion.deferred_imports import import_deferring
+        from gfvla_conversion.lerobot_changes.deferred_imports import import_deferring
         try:
             import_deferring("broken_mod")
         except RuntimeError as exc:
@@ -122,7 +122,7 @@ def test_a_failing_import_leaves_no_stand_in(tmp_path):
 def test_with_transformers_already_imported_nothing_is_deferred():
     run("""
         import sys, transformers
-        from gfvla_conversion.deferred_imports import import_deferring
+        from gfvla_conversion.lerobot_changes.deferred_imports import import_deferring
         import_deferring("lerobot.datasets")
         import lerobot.processor.tokenizer_processor as tp
         assert tp.AutoTokenizer is transformers.AutoTokenizer
@@ -134,7 +134,7 @@ def test_a_conversion_never_imports_transformers(tmp_path):
     out = run("""
         import sys
         from pathlib import Path
-        from gfvla_conversion.convert import ConvertOptions, convert
+        from gfvla_conversion.run.convert import ConvertOptions, convert
         s = convert(ConvertOptions("trials", [Path(sys.argv[1])], Path(sys.argv[2]), topic_map=Path(sys.argv[3]),
                                    progress=False))
         assert s.episodes == 2, s
@@ -151,7 +151,7 @@ def test_a_module_and_a_package_stood_in_for_run_only_when_used(tmp_path):
         "heavypkg/sub.py": "VALUE = 4\n",
         "probe.py": "from heavy import Thing\nfrom heavypkg import make\nprint('probe ran')\n"})
     out = run_in(root, """
-        from gfvla_conversion.deferred_imports import DeferredName, import_deferring
+        from gfvla_conversion.lerobot_changes.deferred_imports import DeferredName, import_deferring
         probe = import_deferring("probe", {"heavy": frozenset({"Thing"}), "heavypkg": frozenset({"make"})})
         assert "heavy" not in sys.modules and "heavypkg" not in sys.modules
         assert isinstance(probe.Thing, DeferredName) and isinstance(probe.make, DeferredName)
@@ -170,7 +170,7 @@ def test_a_submodule_imported_during_the_import_is_the_real_one(tmp_path):
     root = write_tree(tmp_path, {"heavypkg/__init__.py": "def make():\n    return 3\n", "heavypkg/sub.py": "VALUE = 4\n",
                                  "probe2.py": "from heavypkg import make\nimport heavypkg.sub as sub\n"})
     run_in(root, """
-        from gfvla_conversion.deferred_imports import import_deferring
+        from gfvla_conversion.lerobot_changes.deferred_imports import import_deferring
         probe = import_deferring("probe2", {"heavypkg": frozenset({"make"})})
         import heavypkg
         assert type(heavypkg).__name__ == "module" and probe.sub.VALUE == 4 and heavypkg.sub is probe.sub
@@ -181,7 +181,7 @@ def test_a_submodule_imported_during_the_import_is_the_real_one(tmp_path):
 def test_a_conversion_only_process_imports_the_writer_without_torchvision():
     out = run("""
         import sys
-        from gfvla_conversion import background_import
+        from gfvla_conversion.write import background_import
         background_import.conversion_only_process()
         background_import.writer_class()
         left_out = [m for m in ("torchvision", "torch._dynamo", "lerobot.transforms", "transformers")
@@ -208,7 +208,7 @@ def test_the_library_keeps_lerobots_dataset_config_parsable():
     # LeRobot's DatasetConfig keeps its real field types, which draccus needs.
     run("""
         import sys
-        from gfvla_conversion import background_import
+        from gfvla_conversion.write import background_import
         background_import.writer_class()
         assert "torchvision" in sys.modules
         import draccus
@@ -239,7 +239,7 @@ def test_a_stood_in_submodule_is_bound_by_import_as_and_runs_only_when_used(tmp_
         "probe3.py": "import heavypkg.sub.leaf as F\nfrom heavypkg import sub\nprint('probe ran')\n"
                      "def value():\n    return F.VALUE\n"})
     out = run_in(root, """
-        from gfvla_conversion.deferred_imports import import_deferring
+        from gfvla_conversion.lerobot_changes.deferred_imports import import_deferring
         none = frozenset()
         probe = import_deferring("probe3", {"heavypkg": none, "heavypkg.sub": none, "heavypkg.sub.leaf": none})
         assert not any(m.startswith("heavypkg") for m in sys.modules), sorted(sys.modules)
@@ -257,7 +257,7 @@ def test_no_stand_in_for_a_submodule_of_a_package_imported_for_real(tmp_path):
                                  "probe4.py": "import realpkg.sub as S\nKIND = type(S).__name__\n"})
     run_in(root, """
         import realpkg
-        from gfvla_conversion.deferred_imports import import_deferring
+        from gfvla_conversion.lerobot_changes.deferred_imports import import_deferring
         probe = import_deferring("probe4", {"realpkg": frozenset(), "realpkg.sub": frozenset()})
         assert probe.KIND == "module" and probe.S.VALUE == 6, probe.KIND
     """)

@@ -5,7 +5,7 @@ import gc
 import numpy as np
 import pytest
 
-from gfvla_conversion.demo_frames import FrameBudget, KeptFrames
+from gfvla_conversion.readers.demo_frames import FrameBudget, KeptFrames
 
 
 class CountingSource:
@@ -113,7 +113,7 @@ def test_a_back_end_that_reads_no_frames_keeps_nothing():
 
 
 def test_nothing_is_kept_beyond_half_of_the_available_memory(monkeypatch):
-    import gfvla_conversion.demo_frames as demo_frames
+    import gfvla_conversion.readers.demo_frames as demo_frames
 
     monkeypatch.setattr(demo_frames, "available_memory", lambda: 2 * 6 * FRAME - 1)  # half is just short
     src, budget = CountingSource(), FrameBudget(10 * FRAME)

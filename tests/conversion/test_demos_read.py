@@ -9,10 +9,10 @@ import shutil
 import numpy as np
 import pytest
 
-from gfvla_conversion.demo_frames import FRAME_BUDGET, DepthFrames, VideoFrames
-from gfvla_conversion.demo_state import UNKNOWN_GRIPPER, demo_hand_state
-from gfvla_conversion.demos import read_demo
-from gfvla_conversion.episode import DUAL_ARM_NAMES
+from gfvla_conversion.readers.demo_frames import FRAME_BUDGET, DepthFrames, VideoFrames
+from gfvla_conversion.readers.demo_state import UNKNOWN_GRIPPER, demo_hand_state
+from gfvla_conversion.readers.demos import read_demo
+from gfvla_conversion.common.episode import DUAL_ARM_NAMES
 from gfvla_conversion.perception.report import perception_report
 from gfvla_conversion.perception.synthetic import default_scene, write_demo
 from gfvla_data.errors import GfvlaError
@@ -182,7 +182,7 @@ def test_frames_decoded_ahead_give_the_same_episode_and_decode_during_the_wait(d
     the episode, its tracks and the writer's frames are those of perception decoding them itself."""
     import threading
 
-    from gfvla_conversion import demo_frames
+    from gfvla_conversion.readers import demo_frames
 
     decoded_by: list[str] = []
     read_depth = demo_frames._read_depth
@@ -209,7 +209,8 @@ def test_frames_decoded_ahead_give_the_same_episode_and_decode_during_the_wait(d
 
 @pytest.mark.parametrize("pending", [True, False])
 def test_a_demo_is_decoded_ahead_only_while_torch_is_being_imported(demo, monkeypatch, pending):
-    from gfvla_conversion import demos, sources
+    from gfvla_conversion.readers import demos
+    from gfvla_conversion.run import sources
 
     got = {}
     monkeypatch.setattr(sources, "torch_pending", lambda: pending)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from fixtures.datasets import CONFIG, analyze, depth_video_frames, make_episode, spec
-from gfvla_conversion.encoding import EncodingOptions, depth_encoder
+from gfvla_conversion.write.encoding import EncodingOptions, depth_encoder
 from gfvla_data.errors import GfvlaError
 
 pytestmark = pytest.mark.timeout(240)
@@ -80,8 +80,8 @@ def test_options_of_an_earlier_run_spec_get_the_defaults():
 def test_the_depth_video_is_lossless_and_encoded_as_asked(tmp_path, ctu, rd, gop):
     import av
 
-    from gfvla_conversion import depth_quantize
-    from gfvla_conversion.writer import EnrichedDatasetWriter
+    from gfvla_conversion.lerobot_changes import depth_quantize
+    from gfvla_conversion.write.writer import EnrichedDatasetWriter
 
     ep = make_episode(0, depth=True)
     with EnrichedDatasetWriter(tmp_path / "ds", spec(depth=True), engine_config=CONFIG,

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from fixtures.datasets import CONFIG, analyze, depth_video_frames, make_episode, spec
-from gfvla_conversion import depth_quantize
+from gfvla_conversion.lerobot_changes import depth_quantize
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -52,18 +52,18 @@ def test_other_inputs_go_to_lerobots_function(monkeypatch):
 def test_a_converted_depth_video_holds_the_same_codes(tmp_path):
     from lerobot.datasets import video_utils
 
-    from gfvla_conversion.writer import EnrichedDatasetWriter
+    from gfvla_conversion import lerobot_changes
+    from gfvla_conversion.write.writer import EnrichedDatasetWriter
 
     videos = {}
-    for name in ("table", "lerobot"):
-        with EnrichedDatasetWriter(tmp_path / name, spec(depth=True), engine_config=CONFIG) as w:
-            if name == "lerobot":  # after the writer installed the table: LeRobot's own function for this run
-                video_utils.quantize_depth = depth_quantize.lerobot_quantize_depth()
-            else:
-                assert video_utils.quantize_depth is depth_quantize.quantize_depth_by_table
-            ep = make_episode(0, depth=True)
-            w.add_episode(ep, analyze(ep.tracks))
+    for name in ("table", "lerobot"):  # inside the conversion's switch, and outside it: LeRobot's own function
+        with lerobot_changes.installed(only=("depth_quantize",) if name == "table" else ()):
+            with EnrichedDatasetWriter(tmp_path / name, spec(depth=True), engine_config=CONFIG) as w:
+                is_table = video_utils.quantize_depth is depth_quantize.quantize_depth_by_table
+                assert is_table == (name == "table")
+                ep = make_episode(0, depth=True)
+                w.add_episode(ep, analyze(ep.tracks))
         videos[name] = depth_video_frames(tmp_path / name)[1]
-    video_utils.quantize_depth = depth_quantize.quantize_depth_by_table
+    assert video_utils.quantize_depth is depth_quantize.lerobot_quantize_depth()
     assert len(videos["table"]) == len(videos["lerobot"]) == make_episode(0).num_frames
     assert all(np.array_equal(a, b) for a, b in zip(videos["table"], videos["lerobot"]))

@@ -13,19 +13,10 @@ import pyarrow.parquet as pq
 import pytest
 
 from fixtures.datasets import CONFIG, analyze, make_episode, spec
-from gfvla_conversion import embed_noop
+from gfvla_conversion import lerobot_changes
+from gfvla_conversion.lerobot_changes import embed_noop
 
 pytestmark = pytest.mark.timeout(240)
-
-
-@pytest.fixture
-def lerobot_writer():
-    """LeRobot's writer module with its own `embed_images` back after the test."""
-    from lerobot.datasets import dataset_writer
-
-    before = dataset_writer.embed_images
-    yield dataset_writer
-    dataset_writer.embed_images = before
 
 
 def _write(root, images: bool) -> list:
@@ -54,7 +45,9 @@ def _hf_metadata(table) -> dict:
 
 
 @pytest.mark.parametrize("images", [False, True], ids=["numeric", "images"])
-def test_same_parquet_files_as_lerobots_map(tmp_path, lerobot_writer, images):
+def test_same_parquet_files_as_lerobots_map(tmp_path, images):
+    from lerobot.datasets import dataset_writer
+
     calls = []
     own = embed_noop.lerobot_embed_images()
 
@@ -62,17 +55,15 @@ def test_same_parquet_files_as_lerobots_map(tmp_path, lerobot_writer, images):
         calls.append(len(dataset))
         return own(dataset)
 
-    lerobot_writer.embed_images = counted
-    shipped = _write(tmp_path / "shipped", images)
-    assert len(calls) == 2
-    embed_noop.install()
-    assert lerobot_writer.embed_images is embed_noop.embed_images_if_needed
-    calls.clear()
-    embed_noop._lerobot = counted  # LeRobot's function as the skip sees it, counted
-    try:
-        skipped = _write(tmp_path / "skipped", images)
-    finally:
-        embed_noop._lerobot = own
+    shipped = _write(tmp_path / "shipped", images)  # outside a conversion's switch: LeRobot's own map
+    with lerobot_changes.installed(only=("embed_noop",)):
+        assert dataset_writer.embed_images is embed_noop.embed_images_if_needed
+        embed_noop._lerobot = counted  # LeRobot's function as the skip sees it, counted
+        try:
+            skipped = _write(tmp_path / "skipped", images)
+        finally:
+            embed_noop._lerobot = own
+    assert dataset_writer.embed_images is own
     assert skipped and len(skipped) == len(shipped)
     for a, b in zip(shipped, skipped):
         assert a.equals(b) and a.schema.equals(b.schema)  # rows, column types, values
@@ -94,8 +85,8 @@ def test_needs_embed_finds_nested_image_features():
     assert embed_noop.needs_embed(f({"l": [datasets.Image()]}))
 
 
-def test_gfvla_writer_skips_the_map_for_videos_only(tmp_path, lerobot_writer):
-    from gfvla_conversion.writer import EnrichedDatasetWriter
+def test_a_conversions_writer_skips_the_map_for_videos_only(tmp_path):
+    from gfvla_conversion.write.writer import EnrichedDatasetWriter
 
     calls = []
     own = embed_noop.lerobot_embed_images()
@@ -103,7 +94,7 @@ def test_gfvla_writer_skips_the_map_for_videos_only(tmp_path, lerobot_writer):
     try:
         for name, use_videos in (("videos", True), ("images", False)):
             s = dataclasses.replace(spec(depth=False), use_videos=use_videos)
-            with EnrichedDatasetWriter(tmp_path / name, s, engine_config=CONFIG) as w:
+            with lerobot_changes.installed(), EnrichedDatasetWriter(tmp_path / name, s, engine_config=CONFIG) as w:
                 ep = make_episode(0)
                 w.add_episode(ep, analyze(ep.tracks))
             assert len(calls) == (0 if use_videos else 1), (name, calls)

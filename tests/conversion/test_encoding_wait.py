@@ -11,7 +11,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from gfvla_conversion.encoding import check_no_drops, wait_for_encoders
+from gfvla_conversion.lerobot_changes.streaming_encoder import check_no_drops, wait_for_encoders
 
 
 def _dataset(q: queue.Queue, thread: threading.Thread | None) -> SimpleNamespace:

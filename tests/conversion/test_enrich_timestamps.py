@@ -82,7 +82,7 @@ def test_a_camera_topic_of_the_wrong_type_is_one_line(tmp_path):
 def test_score_on_a_dataset_without_gfvla_columns_is_one_line(tmp_path):
     import json
 
-    from gfvla_conversion.quality import score_dataset
+    from gfvla_conversion.check.quality import score_dataset
 
     (tmp_path / "meta").mkdir()
     (tmp_path / "meta" / "info.json").write_text(json.dumps({"fps": 30, "features": {"action": {"dtype": "float32"}}}))
@@ -90,8 +90,8 @@ def test_score_on_a_dataset_without_gfvla_columns_is_one_line(tmp_path):
 
 
 def test_enrich_refuses_an_output_another_run_holds(tmp_path):
-    from gfvla_conversion.enrich import enrich
-    from gfvla_conversion.output_lock import OutputLock
+    from gfvla_conversion.run.enrich import enrich
+    from gfvla_conversion.run.output_lock import OutputLock
 
     out = tmp_path / "enriched"
     with OutputLock(out):

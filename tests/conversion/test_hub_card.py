@@ -11,8 +11,8 @@ import pytest
 import yaml
 
 from fixtures.datasets import CONFIG, FPS, T
-from gfvla_conversion import schema as S
-from gfvla_conversion.dataset_card import build_card, card_description, read_card_facts
+from gfvla_conversion.common import schema as S
+from gfvla_conversion.hub.dataset_card import build_card, card_description, read_card_facts
 from gfvla_data.scene_graph import SceneGraph
 from fixtures.hub import DETECTION, MASKED_RED_CUBE_FRAMES, write_demo_dataset
 

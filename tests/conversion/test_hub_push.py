@@ -11,7 +11,7 @@ import socket
 import pytest
 
 from conftest import one_line_error
-from gfvla_conversion.hub import PushRefused, PushRequest, push_dataset
+from gfvla_conversion.hub.hub import PushRefused, PushRequest, push_dataset
 from gfvla_data.errors import GfvlaError
 from fixtures.hub import FakeHub, folder_files, write_demo_dataset
 
@@ -31,7 +31,7 @@ def hub(monkeypatch, tmp_path):
 
 def test_push_runs_lerobots_push_to_hub_with_the_gfvla_card(dataset, hub, capsys):
     from gfvla_cli.main import main
-    from gfvla_conversion.dataset_card import build_card
+    from gfvla_conversion.hub.dataset_card import build_card
 
     assert main(["push", str(dataset), "--repo-id", REPO, "--private", "--tags", "letters"]) == 0
     # the checks first, then LeRobot's sequence: create_repo, upload_folder, the card, the version tag

@@ -12,7 +12,7 @@ import pytest
 
 from conftest import one_line_error
 from gfvla_cli.main import main
-from gfvla_conversion.dataset_source import DEFAULT_REVISION, lerobot_hub_cache, resolve_dataset
+from gfvla_conversion.hub.dataset_source import DEFAULT_REVISION, lerobot_hub_cache, resolve_dataset
 from gfvla_data.errors import GfvlaError
 from fixtures.hub import folder_files, write_demo_dataset, write_snapshot_cache
 
@@ -74,7 +74,7 @@ def test_enrich_takes_a_repo_id_and_records_the_revision(tmp_path, monkeypatch):
     from lerobot.datasets import LeRobotDataset
 
     from fixtures.datasets import FPS, H, T, W, carry_tracks
-    from gfvla_conversion import schema as S
+    from gfvla_conversion.common import schema as S
     from gfvla_data.tracks import write_tracks
 
     ds = LeRobotDataset.create("local/rec", fps=FPS, root=tmp_path / "rec", use_videos=True,

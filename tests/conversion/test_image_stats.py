@@ -1,6 +1,7 @@
 """The compiled per-frame image statistics give exactly LeRobot's numbers (every statistic, bit for bit, over
 sequences of frames whose range grows and stays), fall back to LeRobot's code where NumPy sums in another order,
-and are what LeRobot's streaming encoder threads use once installed."""
+and are what LeRobot's streaming encoder threads use inside `lerobot_changes.installed()` (LeRobot's own class
+again outside it)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,8 @@ import json
 import numpy as np
 import pytest
 
-from gfvla_conversion import image_stats
+from gfvla_conversion import lerobot_changes
+from gfvla_conversion.lerobot_changes import image_stats
 
 
 def _frames(rng, n, shape, dtype, hi):
@@ -47,13 +49,13 @@ def _assert_same(a, b):
 def test_same_statistics_as_lerobot(dtype, hi, shape):
     rng = np.random.default_rng(hash((np.dtype(dtype).name, hi, shape)) % 2**32)
     frames = _frames(rng, 12, shape, dtype, hi)
-    _assert_same(_run(image_stats.install(), frames), _run(image_stats.lerobot_class(), frames))
+    _assert_same(_run(image_stats.compiled_class(), frames), _run(image_stats.lerobot_class(), frames))
 
 
 def test_same_statistics_on_a_constant_frame_and_on_real_image_statistics():
     rng = np.random.default_rng(3)
     flat = [np.full((600, 3), 117, np.uint8)] * 3  # min == max: all edges collapse onto one value in float32
-    _assert_same(_run(image_stats.install(), flat), _run(image_stats.lerobot_class(), flat))
+    _assert_same(_run(image_stats.compiled_class(), flat), _run(image_stats.lerobot_class(), flat))
     # a smooth image with a few saturated pixels, downsampled the way LeRobot's encoder thread does it
     from lerobot.datasets.compute_stats import auto_downsample_height_width
 
@@ -64,11 +66,11 @@ def test_same_statistics_on_a_constant_frame_and_on_real_image_statistics():
         img[rng.integers(0, 480, 50), rng.integers(0, 640, 50)] = 255
         chw = auto_downsample_height_width(img.transpose(2, 0, 1))
         frames.append(chw.transpose(1, 2, 0).reshape(-1, 3))
-    _assert_same(_run(image_stats.install(), frames), _run(image_stats.lerobot_class(), frames))
+    _assert_same(_run(image_stats.compiled_class(), frames), _run(image_stats.lerobot_class(), frames))
 
 
 def test_one_channel_and_float_frames_use_lerobots_code(monkeypatch):
-    cls = image_stats.install()
+    cls = image_stats.compiled_class()
     calls = []
     monkeypatch.setattr(image_stats, "_frame_moments", lambda *a: calls.append(a) or None)
     rng = np.random.default_rng(5)
@@ -84,20 +86,22 @@ def test_installed_where_lerobots_encoder_thread_looks_it_up(tmp_path, monkeypat
     from lerobot.datasets import compute_stats
     from lerobot.datasets.video_utils import StreamingVideoEncoder
 
-    cls = image_stats.install()
-    assert image_stats.install() is cls  # idempotent: LeRobot's class is not wrapped twice
-    assert compute_stats.RunningQuantileStats is cls
+    cls = image_stats.compiled_class()
+    assert image_stats.compiled_class() is cls  # built once: LeRobot's class is not wrapped twice
     assert cls.__mro__[1] is image_stats.lerobot_class()
     used = []
     real_update = cls.update
     monkeypatch.setattr(cls, "update", lambda self, batch: used.append(batch.shape) or real_update(self, batch))
-    enc = StreamingVideoEncoder(fps=10, rgb_encoder=RGBEncoderConfig(vcodec="h264", preset="ultrafast"))
-    enc.start_episode(["observation.images.cam"], tmp_path)
-    rng = np.random.default_rng(0)
-    for _ in range(4):
-        enc.feed_frame("observation.images.cam", rng.integers(0, 256, (48, 64, 3), dtype=np.uint8))
-    results = enc.finish_episode()
-    enc.close()
+    with lerobot_changes.installed(only=("image_stats",)):
+        assert compute_stats.RunningQuantileStats is cls
+        enc = StreamingVideoEncoder(fps=10, rgb_encoder=RGBEncoderConfig(vcodec="h264", preset="ultrafast"))
+        enc.start_episode(["observation.images.cam"], tmp_path)
+        rng = np.random.default_rng(0)
+        for _ in range(4):
+            enc.feed_frame("observation.images.cam", rng.integers(0, 256, (48, 64, 3), dtype=np.uint8))
+        results = enc.finish_episode()
+        enc.close()
+    assert compute_stats.RunningQuantileStats is image_stats.lerobot_class()
     path, stats = results["observation.images.cam"]
     assert path.exists() and stats is not None
     assert used == [(48 * 64, 3)] * 4
@@ -106,20 +110,17 @@ def test_installed_where_lerobots_encoder_thread_looks_it_up(tmp_path, monkeypat
 def test_a_converted_dataset_has_the_statistics_lerobots_code_writes(tmp_path, monkeypatch):
     """`gfvla convert trials` of one bag twice, with the compiled statistics and with LeRobot's: the same stats.json,
     and the compiled class did the work of the first run."""
-    from lerobot.datasets import compute_stats
-
     from fixtures.cli import cli
     from fixtures.sources import TOPIC_MAP, make_bags
 
     bags = make_bags(tmp_path / "bags", n=1, duration=1.0)
-    cls = image_stats.install()
+    cls = image_stats.compiled_class()
     calls = []
     real_update = cls.update
     monkeypatch.setattr(cls, "update", lambda self, batch: calls.append(1) or real_update(self, batch))
     _, rc = cli("convert", "trials", bags, "--out", tmp_path / "compiled", "--map", TOPIC_MAP, "--no-progress")
     assert rc == 0 and calls
-    monkeypatch.setattr(image_stats, "install",
-                        lambda: setattr(compute_stats, "RunningQuantileStats", image_stats.lerobot_class()))
+    monkeypatch.setattr(image_stats, "replace", lambda: None)  # the run keeps LeRobot's own class
     first_run = len(calls)
     _, rc = cli("convert", "trials", bags, "--out", tmp_path / "lerobot", "--map", TOPIC_MAP, "--no-progress")
     assert rc == 0 and len(calls) == first_run

@@ -12,7 +12,7 @@ import textwrap
 import pytest
 
 from conftest import shared_dir
-from gfvla_conversion.native_stderr import NativeStderrFilter, is_litert_chatter
+from gfvla_conversion.common.native_stderr import NativeStderrFilter, is_litert_chatter
 
 SEEN_ON_A_REAL_VIDEO = [  # what MediaPipe 0.10 / LiteRT printed converting shared/fixtures/real/human_hand_video.mp4
     "INFO: [environment.cc:36] Creating LiteRT environment with options\n",
@@ -77,7 +77,7 @@ def test_the_mediapipe_back_end_prints_no_litert_chatter():
     code = textwrap.dedent("""
         import sys
         from pathlib import Path
-        from gfvla_conversion.demo_frames import VideoFrames
+        from gfvla_conversion.readers.demo_frames import VideoFrames
         from gfvla_conversion.perception import PerceptionInput, create_backend
         video = VideoFrames.open(Path(sys.argv[1]))
         video.expected = 10
@@ -103,7 +103,7 @@ def test_the_mediapipe_back_end_filters_every_inference_not_only_the_first():
         import os, sys
         from pathlib import Path
         from mediapipe.tasks.python import vision
-        from gfvla_conversion.demo_frames import VideoFrames
+        from gfvla_conversion.readers.demo_frames import VideoFrames
         from gfvla_conversion.perception import PerceptionInput, create_backend
         real_detect = vision.HandLandmarker.detect_for_video
         def detect(self, image, timestamp_ms):

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gfvla_conversion.demos import read_demo
+from gfvla_conversion.readers.demos import read_demo
 from gfvla_conversion.perception.aruco import FlipResolver
 from gfvla_conversion.perception.geometry import transform
 from gfvla_conversion.perception.markers import read_markers

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from gfvla_conversion.demo_frames import VideoFrames
-from gfvla_conversion.episode import CameraCalibration
+from gfvla_conversion.readers.demo_frames import VideoFrames
+from gfvla_conversion.common.episode import CameraCalibration
 from gfvla_conversion.perception import PerceptionInput, create_backend
 from gfvla_conversion.perception.mediapipe_hands import MediaPipeHandsBackend, default_bundle
 from gfvla_data.errors import GfvlaError

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from gfvla_conversion.perception_quality import detection_scores
+from gfvla_conversion.perception.perception_quality import detection_scores
 
 
 def _case():

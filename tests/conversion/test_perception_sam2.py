@@ -11,7 +11,7 @@ import json
 import numpy as np
 import pytest
 
-from gfvla_conversion.demos import read_demo
+from gfvla_conversion.readers.demos import read_demo
 from gfvla_conversion.perception.synthetic import default_scene, write_demo
 from gfvla_data.errors import GfvlaError
 

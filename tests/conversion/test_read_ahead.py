@@ -8,7 +8,7 @@ import time
 
 import pytest
 
-from gfvla_conversion.prefetch import read_ahead
+from gfvla_conversion.common.prefetch import read_ahead
 from gfvla_data.errors import GfvlaError
 
 
@@ -73,7 +73,7 @@ def test_closing_the_source_prefetch_waits_for_the_read_in_progress():
     catches then abort the process): closing the prefetch returns only once the read in progress has ended."""
     from contextlib import closing
 
-    from gfvla_conversion.prefetch import prefetched
+    from gfvla_conversion.common.prefetch import prefetched
 
     started, finished = threading.Event(), threading.Event()
 
@@ -96,9 +96,9 @@ def test_a_run_stopped_by_an_error_leaves_no_reader_running(tmp_path, monkeypatc
     """`gfvla convert` stopped after its first source (the dataset writer cannot be imported): when the error
     reaches the caller no source is still being read in the background."""
     from fixtures.sources import TOPIC_MAP, make_bags
-    from gfvla_conversion import convert_chunk
-    from gfvla_conversion.background_import import WriterUnavailable
-    from gfvla_conversion.convert import ConvertOptions, convert
+    from gfvla_conversion.run import convert_chunk
+    from gfvla_conversion.write.background_import import WriterUnavailable
+    from gfvla_conversion.run.convert import ConvertOptions, convert
 
     def unavailable():
         raise WriterUnavailable("LeRobot's dataset writer cannot be imported (test)")

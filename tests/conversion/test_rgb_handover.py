@@ -11,7 +11,7 @@ import pytest
 from PIL import Image
 
 from fixtures.datasets import CONFIG, analyze, make_episode, spec
-from gfvla_conversion import rgb_handover
+from gfvla_conversion.lerobot_changes import rgb_handover
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -51,22 +51,19 @@ def test_other_arrays_and_names_are_pils():
 def test_a_converted_rgb_video_holds_the_same_frames(tmp_path):
     from lerobot.datasets import video_utils
 
-    from gfvla_conversion.writer import EnrichedDatasetWriter
+    from gfvla_conversion import lerobot_changes
+    from gfvla_conversion.write.writer import EnrichedDatasetWriter
 
     frames = {}
-    try:
-        for name in ("handover", "lerobot"):
+    for name in ("handover", "lerobot"):  # inside the conversion's switch, and outside it: PIL itself
+        with lerobot_changes.installed(only=("rgb_handover",) if name == "handover" else ()):
             with EnrichedDatasetWriter(tmp_path / name, spec(), engine_config=CONFIG) as w:
-                if name == "lerobot":  # after the writer installed the stand-in: PIL itself for this run
-                    video_utils.Image = rgb_handover.lerobot_image_module()
-                else:
-                    assert isinstance(video_utils.Image, rgb_handover._ImageModule)
+                assert isinstance(video_utils.Image, rgb_handover._ImageModule) == (name == "handover")
                 ep = make_episode(0)
                 w.add_episode(ep, analyze(ep.tracks))
-            (video,) = (tmp_path / name / "videos").rglob("*.mp4")
-            with av.open(str(video)) as c:
-                frames[name] = [f.to_ndarray(format="rgb24") for f in c.decode(c.streams.video[0])]
-    finally:
-        rgb_handover.install()
+        (video,) = (tmp_path / name / "videos").rglob("*.mp4")
+        with av.open(str(video)) as c:
+            frames[name] = [f.to_ndarray(format="rgb24") for f in c.decode(c.streams.video[0])]
+    assert video_utils.Image is rgb_handover.lerobot_image_module()
     assert len(frames["handover"]) == len(frames["lerobot"]) == make_episode(0).num_frames
     assert all(np.array_equal(a, b) for a, b in zip(frames["handover"], frames["lerobot"]))

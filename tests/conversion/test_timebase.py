@@ -10,10 +10,10 @@ import pytest
 
 import fixtures.bagmaker as bm
 from conftest import one_line_error
-from gfvla_conversion.episode import DUAL_ARM_NAMES
-from gfvla_conversion.errors import ConversionError
-from gfvla_conversion.timebase import stride_for, to_dataset_frames
-from gfvla_conversion.trials import read_trial
+from gfvla_conversion.common.episode import DUAL_ARM_NAMES
+from gfvla_conversion.common.errors import ConversionError
+from gfvla_conversion.readers.timebase import stride_for, to_dataset_frames
+from gfvla_conversion.readers.trials import read_trial
 from gfvla_data.pipeline import analyze
 
 RECIPE = Path(__file__).resolve().parents[2] / "recipes" / "gfvla_sim_trials.yaml"
@@ -90,8 +90,8 @@ def test_demo_at_a_lower_rate_writes_a_dataset(tmp_path):
     import json
 
     import fixtures.datasets as dfx
-    from gfvla_conversion.timebase import demo_at_rate
-    from gfvla_conversion.writer import EnrichedDatasetWriter
+    from gfvla_conversion.readers.timebase import demo_at_rate
+    from gfvla_conversion.write.writer import EnrichedDatasetWriter
 
     ep = dfx.make_episode()
     low = demo_at_rate(ep, 5)  # 10 fps video -> 5 fps dataset
@@ -106,3 +106,4 @@ def test_demo_at_a_lower_rate_writes_a_dataset(tmp_path):
     info = json.loads((tmp_path / "ds" / "meta" / "info.json").read_text())
     assert info["fps"] == 5 and info["total_frames"] == 20
     one_line_error(ConversionError, lambda: demo_at_rate(ep, 3), "--fps 3", "10")
+

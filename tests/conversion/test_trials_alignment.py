@@ -1,10 +1,10 @@
-"""conversion/alignment.py: the grid, the coverage rule and each method, numerically."""
+"""conversion/gfvla_conversion/readers/alignment.py: the grid, the coverage rule and each method, numerically."""
 
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from gfvla_conversion import alignment
+from gfvla_conversion.readers import alignment
 
 
 def test_grid_is_frame_index_over_fps():

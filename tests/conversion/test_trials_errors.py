@@ -9,9 +9,9 @@ import yaml
 
 import fixtures.bagmaker as bm
 from fixtures.bagmaker import edit
-from gfvla_conversion.errors import ConversionError, TopicMapError
-from gfvla_conversion.topic_map import load_topic_map, topic_map_from_dict
-from gfvla_conversion.trials import read_trial
+from gfvla_conversion.common.errors import ConversionError, TopicMapError
+from gfvla_conversion.readers.topic_map import load_topic_map, topic_map_from_dict
+from gfvla_conversion.readers.trials import read_trial
 from conftest import one_line_error, shared_dir
 
 RECIPE = Path(__file__).resolve().parents[2] / "recipes" / "gfvla_sim_trials.yaml"

@@ -8,8 +8,8 @@ import yaml
 from scipy.spatial.transform import Rotation
 
 import fixtures.bagmaker as bm
-from gfvla_conversion import extrinsics
-from gfvla_conversion.trials import read_trial
+from gfvla_conversion.readers import extrinsics
+from gfvla_conversion.readers.trials import read_trial
 from fixtures.sources import TOPIC_MAP as RECIPE
 
 # world -> table (a translation) -> camera_top (optical frame looking down); the oblique camera is not in the tree.

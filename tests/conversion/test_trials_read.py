@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 import fixtures.bagmaker as bm
-from gfvla_conversion.episode import DUAL_ARM_NAMES, SourceEpisode
-from gfvla_conversion.trials import read_trial
+from gfvla_conversion.common.episode import DUAL_ARM_NAMES, SourceEpisode
+from gfvla_conversion.readers.trials import read_trial
 
 RECIPE = Path(__file__).resolve().parents[2] / "recipes" / "gfvla_sim_trials.yaml"
 COL = {n: i for i, n in enumerate(DUAL_ARM_NAMES)}
@@ -167,7 +167,7 @@ def test_units_mm_and_gripper_range(tmp_path, episode):
 
     import yaml
 
-    from gfvla_conversion.topic_map import topic_map_from_dict
+    from gfvla_conversion.readers.topic_map import topic_map_from_dict
 
     data = yaml.safe_load(RECIPE.read_text())
     data["state"]["poses"]["left"]["position_unit"] = "mm"
@@ -179,7 +179,7 @@ def test_units_mm_and_gripper_range(tmp_path, episode):
 def test_raw_image_topic_is_rgb(tmp_path):
     import yaml
 
-    from gfvla_conversion.topic_map import topic_map_from_dict
+    from gfvla_conversion.readers.topic_map import topic_map_from_dict
 
     bgr = np.zeros((bm.H, bm.W, 3), np.uint8)
     bgr[..., 0], bgr[..., 2] = 200, 10  # blue-ish in BGR order
@@ -200,7 +200,7 @@ def test_raw_image_topic_is_rgb(tmp_path):
 def test_listed_object_absent_from_the_bag_is_masked(bag):
     import yaml
 
-    from gfvla_conversion.topic_map import topic_map_from_dict
+    from gfvla_conversion.readers.topic_map import topic_map_from_dict
 
     data = yaml.safe_load(RECIPE.read_text())
     data["entities"]["objects"] = [{"id": "block_z", "label": "green block", "topic": "/objects/block_z/pose"}]
@@ -212,8 +212,8 @@ def test_listed_object_absent_from_the_bag_is_masked(bag):
 
 
 def test_read_source_decodes_the_cameras_ahead_with_the_same_frames(bag, episode, monkeypatch):
-    from gfvla_conversion import demo_frames
-    from gfvla_conversion.sources import read_source
+    from gfvla_conversion.readers import demo_frames
+    from gfvla_conversion.run.sources import read_source
 
     reader = {"topic_map": str(RECIPE), "dataset_fps": None}
     lazy = {name: [f.copy() for f in cam] for name, cam in episode.cameras.items()}
@@ -233,7 +233,7 @@ def test_read_source_decodes_the_cameras_ahead_with_the_same_frames(bag, episode
 
 @pytest.mark.parametrize("cap", [0, 1500], ids=["none-kept", "over-the-cap"])
 def test_camera_frames_are_the_same_from_the_kept_messages_and_from_the_bag(bag, episode, monkeypatch, cap):
-    import gfvla_conversion.trials as trials
+    import gfvla_conversion.readers.trials as trials
 
     assert all(cam.kept is not None for cam in episode.cameras.values())  # the default keeps this bag's JPEGs
     monkeypatch.setattr(trials, "KEEP_COMPRESSED_BYTES", cap)  # nothing (or not all) fits: read the bag again

@@ -13,14 +13,14 @@ import pyarrow.parquet as pq
 import pytest
 
 from fixtures.datasets import CONFIG, analyze, make_episode, spec
-from gfvla_conversion.validate import has_errors, validate_dataset
+from gfvla_conversion.check.validate import has_errors, validate_dataset
 
 pytestmark = pytest.mark.timeout(180)
 
 
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory):
-    from gfvla_conversion.writer import EnrichedDatasetWriter
+    from gfvla_conversion.write.writer import EnrichedDatasetWriter
 
     out = tmp_path_factory.mktemp("damage") / "ds"
     with EnrichedDatasetWriter(out, spec(), engine_config=CONFIG) as w:
@@ -126,8 +126,8 @@ def test_videos_in_the_wrong_folder_are_few_lines_with_the_likely_cause(copy):
 
 
 def test_many_missing_videos_are_capped_with_the_likely_cause(tmp_path):
-    from gfvla_conversion.validate import _check_videos
-    from gfvla_conversion.validate_findings import FindingLog
+    from gfvla_conversion.check.validate import _check_videos
+    from gfvla_conversion.check.validate_findings import FindingLog
 
     n = 50
     template = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"

@@ -8,7 +8,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from fixtures.datasets import CONFIG, analyze, make_episode, spec
-from gfvla_conversion.schema import GF_PRIMITIVE_INDEX, DatasetSpec, Roster, RosterEntity
+from gfvla_conversion.common.schema import GF_PRIMITIVE_INDEX, DatasetSpec, Roster, RosterEntity
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -20,7 +20,7 @@ ONE_HAND = Roster(hands=(RosterEntity("left_hand", "hand", "hand"),),
 def one_hand(tmp_path_factory):
     from dataclasses import replace
 
-    from gfvla_conversion.writer import EnrichedDatasetWriter
+    from gfvla_conversion.write.writer import EnrichedDatasetWriter
 
     out = tmp_path_factory.mktemp("one_hand") / "ds"
     s: DatasetSpec = replace(spec(), roster=ONE_HAND)
@@ -32,7 +32,7 @@ def one_hand(tmp_path_factory):
 
 
 def test_single_hand_dataset_validates(one_hand):
-    from gfvla_conversion.validate import validate_dataset
+    from gfvla_conversion.check.validate import validate_dataset
 
     [f] = [f for f in pq.ParquetFile(next((one_hand / "data").rglob("*.parquet"))).schema_arrow
            if f.name == GF_PRIMITIVE_INDEX]
@@ -44,7 +44,7 @@ def test_single_hand_dataset_validates(one_hand):
 def test_single_hand_index_out_of_range_is_caught(one_hand, tmp_path):
     import shutil
 
-    from gfvla_conversion.validate import has_errors, validate_dataset
+    from gfvla_conversion.check.validate import has_errors, validate_dataset
 
     bad = tmp_path / "bad"
     shutil.copytree(one_hand, bad)

@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from gfvla_data.ablation import PAPER_RULES
+from gfvla_reproduce.ablation import PAPER_RULES
 from gfvla_data.boundaries import motion_onset, motion_stop
 from gfvla_data.config import EngineConfig
 from gfvla_data.evaluation import boundary_shifts, evaluate, format_shift_table, merge_shifts
@@ -17,7 +17,7 @@ from gfvla_data.interactions import COUPLED_MOTION, DOCKED, E_OO, NONE, T_OO, la
 from gfvla_data.pipeline import analyze
 from gfvla_data.plan import step_keys_for
 from gfvla_data.segmentation import Subtask
-from gfvla_data.synthetic import SCENARIOS, make_demo, min_jerk
+from gfvla_reproduce.synthetic import SCENARIOS, make_demo, min_jerk
 from gfvla_data.tracks import Entity, make_tracks
 
 ENTITIES = [Entity("left_hand", "hand", "hand"), Entity("right_hand", "hand", "hand"),

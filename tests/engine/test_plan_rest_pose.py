@@ -9,7 +9,7 @@ import dataclasses
 import numpy as np
 
 from gfvla_data.pipeline import analyze
-from gfvla_data.synthetic import make_demo
+from gfvla_reproduce.synthetic import make_demo
 
 
 def _place_pose(plan, obj):

@@ -27,7 +27,7 @@ from gfvla_data.scene_graph import (
     validate_graph_dict,
     write_graphs_jsonl,
 )
-from gfvla_data.synthetic import SCENARIOS, make_demo
+from gfvla_reproduce.synthetic import SCENARIOS, make_demo
 
 
 @pytest.fixture(scope="module")

@@ -14,7 +14,7 @@ from gfvla_data.interactions import COUPLED_MOTION, DOCKED, E_OO, NONE, T_OO, Fr
 from gfvla_data.pipeline import analyze
 from gfvla_data.plan import PLAN_SCHEMA, Plan, step_keys_for
 from gfvla_data.segmentation import Subtask, segment
-from gfvla_data.synthetic import SCENARIOS, make_demo
+from gfvla_reproduce.synthetic import SCENARIOS, make_demo
 from gfvla_data.tracks import Entity, make_tracks
 
 

@@ -23,7 +23,7 @@ def dataset(tmp_path_factory) -> Path:
 
 def test_engine_plan_places_relative_to_the_block_below():
     from gfvla_data.pipeline import analyze
-    from gfvla_data.synthetic import make_demo
+    from gfvla_reproduce.synthetic import make_demo
 
     plan = analyze(make_demo("stacking", seed=0).tracks).plan
     place = next(s.param["right"] for s in plan.steps if s.node == "PlaceObjDual")

@@ -220,7 +220,7 @@ def test_same_seed_same_demo(tmp_path):
 
 
 def test_trials_carry_the_cameras_extrinsics_on_tf_static(trials):
-    from gfvla_conversion.trials import read_trial
+    from gfvla_conversion.readers.trials import read_trial
     from lerobot_env_gfvla.tasks import make_layout
 
     ep = read_trial(trials / "trial_000000.mcap", REPO / "recipes" / "gfvla_sim_trials.yaml")

@@ -30,12 +30,12 @@ def test_every_task_and_variation_builds():
 
 def test_letter_slots_do_not_overlap():
     from lerobot_env_gfvla.geometry import quat_from_rpy
-    from lerobot_env_gfvla.success import _footprint, polygon_gap
+    from lerobot_env_gfvla.success import footprint, polygon_gap
 
     for name in [n for n in TASKS if TASKS[n].family == "letters"]:
         layout = make_layout(name, 0)
         shapes = {p.block.id: p.block.shape for p in layout.placements}
-        fp = [_footprint(s.pos, quat_from_rpy([0, 0, s.yaw]), shapes[s.block]) for s in layout.slots]
+        fp = [footprint(s.pos, quat_from_rpy([0, 0, s.yaw]), shapes[s.block]) for s in layout.slots]
         for i in range(len(fp)):
             for j in range(i + 1, len(fp)):
                 assert polygon_gap(fp[i], fp[j]) >= 0.009, (name, layout.slots[i].block, layout.slots[j].block)

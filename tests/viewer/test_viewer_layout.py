@@ -22,7 +22,7 @@ PAUSED, COLLAPSED = 1, 2
 
 @pytest.fixture(scope="module")
 def enriched(tmp_path_factory):
-    from gfvla_conversion.writer import EnrichedDatasetWriter
+    from gfvla_conversion.write.writer import EnrichedDatasetWriter
 
     out = tmp_path_factory.mktemp("ds") / "carry"
     with EnrichedDatasetWriter(out, spec(depth=True), engine_config=CONFIG) as w:

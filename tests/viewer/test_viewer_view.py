@@ -22,7 +22,7 @@ PLAIN_T, PLAIN_EPISODES = 12, 2
 
 @pytest.fixture(scope="module")
 def enriched(tmp_path_factory):
-    from gfvla_conversion.writer import EnrichedDatasetWriter
+    from gfvla_conversion.write.writer import EnrichedDatasetWriter
 
     out = tmp_path_factory.mktemp("ds") / "carry"
     with EnrichedDatasetWriter(out, spec(depth=True), engine_config=CONFIG) as w:
@@ -37,7 +37,7 @@ def plain(tmp_path_factory):
     """A LeRobot dataset without gfvla columns: an AV1 camera, named state/action, language rows."""
     from lerobot.datasets import LeRobotDataset
 
-    from gfvla_conversion.dataset_meta import write_language_columns
+    from gfvla_conversion.write.dataset_meta import write_language_columns
 
     root = tmp_path_factory.mktemp("plain") / "plain"
     names = ["j0", "j1", "gripper"]
@@ -220,7 +220,7 @@ def test_output_modes_are_exclusive(enriched, tmp_path):
 
 
 def test_plot_from_dataset_matches_the_analysis(enriched, tmp_path):
-    from gfvla_data.plotting import curves_from_analysis
+    from gfvla_viewer.plotting import curves_from_analysis
     from gfvla_viewer.curves import curves_from_episode
     from gfvla_viewer.reader import open_dataset, read_episode
 

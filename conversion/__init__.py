@@ -1,1 +1,0 @@
-"""Readers of raw recordings and converters into LeRobot datasets (imported as `gfvla_conversion`)."""

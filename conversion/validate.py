@@ -305,17 +305,33 @@ def _video_template(root: Path) -> str:
         return "?"
 
 
-def _check_stats(root: Path, rep: FindingLog) -> None:
+def _check_stats(root: Path, info: dict, rep: FindingLog) -> None:
     path = root / "meta" / "stats.json"
     if not path.exists():
         rep.warning("meta/stats.json", "missing; policies need it for normalization "
                     "(lerobot-edit-dataset --operation.type recompute_stats)")
         return
     try:
-        json.loads(path.read_text())
+        stats = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as exc:
         rep.error("meta/stats.json", f"cannot be read ({short_error(exc)}); recompute it with lerobot-edit-dataset "
                   "--operation.type recompute_stats")
+        return
+    _check_input_spread(stats, info, rep)
+
+
+def _check_input_spread(stats: dict, info: dict, rep: FindingLog) -> None:
+    """Policy inputs whose std is below their physical resolution: LeRobot's normalizer divides by it."""
+    from gfvla_dataset.stats_guard import RESOLUTION, tiny_spread
+
+    by_feature: dict[str, list[str]] = defaultdict(list)
+    for c in tiny_spread(stats, info.get("features"), below=RESOLUTION):
+        by_feature[c.feature].append(c.name)
+    for feature, names in by_feature.items():
+        rep.warning("meta/stats.json", f"{feature}: {', '.join(names)} have a std below {RESOLUTION:g} (their "
+                    "resolution in m / rad), so a policy normalizing them by it sees a 1 mm or 1 mrad change as "
+                    "10 or more std; GF-VLA floors them itself (--policy.input_std_floor), for other policies "
+                    "train on the view 'gfvla guard-stats DATA --out VIEW' writes", key=f"spread:{feature}")
 
 
 def _check_language(info: dict, tables: dict[str, pa.Table], rep: FindingLog) -> None:
@@ -394,7 +410,7 @@ def validate_dataset(root: str | Path, check_videos: bool = True, level: str = "
     if info is None:
         return rep.findings
     _check_tasks(root, info, rep)
-    _check_stats(root, rep)
+    _check_stats(root, info, rep)
     eps = _load_episodes(root, info, rep)
     if eps is None:
         return rep.findings

@@ -20,6 +20,7 @@ SUBCOMMANDS: list[str] = [
     "gfvla_cli.commands.example",
     "gfvla_cli.commands.graph",
     "gfvla_cli.commands.tracks",
+    "gfvla_cli.commands.guard_stats",
 ]
 OPTIONAL_SUBCOMMANDS: list[str] = [
     "lerobot_env_gfvla.cli",  # gfvla sim ...

@@ -13,7 +13,7 @@ from lerobot_policy_gfvla.graph_tokens import SCENE_GRAPH_KEY, entities_from_enc
 from lerobot_policy_gfvla.scheduler_gfvla import HoldThenAnnealSchedulerConfig
 
 HEAD_SCHEDULES = ("alternate", "joint")
-PLAN_FIELDS = ("core", "full")
+PLAN_FIELDS = ("compact", "core", "full")
 
 
 @PreTrainedConfig.register_subclass("gfvla")
@@ -37,12 +37,21 @@ class GfvlaConfig(PreTrainedConfig):
             backbone, whose random weights must learn; no for a pretrained one).
         use_graph / use_cot / dual_head: the paper's ablations (no graph tokens; no plan, the action head sees the
             instruction only; one shared adapter for both heads).
-        head_schedule: `alternate` (one head per training step, plan on even steps) or `joint` (both every step).
+        head_schedule: `alternate` (one head per training step: the plan head on every `plan_every`-th step, the
+            action head on the others) or `joint` (both every step).
+        plan_every: with `alternate`, the plan head's share of the steps (2: every other step; 4: one in four).
+            The plan head converges within a few thousand steps, the action head needs many more.
         control_fps / action_stride: the env's control rate and how many dataset frames make one env step; a
             dataset must have fps == control_fps * action_stride (30 fps data: action_stride=6).
         chunk_size / n_action_steps: actions predicted per call and executed before the next call (env steps).
-        plan_fields: `core` (nodes and parameters, the plan's decisions; `reason` and `verify` left empty) or
-            `full` (the dataset's plan text as written, much longer).
+        plan_fields: `compact` (default: the plan's decisions, node, hand, object and poses, in the compact text of
+            `compact_plan.py`, about 55 bytes for one block), `core` (the same decisions as JSON, `reason` and
+            `verify` left empty, about 280 bytes) or `full` (the dataset's plan JSON as written, about 880 bytes).
+        input_std_floor: the smallest scale the normalizer divides `observation.state` and
+            `observation.environment_state` by (their std, or half their min-max range, is raised to it; see
+            gfvla_dataset/stats_guard.py). 0.01 is 1 cm / 10 mrad, ten times the physical resolution of gfvla
+            datasets (SI units), so a component that is constant in the dataset cannot explode at evaluation;
+            0 keeps LeRobot's statistics as they are.
         optimizer_lr / scheduler_warmup_steps / scheduler_anneal_fraction: the preset's peak learning rate
             (AdamW), its linear warm-up, and the last part of the run (of lerobot-train's --steps) over which it
             anneals to zero (cosine).
@@ -80,6 +89,7 @@ class GfvlaConfig(PreTrainedConfig):
     use_cot: bool = True
     dual_head: bool = True
     head_schedule: str = "alternate"
+    plan_every: int = 2
 
     # Images: resized to this size, then a small convolutional stem gives rows x cols tokens per camera.
     image_height: int = 96
@@ -90,7 +100,10 @@ class GfvlaConfig(PreTrainedConfig):
     # Text lengths in bytes (the byte tokenizer: one token per UTF-8 byte).
     max_instruction_len: int = 128
     max_plan_len: int = 384
-    plan_fields: str = "core"
+    plan_fields: str = "compact"
+
+    # Normalization: a floor on the inputs' scale (0 = LeRobot's statistics unchanged).
+    input_std_floor: float = 0.01
 
     # Filled from the dataset by validate_features (the scene graph is kept out of input_features so that no
     # normalizer ever sees it: most of its entries have zero variance).
@@ -129,6 +142,11 @@ class GfvlaConfig(PreTrainedConfig):
                                    f"--policy.num_attention_heads={self.num_attention_heads}; pick sizes that divide")
         if self.head_schedule not in HEAD_SCHEDULES:
             raise GfvlaPolicyError(f"--policy.head_schedule={self.head_schedule!r}: use one of {list(HEAD_SCHEDULES)}")
+        if self.plan_every < 2:
+            raise GfvlaPolicyError(f"--policy.plan_every={self.plan_every}: must be 2 or more (the plan head on one "
+                                   "step in plan_every); --policy.head_schedule=joint trains both every step")
+        if not self.input_std_floor >= 0:
+            raise GfvlaPolicyError(f"--policy.input_std_floor={self.input_std_floor}: must be 0 (off) or positive")
         if self.plan_fields not in PLAN_FIELDS:
             raise GfvlaPolicyError(f"--policy.plan_fields={self.plan_fields!r}: use one of {list(PLAN_FIELDS)}")
 

@@ -102,7 +102,7 @@ class GfvlaPolicy(PreTrainedPolicy):
             return ("action",)
         if not self.training or self.config.head_schedule == "joint":
             return ("plan", "action")
-        return ("plan",) if int(self.train_step) % 2 == 0 else ("action",)
+        return ("plan",) if int(self.train_step) % self.config.plan_every == 0 else ("action",)
 
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
         heads = self.heads_for_step()
@@ -249,7 +249,7 @@ class GfvlaPolicy(PreTrainedPolicy):
         longest = max(len(self.plans[int(e)]) for e in episodes) - 2
         if longest > self.config.max_plan_len:
             raise GfvlaPolicyError(f"a plan in the dataset is {longest} bytes, over --policy.max_plan_len="
-                                   f"{self.config.max_plan_len}; raise it, or use --policy.plan_fields=core")
+                                   f"{self.config.max_plan_len}; raise it, or use --policy.plan_fields=compact")
         ids, mask = byte_tokens.pad_right([self.plans[int(e)] for e in episodes])
         return ids.to(device), mask.to(device)
 

@@ -17,6 +17,7 @@ import pyarrow.parquet as pq
 
 from gfvla_data.errors import GfvlaError
 from gfvla_data.plan import Plan
+from lerobot_policy_gfvla.compact_plan import to_compact, to_plan_dict
 from lerobot_policy_gfvla.errors import GfvlaPolicyError
 
 PLAN_COLUMN = "gf.plan"
@@ -24,9 +25,12 @@ log = logging.getLogger(__name__)
 
 
 def plan_target_text(plan: dict, fields: str, where: str = "plan") -> str:
-    """Compact JSON of a gfvla.plan/1 dict. `core` keeps the decisions (node and param per step) and leaves each
-    step's `reason` and `verify` empty; `full` keeps every field as the dataset wrote it."""
+    """The plan head's text for a gfvla.plan/1 dict. `compact` is the decisions in the compact form
+    (`compact_plan`); `core` the same decisions as compact JSON with each step's `reason` and `verify` empty;
+    `full` every field as the dataset wrote it."""
     parsed = Plan.from_dict(plan, where=where)  # refuses what is not a plan
+    if fields == "compact":
+        return to_compact(plan)
     if fields == "full":
         return json.dumps(plan, separators=(",", ":"))
     core = {"schema": plan["schema"],
@@ -58,8 +62,11 @@ def read_episode_plans(root: Path, fields: str) -> dict[int, str]:
 
 
 def parse_plan(text: str) -> tuple[Plan | None, str | None]:
-    """(plan, None) when `text` is a gfvla.plan/1 JSON plan, else (None, why)."""
+    """(plan, None) when `text` is a gfvla.plan/1 plan, as JSON or in the compact form (which never starts with
+    `{`), else (None, why)."""
     try:
+        if not text.lstrip().startswith("{"):
+            return Plan.from_dict(to_plan_dict(text, where="generated plan"), where="generated plan"), None
         return Plan.from_dict(json.loads(text), where="generated plan"), None
     except json.JSONDecodeError as exc:
         return None, f"not JSON ({exc.msg} at byte {exc.pos})"

@@ -2,10 +2,15 @@
 
 `observation.scene_graph` is not among the config's input features (validate_features keeps it aside), so the
 normalizer passes it through untouched: most of its entries have zero variance, and mean/std normalization would
-multiply any change in them by about 1e8.
+multiply any change in them by about 1e8. The state and the environment state are normalized with statistics whose
+scale is floored at `--policy.input_std_floor` (gfvla_dataset/stats_guard.py): their constant components (roll and
+pitch, an idle arm) would otherwise turn a millimetre into tens of standard deviations. The guarded statistics are
+what the normalizer saves with the checkpoint, so evaluation uses the same.
 """
 
 from __future__ import annotations
+
+import logging
 
 from dataclasses import dataclass
 from typing import Any
@@ -24,6 +29,7 @@ from lerobot.processor import (
 from lerobot.lerobot_types import TransitionKey
 from lerobot.utils.constants import OBS_LANGUAGE_ATTENTION_MASK, OBS_LANGUAGE_TOKENS
 
+from gfvla_dataset.stats_guard import GUARDED_INPUTS, guard_stats
 from lerobot_policy_gfvla import byte_tokens
 from lerobot_policy_gfvla.configuration_gfvla import GfvlaConfig
 from lerobot_policy_gfvla.errors import GfvlaPolicyError
@@ -67,6 +73,23 @@ class GfvlaByteTokenizerStep(ObservationProcessorStep):
         return features
 
 
+log = logging.getLogger(__name__)
+
+
+def guarded_input_stats(config: GfvlaConfig, dataset_stats: dict | None) -> dict | None:
+    """The dataset's statistics with the inputs' scale floored at config.input_std_floor (none: unchanged).
+    A pipeline reloaded from a checkpoint gets its saved (already guarded) statistics, not these."""
+    if dataset_stats is None or not config.input_std_floor:
+        return dataset_stats
+    keys = [k for k in GUARDED_INPUTS if k in config.input_features]
+    guarded, raised = guard_stats(dataset_stats, floor=config.input_std_floor, keys=keys)
+    if raised:
+        log.info("GF-VLA: %d input components have a std below --policy.input_std_floor=%g and are normalized "
+                 "with the floor instead: %s", len(raised), config.input_std_floor,
+                 ", ".join(f"{c.feature}[{c.index}]" for c in raised))
+    return guarded
+
+
 def make_gfvla_pre_post_processors(
     config: GfvlaConfig,
     dataset_stats: dict[str, dict[str, torch.Tensor]] | None = None,
@@ -75,7 +98,7 @@ def make_gfvla_pre_post_processors(
     PolicyProcessorPipeline[PolicyAction, PolicyAction],
 ]:
     config.validate_features()  # sets the scene graph aside before the normalizer reads the input features
-    s = make_default_policy_processor_steps(config, dataset_stats)
+    s = make_default_policy_processor_steps(config, guarded_input_stats(config, dataset_stats))
     return make_policy_processor_pipelines(
         input_steps=[s.rename_observations, s.add_batch_dim,
                      GfvlaByteTokenizerStep(max_length=config.max_instruction_len), s.to_device, s.normalize],

@@ -11,4 +11,4 @@ test: setup
 	.venv/bin/python -m pytest -n 2 -q
 
 bench: setup
-	.venv/bin/python benchmarks/run_all.py
+	.venv/bin/python benchmarks/run_all.py $(BENCH_ARGS)

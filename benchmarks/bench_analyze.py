@@ -18,6 +18,7 @@ after a warm-up round (numba compilation excluded). Exits 1 if the target is mis
 
 from __future__ import annotations
 
+from _report import record
 import os
 
 # One core, set before numba/numpy load their thread pools.
@@ -89,6 +90,10 @@ def main(argv: list[str] | None = None) -> int:
           f"{t_features / t_default:.0%} of analyze")
     ok = fps >= TARGET_FPS
     print("target met" if ok else "TARGET MISSED")
+    record("`analyze`, defaults, busy_table (2 hands x 10 blocks), one core", f"{fps:,.0f} frames/s",
+           f">= {TARGET_FPS:,}", ok)
+    record("time with / without boundary refinement", f"{t_default / t_unrefined:.2f}x")
+    record("`analyze` + every scene graph built", f"{frames / t_graphs:,.0f} frames/s")
     return 0 if ok else 1
 
 

@@ -53,6 +53,7 @@ Prints `uptime` before and after: on a shared machine the ratios move with the l
 
 from __future__ import annotations
 
+from _report import record
 import argparse
 import json
 import os
@@ -297,6 +298,10 @@ def overhead(tmp: Path, args) -> bool:
     print(f"  rest (scan, plan, checks)  : {rest:6.2f} s  {rest / m['plain_skip']:+.1%} of the strict loop")
     print(f"  final validation quick     : {m['vquick']:6.2f} s  (full, not run by convert: {m['vfull']:.2f} s)",
           flush=True)
+    record(f"(a) `gfvla convert trials`, 1 worker, against a plain LeRobot add_frame loop with the same encoder "
+           f"settings ({args.bags} bags x {args.seconds:g} s, {frames} frames)", f"{over:+.1%} wall", "<= +10 %",
+           over <= 0.10)
+    record("(a) the same against the strictest loop (embed map skipped too)", f"{over_strict:+.1%} wall")
     return over <= 0.10
 
 
@@ -381,6 +386,8 @@ def demos(tmp: Path, args) -> bool:
           f"speed-up {m['previous'] / m['now']:.2f}x")
     print(f"depth videos: {sizes['ultrafast'] / 1e6:.1f} MB at x265 ultrafast, {sizes['medium'] / 1e6:.1f} MB at "
           f"medium ({sizes['ultrafast'] / max(1, sizes['medium']):.2f}x), both lossless", flush=True)
+    record(f"(c) `gfvla convert demos`, {frames} frames, two RGB-D cameras at 640x480, ArUco, as a command",
+           f"{frames / m['cli']:.1f} frames/s ({m['cli']:.1f} s)", ">= 30 frames/s", frames / m["cli"] >= 30)
     return frames / m["cli"] >= 30
 
 
@@ -438,6 +445,8 @@ def scaling(tmp: Path, args) -> bool:
           f"{med[hi]['cli1'] / (med[hi]['cpu1'] / cores):.2f}x if they needed no more CPU than 1 worker")
     speedup = med[hi]["cli1"] / med[hi]["cli2"]
     print(f"speed-up on {hi} bags: {speedup:.2f}x (target >= 1.7x)", flush=True)
+    record(f"(b) `--workers 2` against `--workers 1`, {hi} bags x {args.seconds:g} s", f"{speedup:.2f}x",
+           ">= 1.7x (2 idle cores)", speedup >= 1.7)
     return speedup >= 1.7
 
 
@@ -507,6 +516,8 @@ def trials_ab(tmp: Path, args) -> bool:
     print(f"{args.baseline_commit:>12}: {m['old'][0]:6.1f} s wall  {m['old'][1]:6.1f} s CPU")
     print(f"{'today':>12}: {m['new'][0]:6.1f} s wall  {m['new'][1]:6.1f} s CPU")
     print(f"speed-up {ratio:.2f}x wall (target >= 2x), CPU today / old {m['new'][1] / m['old'][1]:.2f}", flush=True)
+    record(f"(d) `gfvla convert trials` against the code of {args.baseline_commit}, {args.trials_bags} bags x "
+           f"{args.seconds:g} s", f"{ratio:.2f}x wall", ">= 2x", ratio >= 2.0)
     return ratio >= 2.0
 
 

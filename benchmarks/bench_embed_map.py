@@ -15,6 +15,7 @@ target: the figures are the cost.
 
 from __future__ import annotations
 
+from _report import record
 import argparse
 import os
 import statistics
@@ -79,6 +80,8 @@ def main() -> int:
                             ("plain", f"the plain {len(plain)} columns")):
             print(f"embed_images over {label:22s}: {m[name]:6.3f} s  {1000 * m[name] / n:6.2f} ms/frame")
         print(f"ratio to plain: gfvla {m['gfvla'] / m['plain']:.1f}x, every column {m['strings'] / m['plain']:.1f}x")
+        record(f"LeRobot's `embed_images` map, one episode of {n} frames: gfvla's columns against the plain ones",
+               f"{1000 * m['gfvla'] / n:.2f} against {1000 * m['plain'] / n:.2f} ms/frame")
         print(f"after: load average {os.getloadavg()[0]:.2f}")
     return 0
 

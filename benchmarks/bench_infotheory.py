@@ -14,6 +14,7 @@ Medians of several repeats after a warm-up run (numba compilation excluded). Exi
 
 from __future__ import annotations
 
+from _report import record
 import os
 
 # One core, set before numba/numpy load their thread pools.
@@ -173,6 +174,7 @@ def main() -> int:
     ]
     for name, value, target, ok in checks:
         print(f"{name:<44}{value:>14,.2f}  target {target:<10} {'ok' if ok else 'MISSED'}")
+        record(f"{name} (2 hands x 10 objects, one core)", f"{value:,.2f}", target, ok)
     return 0 if all(ok for *_, ok in checks) else 1
 
 

@@ -12,6 +12,7 @@ the ratio is the figure that survives a loaded machine.
 
 from __future__ import annotations
 
+from _report import record
 import argparse
 import importlib
 import os
@@ -138,6 +139,9 @@ def main() -> int:
         base, today = (list(variants)[0], "today")
         print(f"speed-up: {statistics.median(wall[base]) / statistics.median(wall[today]):.2f}x wall, "
               f"{statistics.median(cpu[base]) / statistics.median(cpu[today]):.2f}x CPU")
+        record(f"ArUco perception (`read_demo`) of {len(demos)} demos, {frames} frames: today against {base}",
+               f"{statistics.median(cpu[base]) / statistics.median(cpu[today]):.2f}x less CPU, "
+               f"{statistics.median(wall[base]) / statistics.median(wall[today]):.2f}x wall")
         print(f"after: {uptime()}")
         return 0
     finally:

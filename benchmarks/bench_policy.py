@@ -17,6 +17,7 @@ One CPU thread, pinned to one core; medians over --repeats steps. For informatio
 
 from __future__ import annotations
 
+from _report import record
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")
@@ -170,6 +171,10 @@ def main() -> int:
             print(f"{name} / act: train step time {r['mean_step_s'] / act['mean_step_s']:.2f}x, "
                   f"one chunk {r['chunk_ms'] / act['chunk_ms']:.2f}x")
         print(json.dumps({"dataset_fps": meta.fps, "batch": BATCH, "rows": rows}, default=float))
+        for name, r in rows.items():
+            record(f"{name}: training samples/s; `select_action` p50 / p95; one action chunk (batch {BATCH}, one "
+                   "thread)", f"{r['samples_per_s']:.1f}; {r['select_p50_ms']:.0f} / {r['select_p95_ms']:.0f} ms; "
+                   f"{r['chunk_ms']:.0f} ms")
     return 0
 
 

@@ -13,6 +13,7 @@ is missed.
 
 from __future__ import annotations
 
+from _report import record
 import os
 
 os.environ["LP_NUM_THREADS"] = "1"  # llvmpipe rasteriser threads: one core means one
@@ -65,6 +66,7 @@ def main() -> int:
     ok &= hit
     print(f"[{'ok' if hit else 'MISSED'}] demo recording: median {med:.1f} s per 20 s demonstration at 640x480 "
           f"(target <= 30 s), backend {backend()}")
+    record("record a 20 s demo at 640x480, two RGB-D cameras, one core", f"{med:.1f} s", "<= 30 s", hit)
 
     # (2) env steps/s with one camera
     env = GfvlaBlocksEnv(args.task, cameras=("top",), observation_width=320, observation_height=240)
@@ -84,6 +86,7 @@ def main() -> int:
     ok &= hit
     print(f"[{'ok' if hit else 'MISSED'}] env step with one 320x240 camera: median {med:.1f} steps/s (target >= 20; "
           f"each step = 0.2 s of physics = 100 steps + success tracking + one render)")
+    record("env steps with one 320x240 camera, one core", f"{med:.1f} steps/s", ">= 20", hit)
 
     # (3) information only
     w = BlockWorld(make_layout(args.task, 0), "hands")

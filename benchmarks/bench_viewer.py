@@ -14,6 +14,7 @@ Prints the median seconds of each over the repeats (interleaved, after a warm-up
 
 from __future__ import annotations
 
+from _report import record
 import argparse
 import hashlib
 import statistics
@@ -107,6 +108,8 @@ def main() -> int:
     print(f"episode: {ep.num_frames} frames, {len(series)} entities, {rows} rows")
     print(f"send_columns: {c * 1e3:8.1f} ms   rr.log per frame: {r * 1e3:8.1f} ms   (medians of {args.repeats})")
     print(f"ratio: {r / c:.1f}x (target >= {TARGET:g}x)")
+    record(f"`rr.send_columns` against per-frame `rr.log`, {ep.num_frames} frames", f"{r / c:.1f}x faster",
+           f">= {TARGET:g}x", r / c >= TARGET)
     return 0 if r / c >= TARGET else 1
 
 

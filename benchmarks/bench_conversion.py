@@ -34,9 +34,9 @@ Every figure is the median of `--repeats` runs, each variant run back to back in
     back in each repeat: the ratio is the figure that survives a loaded machine. The depth videos' size at each
     preset is printed (the preset's cost), and the process CPU time per frame of today's settings, with the
     frames/s it allows on the machine's cores at best.
-(d) trials against the code of commit 68fb969 (issue 13's "today's figure": target >= 2x): `gfvla convert trials`
-    of `--trials-bags` (default 4) bags x `--seconds` as a user runs it (fresh interpreters, default options), the
-    68fb969 tree (exported with `git archive` into a temporary folder, run with this .venv) beside today's, back to
+(d) trials against the code of a reference commit (`--baseline-commit`, default 68fb969; target >= 2x):
+    `gfvla convert trials` of `--trials-bags` (default 4) bags x `--seconds` as a user runs it (fresh interpreters,
+    default options), the reference tree (exported with `git archive` into a temporary folder, run with this .venv) beside today's, back to
     back in each repeat; wall and CPU (user+sys of the command, its children included) medians, and their ratios.
     Skipped with a note when git or the commit is not available (a source archive without history).
 (e) encoding modes for trials: `gfvla_conversion.convert` of `--trials-bags` bags in this process with LeRobot's
@@ -276,7 +276,7 @@ def overhead(tmp: Path, args) -> bool:
         for p in tmp.glob(f"*{r}"):
             shutil.rmtree(p, ignore_errors=True)
     m = {k: statistics.median(v) for k, v in rows.items()}
-    over = m["w1"] / m["plain_stats"] - 1  # the issue's baseline: the loop with the same encoder-side code
+    over = m["w1"] / m["plain_stats"] - 1  # the target's baseline: the loop with the same encoder-side code
     over_strict = m["w1"] / m["plain_skip"] - 1  # and with the embed map skipped as gfvla's writer skips it
     over_shipped = m["w1"] / m["plain"] - 1
     gf_cols = m["writer"] - m["plain_skip"]
@@ -481,7 +481,7 @@ def timed_command(cmd: list[str], cwd: Path | None = None, env: dict | None = No
 
 def trials_ab(tmp: Path, args) -> bool:
     """`gfvla convert trials` today against the same command of `--baseline-commit`, fresh interpreters, back to
-    back; the target (old wall / new wall >= 2) is issue 13's."""
+    back; the target is old wall / new wall >= 2."""
     old = old_tree(args.baseline_commit, tmp / "old")
     if old is None:
         print(f"(d) skipped: no git, or no commit {args.baseline_commit} in {ROOT} (a checkout with history runs it)")

@@ -11,7 +11,7 @@ from pathlib import Path
 
 
 def record(measure: str, value: str, target: str = "", met: bool | None = None) -> None:
-    """One row of the results table: what was measured, its value as printed, the target and whether it was met."""
+    """One row of the results table: what was measured, its value as printed, its target, whether it was met."""
     path = os.environ.get("GFVLA_BENCH_RESULTS")
     if not path:
         return

@@ -24,7 +24,7 @@
 
 Streaming is the default for trials too (two 240x320 JPEG cameras), chosen by measurement
 (`benchmarks/bench_conversion.py --only encoding`): in process, 4 trial bags x 8 s (956 frames), medians of 3
-back-to-back pairs on 17 December, streaming 6.0 s wall / 8.4 s process CPU, LeRobot's batch encoding 8.2 s /
+back-to-back pairs, streaming 6.0 s wall / 8.4 s process CPU, LeRobot's batch encoding 8.2 s /
 8.2 s (temporary PNGs written and read back, on the converting thread): 1.37x faster for the same CPU. Before
 `image_stats` (LeRobot's per-frame image statistics in one compiled pass, the same numbers) streaming cost 12 % more
 CPU than batch: its encoder threads spent 3.1 ms per frame per camera on those statistics, holding the interpreter

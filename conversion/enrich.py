@@ -1,7 +1,7 @@
 """`gfvla enrich DATASET --tracks DIR --out NEW`: the gfvla columns for an existing LeRobot v3 dataset.
 
 Tracks: a folder holding one tracks file per episode, `episode_<N>.parquet` (or `.csv`; `N` is the episode index,
-zero padding allowed), in the engine's tracks format (README, "Tracks format"), on the dataset's frame grid: tracks
+zero padding allowed), in the engine's tracks format (docs/engine.md), on the dataset's frame grid: tracks
 at another fps are resampled, and then they must have exactly the episode's number of frames.
 
 What is added (docs/dataset_schema.md): `observation.scene_graph`, `observation.environment_state` (only when the

@@ -60,34 +60,34 @@ class EngineConfig:
     its bin's edge, so a resting block's sensor noise does not flicker across bin edges (with plug-in MI a single
     flicker while the hand moves reads as Coupled-Motion); 0 = plain floor (the paper's literal rule). Default 3 mm:
     over 3 sigma of 2 mm noise after the 5-sample average, yet small enough that the last millimetres of a
-    set-down still change the symbol promptly (a wider band delays Docked). See `gfvla_data.denoise` and README,
-    "Noise"."""
+    set-down still change the symbol promptly (a wider band delays Docked). See `gfvla_data.denoise` and
+    docs/engine.md, "Noise"."""
     confirm_eoo_by_release: bool = True
     """Offline only: an E-OO run that ends without the hand docking or releasing the manipulated object near
-    the other object (a pass-by) is relabelled T-OO. See README, "Pass-bys"."""
+    the other object (a pass-by) is relabelled T-OO. See docs/engine.md, "Pass-bys"."""
     rigid_coupling: bool = True
     """Coupled-Motion also needs rigid coupling (the paper's premise X = R Y + T): the windowed entropy of the
     quantized hand-object offset at most `rigid_ratio` times the object's own position entropy. Two monotonic
     motions inside one window (a hand retreating while the other hand carries the block, a hand reaching in just
     after the block stopped) share high plug-in MI without moving together; false = MI alone (the paper)."""
     rigid_ratio: float = 0.5
-    """See `rigid_coupling`; measured in README, "Rigid coupling"."""
+    """See `rigid_coupling`; measured in docs/engine.md, "Rigid coupling"."""
     refine_boundaries: bool = True
     """Offline only: move each detected relation boundary, within half a window, to the frame where the signal
     changes (motion onset and stop of the block, instantaneous distance crossing `ho_distance_m` /
     `oo_distance_m`); false = boundaries where the windowed measures put them (the paper). See
-    `gfvla_data.boundaries` and README, "Boundaries"."""
+    `gfvla_data.boundaries` and docs/engine.md, "Boundaries"."""
     eoo_partner: EooPartner = "last_placed"
     """Which block a placement's E-OO relates the manipulated block to when several are within `oo_distance_m`:
     "nearest" (the paper) or "last_placed": the block a hand let go of most recently, else the nearest. An assembly
     grows from the piece placed last; when a block goes into a letter or onto a triangle of cubes, the nearest
     centre is often another piece of the structure (or one of several at the same distance), not the one the
-    placement was made against. See README, "Placement partner"."""
+    placement was made against. See docs/engine.md, "Placement partner"."""
     eoo_partner_stays: bool = True
     """Offline only: an E-OO whose background block a hand moves later (after the relation ends) becomes T-OO: a
     block that is taken up later was waiting to be used, not what the placement was made against (the first block
     of a letter set down within `oo_distance_m` of a block still waiting in the start row); false = the paper. See
-    README, "Placement partner"."""
+    docs/engine.md, "Placement partner"."""
     min_segment_s: float = 0.0
     """Interaction primitives shorter than this are dropped from the segmentation."""
 

@@ -59,7 +59,7 @@ def graph_accuracy(pred: Sequence[SceneGraph], truth: Sequence[SceneGraph],
     `time_tol_frames` = k > 0 forgives boundary blur edge by edge: frame t is correct when its nodes match (as in
     `graphs_equal`) and every predicted edge at t is a truth edge somewhere in frames [t-k, t+k], and every
     truth edge at t is a predicted edge somewhere in [t-k, t+k]. A 1 s centred window blurs each transition by up
-    to half its length, so `gfvla` reports GRA with k = half the window (see README, "Accuracy").
+    to half its length, so `gfvla` reports GRA with k = half the window (see docs/engine.md, "Accuracy").
     """
     t = _by_frame(truth, "truth graphs")
     if not t:

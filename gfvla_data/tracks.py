@@ -113,7 +113,7 @@ def read_tracks(path: str | Path) -> Tracks:
     path = Path(path)
     src = str(path)
     if not path.exists():
-        _fail(src, "no such file; pass a tracks .parquet or .csv (see README, 'Tracks format')")
+        _fail(src, "no such file; pass a tracks .parquet or .csv (see docs/engine.md, 'Tracks format')")
     try:
         if path.suffix.lower() == ".parquet":
             df = pd.read_parquet(path)

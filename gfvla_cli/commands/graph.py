@@ -16,7 +16,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "graph",
         help="extract per-frame scene graphs from a tracks file",
         description="Compute entropies, mutual information and interaction labels from a tracks file "
-        "(.parquet or .csv, see README 'Tracks format') and write one scene graph per frame as JSON lines.",
+        "(.parquet or .csv, see docs/engine.md) and write one scene graph per frame as JSON lines.",
     )
     p.add_argument("tracks", type=Path, help="tracks file (.parquet or .csv)")
     p.add_argument("--out", type=Path, required=True, help="output JSON-lines file, one scene graph per frame")

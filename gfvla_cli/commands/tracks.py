@@ -11,7 +11,7 @@ from gfvla_data.errors import GfvlaError
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("tracks", help="check, resample or generate tracks files",
-                       description="Tools for the engine's tracks format (README, 'Tracks format').")
+                       description="Tools for the engine's tracks format (docs/engine.md, 'Tracks format').")
     tsub = p.add_subparsers(dest="tracks_command", metavar="ACTION", required=True)
 
     c = tsub.add_parser("check", help="validate a tracks file and print a summary as JSON")

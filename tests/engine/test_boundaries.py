@@ -176,7 +176,7 @@ def test_paper_literal_recipe_is_the_defaults_with_every_departure_undone():
 
 
 # ---------------------------------------------------------------------------------------------------------------
-# Resolution limits (README, "Resolution limits")
+# Resolution limits (docs/engine.md, "Resolution limits")
 
 
 @pytest.mark.parametrize("factor,refine,expect", [

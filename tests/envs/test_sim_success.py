@@ -11,7 +11,7 @@ from lerobot_env_gfvla.evaluate import run_expert_episode
 from lerobot_env_gfvla.geometry import quat_from_rpy
 from lerobot_env_gfvla.success import goal_reached
 
-# One task per family (the README's 20-seed table covers all tasks); seeds differ to vary layouts.
+# One task per family (envs/README.md's 20-seed table covers all tasks); seeds differ to vary layouts.
 CASES = [("shape_prism", 0), ("spatial_next_to", 1), ("pose_6d", 2), ("relative_above", 3),
          ("single_hand_move", 4), ("letter_L", 5), ("tower_square", 6)]
 

@@ -1,97 +1,88 @@
 #!/usr/bin/env bash
-# GF-VLA (small in-code backbone) on expert trials of single_hand_move, trained on this CPU within a time budget and
-# evaluated in the block world; ACT trained for the same time on the same data, evaluated on the same seeds.
+# GF-VLA against LeRobot's ACT and diffusion on one task of the block world, same data, same CPU budget, same seeds:
 #
 #   recipes/gfvla_single_hand_move.sh WORKDIR            # everything below, into WORKDIR (must not exist)
 #
-# 1. record EPISODES expert trials (ROS 2 MCAP) and convert them at the env's 5 Hz control rate (--fps 5: one
-#    dataset frame per env step, so GF-VLA's default action_stride=1 fits);
-# 2. for each policy: a 20-step calibration run measures the seconds per step on this machine, then
-#    lerobot-train runs for as many steps as fit in TRAIN_MINUTES (steps = budget / measured step time);
-# 3. lerobot-eval on gfvla_blocks with the env following the dataset (--env.dataset_root: cameras, sizes, block
-#    poses, the causal scene graph), EVAL_EPISODES episodes from seed 1000; GF-VLA's generated plans that do not
-#    parse are logged by lerobot-eval ("does not parse") and counted in WORKDIR/summary.txt.
+# 1. record EPISODES expert trials (ROS 2 MCAP), convert them at the env's 5 Hz control rate (--fps 5: one dataset
+#    frame per env step) with the scene graphs computed the way the env computes them online
+#    (recipes/engine_online.yaml), without cameras unless CAMERAS=1;
+# 2. `gfvla guard-stats` writes a view of the dataset whose statistics floor the scale of near-constant inputs
+#    (roll, pitch: std ~1e-4 rad), for the LeRobot policies' "guarded" runs; GF-VLA applies the same guard itself;
+# 3. each run (RUNS: gfvla, and act / diffusion on the raw or guarded statistics) is trained for TRAIN_MINUTES of
+#    wall time on the same core: a 300-step calibration run measures this machine's steps per second for that
+#    policy, then lerobot-train runs budget x rate steps (STEPS_<run> fixes a count instead);
+# 4. `gfvla sim eval-policy` on EVAL_EPISODES held-out seeds from 1000 (the trials used seeds 0..EPISODES-1):
+#    TSR with its 95 % Wilson interval, GSR, PSR, 6DPE per run into WORKDIR/eval_<run>.json, and the table
+#    WORKDIR/summary.md.
 #
-# Knobs (environment variables): EPISODES (40), TRAIN_MINUTES (60 per policy), STEPS (fixed step count instead of
-# the budget), EVAL_EPISODES (20), WIDTH x HEIGHT of the recorded cameras (160 x 120), BATCH (8), CPU (taskset core
-# list, empty = no pinning), THREADS (torch threads, 2), ACT (1 = also train and evaluate ACT, 0 = GF-VLA only),
-# GFVLA_FLAGS (extra --policy.* flags for GF-VLA, e.g. "--policy.use_graph=false" for the ablation),
-# ENGINE_CONFIG (an engine config YAML for the conversion: recipes/engine_online.yaml computes the dataset's scene
-# graphs the way the env computes them online; default: the engine's offline defaults).
+# Knobs (environment variables): TASK (single_hand_move), EPISODES (100), TRAIN_MINUTES (20 per run),
+# EVAL_EPISODES (50), RUNS ("gfvla act_guarded diffusion_guarded act_raw diffusion_raw"), CAMERAS (0; 1 converts
+# both 160x120 cameras and the policies read them), BATCH (8), CPU (taskset core, 0), THREADS (torch threads, 1),
+# GFVLA_FLAGS (extra --policy.* flags for GF-VLA, e.g. "--policy.use_graph=false" for an ablation), ACT_LR (1e-4;
+# LeRobot's default 1e-5 under-fits these budgets), DIFFUSION_LR (1e-4, LeRobot's default).
 set -euo pipefail
 source "$(dirname "$0")/recipe_setup.sh"
-EPISODES=${EPISODES:-40}
-TRAIN_MINUTES=${TRAIN_MINUTES:-60}
-STEPS=${STEPS:-}
-EVAL_EPISODES=${EVAL_EPISODES:-20}
-WIDTH=${WIDTH:-160}
-HEIGHT=${HEIGHT:-120}
+TASK=${TASK:-single_hand_move}
+EPISODES=${EPISODES:-100}
+TRAIN_MINUTES=${TRAIN_MINUTES:-20}
+EVAL_EPISODES=${EVAL_EPISODES:-50}
+RUNS=${RUNS:-gfvla act_guarded diffusion_guarded act_raw diffusion_raw}
+CAMERAS=${CAMERAS:-0}
 BATCH=${BATCH:-8}
-CPU=${CPU-}
-THREADS=${THREADS:-2}
-ACT=${ACT:-1}
+CPU=${CPU-0}
+THREADS=${THREADS:-1}
+ACT_LR=${ACT_LR:-1e-4}
+DIFFUSION_LR=${DIFFUSION_LR:-1e-4}
 read -r -a EXTRA <<< "${GFVLA_FLAGS:-}"
-CONVERT_CONFIG=()
-if [ -n "${ENGINE_CONFIG:-}" ]; then CONVERT_CONFIG=(--config "$ENGINE_CONFIG"); fi
+MAP="$ROOT/recipes/gfvla_sim_trials_no_cameras.yaml"
+if [ "$CAMERAS" = 1 ]; then MAP="$ROOT/recipes/gfvla_sim_trials.yaml"; fi
 recipe_start
 export OMP_NUM_THREADS=$THREADS
 DATA="$WORK/data"
 
-"${G[@]}" sim record-trials --task single_hand_move --episodes "$EPISODES" --width "$WIDTH" --height "$HEIGHT" \
-  --out "$WORK/trials"
-"${G[@]}" convert trials "$WORK/trials" --map "$ROOT/recipes/gfvla_sim_trials.yaml" --fps 5 \
-  "${CONVERT_CONFIG[@]}" --out "$DATA" --repo-id local/single_hand_move --no-progress
+"${G[@]}" sim record-trials --task "$TASK" --episodes "$EPISODES" --width 160 --height 120 --out "$WORK/trials"
+"${G[@]}" convert trials "$WORK/trials" --map "$MAP" --fps 5 --config "$ROOT/recipes/engine_online.yaml" \
+  --out "$DATA" --repo-id "local/$TASK" --no-progress
+"${G[@]}" guard-stats "$DATA" --out "$WORK/data_guarded"
 
-POLICIES=(gfvla)
-if [ "$ACT" = 1 ]; then POLICIES+=(act); fi
+# The sizes: GF-VLA h128 x 2 layers (0.5 M parameters, the plan head on one step in four); ACT and diffusion
+# scaled to the same CPU (ACT dim 128 with 2 + 2 layers; diffusion's U-Net at 128/256/512 channels), their chunks
+# at the env's 5 Hz (ACT 10 predicted / 5 executed like GF-VLA; diffusion horizon 16 / 8 executed).
 flags_for() {
   case $1 in
-    gfvla) echo "--policy.type=gfvla ${EXTRA[*]}" ;;
-    act) echo "--policy.type=act --policy.pretrained_backbone_weights=null" ;;  # offline: no ImageNet weights
+    gfvla) echo "--policy.type=gfvla --policy.hidden_size=128 --policy.num_hidden_layers=2" \
+                "--policy.num_attention_heads=4 --policy.intermediate_size=344 --policy.plan_every=4 ${EXTRA[*]}" ;;
+    act_*) echo "--policy.type=act --policy.pretrained_backbone_weights=null --policy.dim_model=128" \
+                "--policy.dim_feedforward=512 --policy.n_encoder_layers=2 --policy.n_vae_encoder_layers=2" \
+                "--policy.chunk_size=10 --policy.n_action_steps=5 --policy.optimizer_lr=$ACT_LR" ;;
+    diffusion_*) echo "--policy.type=diffusion --policy.horizon=16 --policy.n_action_steps=8" \
+                      "--policy.down_dims=[128,256,512] --policy.optimizer_lr=$DIFFUSION_LR" ;;
   esac
 }
-train() {  # train POLICY OUT STEPS
-  # shellcheck disable=SC2046
-  "${PIN[@]}" "$BIN/lerobot-train" --dataset.repo_id=local/single_hand_move --dataset.root="$DATA" \
-    --dataset.video_backend=pyav $(flags_for "$1") --policy.device=cpu --policy.push_to_hub=false \
-    --steps="$3" --batch_size="$BATCH" --num_workers=0 --save_freq="$3" --log_freq=10 --env_eval_freq=0 --seed=0 \
-    --output_dir="$2"
+data_for() {
+  case $1 in *_guarded) echo "$WORK/data_guarded" ;; *) echo "$DATA" ;; esac
 }
-for P in "${POLICIES[@]}"; do
-  N=$STEPS
+train() {  # train RUN OUT STEPS LOG_FREQ
+  # shellcheck disable=SC2046
+  "${PIN[@]}" "$BIN/lerobot-train" --dataset.repo_id="local/$TASK" --dataset.root="$(data_for "$1")" \
+    --dataset.video_backend=pyav $(flags_for "$1") --policy.device=cpu --policy.push_to_hub=false \
+    --steps="$3" --batch_size="$BATCH" --num_workers=0 --save_freq="$3" --log_freq="$4" --env_eval_freq=0 \
+    --seed=0 --output_dir="$2"
+}
+for R in $RUNS; do
+  var="STEPS_$R"; N=${!var:-}
   if [ -z "$N" ]; then
-    train "$P" "$WORK/calibrate_$P" 20 > "$WORK/calibrate_$P.log" 2>&1
-    N=$("$PY" - "$WORK/calibrate_$P.log" "$TRAIN_MINUTES" <<'PY'
-import re, sys
-text = open(sys.argv[1]).read()
-step_s = [float(u) + float(d) for u, d in re.findall(r"updt_s:([0-9.]+) data_s:([0-9.]+)", text)][-1]
-print(max(10, int(float(sys.argv[2]) * 60 / step_s)))
-PY
-)
-    echo "$P: $(grep -o 'updt_s:[0-9.]* data_s:[0-9.]*' "$WORK/calibrate_$P.log" | tail -1) -> $N steps in $TRAIN_MINUTES min"
+    train "$R" "$WORK/calibrate_$R" 300 100 > "$WORK/calibrate_$R.log" 2>&1
+    N=$("$PY" "$ROOT/recipes/train_budget.py" steps "$WORK/calibrate_$R.log" "$TRAIN_MINUTES")
   fi
-  echo "$N" > "$WORK/steps_$P"
+  echo "$R: $N steps"
+  echo "$N" > "$WORK/steps_$R"
   START=$SECONDS
-  train "$P" "$WORK/$P" "$N" > "$WORK/train_$P.log" 2>&1
-  echo "$((SECONDS - START)) s" > "$WORK/train_$P.time"
-  { grep "ot_train.py:641" "$WORK/train_$P.log" || true; } | sed -n '1p;$p'  # first and last logged losses
-  "${PIN[@]}" "$BIN/lerobot-eval" --policy.path="$WORK/$P/checkpoints/last/pretrained_model" \
-    --env.type=gfvla_blocks --env.task=single_hand_move --env.dataset_root="$DATA" --policy.device=cpu \
-    --eval.n_episodes="$EVAL_EPISODES" --eval.batch_size=1 --seed=1000 --output_dir="$WORK/eval_$P" \
-    > "$WORK/eval_$P.log" 2>&1
+  train "$R" "$WORK/$R" "$N" 200 > "$WORK/train_$R.log" 2>&1
+  echo "$((SECONDS - START))" > "$WORK/train_$R.seconds"
+  "${G[@]}" sim eval-policy --policy.path="$WORK/$R/checkpoints/last/pretrained_model" --task "$TASK" \
+    --dataset-root "$(data_for "$R")" --episodes "$EVAL_EPISODES" --seed 1000 --out "$WORK/eval_$R.json" \
+    | tee "$WORK/eval_$R.txt"
 done
-"$PY" - "$WORK" "${POLICIES[@]}" <<'PY' | tee "$WORK/summary.txt"
-import json, sys
-from pathlib import Path
-work = Path(sys.argv[1])
-for p in sys.argv[2:]:
-    o = json.loads((work / f"eval_{p}" / "eval_info.json").read_text())["overall"]
-    steps = (work / f"steps_{p}").read_text().strip()
-    wall = (work / f"train_{p}.time").read_text().strip()
-    line = (f"{p}: success {o['pc_success']:.1f} % of {o['n_episodes']} episodes, avg max reward "
-            f"{o['avg_max_reward']:.3f}; trained {steps} steps ({wall})")
-    if p == "gfvla":
-        bad = (work / f"eval_{p}.log").read_text().count("does not parse")
-        line += f"; generated plans that did not parse: {bad} of {o['n_episodes']}"
-    print(line)
-PY
+# shellcheck disable=SC2086
+"$PY" "$ROOT/recipes/train_budget.py" summary "$WORK" $RUNS | tee "$WORK/summary.md"

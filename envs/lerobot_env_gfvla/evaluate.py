@@ -36,6 +36,17 @@ def eval_expert(task: str, episodes: int, seed: int = 0, progress: bool = True) 
     return summarize(task, env.layout.task.family, runs, seed)
 
 
+def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, float]:
+    """The Wilson score interval of a success rate (95 % by default): unlike the normal approximation it stays
+    inside [0, 1] and is not empty at 0 or n successes, which small evaluations hit."""
+    if n < 1:
+        raise ValueError("an interval needs at least one episode")
+    p = successes / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return float(max(0.0, centre - half)), float(min(1.0, centre + half))
+
+
 def summarize(task: str, family: str, runs: list[dict], seed: int) -> dict:
     """The paper's metrics over episodes (each {seed, success, events, pose_error_6d}): TSR = success rate, GSR =
     successful grasps / grasps, PSR = successful places / places, 6DPE = mean pose errors of the goal blocks."""
@@ -47,6 +58,7 @@ def summarize(task: str, family: str, runs: list[dict], seed: int) -> dict:
     return {
         "task": task, "family": family, "episodes": episodes, "seed0": seed,
         "success_rate": float(np.mean([r["success"] for r in runs])),  # TSR
+        "success_ci95": list(wilson_interval(sum(bool(r["success"]) for r in runs), episodes)),
         "gsr": float(np.mean([bool(e["success"]) for e in grasps])) if grasps else None,
         "psr": float(np.mean([bool(e["success"]) for e in places])) if places else None,
         "grasps": len(grasps), "places": len(places),

@@ -92,12 +92,15 @@ def eval_policy(opts: PolicyEvalOptions) -> dict:
             run = env.episode_summary() if env.steps > 0 else env.last_episode
             runs.append(dict(run, seed=opts.seed + i))
         family = vec.envs[0].unwrapped.layout.task.family
+        plan_info = getattr(policy, "plan_info", None)  # GF-VLA: generated plans and those that did not parse
     finally:
         vec.close()
     out = summarize(opts.task, family, runs, opts.seed)
     out.update(policy=str(opts.policy_path), policy_type=policy_cfg.type,
                dataset_root=str(opts.dataset_root) if opts.dataset_root else None,
                mean_steps=float(sum(r["steps"] for r in runs) / len(runs)), runs=runs)
+    if plan_info is not None:
+        out["plan_info"] = plan_info
     return out
 
 
@@ -109,12 +112,16 @@ def table(result: dict) -> str:
     pe = result["pose_error_6d"]
     rows = [("task", result["task"]), ("policy", f"{result['policy_type']} {result['policy']}"),
             ("episodes", str(result["episodes"])),
-            ("TSR (task success)", f"{pct(result['success_rate'])} ({succ}/{result['episodes']})"),
+            ("TSR (task success)", f"{pct(result['success_rate'])} ({succ}/{result['episodes']}; 95 % interval "
+                                   f"{pct(result['success_ci95'][0])} to {pct(result['success_ci95'][1])})"),
             ("GSR (grasp success)", f"{pct(result['gsr'])} of {result['grasps']} grasps"),
             ("PSR (place success)", f"{pct(result['psr'])} of {result['places']} places"),
             ("6DPE position", "-" if pe["pos_m_mean"] is None else f"{1000 * pe['pos_m_mean']:.1f} mm"),
             ("6DPE rotation", "-" if pe["rot_deg_mean"] is None else f"{pe['rot_deg_mean']:.2f} deg"),
             ("mean steps", f"{result['mean_steps']:.1f}")]
+    if "plan_info" in result:
+        info = result["plan_info"]
+        rows.append(("generated plans", f"{info['generated']}, {info['parse_failures']} did not parse"))
     w = max(len(k) for k, _ in rows)
     return "\n".join(f"{k:<{w}}  {v}" for k, v in rows)
 

@@ -80,3 +80,15 @@ def test_holding_a_block_is_not_success():
     mujoco.mj_forward(w.model, w.data)
     assert not goal_reached(w, env.layout)[0]
     env.close()
+
+
+def test_success_intervals_are_wilson_95_percent():
+    import pytest
+
+    from lerobot_env_gfvla.evaluate import wilson_interval
+
+    # published values of the Wilson score interval (z = 1.96)
+    assert wilson_interval(5, 10) == pytest.approx((0.2366, 0.7634), abs=1e-4)
+    assert wilson_interval(0, 10) == pytest.approx((0.0, 0.2775), abs=1e-4)
+    assert wilson_interval(10, 10) == pytest.approx((0.7225, 1.0), abs=1e-4)
+    assert wilson_interval(48, 50) == pytest.approx((0.8654, 0.9890), abs=1e-4)

@@ -81,6 +81,13 @@ def test_heads_alternate_with_the_step_counter_and_joint_gives_both():
         p.update()
     assert seen == [["plan_loss"], ["action_loss"]] * 2
     assert int(p.train_step) == 4
+    q = tiny_policy(plan_every=4).train()
+    seen = []
+    for _ in range(8):
+        _, out = q.forward(batch(2))
+        seen.append(sorted(k for k in out if k.endswith("_loss")))
+        q.update()
+    assert seen == [["plan_loss"], ["action_loss"], ["action_loss"], ["action_loss"]] * 2
     j = tiny_policy(head_schedule="joint").train()
     _, out = j.forward(batch(2))
     assert {"plan_loss", "action_loss"} <= set(out)

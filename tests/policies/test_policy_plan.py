@@ -62,13 +62,14 @@ def test_parse_failures_are_counted_and_logged(caplog):
 
 
 def test_a_plan_longer_than_max_plan_len_is_one_line():
-    p = tiny_policy(max_plan_len=20).train()
-    one_line_error(GfvlaPolicyError, lambda: p.forward(batch(2)), "--policy.max_plan_len=20")
+    p = tiny_policy(max_plan_len=10).train()  # the compact one-step plan is 15 bytes
+    one_line_error(GfvlaPolicyError, lambda: p.forward(batch(2)), "--policy.max_plan_len=10")
 
 
 @pytest.mark.slow
 def test_plan_head_trained_on_one_plan_generates_a_plan_that_parses():
-    """Honest end to end: the generated text goes through json.loads and Plan.from_dict, and the stats say so."""
+    """Honest end to end: the generated text goes through the plan parser (compact text by default) and
+Plan.from_dict, and the stats say so."""
     p = tiny_policy(seed=0, hidden_size=64, intermediate_size=128, head_schedule="alternate")
     opt = torch.optim.AdamW(p.get_optim_params(), lr=3e-3)
     b = batch(4)

@@ -1,0 +1,73 @@
+"""Training budgets and the results table of recipes/gfvla_single_hand_move.sh.
+
+    train_budget.py steps CALIBRATION_LOG MINUTES   # prints the step count that fits MINUTES of wall time
+    train_budget.py summary WORKDIR RUN [RUN ...]   # prints the markdown table of the runs' evaluations
+
+`steps` reads the time stamps lerobot-train logs at steps 100 and 300 of a calibration run (log_freq 100) and
+scales: wall time per step as measured, data loading and logging included (lerobot-train's own updt_s + data_s
+leave part of the loop out). `summary` reads WORKDIR/eval_RUN.json (gfvla sim eval-policy), steps_RUN and
+train_RUN.seconds.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import sys
+from datetime import datetime
+from pathlib import Path
+
+LOGGED = re.compile(r"INFO (\d{4}-\d\d-\d\d \d\d:\d\d:\d\d) \S+ step:(\d+)(K?) ")
+
+
+def seconds_per_step(log: str) -> float:
+    stamps = {}
+    for stamp, step, thousand in LOGGED.findall(log):
+        n = int(step) * (1000 if thousand else 1)
+        stamps[n] = datetime.strptime(stamp, "%Y-%m-%d %H:%M:%S")
+    if 100 not in stamps or 300 not in stamps:
+        raise SystemExit("train_budget: the calibration log has no step 100 and step 300 lines; run lerobot-train "
+                         "with --steps=300 --log_freq=100")
+    return max((stamps[300] - stamps[100]).total_seconds(), 1.0) / 200
+
+
+def steps_for(log: str, minutes: float) -> int:
+    return max(10, int(minutes * 60 / seconds_per_step(log)))
+
+
+def _pct(x: float | None) -> str:
+    return "-" if x is None else f"{100 * x:.0f} %"
+
+
+def summary(work: Path, runs: list[str]) -> str:
+    rows = ["| run | steps | training | TSR | 95 % interval | GSR | PSR | 6DPE position / rotation | plans not parsed |",
+            "|---|---|---|---|---|---|---|---|---|"]
+    for run in runs:
+        result = json.loads((work / f"eval_{run}.json").read_text())
+        wins = sum(bool(r["success"]) for r in result["runs"])
+        lo, hi = result["success_ci95"]
+        pe = result["pose_error_6d"]
+        pose = ("-" if pe["pos_m_mean"] is None else
+                f"{1000 * pe['pos_m_mean']:.1f} mm / {pe['rot_deg_mean']:.1f} deg")
+        info = result.get("plan_info")
+        plans = "-" if info is None else f"{info['parse_failures']} of {info['generated']}"
+        steps = (work / f"steps_{run}").read_text().strip()
+        minutes = int((work / f"train_{run}.seconds").read_text()) / 60
+        rows.append(f"| {run} | {steps} | {minutes:.1f} min | {wins}/{result['episodes']} | {_pct(lo)} to "
+                    f"{_pct(hi)} | {_pct(result['gsr'])} | {_pct(result['psr'])} | {pose} | {plans} |")
+    return "\n".join(rows)
+
+
+def main(argv: list[str]) -> int:
+    if len(argv) == 3 and argv[0] == "steps":
+        print(steps_for(Path(argv[1]).read_text(), float(argv[2])))
+        return 0
+    if len(argv) >= 3 and argv[0] == "summary":
+        print(summary(Path(argv[1]), argv[2:]))
+        return 0
+    print(__doc__, file=sys.stderr)
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))

@@ -15,4 +15,4 @@ lint: setup
 	.venv/bin/ruff format --check .
 
 bench: setup
-	.venv/bin/python benchmarks/run_all.py
+	.venv/bin/python benchmarks/run_all.py $(BENCH_ARGS)

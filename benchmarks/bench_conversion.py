@@ -34,9 +34,9 @@ Every figure is the median of `--repeats` runs, each variant run back to back in
     back in each repeat: the ratio is the figure that survives a loaded machine. The depth videos' size at each
     preset is printed (the preset's cost), and the process CPU time per frame of today's settings, with the
     frames/s it allows on the machine's cores at best.
-(d) trials against the code of commit 68fb969 (issue 13's "today's figure": target >= 2x): `gfvla convert trials`
-    of `--trials-bags` (default 4) bags x `--seconds` as a user runs it (fresh interpreters, default options), the
-    68fb969 tree (exported with `git archive` into a temporary folder, run with this .venv) beside today's, back to
+(d) trials against the code of a reference commit (`--baseline-commit`, default 68fb969; target >= 2x):
+    `gfvla convert trials` of `--trials-bags` (default 4) bags x `--seconds` as a user runs it (fresh interpreters,
+    default options), the reference tree (exported with `git archive` into a temporary folder, run with this .venv) beside today's, back to
     back in each repeat; wall and CPU (user+sys of the command, its children included) medians, and their ratios.
     Skipped with a note when git or the commit is not available (a source archive without history).
 (e) encoding modes for trials: `gfvla_conversion.run.convert` of `--trials-bags` bags in this process with LeRobot's
@@ -53,6 +53,7 @@ Prints `uptime` before and after: on a shared machine the ratios move with the l
 
 from __future__ import annotations
 
+from _report import record
 import argparse
 import json
 import os
@@ -276,7 +277,7 @@ def overhead(tmp: Path, args) -> bool:
         for p in tmp.glob(f"*{r}"):
             shutil.rmtree(p, ignore_errors=True)
     m = {k: statistics.median(v) for k, v in rows.items()}
-    over = m["w1"] / m["plain_stats"] - 1  # the issue's baseline: the loop with the same encoder-side code
+    over = m["w1"] / m["plain_stats"] - 1  # the target's baseline: the loop with the same encoder-side code
     over_strict = m["w1"] / m["plain_skip"] - 1  # and with the embed map skipped as gfvla's writer skips it
     over_shipped = m["w1"] / m["plain"] - 1
     gf_cols = m["writer"] - m["plain_skip"]
@@ -298,6 +299,10 @@ def overhead(tmp: Path, args) -> bool:
     print(f"  rest (scan, plan, checks)  : {rest:6.2f} s  {rest / m['plain_skip']:+.1%} of the strict loop")
     print(f"  final validation quick     : {m['vquick']:6.2f} s  (full, not run by convert: {m['vfull']:.2f} s)",
           flush=True)
+    record(f"(a) `gfvla convert trials`, 1 worker, against a plain LeRobot add_frame loop with the same encoder "
+           f"settings ({args.bags} bags x {args.seconds:g} s, {frames} frames)", f"{over:+.1%} wall", "<= +10 %",
+           over <= 0.10)
+    record("(a) the same against the strictest loop (embed map skipped too)", f"{over_strict:+.1%} wall")
     return over <= 0.10
 
 
@@ -382,6 +387,8 @@ def demos(tmp: Path, args) -> bool:
           f"speed-up {m['previous'] / m['now']:.2f}x")
     print(f"depth videos: {sizes['ultrafast'] / 1e6:.1f} MB at x265 ultrafast, {sizes['medium'] / 1e6:.1f} MB at "
           f"medium ({sizes['ultrafast'] / max(1, sizes['medium']):.2f}x), both lossless", flush=True)
+    record(f"(c) `gfvla convert demos`, {frames} frames, two RGB-D cameras at 640x480, ArUco, as a command",
+           f"{frames / m['cli']:.1f} frames/s ({m['cli']:.1f} s)", ">= 30 frames/s", frames / m["cli"] >= 30)
     return frames / m["cli"] >= 30
 
 
@@ -439,6 +446,8 @@ def scaling(tmp: Path, args) -> bool:
           f"{med[hi]['cli1'] / (med[hi]['cpu1'] / cores):.2f}x if they needed no more CPU than 1 worker")
     speedup = med[hi]["cli1"] / med[hi]["cli2"]
     print(f"speed-up on {hi} bags: {speedup:.2f}x (target >= 1.7x)", flush=True)
+    record(f"(b) `--workers 2` against `--workers 1`, {hi} bags x {args.seconds:g} s", f"{speedup:.2f}x",
+           ">= 1.7x (2 idle cores)", speedup >= 1.7)
     return speedup >= 1.7
 
 
@@ -475,7 +484,7 @@ def timed_command(cmd: list[str], cwd: Path | None = None, env: dict | None = No
 
 def trials_ab(tmp: Path, args) -> bool:
     """`gfvla convert trials` today against the same command of `--baseline-commit`, fresh interpreters, back to
-    back; the target (old wall / new wall >= 2) is issue 13's."""
+    back; the target is old wall / new wall >= 2."""
     old = old_tree(args.baseline_commit, tmp / "old")
     if old is None:
         print(f"(d) skipped: no git, or no commit {args.baseline_commit} in {ROOT} (a checkout with history runs it)")
@@ -510,6 +519,8 @@ def trials_ab(tmp: Path, args) -> bool:
     print(f"{args.baseline_commit:>12}: {m['old'][0]:6.1f} s wall  {m['old'][1]:6.1f} s CPU")
     print(f"{'today':>12}: {m['new'][0]:6.1f} s wall  {m['new'][1]:6.1f} s CPU")
     print(f"speed-up {ratio:.2f}x wall (target >= 2x), CPU today / old {m['new'][1] / m['old'][1]:.2f}", flush=True)
+    record(f"(d) `gfvla convert trials` against the code of {args.baseline_commit}, {args.trials_bags} bags x "
+           f"{args.seconds:g} s", f"{ratio:.2f}x wall", ">= 2x", ratio >= 2.0)
     return ratio >= 2.0
 
 

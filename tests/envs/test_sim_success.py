@@ -11,7 +11,7 @@ from lerobot_env_gfvla.evaluate import run_expert_episode
 from lerobot_env_gfvla.geometry import quat_from_rpy
 from lerobot_env_gfvla.success import goal_reached
 
-# One task per family (the README's 20-seed table covers all tasks); seeds differ to vary layouts.
+# One task per family (envs/README.md's 20-seed table covers all tasks); seeds differ to vary layouts.
 CASES = [("shape_prism", 0), ("spatial_next_to", 1), ("pose_6d", 2), ("relative_above", 3),
          ("single_hand_move", 4), ("letter_L", 5), ("tower_square", 6)]
 
@@ -80,3 +80,15 @@ def test_holding_a_block_is_not_success():
     mujoco.mj_forward(w.model, w.data)
     assert not goal_reached(w, env.layout)[0]
     env.close()
+
+
+def test_success_intervals_are_wilson_95_percent():
+    import pytest
+
+    from lerobot_env_gfvla.evaluate import wilson_interval
+
+    # published values of the Wilson score interval (z = 1.96)
+    assert wilson_interval(5, 10) == pytest.approx((0.2366, 0.7634), abs=1e-4)
+    assert wilson_interval(0, 10) == pytest.approx((0.0, 0.2775), abs=1e-4)
+    assert wilson_interval(10, 10) == pytest.approx((0.7225, 1.0), abs=1e-4)
+    assert wilson_interval(48, 50) == pytest.approx((0.8654, 0.9890), abs=1e-4)

@@ -43,11 +43,13 @@ def baseline_backend(rev: str, folder: Path):
     (pkg / "__init__.py").write_text("")
     present = []
     for name in MODULES:
-        shown = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:conversion/gfvla_conversion/perception/{name}.py"],
-                               capture_output=True, text=True)
-        if shown.returncode == 0:
-            present.append(name)
-            (pkg / f"{name}.py").write_text(shown.stdout)
+        for folder_then in ("conversion/gfvla_conversion/perception", "conversion/perception"):  # either layout
+            shown = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:{folder_then}/{name}.py"],
+                                   capture_output=True, text=True)
+            if shown.returncode == 0:
+                present.append(name)
+                (pkg / f"{name}.py").write_text(shown.stdout)
+                break
     if "aruco" not in present:
         raise SystemExit(f"--baseline {rev}: git has no conversion/gfvla_conversion/perception/aruco.py there; "
                          "give a revision of this repository")

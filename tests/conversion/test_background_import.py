@@ -88,10 +88,12 @@ def test_a_source_read_during_the_import_sees_no_half_imported_torch(tmp_path):
     code = (
         "import sys\n"
         "from gfvla_conversion.write.background_import import start_writer_imports\n"
+        "from gfvla_conversion.readers.timebase import RunTimeBase\n"
+        "from gfvla_conversion.run.run_spec import ReaderOptions\n"
         "from gfvla_conversion.run.sources import read_source\n"
         "assert 'torch' not in sys.modules\n"
         "assert start_writer_imports() is not None\n"
-        "episode = read_source('trials', sys.argv[1], {'topic_map': sys.argv[2], 'dataset_fps': None})\n"
+        "episode = read_source('trials', sys.argv[1], ReaderOptions(topic_map=sys.argv[2]), RunTimeBase(30, 30.0))\n"
         "assert episode.num_frames > 0 and 'torch' in sys.modules\n"
     )
     r = subprocess.run([sys.executable, "-c", code, str(next(bags.glob("*.mcap"))), str(TOPIC_MAP)],

@@ -9,7 +9,8 @@ import json
 import pytest
 
 from gfvla_conversion.run.chunk_manifest import discard_chunk, read_manifest
-from gfvla_conversion.run.run_spec import PlannedSource, RunSpec, chunk_layout
+from gfvla_conversion.readers.timebase import RunTimeBase
+from gfvla_conversion.run.run_spec import PlannedSource, ReaderOptions, RunSpec, chunk_layout
 from fixtures.cli import cli
 from fixtures.sources import TOPIC_MAP, episode_set, make_bags
 
@@ -36,7 +37,7 @@ def test_chunk_layout_balances_ranks():
 
 def test_a_chunk_is_complete_only_with_manifest_and_dataset(tmp_path):
     plan = RunSpec(kind="trials", out=str(tmp_path / "o"), repo_id="local/o", on_error="skip",
-                   sources=[PlannedSource(0, "a", "k" * 64)], spec={}, engine_config={}, reader={}, chunks=[[0]])
+                   sources=[PlannedSource(0, "a", "k" * 64)], spec={}, engine_config={}, reader=ReaderOptions(), time_base=RunTimeBase(None), chunks=[[0]])
     plan.chunks_dir.mkdir(parents=True)
     assert read_manifest(plan, 0) is None
     plan.manifest_file(0).write_text(json.dumps({"chunk": 0, "episodes": 1, "frames": 3, "converted": [],
@@ -87,10 +88,10 @@ def test_one_chunk_is_the_dataset_several_are_aggregated(bags, tmp_path, monkeyp
     assert episode_set(several) == episode_set(one)
     eps = [json.loads(p)["source"] for p in _column(several, "gf.provenance")]
     assert [e.rsplit("/", 1)[1] for e in eps] == ["t0.mcap", "t2.mcap"]  # source order
-    from gfvla_conversion.check.validate import validate_dataset
+    from fixtures.datasets import validated
 
-    assert validate_dataset(several, check_videos=False) == []
-    assert validate_dataset(one, check_videos=False) == []
+    assert validated(several, check_videos=False) == []
+    assert validated(one, check_videos=False) == []
 
 
 def _column(root, name):

@@ -15,6 +15,8 @@ from pathlib import Path
 
 import pytest
 
+from gfvla_conversion.readers.timebase import RunTimeBase
+from gfvla_conversion.run.run_spec import ReaderOptions
 from gfvla_data.errors import GfvlaError
 from fixtures.cli import cli
 from fixtures.sources import TOPIC_MAP, episode_set, make_bags
@@ -40,7 +42,8 @@ def bags(tmp_path_factory):
     write_trial(d / "t1.mcap", duration=1.0, mutate=edit("/left_arm/ee_pose", _nan_at_50))
     from gfvla_conversion.run.sources import probe_source
 
-    probe_source("trials", d / "t1.mcap", {"topic_map": str(TOPIC_MAP)}, want_cameras=True)  # passes the scan
+    reader = ReaderOptions(topic_map=str(TOPIC_MAP))
+    probe_source("trials", d / "t1.mcap", reader, RunTimeBase(30, 30.0), want_cameras=True)  # passes the scan
     return d
 
 

@@ -16,10 +16,9 @@ from pathlib import Path
 
 import pytest
 
-from fixtures.datasets import CONFIG, T, analyze, make_episode, spec
+from fixtures.datasets import CONFIG, T, analyze, make_episode, spec, validated
 from gfvla_conversion.common import schema as S
 from gfvla_conversion.cli import add_parser
-from gfvla_conversion.check.validate import validate_dataset
 from gfvla_conversion.write.writer import EnrichedDatasetWriter
 
 pytestmark = pytest.mark.timeout(240)
@@ -60,7 +59,7 @@ def test_merge_with_lerobot_edit_dataset_keeps_our_columns(pair, tmp_path):
                         "--operation.roots", json.dumps([str(a), str(b)])],
                        capture_output=True, text=True, env=env, timeout=200)
     assert r.returncode == 0, r.stderr[-2000:]
-    assert validate_dataset(out) == []
+    assert validated(out) == []
     ds = load(out)
     assert ds.meta.total_episodes == 3 and len(ds) == 3 * T
     assert sources(ds) == ["/data/demo_0.mp4", "/data/demo_1.mp4", "/data/demo_2.mp4"]
@@ -78,7 +77,7 @@ def test_delete_and_split_drop_episode_columns_and_restore_meta_brings_them_back
     kept = delete_episodes(load(a), [0], output_dir=tmp_path / "deleted", repo_id="local/deleted")
     root = Path(kept.root)
     assert "gf.plan" not in load(root).meta.episodes[0]  # LeRobot drops custom episode columns here
-    findings = validate_dataset(root)
+    findings = validated(root)
     assert [f.severity for f in findings] == ["warning"] and "gfvla restore-meta" in findings[0].message
     ds = load(root)
     assert sources(ds) == ["/data/demo_1.mp4"]  # per-frame constants survive, re-indexed
@@ -88,10 +87,10 @@ def test_delete_and_split_drop_episode_columns_and_restore_meta_brings_them_back
     add_parser(parser.add_subparsers(dest="command"))
     args = parser.parse_args(["restore-meta", str(root)])
     assert args.func(args) == 0
-    assert validate_dataset(root) == []
+    assert validated(root) == []
     assert load(root).meta.episodes[0]["gf.source"] == "/data/demo_1.mp4"
 
     parts = split_dataset(load(a), splits={"first": [0], "second": [1]}, output_dir=tmp_path / "split")
     second = Path(parts["second"].root)
     assert sources(load(second)) == ["/data/demo_1.mp4"]
-    assert [f.severity for f in validate_dataset(second)] == ["warning"]
+    assert [f.severity for f in validated(second)] == ["warning"]

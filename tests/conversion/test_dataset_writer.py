@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from fixtures.datasets import CONFIG, FPS, H, T, W, analyze, make_episode, spec
+from fixtures.datasets import CONFIG, FPS, H, T, W, analyze, make_episode, spec, validated
 from gfvla_conversion.common import schema as S
 from gfvla_conversion.write.writer import EnrichedDatasetWriter
 from gfvla_data.errors import GfvlaError
@@ -156,9 +156,8 @@ def test_episode_columns_and_filter(dataset):
 
 
 def test_validate_passes(dataset, capsys):
-    from gfvla_conversion.check.validate import validate_dataset
-
-    assert validate_dataset(dataset) == []
+    
+    assert validated(dataset) == []
     assert cli("validate", dataset) == 0
 
 

@@ -12,6 +12,8 @@ import pytest
 from gfvla_conversion.readers.demo_frames import FRAME_BUDGET, DepthFrames, VideoFrames
 from gfvla_conversion.readers.demo_state import UNKNOWN_GRIPPER, demo_hand_state
 from gfvla_conversion.readers.demos import read_demo
+from gfvla_conversion.readers.timebase import RunTimeBase
+from gfvla_conversion.run.run_spec import ReaderOptions
 from gfvla_conversion.common.episode import DUAL_ARM_NAMES
 from gfvla_conversion.perception.report import perception_report
 from gfvla_conversion.perception.synthetic import default_scene, write_demo
@@ -215,5 +217,5 @@ def test_a_demo_is_decoded_ahead_only_while_torch_is_being_imported(demo, monkey
     got = {}
     monkeypatch.setattr(sources, "torch_pending", lambda: pending)
     monkeypatch.setattr(demos, "read_demo", lambda *a, **k: got.update(k) or "episode")
-    assert sources.read_source("demos", demo, {"backend": "aruco"}) == "episode"
+    assert sources.read_source("demos", demo, ReaderOptions(backend="aruco"), RunTimeBase(None)) == "episode"
     assert (got["wait_while_decoding"] is sources.wait_for_torch) if pending else got["wait_while_decoding"] is None

@@ -107,3 +107,52 @@ def test_demo_at_a_lower_rate_writes_a_dataset(tmp_path):
     assert info["fps"] == 5 and info["total_frames"] == 20
     one_line_error(ConversionError, lambda: demo_at_rate(ep, 3), "--fps 3", "10")
 
+
+# --- the run's one time base ----------------------------------------------------------------------------------------
+
+def test_a_run_has_one_typed_time_base_worked_out_from_fps_the_map_and_its_grid():
+    import dataclasses
+
+    from gfvla_conversion.readers.timebase import RunTimeBase, demos_time_base, trials_time_base
+    from gfvla_conversion.readers.topic_map import load_topic_map
+
+    tm = load_topic_map(RECIPE)
+    assert tm.dataset_fps is None and tm.fps == 30
+    assert trials_time_base(tm, None, "x") == RunTimeBase(30, 30.0)  # the map's fps
+    assert trials_time_base(tm, 5, "x") == RunTimeBase(5, 30.0) and RunTimeBase(5, 30.0).stride == 6  # --fps
+    at_5 = dataclasses.replace(tm, dataset_fps=5.0)
+    assert trials_time_base(at_5, None, "x") == RunTimeBase(5, 30.0)  # the map's dataset_fps
+    assert trials_time_base(at_5, 10, "x") == RunTimeBase(10, 30.0)  # --fps over the map's
+    assert demos_time_base(None) == RunTimeBase(None) and demos_time_base(10) == RunTimeBase(10)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        RunTimeBase(5, 30.0).dataset_fps = 6
+    one_line_error(ConversionError, lambda: trials_time_base(tm, 7, "map.yaml"), "map.yaml", "--fps 7", "30")
+    one_line_error(ConversionError, lambda: demos_time_base(2.5), "--fps 2.5", "whole number")
+    one_line_error(ConversionError, lambda: demos_time_base(0), "--fps 0", "positive whole number")
+
+
+def test_the_run_spec_carries_the_time_base_and_typed_reader_options(bag, tmp_path):
+    from gfvla_conversion.readers.timebase import RunTimeBase
+    from gfvla_conversion.run.convert import build_run_spec
+    from gfvla_conversion.run.run_spec import ConvertOptions, ReaderOptions, RunSpec
+
+    spec = build_run_spec(ConvertOptions("trials", [bag], tmp_path / "out", topic_map=RECIPE, fps=5, progress=False))
+    assert spec.time_base == RunTimeBase(5, 30.0) and spec.dataset_spec().fps == 5
+    assert spec.reader == ReaderOptions(topic_map=str(RECIPE.resolve()))
+    again = RunSpec.from_dict(spec.to_dict())
+    assert again.time_base == spec.time_base and again.reader == spec.reader and again.identity() == spec.identity()
+
+
+def test_the_fps_default_and_the_whole_number_check_are_written_once():
+    """`fps or map.dataset_fps or map.fps` and the whole-number test of a rate live in timebase.py only."""
+    import re
+
+    root = Path(__file__).resolve().parents[2] / "conversion" / "gfvla_conversion"
+    chain, whole = [], []
+    for path in sorted(root.rglob("*.py")):
+        text = path.read_text()
+        if re.search(r"dataset_fps or \w+\.fps|or tm\.dataset_fps|or topic_map\.dataset_fps", text):
+            chain.append(path.name)
+        if re.search(r"fps [!=]= round\(|int\(\w*\.?fps\) != ", text):
+            whole.append(path.name)
+    assert chain == ["timebase.py"] and whole == ["timebase.py"]

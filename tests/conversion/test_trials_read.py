@@ -215,9 +215,12 @@ def test_read_source_decodes_the_cameras_ahead_with_the_same_frames(bag, episode
     from gfvla_conversion.readers import demo_frames
     from gfvla_conversion.run.sources import read_source
 
-    reader = {"topic_map": str(RECIPE), "dataset_fps": None}
+    from gfvla_conversion.readers.timebase import RunTimeBase
+    from gfvla_conversion.run.run_spec import ReaderOptions
+
+    reader, time_base = ReaderOptions(topic_map=str(RECIPE)), RunTimeBase(30, 30.0)
     lazy = {name: [f.copy() for f in cam] for name, cam in episode.cameras.items()}
-    ahead = read_source("trials", bag, reader)
+    ahead = read_source("trials", bag, reader, time_base)
     assert set(ahead.cameras) == set(lazy)
     for name, cam in ahead.cameras.items():
         assert isinstance(cam, demo_frames.KeptFrames) and cam.kept  # decoded in the reading thread
@@ -225,7 +228,7 @@ def test_read_source_decodes_the_cameras_ahead_with_the_same_frames(bag, episode
         assert len(frames) == len(lazy[name]) and all(np.array_equal(a, b) for a, b in zip(frames, lazy[name]))
     assert demo_frames.FRAME_BUDGET.used == 0  # handed over and released
     monkeypatch.setattr(demo_frames.FRAME_BUDGET, "limit", 0)  # no room: the writer decodes from the bag
-    lazy_again = read_source("trials", bag, reader)
+    lazy_again = read_source("trials", bag, reader, time_base)
     assert all(not isinstance(c, demo_frames.KeptFrames) or not c.kept for c in lazy_again.cameras.values())
     for name, cam in lazy_again.cameras.items():
         assert all(np.array_equal(a, b) for a, b in zip(cam, lazy[name]))

@@ -12,8 +12,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from fixtures.datasets import CONFIG, analyze, make_episode, spec
-from gfvla_conversion.check.validate import has_errors, validate_dataset
+from fixtures.datasets import CONFIG, analyze, make_episode, spec, validated
+from gfvla_conversion.check.validate import has_errors
 
 pytestmark = pytest.mark.timeout(180)
 
@@ -27,7 +27,7 @@ def dataset(tmp_path_factory):
         for seed in (0, 1):
             ep = make_episode(seed)
             w.add_episode(ep, analyze(ep.tracks))
-    assert validate_dataset(out) == [] and validate_dataset(out, deep=True) == []
+    assert validated(out) == [] and validated(out, deep=True) == []
     return out
 
 
@@ -65,11 +65,11 @@ def test_truncated_video_with_an_intact_header_is_caught(copy):
     moved.unlink()
     with av.open(str(path)) as c:
         assert c.streams.video[0].frames == 80  # what the old check trusted
-    quick = validate_dataset(copy)
+    quick = validated(copy)
     assert has_errors(quick)
     assert _errors(quick, "episode 1: its last frame")
     assert not _errors(quick, "episode 0: its first frame")
-    deep = validate_dataset(copy, deep=True)
+    deep = validated(copy, deep=True)
     assert _errors(deep, "episode 1:") and any("frames decode" in f.message for f in deep)
 
 
@@ -80,7 +80,7 @@ def test_codec_in_info_json_must_match_the_files(copy):
     assert info["features"][key]["info"]["video.codec"] == "h264"
     info["features"][key]["info"]["video.codec"] = "mpeg4"
     info_path.write_text(json.dumps(info))
-    [f] = _errors(validate_dataset(copy), "declares video.codec")
+    [f] = _errors(validated(copy), "declares video.codec")
     assert "holds h264" in f.message and "'mpeg4'" in f.message
 
 
@@ -102,7 +102,7 @@ def test_nan_in_observation_state_is_an_error(copy):
     def poison(x):
         x[45, 2] = np.nan
     _rewrite(copy, "observation.state", poison)
-    [f] = _errors(validate_dataset(copy, check_videos=False), "observation.state is NaN")
+    [f] = _errors(validated(copy, check_videos=False), "observation.state is NaN")
     assert "episode 1 frame 5" in f.message and "left_z" in f.message
 
 
@@ -111,7 +111,7 @@ def test_negative_mi_is_an_error_but_the_sentinel_is_not(copy):
         assert (x == -1).any() or (x >= 0).all()  # the dataset itself holds only the sentinel or values >= 0
         x[3, 0] = -0.25
     _rewrite(copy, "gf.mi", negative)
-    [f] = _errors(validate_dataset(copy, check_videos=False), "gf.mi holds")
+    [f] = _errors(validated(copy, check_videos=False), "gf.mi holds")
     assert "-0.25" in f.message and "episode 0 frame 3" in f.message
 
 
@@ -119,7 +119,7 @@ def test_videos_in_the_wrong_folder_are_few_lines_with_the_likely_cause(copy):
     info = json.loads((copy / "meta" / "info.json").read_text())
     info["video_path"] = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
     (copy / "videos").rename(copy / "video")
-    findings = validate_dataset(copy)
+    findings = validated(copy)
     missing = [f for f in findings if "missing" in f.message]
     assert 1 <= len(missing) <= 6
     assert any("video/" in f.message and "video_path" in f.message for f in missing)
@@ -156,5 +156,5 @@ def test_a_v21_dataset_names_lerobots_converter(copy):
     info = json.loads(info_path.read_text())
     info["codebase_version"] = "v2.1"
     info_path.write_text(json.dumps(info))
-    findings = validate_dataset(copy)
+    findings = validated(copy)
     assert len(findings) == 1 and "convert_dataset_v21_to_v30" in findings[0].message

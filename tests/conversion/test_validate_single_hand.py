@@ -7,7 +7,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from fixtures.datasets import CONFIG, analyze, make_episode, spec
+from fixtures.datasets import CONFIG, analyze, make_episode, spec, validated
 from gfvla_conversion.common.schema import GF_PRIMITIVE_INDEX, DatasetSpec, Roster, RosterEntity
 
 pytestmark = pytest.mark.timeout(120)
@@ -32,19 +32,18 @@ def one_hand(tmp_path_factory):
 
 
 def test_single_hand_dataset_validates(one_hand):
-    from gfvla_conversion.check.validate import validate_dataset
-
+    
     [f] = [f for f in pq.ParquetFile(next((one_hand / "data").rglob("*.parquet"))).schema_arrow
            if f.name == GF_PRIMITIVE_INDEX]
     assert not pa.types.is_list(f.type) and not pa.types.is_fixed_size_list(f.type)  # the case being tested
-    assert validate_dataset(one_hand) == []
-    assert validate_dataset(one_hand, check_videos=False, level="quick") == []  # what gfvla convert runs
+    assert validated(one_hand) == []
+    assert validated(one_hand, check_videos=False, level="quick") == []  # what gfvla convert runs
 
 
 def test_single_hand_index_out_of_range_is_caught(one_hand, tmp_path):
     import shutil
 
-    from gfvla_conversion.check.validate import has_errors, validate_dataset
+    from gfvla_conversion.check.validate import has_errors
 
     bad = tmp_path / "bad"
     shutil.copytree(one_hand, bad)
@@ -54,6 +53,6 @@ def test_single_hand_index_out_of_range_is_caught(one_hand, tmp_path):
     t = t.set_column(i, t.schema.field(i), pa.array([99] * t.num_rows, t.schema.field(i).type))
     pq.write_table(t, f)
     for level in ("full", "quick"):
-        findings = validate_dataset(bad, check_videos=False, level=level)
+        findings = validated(bad, check_videos=False, level=level)
         assert has_errors(findings), level
         assert any("gf.primitive_index" in x.message for x in findings), level

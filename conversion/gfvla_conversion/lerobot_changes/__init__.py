@@ -45,6 +45,13 @@ from gfvla_conversion.lerobot_changes.deferred_imports import DEFERRED, IMAGE_TR
 REPLACEMENTS = ("image_stats", "depth_quantize", "rgb_handover", "embed_noop")
 
 
+def for_encoding(streaming: bool) -> tuple[str, ...]:
+    """What a run replaces for its way of encoding: everything with LeRobot's streaming encoder (whose threads are
+    what the statistics, the depth table and the RGB hand-over speed up), only the embed skip with its batch
+    encoding (kept for measurement)."""
+    return tuple(REPLACEMENTS) if streaming else ("embed_noop",)
+
+
 def replacement(name: str) -> types.ModuleType:
     """The module of this room that replaces LeRobot's part `name`."""
     return importlib.import_module(f"{__name__}.{name}")

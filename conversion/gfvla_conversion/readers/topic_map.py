@@ -46,6 +46,7 @@ from typing import Any, Literal
 import numpy as np
 
 from gfvla_conversion.common.episode import ARM_FIELDS, DUAL_ARM_NAMES
+from gfvla_conversion.readers.timebase import is_whole_fps
 from gfvla_data.fileio import read_document
 from gfvla_conversion.common.errors import TopicMapError
 
@@ -240,10 +241,10 @@ def topic_map_from_dict(data: Any, source: str = "<topic map>") -> TopicMap:
     if fmt != FORMAT:
         root.fail(f"format {fmt!r} is not {FORMAT!r}; this gfvla reads {FORMAT} topic maps")
     fps = root.num("fps", DEFAULT_FPS)
-    if fps != round(fps):
+    if not is_whole_fps(fps):
         root.fail(f"fps {fps:g} must be a whole number; LeRobot datasets have an integer fps")
     dataset_fps = root.num("dataset_fps", fps) if root.data.get("dataset_fps") is not None else None
-    if dataset_fps is not None and (dataset_fps != round(dataset_fps) or dataset_fps > fps
+    if dataset_fps is not None and (not is_whole_fps(dataset_fps) or dataset_fps > fps
                                     or round(fps) % round(dataset_fps)):
         root.fail(f"dataset_fps {dataset_fps:g} must be a whole number that divides fps {fps:g} (e.g. 5 for 30)")
     gap = root.num("max_gap_s", DEFAULT_MAX_GAP_S)

@@ -67,7 +67,7 @@ def read_trial(path: str | Path, topic_map: TopicMap | str | Path, dataset_fps: 
     tm = topic_map if isinstance(topic_map, TopicMap) else load_topic_map(topic_map)
     bag = open_bag(path)
     src = str(bag.path)
-    stride = timebase.stride_for(tm.fps, dataset_fps or tm.dataset_fps or tm.fps, f"{src} ({tm.source})")
+    stride = timebase.trials_time_base(tm, dataset_fps, f"{src} ({tm.source})").stride
     topics = check_bag_topics(bag, tm)
     channels, objects = topics.channels, topics.objects
     samples = _collect(bag, tm, topics.kinds, channels)

@@ -54,12 +54,13 @@ from gfvla_conversion.write.background_import import WriterUnavailable, start_wr
 from gfvla_conversion.run.chunk_manifest import missing_chunks
 from gfvla_conversion.common.environment_errors import classify as classify_environment
 from gfvla_conversion.common.errors import WriteFailure, one_line
+from gfvla_conversion.readers.timebase import is_whole_fps
 from gfvla_conversion.run.finish import finish, remove_partial
 from gfvla_conversion.run.output_lock import OutputLock
 from gfvla_conversion.run.report import RunSummary
 from gfvla_conversion.run.roster_file import read_roster_file
 from gfvla_conversion.run.run_spec import ConvertOptions, PlannedSource, RunSpec, chunk_layout, spec_to_dict
-from gfvla_conversion.run.sources import expand_sources, reader_options, scan_sources, source_key
+from gfvla_conversion.run.sources import expand_sources, reader_options, run_time_base, scan_sources, source_key
 from gfvla_data.errors import GfvlaError
 
 log = logging.getLogger(__name__)
@@ -76,16 +77,17 @@ def build_run_spec(opts: ConvertOptions, write_here: bool = False) -> RunSpec:
     cfg = EngineConfig.from_file(opts.config) if opts.config else EngineConfig()
     cfg.validate()
     reader = reader_options(opts.kind, topic_map=opts.topic_map, backend=opts.backend,
-                            backend_options=opts.backend_options, fps=opts.fps)
+                            backend_options=opts.backend_options)
+    time_base = run_time_base(opts.kind, reader, opts.fps)
     paths = expand_sources(opts.kind, opts.sources)
     sources = [PlannedSource(i, str(p.resolve()), source_key(p)) for i, p in enumerate(paths)]
     explicit = read_roster_file(opts.entities) if opts.entities else None
     if write_here:
         start_writer_imports()
-    scan = scan_sources(opts.kind, sources, reader, opts.on_error, opts.progress)
+    scan = scan_sources(opts.kind, sources, reader, time_base, opts.on_error, opts.progress)
     roster = explicit or scan.roster()
     fps = scan.first.fps
-    if int(fps) != fps:
+    if not is_whole_fps(fps):
         raise GfvlaError(f"{paths[0]}: {fps} fps is not a whole number, which LeRobot needs; resample the sources "
                          "(trials: set fps in the topic map)")
     spec = S.DatasetSpec(roster=roster, fps=int(fps), cameras=tuple(scan.first.cameras), planar=bool(cfg.planar),
@@ -93,7 +95,7 @@ def build_run_spec(opts: ConvertOptions, write_here: bool = False) -> RunSpec:
     S.build_features(spec)  # refuse bad names now
     return RunSpec(kind=opts.kind, out=str(opts.out.resolve()), repo_id=opts.repo_id or f"local/{opts.out.name}",
                    on_error=opts.on_error, sources=sources, spec=spec_to_dict(spec), engine_config=cfg.to_dict(),
-                   reader=reader, encoder_threads=opts.encoder_threads, encoding=opts.encoding.to_dict(),
+                   reader=reader, time_base=time_base, encoder_threads=opts.encoder_threads, encoding=opts.encoding.to_dict(),
                    probe_skips=scan.skips,
                    # every source, probe-skipped ones too (a chunk skips them): a resume whose pre-scan reads a
                    # source the first one could not still finds it in a chunk
@@ -143,7 +145,8 @@ def convert(opts: ConvertOptions) -> RunSummary:
     """Run a whole conversion locally: rank 0 in this process, ranks 1.. (if any) on datatrove's local executor in a
     child process (`scaleout.run_local`). LeRobot's parts that gfvla makes faster are replaced while it runs and are
     LeRobot's own again when it returns (`lerobot_changes.installed`)."""
-    with lerobot_changes.installed(now=False):  # replaced once the writer's modules are imported
+    changes = lerobot_changes.for_encoding(opts.encoding.streaming)
+    with lerobot_changes.installed(changes, now=False):  # replaced once the writer's modules are imported
         return _convert(opts)
 
 

@@ -37,7 +37,7 @@ def convert_chunk(spec: RunSpec, c: int, on_source=None) -> list[SourceResult]:
     results: list[SourceResult] = []
     try:
         def read(i: int):
-            episode = read_source(spec.kind, spec.sources[i].path, spec.reader)
+            episode = read_source(spec.kind, spec.sources[i].path, spec.reader, spec.time_base)
             analysis = analyze(episode.tracks, cfg, episode.instruction)
             return to_dataset_frames(episode, analysis)  # source rate -> dataset rate
 

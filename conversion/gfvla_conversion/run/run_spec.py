@@ -13,10 +13,11 @@ from pathlib import Path
 
 from gfvla_conversion.common import atomic_json
 from gfvla_conversion.common import schema as S
+from gfvla_conversion.readers.timebase import RunTimeBase
 from gfvla_conversion.write.encoding import EncodingOptions
 from gfvla_data.errors import GfvlaError
 
-RUN_FORMAT = "gfvla.convert_run/2"  # /2: chunks of many sources
+RUN_FORMAT = "gfvla.convert_run/3"  # /2: chunks of many sources; /3: typed reader options and time base
 DEFAULT_CHUNK_EPISODES = 100
 KINDS = ("demos", "trials")
 ON_ERROR = ("skip", "fail")
@@ -33,8 +34,7 @@ class ConvertOptions:
     backend: str = "aruco"  # demos
     backend_options: dict = field(default_factory=dict)  # demos: {backend name: {option: value}}
     topic_map: Path | None = None  # trials
-    fps: float | None = None  # the dataset's fps (trials default: the topic map's dataset_fps, else its fps; demos:
-    # the video's)
+    fps: float | None = None  # --fps: the dataset's fps (`RunTimeBase` works out the default once)
     config: Path | None = None  # engine config file
     entities: Path | None = None  # roster file
     vcodec: str = S.DEFAULT_VCODEC
@@ -84,6 +84,16 @@ class PlannedSource:
         return f"{self.index:06d}-{self.key[:16]}"
 
 
+@dataclass(frozen=True)
+class ReaderOptions:
+    """How every source of a run is read, besides its time base: trials, the topic map; demos, the perception
+    back-end and its options."""
+
+    topic_map: str | None = None  # trials: the resolved path of the topic map
+    backend: str | None = None  # demos: the perception back-end (`a+b` joins several)
+    backend_options: dict = field(default_factory=dict)  # demos: {back-end name: {option: value}}
+
+
 @dataclass
 class RunSpec:
     """Everything a worker needs to convert any source of the run, stored as `<out>.partial/run.json`."""
@@ -95,7 +105,8 @@ class RunSpec:
     sources: list[PlannedSource]
     spec: dict  # DatasetSpec as JSON
     engine_config: dict
-    reader: dict  # demos: backend, backend_options; trials: topic_map
+    reader: ReaderOptions
+    time_base: RunTimeBase  # the dataset's fps against the sources' (worked out once, before the pre-scan)
     chunks: list[list[int]] = field(default_factory=list)  # source indices of each chunk, contiguous, in order
     encoder_threads: int | None = None
     encoding: dict = field(default_factory=dict)  # EncodingOptions.to_dict(): how, not what, is written
@@ -146,6 +157,8 @@ class RunSpec:
     def from_dict(cls, d: dict) -> "RunSpec":
         d = dict(d)
         d["sources"] = [PlannedSource(**s) for s in d["sources"]]
+        d["reader"] = ReaderOptions(**d["reader"])
+        d["time_base"] = RunTimeBase.from_dict(d["time_base"])
         return cls(**d)
 
     def save(self) -> None:

@@ -36,6 +36,12 @@ from gfvla_conversion.run.finish import finish
 from gfvla_conversion.run.run_spec import RunSpec
 
 
+def _changes(spec: RunSpec) -> tuple[str, ...]:
+    from gfvla_conversion.write.encoding import EncodingOptions
+
+    return lerobot_changes.for_encoding(EncodingOptions.from_dict(spec.encoding).streaming)
+
+
 class ConvertChunks(PipelineStep):
     """Convert this rank's chunks of the run spec in `<partial>`, one dataset of many sources each."""
 
@@ -54,7 +60,8 @@ class ConvertChunks(PipelineStep):
             conversion_only_process()
         start_writer_imports()  # while the first source is read
         spec = RunSpec.load(self.partial)
-        with lerobot_changes.installed(now=False):  # a worker's part of the run: LeRobot's parts as convert() has them
+        # a worker's part of the run: LeRobot's parts replaced as convert() has them
+        with lerobot_changes.installed(_changes(spec), now=False):
             for c in rank_chunks(spec, rank, world_size):
                 with self.track_time():
                     results = convert_chunk(spec, c)
@@ -87,7 +94,7 @@ class FinishRun(PipelineStep):
     def run(self, data: Any = None, rank: int = 0, world_size: int = 1):
         if rank == 0:
             spec = RunSpec.load(self.partial)
-            with lerobot_changes.installed(now=False):
+            with lerobot_changes.installed(_changes(spec), now=False):
                 rep = finish(spec, Path(self.report) if self.report else None)
             self.stat_update("episodes", value=rep["episodes"])
             self.stat_update("frames", value=rep["frames"])

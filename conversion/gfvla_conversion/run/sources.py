@@ -13,8 +13,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from gfvla_conversion.common import schema as S
-from gfvla_conversion.write.background_import import torch_pending, wait_for_torch
 from gfvla_conversion.common.errors import naming, one_line
+from gfvla_conversion.readers.timebase import RunTimeBase
+from gfvla_conversion.run.run_spec import ReaderOptions
+from gfvla_conversion.write.background_import import torch_pending, wait_for_torch
 from gfvla_data.errors import GfvlaError
 from gfvla_data.tracks import Entity
 
@@ -64,21 +66,28 @@ def source_key(path: Path) -> str:
     return h.hexdigest()
 
 
-def reader_options(kind: str, *, topic_map: Path | None, backend: str, backend_options: dict,
-                   fps: float | None) -> dict:
+def reader_options(kind: str, *, topic_map: Path | None, backend: str, backend_options: dict) -> ReaderOptions:
     """The reader's options as stored in the run spec, after refusing a bad recipe or back-end up front."""
-    from gfvla_conversion.readers.timebase import stride_for
+    if kind == "trials":
+        from gfvla_conversion.readers.topic_map import load_topic_map
+
+        load_topic_map(topic_map)
+        return ReaderOptions(topic_map=str(Path(topic_map).resolve()))
+    from gfvla_conversion.perception import create_backend
+
+    create_backend(backend, backend_options)  # an unknown back-end or option
+    return ReaderOptions(backend=backend, backend_options=backend_options)
+
+
+def run_time_base(kind: str, reader: ReaderOptions, fps: float | None) -> RunTimeBase:
+    """The run's time base from --fps `fps` (trials: and the topic map), once, before any source is read."""
+    from gfvla_conversion.readers import timebase
 
     if kind == "trials":
         from gfvla_conversion.readers.topic_map import load_topic_map
 
-        tm = load_topic_map(topic_map)
-        stride_for(tm.fps, fps or tm.dataset_fps or tm.fps, str(topic_map))
-        return {"topic_map": str(Path(topic_map).resolve()), "dataset_fps": fps}
-    from gfvla_conversion.perception import create_backend
-
-    create_backend(backend, backend_options)  # an unknown back-end or option
-    return {"backend": backend, "backend_options": backend_options, "dataset_fps": fps}
+        return timebase.trials_time_base(load_topic_map(reader.topic_map), fps, reader.topic_map)
+    return timebase.demos_time_base(fps)
 
 
 def decode_cameras_now(episode):
@@ -94,23 +103,23 @@ def decode_cameras_now(episode):
     return episode
 
 
-def read_source(kind: str, path: str | Path, reader: dict):
-    """The SourceEpisode of one source."""
+def read_source(kind: str, path: str | Path, reader: ReaderOptions, time_base: RunTimeBase):
+    """The SourceEpisode of one source, at the run's time base."""
     # The readers' SciPy calls look at torch: never at a half-imported one. While it is imported, a demo's frames
     # are decoded (mostly outside the interpreter lock, on the core the import leaves idle).
     if kind == "trials":
         from gfvla_conversion.readers.trials import read_trial
 
         wait_for_torch()
-        return decode_cameras_now(read_trial(path, reader["topic_map"], reader.get("dataset_fps")))
+        return decode_cameras_now(read_trial(path, reader.topic_map, time_base.dataset_fps))
     from gfvla_conversion.readers.demos import read_demo
 
-    episode = read_demo(path, reader["backend"], backend_options=reader.get("backend_options") or None,
+    episode = read_demo(path, reader.backend, backend_options=reader.backend_options or None,
                         wait_while_decoding=wait_for_torch if torch_pending() else None)
-    if reader.get("dataset_fps"):
+    if time_base.dataset_fps is not None:
         from gfvla_conversion.readers.timebase import demo_at_rate
 
-        episode = demo_at_rate(episode, reader["dataset_fps"])
+        episode = demo_at_rate(episode, time_base.dataset_fps)
     return episode
 
 
@@ -124,12 +133,12 @@ class Probe:
     cameras: list[S.CameraSpec]
 
 
-def _probe_trial(path: Path, reader: dict, want_cameras: bool) -> Probe:
+def _probe_trial(path: Path, reader: ReaderOptions, time_base: RunTimeBase, want_cameras: bool) -> Probe:
     from gfvla_conversion.readers.bags import decode_image, open_bag
     from gfvla_conversion.readers.topic_map import load_topic_map
     from gfvla_conversion.readers.trials import check_bag_topics
 
-    tm = load_topic_map(reader["topic_map"])
+    tm = load_topic_map(reader.topic_map)
     bag = open_bag(path)
     topics = check_bag_topics(bag, tm)  # before decoding any image
     cams = []
@@ -141,10 +150,10 @@ def _probe_trial(path: Path, reader: dict, want_cameras: bool) -> Probe:
             h, w = decode_image(m.decode(), m.type, f"{m.file}: {cam.topic} message 0").shape[:2]
             cams.append(S.CameraSpec(cam.name, int(h), int(w)))
     ents = [Entity(n, k, lab) for n, k, lab in topics.entities(tm)]
-    return Probe(ents, float(reader.get("dataset_fps") or tm.dataset_fps or tm.fps), cams)
+    return Probe(ents, float(time_base.dataset_fps), cams)
 
 
-def _probe_demo(path: Path, reader: dict, want_cameras: bool) -> Probe:
+def _probe_demo(path: Path, reader: ReaderOptions, time_base: RunTimeBase, want_cameras: bool) -> Probe:
     from gfvla_conversion.readers.demos import open_rgb, read_meta
     from gfvla_conversion.perception import create_backend
 
@@ -159,18 +168,19 @@ def _probe_demo(path: Path, reader: dict, want_cameras: bool) -> Probe:
             cdir = path / "cameras" / cam
             rgb = open_rgb(cdir, n)
             cams.append(S.CameraSpec(cam, int(rgb.height), int(rgb.width), depth=(cdir / "depth").is_dir()))
-    ents = create_backend(reader["backend"], reader.get("backend_options") or {}).entities(path)
+    ents = create_backend(reader.backend, reader.backend_options).entities(path)
     if ents is None:  # no cheap way: run the reader (perception) once for its entities
-        ents = list(read_source("demos", path, reader).tracks.entities)
-    if reader.get("dataset_fps"):
-        from gfvla_conversion.readers.timebase import stride_for
+        ents = list(read_source("demos", path, reader, time_base).tracks.entities)
+    if time_base.dataset_fps is None:
+        return Probe(ents, float(meta["fps"]), cams)
+    from gfvla_conversion.readers.timebase import stride_for
 
-        stride_for(float(meta["fps"]), float(reader["dataset_fps"]), str(path))
-    return Probe(ents, float(reader.get("dataset_fps") or meta["fps"]), cams)
+    stride_for(float(meta["fps"]), float(time_base.dataset_fps), str(path))
+    return Probe(ents, float(time_base.dataset_fps), cams)
 
 
-def probe_source(kind: str, path: Path, reader: dict, want_cameras: bool) -> Probe:
-    return (_probe_trial if kind == "trials" else _probe_demo)(path, reader, want_cameras)
+def probe_source(kind: str, path: Path, reader: ReaderOptions, time_base: RunTimeBase, want_cameras: bool) -> Probe:
+    return (_probe_trial if kind == "trials" else _probe_demo)(path, reader, time_base, want_cameras)
 
 
 @dataclass
@@ -190,7 +200,8 @@ class Scan:
         return S.Roster.union((path, p.entities) for path, p in self.probes.items())
 
 
-def scan_sources(kind: str, sources: list, reader: dict, on_error: str, progress: bool) -> Scan:
+def scan_sources(kind: str, sources: list, reader: ReaderOptions, time_base: RunTimeBase, on_error: str,
+                 progress: bool) -> Scan:
     """Probe every source (`PlannedSource`s), cameras from the first readable one. A source that cannot be read
     stops the run (`on_error` "fail") or is recorded as skipped."""
     probes: dict[str, Probe] = {}
@@ -202,7 +213,7 @@ def scan_sources(kind: str, sources: list, reader: dict, on_error: str, progress
         it = tqdm(sources, desc="scan sources", unit="src", leave=False)
     for s in it:
         try:
-            p = probe_source(kind, Path(s.path), reader, want_cameras=not probes)
+            p = probe_source(kind, Path(s.path), reader, time_base, want_cameras=not probes)
         except Exception as exc:  # noqa: BLE001 -- every source error is reported or stops the run
             if on_error == "fail":
                 raise GfvlaError(naming(s.path, one_line(exc))) from None

@@ -35,6 +35,7 @@ from gfvla_conversion.lerobot_changes.streaming_encoder import check_no_drops, s
 from gfvla_conversion.write.encoding import EncodingOptions, depth_encoder, rgb_encoder
 from gfvla_conversion.common.environment_errors import classify as classify_environment
 from gfvla_conversion.common.episode import SourceEpisode
+from gfvla_conversion.readers.timebase import is_whole_fps
 from gfvla_conversion.write.episode_rows import (AnalysisLike, episode_constants, graph_columns, language_rows, plan_dict,
                                           recorded_rows)
 from gfvla_data.errors import GfvlaError
@@ -103,7 +104,7 @@ class EnrichedDatasetWriter:
             raise GfvlaError(f"{self.out}: already exists; choose a new output directory or remove it")
         if self.partial.exists():
             raise GfvlaError(f"{self.partial}: left by an interrupted run; remove it and convert again")
-        if int(spec.fps) != spec.fps or spec.fps <= 0:
+        if not is_whole_fps(spec.fps):
             raise GfvlaError(f"fps {spec.fps}: LeRobot needs a positive whole number; resample the sources")
         self.spec = spec
         self.engine_config = engine_config

@@ -1,25 +1,26 @@
 """Speed of the whole engine (`pipeline.analyze`) on one core, and what boundary refinement costs.
 
-Tracks: the synthetic `busy_table` demo (2 hands x 10 blocks at 30 fps, two minutes of both hands moving blocks
-between spots: about 60 pick-and-place subtasks, so refinement has some 300 boundaries to place), 2 mm noise and
-2 % of entity-frames masked; 1 s window. Prints
+Tracks: the synthetic `busy_table` demo (2 hands x 10 blocks at 30 fps, two minutes of both hands moving
+blocks between spots: about 60 pick-and-place subtasks, so refinement has some 300 boundaries to place), 2 mm
+noise and 2 % of entity-frames masked; 1 s window. Prints
 (1) frames/s of `analyze` with the defaults: features, state machine, boundary refinement, segmentation and plan
     (scene graphs are built per frame when read, see `gfvla_data.graphs.FrameGraphs`), target >= 30,000;
-(2) the same with every scene graph also built (what writing them out adds before serialisation), for reference;
-(3) the time ratio of `analyze` with and without boundary refinement (`refine_boundaries=False`) and with and
+(2) the same with every scene graph also built (what writing them out adds before serialisation), for
+reference; (3) the time ratio of `analyze` with and without boundary refinement (`refine_boundaries=False`) and with and
     without the rigid-coupling check, measured in the same process;
 (4) `compute_features` alone on the same tracks and its share of `analyze` (a ratio that load from other processes
     barely changes, to compare with `bench_infotheory.py`'s absolute figure).
-Medians of several rounds (each times every measurement once, so that load from other processes hits all alike)
-after a warm-up round (numba compilation excluded). Exits 1 if the target is missed.
+Medians of several rounds (each times every measurement once, so that load from other processes hits all
+alike) after a warm-up round (numba compilation excluded). Exits 1 if the target is missed.
 
     .venv/bin/python benchmarks/bench_analyze.py [--repeats 9]
 """
 
 from __future__ import annotations
 
-from _report import record
 import os
+
+from _report import record
 
 # One core, set before numba/numpy load their thread pools.
 for _var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
@@ -65,6 +66,7 @@ def main(argv: list[str] | None = None) -> int:
             if graphs:
                 for _ in a.graphs:
                     pass
+
         return call
 
     # Timed in rounds, one call of each per round, so that load from other processes hits all alike.
@@ -77,21 +79,30 @@ def main(argv: list[str] | None = None) -> int:
     }
     medians = time_rounds(calls, args.repeats)
     t_default, t_graphs, t_unrefined, t_no_rigid, t_features = (
-        medians[k] for k in ("default", "graphs", "unrefined", "no_rigid", "features"))
+        medians[k] for k in ("default", "graphs", "unrefined", "no_rigid", "features")
+    )
     fps = frames / t_default
     a = analyze(tracks, cfg)
-    print(f"tracks: {frames} frames, 2 hands x 10 objects, {len(a.segmentation.subtasks)} subtasks, "
-          f"{len(a.segmentation.primitives)} primitives")
+    print(
+        f"tracks: {frames} frames, 2 hands x 10 objects, {len(a.segmentation.subtasks)} subtasks, "
+        f"{len(a.segmentation.primitives)} primitives"
+    )
     print(f"(1) analyze, defaults:                  {fps:12,.0f} frames/s  (target >= {TARGET_FPS:,})")
     print(f"(2) analyze + every scene graph built:  {frames / t_graphs:12,.0f} frames/s")
     print(f"(3) time with / without refinement:     {t_default / t_unrefined:12.2f}x")
     print(f"    time with / without rigid check:    {t_default / t_no_rigid:12.2f}x")
-    print(f"(4) compute_features alone:             {frames / t_features:12,.0f} frames/s, "
-          f"{t_features / t_default:.0%} of analyze")
+    print(
+        f"(4) compute_features alone:             {frames / t_features:12,.0f} frames/s, "
+        f"{t_features / t_default:.0%} of analyze"
+    )
     ok = fps >= TARGET_FPS
     print("target met" if ok else "TARGET MISSED")
-    record("`analyze`, defaults, busy_table (2 hands x 10 blocks), one core", f"{fps:,.0f} frames/s",
-           f">= {TARGET_FPS:,}", ok)
+    record(
+        "`analyze`, defaults, busy_table (2 hands x 10 blocks), one core",
+        f"{fps:,.0f} frames/s",
+        f">= {TARGET_FPS:,}",
+        ok,
+    )
     record("time with / without boundary refinement", f"{t_default / t_unrefined:.2f}x")
     record("`analyze` + every scene graph built", f"{frames / t_graphs:,.0f} frames/s")
     return 0 if ok else 1

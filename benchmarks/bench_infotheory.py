@@ -14,8 +14,9 @@ Medians of several repeats after a warm-up run (numba compilation excluded). Exi
 
 from __future__ import annotations
 
-from _report import record
 import os
+
+from _report import record
 
 # One core, set before numba/numpy load their thread pools.
 for _var in ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
@@ -78,8 +79,18 @@ def time_interleaved(fn_a, fn_b, repeats: int) -> tuple[float, float]:
     return statistics.median(times_a), statistics.median(times_b)
 
 
-def naive_frame(t: int, pos: np.ndarray, valid: np.ndarray, hands: list[int], objects: list[int],
-                window: int, quantum: float, trend: int, mi_hist: np.ndarray, ent_hist: np.ndarray) -> None:
+def naive_frame(
+    t: int,
+    pos: np.ndarray,
+    valid: np.ndarray,
+    hands: list[int],
+    objects: list[int],
+    window: int,
+    quantum: float,
+    trend: int,
+    mi_hist: np.ndarray,
+    ent_hist: np.ndarray,
+) -> None:
     """The same quantities for frame t, one window at a time with scipy/sklearn/numpy."""
     t_count = pos.shape[0]
     lo, hi = max(0, t - window // 2), min(t_count, t - window // 2 + window)
@@ -96,18 +107,18 @@ def naive_frame(t: int, pos: np.ndarray, valid: np.ndarray, hands: list[int], ob
                 mutual_info_score(q[both, h, a], q[both, o, a])
             d = np.linalg.norm(pos[lo:hi, h] - pos[lo:hi, o], axis=1)[both]
             d.mean()
-            v = mi_hist[max(0, t - trend + 1):t + 1, h, o]
+            v = mi_hist[max(0, t - trend + 1) : t + 1, h, o]
             v = v[np.isfinite(v)]
-            np.sum(np.diff(v) < 0) > (len(v) - 1) / 2
+            _ = np.sum(np.diff(v) < 0) > (len(v) - 1) / 2  # the trend test (timed, result unused)
     for i, a in enumerate(objects):
-        for b in objects[i + 1:]:
+        for b in objects[i + 1 :]:
             both = ok[:, a] & ok[:, b]
             d = np.linalg.norm(pos[lo:hi, a] - pos[lo:hi, b], axis=1)[both]
             d.mean()
             scipy.stats.entropy(np.unique(np.floor(d / quantum), return_counts=True)[1])
-            v = ent_hist[max(0, t - trend + 1):t + 1, i]
+            v = ent_hist[max(0, t - trend + 1) : t + 1, i]
             v = v[np.isfinite(v)]
-            np.sum(np.diff(v) < 0) > (len(v) - 1) / 2
+            _ = np.sum(np.diff(v) < 0) > (len(v) - 1) / 2  # the trend test (timed, result unused)
 
 
 def main() -> int:
@@ -119,8 +130,8 @@ def main() -> int:
 
     tracks = synthetic_tracks(args.minutes)
     t_count = tracks.num_frames
-    # The paper's literal rules (no smoothing, plain floor symbols, no rigid-coupling entropies): exactly what the
-    # naive loop computes.
+    # The paper's literal rules (no smoothing, plain floor symbols, no rigid-coupling entropies): exactly what
+    # the naive loop computes.
     cfg = EngineConfig(window_s=1.0, smoothing_samples=1, deadband_m=0.0, rigid_coupling=False)
     feats = compute_features(tracks, cfg)
 
@@ -142,22 +153,35 @@ def main() -> int:
 
     def naive() -> None:
         for t in frames:
-            naive_frame(int(t), pos, valid, tracks.hands, tracks.objects, window, cfg.quantum_m,
-                        cfg.trend_samples, mi_hist, ent_hist)
+            naive_frame(
+                int(t),
+                pos,
+                valid,
+                tracks.hands,
+                tracks.objects,
+                window,
+                cfg.quantum_m,
+                cfg.trend_samples,
+                mi_hist,
+                ent_hist,
+            )
 
     naive_per_frame = time_median(naive, max(1, args.repeats // 2)) / len(frames)
 
     short = dataclasses.replace(cfg, window_s=15 / FPS)
     long = dataclasses.replace(cfg, window_s=120 / FPS)
     assert short.window_samples(FPS) == 15 and long.window_samples(FPS) == 120
-    t_short, t_long = time_interleaved(lambda: compute_features(tracks, short),
-                                       lambda: compute_features(tracks, long), 2 * args.repeats)
+    t_short, t_long = time_interleaved(
+        lambda: compute_features(tracks, short), lambda: compute_features(tracks, long), 2 * args.repeats
+    )
 
     frames_per_s = 1.0 / fast_per_frame
     speedup = naive_per_frame / fast_per_frame
     window_ratio = t_long / t_short
-    print(f"bench_infotheory: {t_count} frames ({args.minutes:g} min at {FPS:g} fps), 2 hands x 10 objects, "
-          f"medians of {args.repeats}, NUMBA_NUM_THREADS=1")
+    print(
+        f"bench_infotheory: {t_count} frames ({args.minutes:g} min at {FPS:g} fps), 2 hands x 10 objects, "
+        f"medians of {args.repeats}, NUMBA_NUM_THREADS=1"
+    )
     print(f"{'measurement':<44}{'time':>14}")
     print(f"{'compute_features, window 30 (literal rules)':<44}{fast * 1e3:>11.1f} ms")
     print(f"{'compute_features, window 30 (defaults)':<44}{t_defaults * 1e3:>11.1f} ms")
@@ -166,11 +190,19 @@ def main() -> int:
     print(f"{'compute_features, window 120':<44}{t_long * 1e3:>11.1f} ms")
     checks = [
         ("frames/s of compute_features", frames_per_s, f">= {TARGET_FPS:,}", frames_per_s >= TARGET_FPS),
-        ("frames/s of compute_features, defaults", t_count / t_defaults, f">= {TARGET_FPS:,}",
-         t_count / t_defaults >= TARGET_FPS),
+        (
+            "frames/s of compute_features, defaults",
+            t_count / t_defaults,
+            f">= {TARGET_FPS:,}",
+            t_count / t_defaults >= TARGET_FPS,
+        ),
         ("speed-up over naive loop", speedup, f">= {TARGET_SPEEDUP}x", speedup >= TARGET_SPEEDUP),
-        ("time ratio window 120 / window 15", window_ratio, f"<= {TARGET_WINDOW_RATIO}",
-         window_ratio <= TARGET_WINDOW_RATIO),
+        (
+            "time ratio window 120 / window 15",
+            window_ratio,
+            f"<= {TARGET_WINDOW_RATIO}",
+            window_ratio <= TARGET_WINDOW_RATIO,
+        ),
     ]
     for name, value, target, ok in checks:
         print(f"{name:<44}{value:>14,.2f}  target {target:<10} {'ok' if ok else 'MISSED'}")

@@ -3,22 +3,24 @@
 Prints, for GF-VLA's tiny and small (default) configurations and for ACT (LeRobot's defaults, no pretrained
 ResNet weights, as it trains offline):
 (1) training step (forward + backward + AdamW, batch 8, preprocessed batches held in memory so that video decoding
-    is left out): median seconds per step and samples/s; GF-VLA's plan and action steps separately (they alternate);
-(2) `select_action` latency over 30 env steps after a reset: p50 / p95 in ms (chunked policies compute on one call
+    is left out): median seconds per step and samples/s; GF-VLA's plan and action steps separately (they
+alternate); (2) `select_action` latency over 30 env steps after a reset: p50 / p95 in ms (chunked policies
+compute on one call
     in n_action_steps and pop a queue otherwise: GF-VLA every 5 calls, ACT every 100), the time of one chunk
     (`predict_action_chunk`, median of 10), and GF-VLA's plan generation, which runs once per episode (an
     untrained model never writes the end token, so this is the worst case: max_plan_len bytes);
 (3) the ratios GF-VLA / ACT (train step time, chunk time).
-The dataset is two expert trials of single_hand_move recorded at 160x120 and converted with gfvla (or --dataset).
-One CPU thread, pinned to one core; medians over --repeats steps. For information: no target.
+The dataset is two expert trials of single_hand_move recorded at 160x120 and converted with gfvla (or
+--dataset). One CPU thread, pinned to one core; medians over --repeats steps. For information: no target.
 
     .venv/bin/python benchmarks/bench_policy.py [--dataset DIR] [--repeats 10]
 """
 
 from __future__ import annotations
 
-from _report import record
 import os
+
+from _report import record
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
@@ -46,9 +48,20 @@ def make_dataset(tmp: Path) -> Path:
     record_trials("single_hand_move", 2, tmp / "trials", seed=0, width=160, height=120, progress=False)
     parser = ap.ArgumentParser(prog="gfvla")
     add_parser(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(["convert", "trials", str(tmp / "trials"), "--out", str(tmp / "data"), "--map",
-                              str(Path(__file__).parents[1] / "recipes" / "gfvla_sim_trials.yaml"),
-                              "--repo-id", "local/bench_policy", "--no-progress"])
+    args = parser.parse_args(
+        [
+            "convert",
+            "trials",
+            str(tmp / "trials"),
+            "--out",
+            str(tmp / "data"),
+            "--map",
+            str(Path(__file__).parents[1] / "recipes" / "gfvla_sim_trials.yaml"),
+            "--repo-id",
+            "local/bench_policy",
+            "--no-progress",
+        ]
+    )
     args.func(args)
     return tmp / "data"
 
@@ -61,9 +74,12 @@ def build(cfg, meta, root: Path):
 
     policy = make_policy(cfg, ds_meta=meta)
     pre, _ = make_pre_post_processors(cfg, dataset_stats=meta.stats)
-    ds = LeRobotDataset(meta.repo_id, root=root, delta_timestamps=resolve_delta_timestamps(cfg, meta),
-                        video_backend="pyav")
-    loader = torch.utils.data.DataLoader(ds, batch_size=BATCH, shuffle=True, generator=torch.Generator().manual_seed(0))
+    ds = LeRobotDataset(
+        meta.repo_id, root=root, delta_timestamps=resolve_delta_timestamps(cfg, meta), video_backend="pyav"
+    )
+    loader = torch.utils.data.DataLoader(
+        ds, batch_size=BATCH, shuffle=True, generator=torch.Generator().manual_seed(0)
+    )
     batches = [pre(b) for b, _ in zip(loader, range(4))]
     return policy, pre, batches, ds
 
@@ -95,7 +111,9 @@ def latency(policy, pre, ds, steps: int = 30) -> tuple[list[float], float | None
     import torch
 
     sample = ds[0]
-    obs = {k: v[None] for k, v in sample.items() if k.startswith("observation.") and isinstance(v, torch.Tensor)}
+    obs = {
+        k: v[None] for k, v in sample.items() if k.startswith("observation.") and isinstance(v, torch.Tensor)
+    }
     obs["task"] = [sample["task"]]  # a batch of one, as lerobot-eval's vector env gives it
     batch = {k: v for k, v in pre(obs).items() if k.startswith("observation.")}
     policy.eval()
@@ -124,7 +142,9 @@ def pct(xs: list[float], q: float) -> float:
 
 def main() -> int:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--dataset", type=Path, help="a converted gfvla trials dataset (default: record and convert two)")
+    ap.add_argument(
+        "--dataset", type=Path, help="a converted gfvla trials dataset (default: record and convert two)"
+    )
     ap.add_argument("--repeats", type=int, default=10)
     args = ap.parse_args()
     try:
@@ -155,26 +175,41 @@ def main() -> int:
             lat, first, chunk = latency(policy, pre, ds)
             med = {k: statistics.median(v) for k, v in steps.items()}
             mean_step = statistics.mean(med.values())  # alternating heads: the average of one step of each
-            rows[name] = {"params_M": sum(p.numel() for p in policy.parameters()) / 1e6, "step_s": med,
-                          "mean_step_s": mean_step, "samples_per_s": BATCH / mean_step,
-                          "select_p50_ms": 1e3 * pct(lat, 0.5), "select_p95_ms": 1e3 * pct(lat, 0.95),
-                          "chunk_ms": 1e3 * chunk, "plan_generation_s": first}
-            print(f"{name:12s} {rows[name]['params_M']:6.2f} M params | train step " +
-                  ", ".join(f"{k} {v:.3f} s" for k, v in med.items()) +
-                  f" | {rows[name]['samples_per_s']:.1f} samples/s | select_action p50 "
-                  f"{rows[name]['select_p50_ms']:.1f} ms, p95 {rows[name]['select_p95_ms']:.1f} ms, one chunk "
-                  f"{rows[name]['chunk_ms']:.1f} ms" +
-                  (f" | first call (plan generation) {first:.2f} s" if first is not None else ""), flush=True)
+            rows[name] = {
+                "params_M": sum(p.numel() for p in policy.parameters()) / 1e6,
+                "step_s": med,
+                "mean_step_s": mean_step,
+                "samples_per_s": BATCH / mean_step,
+                "select_p50_ms": 1e3 * pct(lat, 0.5),
+                "select_p95_ms": 1e3 * pct(lat, 0.95),
+                "chunk_ms": 1e3 * chunk,
+                "plan_generation_s": first,
+            }
+            print(
+                f"{name:12s} {rows[name]['params_M']:6.2f} M params | train step "
+                + ", ".join(f"{k} {v:.3f} s" for k, v in med.items())
+                + f" | {rows[name]['samples_per_s']:.1f} samples/s | select_action p50 "
+                f"{rows[name]['select_p50_ms']:.1f} ms, p95 {rows[name]['select_p95_ms']:.1f} ms, one chunk "
+                f"{rows[name]['chunk_ms']:.1f} ms"
+                + (f" | first call (plan generation) {first:.2f} s" if first is not None else ""),
+                flush=True,
+            )
         act = rows["act"]
         for name in ("gfvla tiny", "gfvla small"):
             r = rows[name]
-            print(f"{name} / act: train step time {r['mean_step_s'] / act['mean_step_s']:.2f}x, "
-                  f"one chunk {r['chunk_ms'] / act['chunk_ms']:.2f}x")
+            print(
+                f"{name} / act: train step time {r['mean_step_s'] / act['mean_step_s']:.2f}x, "
+                f"one chunk {r['chunk_ms'] / act['chunk_ms']:.2f}x"
+            )
         print(json.dumps({"dataset_fps": meta.fps, "batch": BATCH, "rows": rows}, default=float))
         for name, r in rows.items():
-            record(f"{name}: training samples/s; `select_action` p50 / p95; one action chunk (batch {BATCH}, one "
-                   "thread)", f"{r['samples_per_s']:.1f}; {r['select_p50_ms']:.0f} / {r['select_p95_ms']:.0f} ms; "
-                   f"{r['chunk_ms']:.0f} ms")
+            record(
+                f"{name}: training samples/s; `select_action` p50 / p95; one action chunk (batch {BATCH}, "
+                "one "
+                "thread)",
+                f"{r['samples_per_s']:.1f}; {r['select_p50_ms']:.0f} / {r['select_p95_ms']:.0f} ms; "
+                f"{r['chunk_ms']:.0f} ms",
+            )
     return 0
 
 

@@ -1,20 +1,19 @@
 """Speed of the viewer's columnar logging against logging the same data frame by frame.
 
-A synthetic two-hand demo (gfvla_reproduce.synthetic, 2 hands x 4 blocks), resampled to `--fps`, is analysed by the
-engine and written as an enriched dataset without cameras (images are not part of this comparison). Its series
-(`viewer.columns.episode_series`: state, action, curves, segmentation lanes, plan, world shapes, scene graph,
-language) are sent to an in-memory recording
+A synthetic two-hand demo (gfvla_reproduce.synthetic, 2 hands x 4 blocks), resampled to `--fps`, is analysed
+by the engine and written as an enriched dataset without cameras (images are not part of this comparison). Its
+series (`viewer.columns.episode_series`: state, action, curves, segmentation lanes, plan, world shapes, scene
+graph, language) are sent to an in-memory recording
   (a) with `rr.send_columns`, one call per entity (what `gfvla view` does), and
   (b) with `rr.log` row by row, `Series.row(i)` rebuilding exactly the same components per frame.
-Prints the median seconds of each over the repeats (interleaved, after a warm-up) and their ratio; the target is
->= 10x. Exits 1 if it is missed.
+Prints the median seconds of each over the repeats (interleaved, after a warm-up) and their ratio; the target
+is >= 10x. Exits 1 if it is missed.
 
     .venv/bin/python benchmarks/bench_viewer.py [--fps 30] [--repeats 5]
 """
 
 from __future__ import annotations
 
-from _report import record
 import argparse
 import hashlib
 import statistics
@@ -25,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import rerun as rr
+from _report import record
 
 TARGET = 10.0
 
@@ -43,11 +43,22 @@ def write_dataset(root: Path, fps: int) -> Path:
     t = tr.num_frames
     state = np.zeros((t, len(DUAL_ARM_NAMES)), np.float32)
     state[:, 0:3], state[:, 7:10] = tr.position[:, 0], tr.position[:, 1]
-    ep = SourceEpisode(source=Path("synthetic_two_hands"), source_sha256=hashlib.sha256(b"two_hands").hexdigest(),
-                       kind="demo", fps=fps, timestamps=np.arange(t) / fps, instruction=demo.instruction,
-                       tracks=tr, state=state, action=np.roll(state, -1, axis=0), perception="tracks")
+    ep = SourceEpisode(
+        source=Path("synthetic_two_hands"),
+        source_sha256=hashlib.sha256(b"two_hands").hexdigest(),
+        kind="demo",
+        fps=fps,
+        timestamps=np.arange(t) / fps,
+        instruction=demo.instruction,
+        tracks=tr,
+        state=state,
+        action=np.roll(state, -1, axis=0),
+        perception="tracks",
+    )
     out = root / "two_hands"
-    spec = DatasetSpec(roster=Roster.from_tracks(tr), fps=fps, vcodec="libsvtav1")  # the codec it was measured with
+    spec = DatasetSpec(
+        roster=Roster.from_tracks(tr), fps=fps, vcodec="libsvtav1"
+    )  # the codec it was measured with
     with EnrichedDatasetWriter(out, spec, engine_config=cfg) as w:
         w.add_episode(ep, analyze(tr, cfg, demo.instruction))
     return out
@@ -106,10 +117,16 @@ def main() -> int:
         logs.append(row_by_row(series, ep))
     c, r = statistics.median(cols), statistics.median(logs)
     print(f"episode: {ep.num_frames} frames, {len(series)} entities, {rows} rows")
-    print(f"send_columns: {c * 1e3:8.1f} ms   rr.log per frame: {r * 1e3:8.1f} ms   (medians of {args.repeats})")
+    print(
+        f"send_columns: {c * 1e3:8.1f} ms   rr.log per frame: {r * 1e3:8.1f} ms   (medians of {args.repeats})"
+    )
     print(f"ratio: {r / c:.1f}x (target >= {TARGET:g}x)")
-    record(f"`rr.send_columns` against per-frame `rr.log`, {ep.num_frames} frames", f"{r / c:.1f}x faster",
-           f">= {TARGET:g}x", r / c >= TARGET)
+    record(
+        f"`rr.send_columns` against per-frame `rr.log`, {ep.num_frames} frames",
+        f"{r / c:.1f}x faster",
+        f">= {TARGET:g}x",
+        r / c >= TARGET,
+    )
     return 0 if r / c >= TARGET else 1
 
 

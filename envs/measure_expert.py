@@ -1,5 +1,6 @@
 """Measure the expert over N seeds for every task (and a few variations); writes one JSON line per task.
 Usage: python envs/measure_expert.py N OUT.jsonl [task ...]"""
+
 import sys
 
 from lerobot_env_gfvla.evaluate import as_json_line, eval_expert

@@ -35,9 +35,14 @@ def build_parser() -> argparse.ArgumentParser:
         prog="gfvla",
         description="Information-theoretic scene graphs for LeRobot datasets (GF-VLA).",
     )
-    parser.add_argument("--version", action="version", version=f"gfvla {__import__('gfvla_data').__version__}")
-    parser.add_argument("--verbose", action="store_true",
-                        help="also show the native libraries' own log lines (FFmpeg, x265 encoder statistics)")
+    parser.add_argument(
+        "--version", action="version", version=f"gfvla {__import__('gfvla_data').__version__}"
+    )
+    parser.add_argument(
+        "--verbose",
+        action="store_true",
+        help="also show the native libraries' own log lines (FFmpeg, x265 encoder statistics)",
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in SUBCOMMANDS:
         importlib.import_module(name).add_parser(sub)
@@ -53,8 +58,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None, own_process: bool = False) -> int:
-    """Run one `gfvla` command. `own_process`: the process ends after it (the `gfvla` executable), so a command
-    may leave the process in a state only it needs (`gfvla convert` imports LeRobot without torchvision)."""
+    """Run one `gfvla` command. `own_process`: the process ends after it (the `gfvla` executable), so a
+    command may leave the process in a state only it needs (`gfvla convert` imports LeRobot without torchvision)."""
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
@@ -73,11 +78,11 @@ def main(argv: list[str] | None = None, own_process: bool = False) -> int:
 
 
 def console_main() -> int:
-    """The `gfvla` command: `main()`, then a quick exit. Once the command is done, the collector's last passes at
-    interpreter exit would walk every object that torch's and LeRobot's imports created (0.6 s of a 10 s
-    conversion on a 2-core machine) to find cycles that hold nothing left to write (every file is closed by then);
-    `gc.freeze()` leaves those objects out of them. Only here, where the process ends next: `main()` called from
-    Python keeps the collector as it was."""
+    """The `gfvla` command: `main()`, then a quick exit. Once the command is done, the collector's last passes
+    at interpreter exit would walk every object that torch's and LeRobot's imports created (0.6 s of a 10 s
+    conversion on a 2-core machine) to find cycles that hold nothing left to write (every file is closed by
+    then); `gc.freeze()` leaves those objects out of them. Only here, where the process ends next: `main()`
+    called from Python keeps the collector as it was."""
     rc = main(own_process=True)
     gc.freeze()
     return rc

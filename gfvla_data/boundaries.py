@@ -2,9 +2,9 @@
 happens.
 
 The windowed information measures detect *that* a relation starts or ends, but a centred 1 s window places the
-change anywhere within half a window of the true frame (MI rises as soon as the window's leading edge meets the
-motion; the window-mean distance leads the instantaneous one). Given the detected labels, each boundary is moved,
-searching only within half a window of where it was detected, to the frame where the underlying signal changes:
+change anywhere within half a window of the true frame (MI rises as soon as the window's leading edge meets
+the motion; the window-mean distance leads the instantaneous one). Given the detected labels, each boundary is
+moved, searching only within half a window of where it was detected, to the frame where the underlying signal changes:
 
 * **Motion onsets and stops** (the start and end of Coupled-Motion): a smooth motion from rest has zero velocity
   and zero acceleration at its start, so the displacement grows with the cube of time. Along the direction of the
@@ -31,11 +31,11 @@ searching only within half a window of where it was detected, to the frame where
   follows a T-OO run with another block without a break (the block started near that one and was placed next to
   this one) starts where this block comes within `oo_distance_m`, taking those frames from the T-OO.
 
-A boundary without a clear signal in its search range (no fit better than rest alone, no crossing) stays where it
-was detected. Apart from the rests inside a motion, refinement never adds or removes a relation, and it never moves
-a boundary past a neighbouring one. After the hand-object relations, a hand's Docked is cut again where the other
-hand's refined Coupled-Motion with the object begins (a handover). Causal (online) labelling cannot look ahead and
-is never refined.
+A boundary without a clear signal in its search range (no fit better than rest alone, no crossing) stays where
+it was detected. Apart from the rests inside a motion, refinement never adds or removes a relation, and it
+never moves a boundary past a neighbouring one. After the hand-object relations, a hand's Docked is cut again
+where the other hand's refined Coupled-Motion with the object begins (a handover). Causal (online) labelling
+cannot look ahead and is never refined.
 """
 
 from __future__ import annotations
@@ -45,9 +45,19 @@ from numba import njit
 
 from gfvla_data.config import EngineConfig
 from gfvla_data.features import InfoFeatures, smoothed_positions
-from gfvla_data.interactions import COUPLED_MOTION, DOCKED, E_OO, NONE, T_OO, FrameLabels, end_docked_at_handover, runs_of
+from gfvla_data.interactions import (
+    COUPLED_MOTION,
+    DOCKED,
+    E_OO,
+    NONE,
+    T_OO,
+    FrameLabels,
+    end_docked_at_handover,
+    runs_of,
+)
 from gfvla_data.motion_fit import motion_onset, motion_stop, noise_sigma
 from gfvla_data.tracks import Tracks
+
 
 @njit(cache=True)
 def _distances(p, q):  # pragma: no cover - compiled
@@ -62,14 +72,15 @@ def _distances(p, q):  # pragma: no cover - compiled
     return out
 
 
-def _crossing(dist: np.ndarray, threshold: float, detected: int, half: int, lo: int, hi: int,
-              rising: bool) -> int | None:
+def _crossing(
+    dist: np.ndarray, threshold: float, detected: int, half: int, lo: int, hi: int, rising: bool
+) -> int | None:
     """The frame nearest `detected` (within +-half, inside [lo, hi]) where `dist` goes above `threshold`
     (rising; the first frame above) or comes within it (falling; the first frame within)."""
     f0, f1 = max(lo, detected - half, 1), min(hi, detected + half, len(dist) - 1)
     if f1 < f0:
         return None
-    a, b = dist[f0 - 1:f1], dist[f0:f1 + 1]
+    a, b = dist[f0 - 1 : f1], dist[f0 : f1 + 1]
     with np.errstate(invalid="ignore"):
         hit = (a <= threshold) & (b > threshold) if rising else (a > threshold) & (b <= threshold)
     frames = np.flatnonzero(hit) + f0
@@ -78,16 +89,20 @@ def _crossing(dist: np.ndarray, threshold: float, detected: int, half: int, lo: 
     return int(frames[np.argmin(np.abs(frames - detected))])  # nearest; the earlier one on ties
 
 
-def refine_boundaries(labels: FrameLabels, tracks: Tracks, features: InfoFeatures, config: EngineConfig) -> None:
-    """Move the detected relation boundaries of `labels` (in place) to the frames where the signals change (see the
-    module docstring)."""
+def refine_boundaries(
+    labels: FrameLabels, tracks: Tracks, features: InfoFeatures, config: EngineConfig
+) -> None:
+    """Move the detected relation boundaries of `labels` (in place) to the frames where the signals change
+    (see the module docstring)."""
     half = features.window // 2
     raw = np.array(tracks.position[:, :, : len(features.axes)], dtype=np.float64)
     raw[~tracks.valid] = np.nan
     smooth = smoothed_positions(tracks, config)
     moving: list[list[tuple[int, int]]] = [[] for _ in labels.objects]
     for k in range(len(labels.hands)):
-        key = np.where(labels.ho_relation[:, k] == COUPLED_MOTION, labels.ho_object[:, k].astype(np.int64), -1)
+        key = np.where(
+            labels.ho_relation[:, k] == COUPLED_MOTION, labels.ho_object[:, k].astype(np.int64), -1
+        )
         for s, e, m in runs_of(key):
             if m >= 0:
                 moving[m].append((s, e))
@@ -99,11 +114,12 @@ def refine_boundaries(labels: FrameLabels, tracks: Tracks, features: InfoFeature
         _refine_oo(labels, k, old_ho_obj[:, k], smooth, half, config)
 
 
-def _split_at_rests(pieces: list[list[int]], smooth: np.ndarray, raw: np.ndarray, half: int,
-                    config: EngineConfig) -> list[list[int]]:
+def _split_at_rests(
+    pieces: list[list[int]], smooth: np.ndarray, raw: np.ndarray, half: int, config: EngineConfig
+) -> list[list[int]]:
     """Split each Coupled-Motion piece where the object rests inside it for at least a third of a window (a
-    put-down and regrasp shorter than the window, which the windowed MI cannot resolve): the rest becomes Docked.
-    At rest means staying within `_rest_threshold` of the mean position over a third of a window."""
+    put-down and regrasp shorter than the window, which the windowed MI cannot resolve): the rest becomes
+    Docked. At rest means staying within `_rest_threshold` of the mean position over a third of a window."""
     span = max(2, (2 * half) // 3)
     out: list[list[int]] = []
     for a, b, r in pieces:
@@ -124,9 +140,9 @@ def _split_at_rests(pieces: list[list[int]], smooth: np.ndarray, raw: np.ndarray
 @njit(cache=True)
 def _rests_inside(seg, h2, thr):  # pragma: no cover - compiled
     """The rests inside a motion whose smoothed positions are `seg` (n, A), as [start, end) rows: where the
-    spread of the positions around their mean over 2 h2 + 1 samples centred on a frame (a turnaround moves little
-    end to end but spreads widely) stays below `thr`. A quiet centre frame stands for a rest over its whole span;
-    overlapping spans are one rest; a rest must lie inside the motion, with motion on both sides."""
+    spread of the positions around their mean over 2 h2 + 1 samples centred on a frame (a turnaround moves
+    little end to end but spreads widely) stays below `thr`. A quiet centre frame stands for a rest over its
+    whole span; overlapping spans are one rest; a rest must lie inside the motion, with motion on both sides."""
     n = seg.shape[0]
     spread = _window_spread(seg, h2)  # centres h2 .. n - h2 - 1; the frames nearer the ends count as moving
     out = np.empty((n, 2), dtype=np.int64)
@@ -152,8 +168,8 @@ def _rests_inside(seg, h2, thr):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def _window_spread(seg, h2):  # pragma: no cover - compiled
-    """For each centre c of the (n, A) positions `seg` with h2 samples on either side, the largest distance of a
-    sample of seg[c - h2 : c + h2 + 1] from their mean (NaN if any is masked); n - 2 h2 values."""
+    """For each centre c of the (n, A) positions `seg` with h2 samples on either side, the largest distance of
+    a sample of seg[c - h2 : c + h2 + 1] from their mean (NaN if any is masked); n - 2 h2 values."""
     n, a_count = seg.shape
     w = 2 * h2 + 1
     out = np.empty(max(n - 2 * h2, 0))
@@ -189,10 +205,18 @@ def _rest_threshold(raw: np.ndarray, config: EngineConfig) -> float:
     return max(config.quantum_m / 2, 4 * sigma * np.sqrt(raw.shape[1] / config.smoothing_samples))
 
 
-def _refine_ho(labels: FrameLabels, k: int, h: int, raw: np.ndarray, smooth: np.ndarray, half: int,
-               config: EngineConfig, moving: list[list[tuple[int, int]]]) -> None:
-    """Refine hand k's hand-object spans; `moving[m]` lists the detected Coupled-Motion runs of object slot m by
-    any hand (a motion's samples end where the object's next motion begins)."""
+def _refine_ho(
+    labels: FrameLabels,
+    k: int,
+    h: int,
+    raw: np.ndarray,
+    smooth: np.ndarray,
+    half: int,
+    config: EngineConfig,
+    moving: list[list[tuple[int, int]]],
+) -> None:
+    """Refine hand k's hand-object spans; `moving[m]` lists the detected Coupled-Motion runs of object slot m
+    by any hand (a motion's samples end where the object's next motion begins)."""
     rel, obj = labels.ho_relation[:, k], labels.ho_object[:, k]
     t_count = len(rel)
     span_key = np.where(rel != NONE, obj.astype(np.int64), -1)
@@ -227,15 +251,21 @@ def _refine_ho(labels: FrameLabels, k: int, h: int, raw: np.ndarray, smooth: np.
         # A rest found inside a motion that the fits shrink below a third of a window was a slow stretch of it.
         span = max(2, (2 * half) // 3)
         for j in range(1, len(pieces) - 1):
-            if (pieces[j][2] == DOCKED and pieces[j][1] - pieces[j][0] < span
-                    and pieces[j - 1][2] == COUPLED_MOTION and pieces[j + 1][2] == COUPLED_MOTION):
+            if (
+                pieces[j][2] == DOCKED
+                and pieces[j][1] - pieces[j][0] < span
+                and pieces[j - 1][2] == COUPLED_MOTION
+                and pieces[j + 1][2] == COUPLED_MOTION
+            ):
                 pieces[j][2] = COUPLED_MOTION
         # The hand leaves: instantaneous distance beyond d_th.
         last = pieces[-1]
         if last[2] == DOCKED:
             lo, hi = max(0, last[1] - half - 1), min(t_count, last[1] + half + 1)
             d = _distances(smooth[lo:hi, h], smooth[lo:hi, o])
-            f = _crossing(d, config.ho_distance_m, last[1] - lo, half, last[0] + 1 - lo, next_start - lo, rising=True)
+            f = _crossing(
+                d, config.ho_distance_m, last[1] - lo, half, last[0] + 1 - lo, next_start - lo, rising=True
+            )
             if f is not None:
                 last[1] = f + lo
         new_rel[s:e], new_obj[s:e] = NONE, -1
@@ -245,8 +275,9 @@ def _refine_ho(labels: FrameLabels, k: int, h: int, raw: np.ndarray, smooth: np.
     labels.ho_relation[:, k], labels.ho_object[:, k] = new_rel, new_obj
 
 
-def _refine_oo(labels: FrameLabels, k: int, old_ho_obj: np.ndarray, smooth: np.ndarray, half: int,
-               config: EngineConfig) -> None:
+def _refine_oo(
+    labels: FrameLabels, k: int, old_ho_obj: np.ndarray, smooth: np.ndarray, half: int, config: EngineConfig
+) -> None:
     """Refine hand k's OO runs (see the module docstring); `old_ho_obj` is its HO object column before HO
     refinement (a run that began or ended with the old hold follows the new one)."""
     ho_obj = labels.ho_object[:, k]
@@ -262,7 +293,9 @@ def _refine_oo(labels: FrameLabels, k: int, old_ho_obj: np.ndarray, smooth: np.n
         lo, hi = max(0, s - 2 * half), min(t_count, e + 2 * half)  # everything below happens in [lo, hi)
         d = _distances(smooth[lo:hi, labels.objects[m]], smooth[lo:hi, labels.objects[b]])
         holds = ho_obj[lo:hi] == m
-        after_prev = i > 0 and runs[i - 1][1] == s  # a relation change of the same hand, not a distance change
+        after_prev = (
+            i > 0 and runs[i - 1][1] == s
+        )  # a relation change of the same hand, not a distance change
         before_next = i + 1 < len(runs) and runs[i + 1][0] == e
         a2, b2 = s, e
         takes_over = False  # a placement whose approach the windows left to a T-OO with another block
@@ -273,7 +306,9 @@ def _refine_oo(labels: FrameLabels, k: int, old_ho_obj: np.ndarray, smooth: np.n
                 if f is not None and f + lo < s:
                     a2, takes_over = f + lo, True
         if not after_prev:
-            if s == 0 or old_ho_obj[s - 1] != m:  # the run began with the hand's hold on m: follow its new start
+            if (
+                s == 0 or old_ho_obj[s - 1] != m
+            ):  # the run began with the hand's hold on m: follow its new start
                 before = np.concatenate((np.array([lo > 0 and ho_obj[lo - 1] == m]), holds[:-1]))
                 starts = np.flatnonzero(holds & ~before) + lo
                 starts = starts[np.abs(starts - s) <= half]
@@ -283,7 +318,9 @@ def _refine_oo(labels: FrameLabels, k: int, old_ho_obj: np.ndarray, smooth: np.n
                 f = _crossing(d, thr, s - lo, half, 1, e - 1 - lo, rising=False)
                 a2 = f + lo if f is not None else s
         if not before_next:
-            if e == t_count or old_ho_obj[e] != m:  # the run ended with the hand's hold on m: follow its new end
+            if (
+                e == t_count or old_ho_obj[e] != m
+            ):  # the run ended with the hand's hold on m: follow its new end
                 after = np.concatenate((holds[1:], np.array([hi < t_count and ho_obj[hi] == m])))
                 ends = np.flatnonzero(holds & ~after) + lo + 1
                 ends = ends[np.abs(ends - e) <= half]
@@ -295,13 +332,13 @@ def _refine_oo(labels: FrameLabels, k: int, old_ho_obj: np.ndarray, smooth: np.n
         a2, b2 = max(a2, lo), min(b2, hi)
         run_rel = np.full(b2 - a2, r, dtype=new_rel.dtype)
         with np.errstate(invalid="ignore"):
-            beyond = d[a2 - lo:b2 - lo] > thr
+            beyond = d[a2 - lo : b2 - lo] > thr
         if beyond.any():  # the windowed distance bridged frames where the blocks were farther apart than d_oo
             run_rel[beyond] = NONE
             if r == E_OO:  # the placement's approach is the last entry into range; what came before passed by
                 last_out = int(np.flatnonzero(beyond)[-1])
                 run_rel[:last_out][~beyond[:last_out]] = T_OO
         free = (new_rel[a2:b2] == NONE) | ((new_rel[a2:b2] == T_OO) if takes_over else False)
-        mine = holds[a2 - lo:b2 - lo] & free & (run_rel != NONE)
+        mine = holds[a2 - lo : b2 - lo] & free & (run_rel != NONE)
         new_rel[a2:b2][mine], new_obj[a2:b2][mine] = run_rel[mine], b
     labels.oo_relation[:, k], labels.oo_object[:, k] = new_rel, new_obj

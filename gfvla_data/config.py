@@ -96,22 +96,29 @@ class EngineConfig:
 
     def validate(self, source: str = "config") -> None:
         for f in dataclasses.fields(self):
-            # YAML hands over whatever it parsed: `1e-2` (no dot) is a string, `no` is False; refuse wrong types
-            # here rather than let them fail (or silently count as true) deep in the engine.
+            # YAML hands over whatever it parsed: `1e-2` (no dot) is a string, `no` is False; refuse wrong
+            # types here rather than let them fail (or silently count as true) deep in the engine.
             value, default = getattr(self, f.name), f.default
             if isinstance(default, bool):
                 ok, want = isinstance(value, (bool, np.bool_)), "true or false"
             elif isinstance(default, int):
-                ok, want = isinstance(value, numbers.Integral) and not isinstance(value, bool), "a whole number"
+                ok, want = (
+                    isinstance(value, numbers.Integral) and not isinstance(value, bool),
+                    "a whole number",
+                )
             elif isinstance(default, float):
                 ok, want = isinstance(value, numbers.Real) and not isinstance(value, bool), "a number"
                 if ok and not math.isfinite(value):
-                    raise ConfigError(f"{source}: {f.name}={value!r} is out of range (not finite); see EngineConfig docs")
+                    raise ConfigError(
+                        f"{source}: {f.name}={value!r} is out of range (not finite); see EngineConfig docs"
+                    )
             else:
                 ok, want = isinstance(value, str), "a string"
             if not ok:
-                raise ConfigError(f"{source}: {f.name}={value!r} ({type(value).__name__}) must be {want}; "
-                                  "see EngineConfig docs")
+                raise ConfigError(
+                    f"{source}: {f.name}={value!r} ({type(value).__name__}) must be {want}; "
+                    "see EngineConfig docs"
+                )
         checks = {
             "window_s": self.window_s > 0,
             "quantum_m": self.quantum_m > 0,
@@ -126,9 +133,15 @@ class EngineConfig:
         }
         for name, ok in checks.items():
             if not ok:
-                raise ConfigError(f"{source}: {name}={getattr(self, name)!r} is out of range; see EngineConfig docs")
-        enums = {"trend_rule": TrendRule, "window_mode": WindowMode, "estimator": Estimator,
-                 "eoo_partner": EooPartner}
+                raise ConfigError(
+                    f"{source}: {name}={getattr(self, name)!r} is out of range; see EngineConfig docs"
+                )
+        enums = {
+            "trend_rule": TrendRule,
+            "window_mode": WindowMode,
+            "estimator": Estimator,
+            "eoo_partner": EooPartner,
+        }
         for name, lit in enums.items():
             allowed = lit.__args__
             if getattr(self, name) not in allowed:
@@ -138,7 +151,7 @@ class EngineConfig:
         return dataclasses.asdict(self)
 
     @classmethod
-    def from_dict(cls, data: dict, source: str = "config") -> "EngineConfig":
+    def from_dict(cls, data: dict, source: str = "config") -> EngineConfig:
         names = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(data) - names)
         if unknown:
@@ -148,10 +161,12 @@ class EngineConfig:
         return cfg
 
     @classmethod
-    def from_file(cls, path: str | Path) -> "EngineConfig":
+    def from_file(cls, path: str | Path) -> EngineConfig:
         path = Path(path)
         if not path.is_file():
-            raise ConfigError(f"{path}: cannot read config (no such file); pass an existing YAML or JSON file")
+            raise ConfigError(
+                f"{path}: cannot read config (no such file); pass an existing YAML or JSON file"
+            )
         data = read_document(path, "auto", ConfigError, label="YAML/JSON")
         if data is None:
             data = {}

@@ -1,10 +1,11 @@
 """Dead-band (hysteresis) quantization: keeps a static but noisy coordinate on one symbol.
 
-Plug-in MI over a short window is exactly H(object) whenever the hand moves monotonically and the object's symbol
-changes at all, so a single noise-induced flicker of a resting block across a 1 cm bin edge reads as Coupled-Motion.
-A dead band of `margin` metres around the current bin removes those flickers: the symbol changes only when the
-coordinate goes more than `margin` past the bin's edge. Real motion shifts the symbol sequence of every entity by the
-same lag, so co-movement (the MI the paper wants) is kept. `margin = 0` is plain `floor(x / quantum)`.
+Plug-in MI over a short window is exactly H(object) whenever the hand moves monotonically and the object's
+symbol changes at all, so a single noise-induced flicker of a resting block across a 1 cm bin edge reads as
+Coupled-Motion. A dead band of `margin` metres around the current bin removes those flickers: the symbol
+changes only when the coordinate goes more than `margin` past the bin's edge. Real motion shifts the symbol
+sequence of every entity by the same lag, so co-movement (the MI the paper wants) is kept. `margin = 0` is
+plain `floor(x / quantum)`.
 
 `snap_rows` returns coordinates at bin centres, so that the windowed estimators' own `floor(x / quantum)`
 recovers the dead-band symbols exactly.
@@ -41,8 +42,8 @@ def _deadband_rows(x, quantum, margin, out):  # pragma: no cover - compiled
 
 
 def snap_rows(rows: np.ndarray, quantum: float, margin: float) -> np.ndarray:
-    """Dead-band quantize signals stored as rows, (S, T) in and out, each row along T; bin-centre values out (NaN
-    stays NaN)."""
+    """Dead-band quantize signals stored as rows, (S, T) in and out, each row along T; bin-centre values out
+    (NaN stays NaN)."""
     if margin < 0:
         raise ValueError(f"dead-band margin must be >= 0, got {margin}")
     rows = np.ascontiguousarray(rows, dtype=np.float64)

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Sequence
 
 import numpy as np
 
@@ -40,15 +40,30 @@ def subtask_frame_labels(subtasks: list[dict], hands: list[str], num_frames: int
     return out
 
 
-def compare(pred_graphs: list[SceneGraph], pred_subtasks: list[dict], pred_plan: list[tuple[str, str, str]],
-            truth_graphs: list[SceneGraph], truth_subtasks: list[dict], truth_plan: list[tuple[str, str, str]] | None,
-            fps: float, num_frames: int, hands: list[str], gra_tolerance_frames: int) -> EngineScores:
-    """Scores of predicted graphs, subtasks (dicts with start_frame, end_frame (exclusive), hand, object, target)
-    and plan step keys (node, side, object) against the same for the truth; PC/OA are None without a truth plan."""
+def compare(
+    pred_graphs: list[SceneGraph],
+    pred_subtasks: list[dict],
+    pred_plan: list[tuple[str, str, str]],
+    truth_graphs: list[SceneGraph],
+    truth_subtasks: list[dict],
+    truth_plan: list[tuple[str, str, str]] | None,
+    fps: float,
+    num_frames: int,
+    hands: list[str],
+    gra_tolerance_frames: int,
+) -> EngineScores:
+    """Scores of predicted graphs, subtasks (dicts with start_frame, end_frame (exclusive), hand, object,
+    target) and plan step keys (node, side, object) against the same for the truth; PC/OA are None without a
+    truth plan."""
     gra = metrics.graph_accuracy(pred_graphs, truth_graphs, time_tol_frames=gra_tolerance_frames)
     gra_exact = metrics.graph_accuracy(pred_graphs, truth_graphs)
-    segments = lambda subs: [(s["start_frame"] / fps, s["end_frame"] / fps,
-                              subtask_label(s["hand"], s["object"], s["target"])) for s in subs]
+
+    def segments(subs):
+        return [
+            (s["start_frame"] / fps, s["end_frame"] / fps, subtask_label(s["hand"], s["object"], s["target"]))
+            for s in subs
+        ]
+
     tsa = metrics.temporal_segmentation_accuracy(segments(pred_subtasks), segments(truth_subtasks)).tsa
     pred_lab = subtask_frame_labels(pred_subtasks, hands, num_frames)
     true_lab = subtask_frame_labels(truth_subtasks, hands, num_frames)
@@ -59,28 +74,50 @@ def compare(pred_graphs: list[SceneGraph], pred_subtasks: list[dict], pred_plan:
     if truth_plan:
         pc = metrics.plan_coverage(pred_plan, list(truth_plan))
         oa = metrics.ordering_accuracy(pred_plan, list(truth_plan))
-    return EngineScores(gra=gra, gra_exact=gra_exact, tsa=tsa, f1_10=f1[0.10], f1_25=f1[0.25], f1_50=f1[0.50],
-                        edit=edit, pc=pc, oa=oa)
+    return EngineScores(
+        gra=gra,
+        gra_exact=gra_exact,
+        tsa=tsa,
+        f1_10=f1[0.10],
+        f1_25=f1[0.25],
+        f1_50=f1[0.50],
+        edit=edit,
+        pc=pc,
+        oa=oa,
+    )
 
 
-def evaluate(analysis: Analysis, truth_graphs: list[SceneGraph], truth_subtasks: list[dict],
-             truth_plan: list[tuple[str, str, str]] | None = None) -> EngineScores:
-    """`truth_subtasks`: dicts with start_frame, end_frame (exclusive), hand, object, target; `truth_plan`: step
-    keys (node, side, object), e.g. `plan.step_keys_for(truth subtasks)`. GRA forgives half a window."""
+def evaluate(
+    analysis: Analysis,
+    truth_graphs: list[SceneGraph],
+    truth_subtasks: list[dict],
+    truth_plan: list[tuple[str, str, str]] | None = None,
+) -> EngineScores:
+    """`truth_subtasks`: dicts with start_frame, end_frame (exclusive), hand, object, target; `truth_plan`:
+    step keys (node, side, object), e.g. `plan.step_keys_for(truth subtasks)`. GRA forgives half a window."""
     seg = analysis.segmentation
-    return compare(analysis.graphs, [s.to_dict() for s in seg.subtasks], analysis.plan.step_keys(), truth_graphs,
-                   truth_subtasks, truth_plan, analysis.tracks.fps, analysis.tracks.num_frames, seg.hands,
-                   analysis.features.window // 2)
+    return compare(
+        analysis.graphs,
+        [s.to_dict() for s in seg.subtasks],
+        analysis.plan.step_keys(),
+        truth_graphs,
+        truth_subtasks,
+        truth_plan,
+        analysis.tracks.fps,
+        analysis.tracks.num_frames,
+        seg.hands,
+        analysis.features.window // 2,
+    )
 
 
-# ----------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # Where frame-exact errors are: per-transition boundary shifts.
 
 
 def _actor_states(graphs: Sequence[SceneGraph]) -> tuple[list[int], dict[str, list[tuple[str, str] | None]]]:
     """Frames (sorted frame_index) and, per actor (the source of an edge: a hand for HO edges, the manipulated
-    object for OO edges), its state per frame: (relation, target) or None. An actor with two edges of one layer at
-    once (never produced by the engine) keeps the first in edge order."""
+    object for OO edges), its state per frame: (relation, target) or None. An actor with two edges of one
+    layer at once (never produced by the engine) keeps the first in edge order."""
     by_frame = sorted(graphs, key=lambda g: g.frame_index)
     frames = [g.frame_index for g in by_frame]
     states: dict[str, list[tuple[str, str] | None]] = {}
@@ -110,7 +147,9 @@ class TransitionShifts:
 
     kind: str  # e.g. "ho:coupled_motion->docked"
     shifts: list[int] = field(default_factory=list)
-    missed: int = 0  # true transitions with no predicted one of the same kind and objects within the search range
+    missed: int = (
+        0  # true transitions with no predicted one of the same kind and objects within the search range
+    )
 
     @property
     def median(self) -> float | None:
@@ -121,15 +160,21 @@ class TransitionShifts:
         return float(np.percentile(np.abs(self.shifts), 90)) if self.shifts else None
 
     def to_dict(self) -> dict:
-        return {"kind": self.kind, "count": len(self.shifts), "missed": self.missed, "median": self.median,
-                "p90_abs": self.p90_abs}
+        return {
+            "kind": self.kind,
+            "count": len(self.shifts),
+            "missed": self.missed,
+            "median": self.median,
+            "p90_abs": self.p90_abs,
+        }
 
 
-def boundary_shifts(pred_graphs: Sequence[SceneGraph], truth_graphs: Sequence[SceneGraph],
-                    max_shift_frames: int) -> dict[str, TransitionShifts]:
-    """Per kind of transition ("ho:none->coupled_motion", "oo:e_oo->none", ...), how far each true transition of
-    an actor's relation lies from the nearest predicted transition of the same actor with the same from- and to-
-    state (relations and objects), searched within +-`max_shift_frames`. Unmatched ones count as missed."""
+def boundary_shifts(
+    pred_graphs: Sequence[SceneGraph], truth_graphs: Sequence[SceneGraph], max_shift_frames: int
+) -> dict[str, TransitionShifts]:
+    """Per kind of transition ("ho:none->coupled_motion", "oo:e_oo->none", ...), how far each true transition
+    of an actor's relation lies from the nearest predicted transition of the same actor with the same from-
+    and to- state (relations and objects), searched within +-`max_shift_frames`. Unmatched ones count as missed."""
     frames_t, truth = _actor_states(truth_graphs)
     frames_p, pred = _actor_states(pred_graphs)
     out: dict[str, TransitionShifts] = {}
@@ -166,7 +211,10 @@ def format_shift_table(shifts: dict[str, TransitionShifts]) -> str:
     """A small text table: per kind of transition, count, missed, median shift and 90th percentile |shift|."""
     head = f"{'transition':34s}{'count':>7s}{'missed':>8s}{'median':>8s}{'p90|d|':>8s}  (frames; + = late)"
     lines = [head, "-" * len(head)]
-    fmt = lambda v: f"{v:8.1f}" if v is not None else f"{'-':>8s}"
+
+    def fmt(v):
+        return f"{v:8.1f}" if v is not None else f"{'-':>8s}"
+
     for ts in shifts.values():
         lines.append(f"{ts.kind:34s}{len(ts.shifts):7d}{ts.missed:8d}{fmt(ts.median)}{fmt(ts.p90_abs)}")
     return "\n".join(lines)

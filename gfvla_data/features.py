@@ -1,7 +1,7 @@
 """Per-frame information features of a scene: what the interaction state machine and the scene graphs read.
 
-`compute_features(tracks, config)` turns dense `Tracks` into `InfoFeatures`, every array indexed by frame first.
-All signals of one kind go through one kernel call (columns stacked), see `gfvla_data.infotheory`.
+`compute_features(tracks, config)` turns dense `Tracks` into `InfoFeatures`, every array indexed by frame
+first. All signals of one kind go through one kernel call (columns stacked), see `gfvla_data.infotheory`.
 
 Rules (the paper's, with its open choices fixed by `EngineConfig`):
 
@@ -30,7 +30,12 @@ from numba import njit
 
 from gfvla_data.config import EngineConfig
 from gfvla_data.denoise import snap_rows
-from gfvla_data.infotheory import decreasing_of_rows, entropy_of_rows, mean_of_rows, mutual_information_of_rows
+from gfvla_data.infotheory import (
+    decreasing_of_rows,
+    entropy_of_rows,
+    mean_of_rows,
+    mutual_information_of_rows,
+)
 from gfvla_data.tracks import Tracks
 
 AXES_3D = ("x", "y", "z")
@@ -50,9 +55,13 @@ class InfoFeatures:
     ho_distance: np.ndarray  # (T, H, O) window mean of the instantaneous Euclidean distance (planar: xy)
     ho_mi_decreasing: np.ndarray  # (T, H, O) bool, is_decreasing(ho_mi) with config.trend_samples/trend_rule
     oo_distance: np.ndarray  # (T, O, O) window mean distance, symmetric, diagonal 0
-    oo_distance_entropy: np.ndarray  # (T, O, O) windowed entropy of the quantized instantaneous distance, symmetric
+    oo_distance_entropy: (
+        np.ndarray
+    )  # (T, O, O) windowed entropy of the quantized instantaneous distance, symmetric
     oo_entropy_decreasing: np.ndarray  # (T, O, O) bool, is_decreasing(oo_distance_entropy)
-    ho_offset_entropy: np.ndarray | None = None  # (T, H, O) entropy of the quantized hand-object offset, summed
+    ho_offset_entropy: np.ndarray | None = (
+        None  # (T, H, O) entropy of the quantized hand-object offset, summed
+    )
     # over axes (the rigid-coupling check); None = not computed
 
     @property
@@ -152,9 +161,14 @@ def compute_features(tracks: Tracks, config: EngineConfig) -> InfoFeatures:
     ph = np.array([h for h in hands for _ in objects], dtype=np.int64)
     po = np.array([o for _ in hands for o in objects], dtype=np.int64)
     n_ho = len(ph)
-    mi = mutual_information_of_rows(sym[ph].reshape(n_ho * a_count, t_count),
-                                    sym[po].reshape(n_ho * a_count, t_count), window, quantum, mode=mode,
-                                    estimator=est)
+    mi = mutual_information_of_rows(
+        sym[ph].reshape(n_ho * a_count, t_count),
+        sym[po].reshape(n_ho * a_count, t_count),
+        window,
+        quantum,
+        mode=mode,
+        estimator=est,
+    )
     ho_mi = _sum_axes(mi.reshape(n_ho, a_count, t_count))  # (pairs, T)
     ho_distance = mean_of_rows(_pair_distance_rows(rows, ph, po), window, mode)
     ho_mi_dec = decreasing_of_rows(ho_mi, config.trend_samples, config.trend_rule)
@@ -163,8 +177,8 @@ def compute_features(tracks: Tracks, config: EngineConfig) -> InfoFeatures:
     ho_off_ent = None
     if config.rigid_coupling:
         offset = (rows[ph] - rows[po]).reshape(n_ho * a_count, t_count)
-        # Half a quantum of dead band: a held block's offset (the difference of two noisy tracks, so sqrt(2) times
-        # their noise) starts on any bin edge and must not flicker across it; real slip moves it by whole bins.
+        # Half a quantum of dead band: a held block's offset (the difference of two noisy tracks, so sqrt(2)
+        # times their noise) starts on any bin edge and must not flicker across it; real slip moves it by whole bins.
         off_sym = snap_rows(offset, quantum, max(config.deadband_m, quantum / 2))
         off = entropy_of_rows(off_sym, window, quantum, mode=mode, estimator=est)
         ho_off_ent = _frames_first(_sum_axes(off.reshape(n_ho, a_count, t_count)), (h_count, o_count))

@@ -9,8 +9,9 @@ from typing import Any
 from gfvla_data.errors import GfvlaError
 
 
-def read_document(path: str | Path, kind: str = "yaml", error: type[GfvlaError] = GfvlaError,
-                  label: str | None = None) -> Any:
+def read_document(
+    path: str | Path, kind: str = "yaml", error: type[GfvlaError] = GfvlaError, label: str | None = None
+) -> Any:
     """Parse `path` as `kind` ("yaml", "json", or "auto" = JSON for a .json suffix, else YAML). A syntax error
     raises `error` with one line: the file, "not valid <label>", the line where known, and "fix the syntax"."""
     path = Path(path)
@@ -25,7 +26,9 @@ def read_document(path: str | Path, kind: str = "yaml", error: type[GfvlaError] 
         try:
             return json.loads(text)
         except json.JSONDecodeError as exc:
-            raise error(f"{path}: not valid {label} at line {exc.lineno} ({exc.msg}); fix the syntax") from None
+            raise error(
+                f"{path}: not valid {label} at line {exc.lineno} ({exc.msg}); fix the syntax"
+            ) from None
     import yaml
 
     try:
@@ -33,5 +36,7 @@ def read_document(path: str | Path, kind: str = "yaml", error: type[GfvlaError] 
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         at = f" at line {mark.line + 1}" if mark is not None else ""
-        raise error(f"{path}: not valid {label}{at} ({getattr(exc, 'problem', None) or str(exc).splitlines()[0]}); "
-                    "fix the syntax") from None
+        raise error(
+            f"{path}: not valid {label}{at} ({getattr(exc, 'problem', None) or str(exc).splitlines()[0]}); "
+            "fix the syntax"
+        ) from None

@@ -1,8 +1,8 @@
 """Build the temporal scene graph (one `SceneGraph` per frame) from tracks and interaction labels.
 
-`FrameGraphs` is the temporal graph as a sequence that builds each frame's `SceneGraph` when it is first read (a
-graph is a dozen Python objects per frame, more than the whole numeric pipeline costs); `build_graphs` returns them
-all as a list.
+`FrameGraphs` is the temporal graph as a sequence that builds each frame's `SceneGraph` when it is first read
+(a graph is a dozen Python objects per frame, more than the whole numeric pipeline costs); `build_graphs`
+returns them all as a list.
 """
 
 from __future__ import annotations
@@ -19,8 +19,8 @@ from gfvla_data.tracks import Tracks
 
 class FrameGraphs(Sequence):
     """One `SceneGraph` per frame of `tracks`, built on first access and kept. Nodes: every entity with its 6D
-    pose (None where masked). Edges: hand -> object for HO relations (with the window MI when `features` is given),
-    manipulated object -> background object for OO relations."""
+    pose (None where masked). Edges: hand -> object for HO relations (with the window MI when `features` is
+    given), manipulated object -> background object for OO relations."""
 
     def __init__(self, tracks: Tracks, labels: FrameLabels, features: InfoFeatures | None = None):
         self._tracks, self._labels, self._features = tracks, labels, features
@@ -48,8 +48,10 @@ class FrameGraphs(Sequence):
             self._pose = np.concatenate([tracks.position, tracks.orientation], axis=2).tolist()  # (T, E, 6)
         names = tracks.names
         pose, valid = self._pose[t], tracks.valid[t]
-        nodes = [Node(id=e.name, kind=e.kind, label=e.label, pose=tuple(pose[j]) if valid[j] else None)
-                 for j, e in enumerate(tracks.entities)]
+        nodes = [
+            Node(id=e.name, kind=e.kind, label=e.label, pose=tuple(pose[j]) if valid[j] else None)
+            for j, e in enumerate(tracks.entities)
+        ]
         edges: list[Edge] = []
         seen: set[tuple[str, str, str]] = set()
         for k, h in enumerate(labels.hands):
@@ -67,10 +69,16 @@ class FrameGraphs(Sequence):
                 if key not in seen:  # both hands can hold the same pair
                     seen.add(key)
                     edges.append(Edge(*key, None))
-        return SceneGraph(frame_index=int(tracks.frame_index[t]), timestamp=float(tracks.timestamp[t]),
-                          nodes=nodes, edges=edges)
+        return SceneGraph(
+            frame_index=int(tracks.frame_index[t]),
+            timestamp=float(tracks.timestamp[t]),
+            nodes=nodes,
+            edges=edges,
+        )
 
 
-def build_graphs(tracks: Tracks, labels: FrameLabels, features: InfoFeatures | None = None) -> list[SceneGraph]:
+def build_graphs(
+    tracks: Tracks, labels: FrameLabels, features: InfoFeatures | None = None
+) -> list[SceneGraph]:
     """Every frame's scene graph (see `FrameGraphs`), as a list."""
     return list(FrameGraphs(tracks, labels, features))

@@ -1,7 +1,7 @@
 """Sliding-window information measures over quantized signals: entropy, mutual information, means, trends.
 
-Every windowed function takes a 1-D signal (T,) or a stack of S signals (T, S) and returns one value per sample
-(same leading shape). All columns go through one compiled kernel call.
+Every windowed function takes a 1-D signal (T,) or a stack of S signals (T, S) and returns one value per
+sample (same leading shape). All columns go through one compiled kernel call.
 
 Conventions (shared by every function here):
 
@@ -19,12 +19,12 @@ Conventions (shared by every function here):
 
 Cost: O(T) per signal, independent of the window length (the "slope" trend rule: O(T * samples), see
 `is_decreasing`): histograms are updated incrementally (one sample enters,
-one leaves), ``sum c ln c`` is kept with a lookup table of ``c ln c`` and compensated (Neumaier) summation so that
-rounding error does not grow with T. Symbols are mapped to dense ids per signal first, so histograms are small
-arrays. The kernels are numba ``@njit(cache=True)``: the first use in a fresh checkout compiles them (all five
-public functions: about 4 s on an idle 2-core machine, 10 s under load); later processes load the machine code
-from ``gfvla_data/__pycache__`` in well under a second (the editable install keeps the sources, and so the cache,
-in the working tree; ``NUMBA_CACHE_DIR`` moves it).
+one leaves), ``sum c ln c`` is kept with a lookup table of ``c ln c`` and compensated (Neumaier) summation so
+that rounding error does not grow with T. Symbols are mapped to dense ids per signal first, so histograms are
+small arrays. The kernels are numba ``@njit(cache=True)``: the first use in a fresh checkout compiles them
+(all five public functions: about 4 s on an idle 2-core machine, 10 s under load); later processes load the
+machine code from ``gfvla_data/__pycache__`` in well under a second (the editable install keeps the sources,
+and so the cache, in the working tree; ``NUMBA_CACHE_DIR`` moves it).
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ MASKED = np.iinfo(np.int64).min
 _MAX_SYMBOL = 2.0**61
 
 
-# ---------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # Input checks and shaping (the public boundary).
 
 
@@ -68,7 +68,9 @@ def _check_window(window: int) -> int:
 
 
 def _check_quantum(quantum: float) -> float:
-    if not (isinstance(quantum, (int, float, np.floating, np.integer)) and np.isfinite(quantum) and quantum > 0):
+    if not (
+        isinstance(quantum, (int, float, np.floating, np.integer)) and np.isfinite(quantum) and quantum > 0
+    ):
         raise GfvlaError(f"quantum={quantum!r} must be a positive finite number (metres per symbol)")
     return float(quantum)
 
@@ -83,9 +85,12 @@ def _rows(x: np.ndarray, name: str) -> tuple[np.ndarray, bool]:
     """(T,) or (T, S) float input -> (S, T) C-contiguous float64 rows, and whether the input was 1-D."""
     arr = np.asarray(x)
     if arr.ndim not in (1, 2):
-        raise GfvlaError(f"{name}: expected a (T,) signal or a (T, S) stack of signals, got shape {arr.shape}")
-    if not (np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer)
-            or arr.dtype == np.bool_):
+        raise GfvlaError(
+            f"{name}: expected a (T,) signal or a (T, S) stack of signals, got shape {arr.shape}"
+        )
+    if not (
+        np.issubdtype(arr.dtype, np.floating) or np.issubdtype(arr.dtype, np.integer) or arr.dtype == np.bool_
+    ):
         raise GfvlaError(f"{name}: expected numbers, got dtype {arr.dtype}")
     one_d = arr.ndim == 1
     arr2 = arr[:, None] if one_d else arr
@@ -110,8 +115,10 @@ def _valid_rows(valid: np.ndarray | None, shape_ts: tuple[int, int], name: str) 
 def _raise_on_overflow(bad_row: int, name: str, one_d: bool) -> None:
     if bad_row >= 0:
         where = "" if one_d else f" (column {bad_row})"
-        raise GfvlaError(f"{name}: |x / quantum| reaches 2**61{where}, beyond int64 symbols; "
-                         "use a larger quantum or rescale the signal")
+        raise GfvlaError(
+            f"{name}: |x / quantum| reaches 2**61{where}, beyond int64 symbols; "
+            "use a larger quantum or rescale the signal"
+        )
 
 
 def _shape_out(out_rows: np.ndarray, one_d: bool) -> np.ndarray:
@@ -125,14 +132,16 @@ def quantize(x: np.ndarray, quantum: float) -> np.ndarray:
     finite = np.isfinite(arr)
     scaled = np.where(finite, arr, 0.0) / quantum
     if np.any(np.abs(scaled) >= _MAX_SYMBOL):
-        raise GfvlaError(f"quantize: |x / quantum| reaches {np.abs(scaled).max():.3g}, beyond int64 symbols; "
-                         "use a larger quantum or rescale the signal")
+        raise GfvlaError(
+            f"quantize: |x / quantum| reaches {np.abs(scaled).max():.3g}, beyond int64 symbols; "
+            "use a larger quantum or rescale the signal"
+        )
     out = np.floor(scaled).astype(np.int64)
     out[~finite] = MASKED
     return out
 
 
-# ---------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # Kernels.
 
 
@@ -235,8 +244,8 @@ def _window_bounds(t, t_count, offset, window):
 
 @njit(cache=True, inline="always")
 def _next_sample(lo, hi, new_lo, new_hi):
-    """The next sample to move while the window slides to [new_lo, new_hi): leaving samples first, so counts never
-    exceed the window. Returns (index, +1 entering | -1 leaving, lo, hi)."""
+    """The next sample to move while the window slides to [new_lo, new_hi): leaving samples first, so counts
+    never exceed the window. Returns (index, +1 entering | -1 leaving, lo, hi)."""
     if lo < new_lo:
         return lo, -1, lo + 1, hi
     return hi, 1, lo, hi + 1
@@ -244,8 +253,8 @@ def _next_sample(lo, hi, new_lo, new_hi):
 
 @njit(cache=True, inline="always")
 def _tally(counts, i, step, clnc):
-    """Add (step +1) or remove (step -1) one sample of symbol i; returns the change of sum(c ln c) and of the number
-    of occupied bins."""
+    """Add (step +1) or remove (step -1) one sample of symbol i; returns the change of sum(c ln c) and of the
+    number of occupied bins."""
     c = counts[i]
     counts[i] = c + step
     occupied = 0
@@ -297,8 +306,8 @@ def _entropy_rows(x, ok, quantum, window, offset, miller_madow, out):
 
 @njit(cache=True)
 def _mi_rows(x, y, ok_in, quantum, window, offset, miller_madow, out):
-    """Windowed MI between rows of `x` and `y` (S, T) over the samples where both are usable; returns the first
-    row whose symbols overflow, or -1."""
+    """Windowed MI between rows of `x` and `y` (S, T) over the samples where both are usable; returns the
+    first row whose symbols overflow, or -1."""
     n_rows, t_count = x.shape
     clnc = _clnc_table(window)
     sym_x = np.empty(t_count, dtype=np.int64)
@@ -307,7 +316,9 @@ def _mi_rows(x, y, ok_in, quantum, window, offset, miller_madow, out):
     ok = np.empty(t_count, dtype=np.bool_)
     joint_sym = np.zeros(t_count, dtype=np.int64)
     for r in range(n_rows):
-        if not (_symbols(x[r], ok_in[r], quantum, sym_x, use_x) and _symbols(y[r], ok_in[r], quantum, sym_y, ok)):
+        if not (
+            _symbols(x[r], ok_in[r], quantum, sym_x, use_x) and _symbols(y[r], ok_in[r], quantum, sym_y, ok)
+        ):
             return r
         for t in range(t_count):
             ok[t] = ok[t] and use_x[t]
@@ -438,7 +449,7 @@ def _slope_rows(x, ok, samples, out):
             out[r, t] = num < 0.0
 
 
-# ---------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # Public functions.
 
 
@@ -463,8 +474,14 @@ def windowed_entropy(
     return _shape_out(_entropy_of(rows, ok, window, quantum, mode, estimator, one_d), one_d)
 
 
-def entropy_of_rows(rows: np.ndarray, window: int, quantum: float, *, mode: WindowMode = "centered",
-                    estimator: Estimator = "plugin") -> np.ndarray:
+def entropy_of_rows(
+    rows: np.ndarray,
+    window: int,
+    quantum: float,
+    *,
+    mode: WindowMode = "centered",
+    estimator: Estimator = "plugin",
+) -> np.ndarray:
     """`windowed_entropy` of S signals stored as rows, (S, T) float64 (NaN = masked) in and out: for callers
     that keep many signals in that layout (no transposes)."""
     rows = np.ascontiguousarray(rows, dtype=np.float64)
@@ -477,7 +494,9 @@ def _entropy_of(rows, ok, window, quantum, mode, estimator, one_d) -> np.ndarray
     mm = _check_estimator(estimator)
     out = np.empty(rows.shape, dtype=np.float64)
     if rows.size:
-        _raise_on_overflow(_entropy_rows(rows, ok, quantum, window, offset, mm, out), "windowed_entropy", one_d)
+        _raise_on_overflow(
+            _entropy_rows(rows, ok, quantum, window, offset, mm, out), "windowed_entropy", one_d
+        )
     return out
 
 
@@ -499,8 +518,10 @@ def windowed_mutual_information(
     window = _check_window(window)
     quantum = _check_quantum(quantum)
     if np.shape(x) != np.shape(y):
-        raise GfvlaError(f"windowed_mutual_information: x has shape {np.shape(x)} but y has {np.shape(y)}; "
-                         "pass signals of the same shape")
+        raise GfvlaError(
+            f"windowed_mutual_information: x has shape {np.shape(x)} but y has {np.shape(y)}; "
+            "pass signals of the same shape"
+        )
     name = "windowed_mutual_information"
     xs, one_d = _rows(x, name)
     ys, _ = _rows(y, name)
@@ -508,14 +529,23 @@ def windowed_mutual_information(
     return _shape_out(_mi_of(xs, ys, ok, window, quantum, mode, estimator, one_d), one_d)
 
 
-def mutual_information_of_rows(x_rows: np.ndarray, y_rows: np.ndarray, window: int, quantum: float, *,
-                               mode: WindowMode = "centered", estimator: Estimator = "plugin") -> np.ndarray:
+def mutual_information_of_rows(
+    x_rows: np.ndarray,
+    y_rows: np.ndarray,
+    window: int,
+    quantum: float,
+    *,
+    mode: WindowMode = "centered",
+    estimator: Estimator = "plugin",
+) -> np.ndarray:
     """`windowed_mutual_information` of signal pairs stored as rows, (S, T) float64 each, (S, T) out."""
     xs = np.ascontiguousarray(x_rows, dtype=np.float64)
     ys = np.ascontiguousarray(y_rows, dtype=np.float64)
     if xs.shape != ys.shape:
-        raise GfvlaError(f"windowed_mutual_information: x has shape {xs.shape} but y has {ys.shape}; "
-                         "pass signals of the same shape")
+        raise GfvlaError(
+            f"windowed_mutual_information: x has shape {xs.shape} but y has {ys.shape}; "
+            "pass signals of the same shape"
+        )
     ok = np.ones(xs.shape, dtype=np.bool_)
     return _mi_of(xs, ys, ok, _check_window(window), _check_quantum(quantum), mode, estimator, False)
 
@@ -525,8 +555,9 @@ def _mi_of(xs, ys, ok, window, quantum, mode, estimator, one_d) -> np.ndarray:
     mm = _check_estimator(estimator)
     out = np.empty(xs.shape, dtype=np.float64)
     if xs.size:
-        _raise_on_overflow(_mi_rows(xs, ys, ok, quantum, window, offset, mm, out), "windowed_mutual_information",
-                           one_d)
+        _raise_on_overflow(
+            _mi_rows(xs, ys, ok, quantum, window, offset, mm, out), "windowed_mutual_information", one_d
+        )
     return out
 
 
@@ -563,13 +594,13 @@ def is_decreasing(x: np.ndarray, samples: int = 20, rule: TrendRule = "majority"
     truncated at the start). NaN samples are skipped.
 
     rule "majority": more than half of the consecutive differences between successive non-NaN samples are
-    negative (20 samples: at least 10 of 19). "slope": the least-squares slope is negative. False where the window
-    holds fewer than 2 non-NaN samples. Returns bool of x's shape.
+    negative (20 samples: at least 10 of 19). "slope": the least-squares slope is negative. False where the
+    window holds fewer than 2 non-NaN samples. Returns bool of x's shape.
 
-    Cost: "majority" is O(T), exact integer prefix counts. "slope" is O(T * samples) (samples is the small fixed
-    trend length, never the entropy window): it is evaluated per window in local coordinates so that a flat
-    stretch (exactly equal values) has slope exactly 0 and is never called decreasing by rounding noise, which a
-    prefix-sum slope cannot guarantee.
+    Cost: "majority" is O(T), exact integer prefix counts. "slope" is O(T * samples) (samples is the small
+    fixed trend length, never the entropy window): it is evaluated per window in local coordinates so that a
+    flat stretch (exactly equal values) has slope exactly 0 and is never called decreasing by rounding noise,
+    which a prefix-sum slope cannot guarantee.
     """
     samples = _check_window(samples)
     if rule not in ("majority", "slope"):

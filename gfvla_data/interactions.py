@@ -89,15 +89,51 @@ def label_interactions(features: InfoFeatures, config: EngineConfig) -> FrameLab
         order_ho = np.argsort(np.where(np.isfinite(d_ho), d_ho, np.inf), axis=2, kind="stable")  # (T, H, O)
     coupled = np.ascontiguousarray(coupled)
     no_release = np.full((1, o_count), -1, dtype=np.int64)
-    _state_machine(d_ho, order_ho, coupled, mi, mi_dec, d_oo, oo_dec, thr, d_th, d_oo_th, no_release, False,
-                   ho_rel, ho_obj, oo_rel, oo_obj)
+    _state_machine(
+        d_ho,
+        order_ho,
+        coupled,
+        mi,
+        mi_dec,
+        d_oo,
+        oo_dec,
+        thr,
+        d_th,
+        d_oo_th,
+        no_release,
+        False,
+        ho_rel,
+        ho_obj,
+        oo_rel,
+        oo_obj,
+    )
     if config.eoo_partner == "last_placed" and o_count > 2:
-        _state_machine(d_ho, order_ho, coupled, mi, mi_dec, d_oo, oo_dec, thr, d_th, d_oo_th,
-                       last_release(ho_rel, ho_obj, o_count), True, ho_rel, ho_obj, oo_rel, oo_obj)
+        _state_machine(
+            d_ho,
+            order_ho,
+            coupled,
+            mi,
+            mi_dec,
+            d_oo,
+            oo_dec,
+            thr,
+            d_th,
+            d_oo_th,
+            last_release(ho_rel, ho_obj, o_count),
+            True,
+            ho_rel,
+            ho_obj,
+            oo_rel,
+            oo_obj,
+        )
 
     labels = FrameLabels(
-        hands=list(features.hands), objects=list(features.objects),
-        ho_relation=ho_rel, ho_object=ho_obj, oo_relation=oo_rel, oo_object=oo_obj,
+        hands=list(features.hands),
+        objects=list(features.objects),
+        ho_relation=ho_rel,
+        ho_object=ho_obj,
+        oo_relation=oo_rel,
+        oo_object=oo_obj,
     )
     end_docked_at_handover(labels)
     if config.confirm_eoo_by_release and config.window_mode == "centered":
@@ -108,24 +144,40 @@ def label_interactions(features: InfoFeatures, config: EngineConfig) -> FrameLab
 
 
 def last_release(ho_rel: np.ndarray, ho_obj: np.ndarray, o_count: int) -> np.ndarray:
-    """(T, O) int64: per frame, the last frame (<= t) at which some hand's HO relation with each object ended, i.e.
-    the hand let go of it and left; -1 before any."""
+    """(T, O) int64: per frame, the last frame (<= t) at which some hand's HO relation with each object ended,
+    i.e. the hand let go of it and left; -1 before any."""
     t_count = ho_rel.shape[0]
     out = np.full((t_count, o_count), -1, dtype=np.int64)
     for k in range(ho_rel.shape[1]):
         key = np.where(ho_rel[:, k] != NONE, ho_obj[:, k].astype(np.int64), -1)
-        for s, e, m in runs_of(key):
+        for _s, e, m in runs_of(key):
             if m >= 0 and e < t_count:
                 out[e, m] = max(out[e, m], e)
     return np.maximum.accumulate(out, axis=0)
 
 
 @njit(cache=True)
-def _state_machine(d_ho, order_ho, coupled, mi, mi_dec, d_oo, oo_dec, thr, d_th, d_oo_th, released, by_release,
-                   ho_rel, ho_obj, oo_rel, oo_obj):  # pragma: no cover - compiled
-    """The per-hand, per-frame rules of the module docstring (compiled: one pass over T x H). With `by_release`
-    (the second pass of "last_placed"), `released` is `last_release` of the first pass's HO labels and the E-OO
-    partner is the most recently released block in range, when there is one."""
+def _state_machine(
+    d_ho,
+    order_ho,
+    coupled,
+    mi,
+    mi_dec,
+    d_oo,
+    oo_dec,
+    thr,
+    d_th,
+    d_oo_th,
+    released,
+    by_release,
+    ho_rel,
+    ho_obj,
+    oo_rel,
+    oo_obj,
+):  # pragma: no cover - compiled
+    """The per-hand, per-frame rules of the module docstring (compiled: one pass over T x H). With
+    `by_release` (the second pass of "last_placed"), `released` is `last_release` of the first pass's HO
+    labels and the E-OO partner is the most recently released block in range, when there is one."""
     t_count, h_count, o_count = d_ho.shape
     for h in range(h_count):
         prev_rel, prev_obj, prev_oo_rel, prev_oo_obj = NONE, -1, NONE, -1
@@ -139,8 +191,10 @@ def _state_machine(d_ho, order_ho, coupled, mi, mi_dec, d_oo, oo_dec, thr, d_th,
                     rel, obj = COUPLED_MOTION, o
                     break
                 m_io = mi[t, h, o]
-                if prev_obj == o and (prev_rel == DOCKED or (
-                        prev_rel == COUPLED_MOTION and ((m_io < thr and mi_dec[t, h, o]) or m_io > thr))):
+                if prev_obj == o and (
+                    prev_rel == DOCKED
+                    or (prev_rel == COUPLED_MOTION and ((m_io < thr and mi_dec[t, h, o]) or m_io > thr))
+                ):
                     rel, obj = DOCKED, o
                     break
             r_oo, b_oo = NONE, -1
@@ -151,8 +205,12 @@ def _state_machine(d_ho, order_ho, coupled, mi, mi_dec, d_oo, oo_dec, thr, d_th,
                     for j in range(o_count):
                         if j != m and d_oo[t, m, j] <= d_oo_th and released[t, j] > when:
                             last, when = j, released[t, j]
-                sticky = prev_oo_rel == E_OO and prev_obj == m and prev_oo_obj >= 0 and \
-                    d_oo[t, m, prev_oo_obj] <= d_oo_th
+                sticky = (
+                    prev_oo_rel == E_OO
+                    and prev_obj == m
+                    and prev_oo_obj >= 0
+                    and d_oo[t, m, prev_oo_obj] <= d_oo_th
+                )
                 if sticky and (last < 0 or released[t, prev_oo_obj] >= when):
                     r_oo, b_oo = E_OO, prev_oo_obj
                 elif o_count > 1:
@@ -187,8 +245,8 @@ def runs(mask: np.ndarray) -> list[tuple[int, int]]:
 
 
 def end_docked_at_handover(labels: FrameLabels) -> None:
-    """In place: a hand's Docked run with an object ends at the first frame another hand has Coupled-Motion with
-    it (the block was handed over: the giver no longer holds it still), and with it that hand's OO relation."""
+    """In place: a hand's Docked run with an object ends at the first frame another hand has Coupled-Motion
+    with it (the block was handed over: the giver no longer holds it still), and with it that hand's OO relation."""
     h_count = len(labels.hands)
     if h_count < 2:
         return
@@ -209,8 +267,8 @@ def end_docked_at_handover(labels: FrameLabels) -> None:
 
 
 def demote_unconfirmed_eoo(labels: FrameLabels) -> None:
-    """Offline E-OO confirmation, in place (see the module docstring): unconfirmed E-OO runs become T-OO, and the
-    T-OO approach that leads into a confirmed E-OO run of the same pair becomes E-OO."""
+    """Offline E-OO confirmation, in place (see the module docstring): unconfirmed E-OO runs become T-OO, and
+    the T-OO approach that leads into a confirmed E-OO run of the same pair becomes E-OO."""
     t_count = labels.num_frames
     for h in range(len(labels.hands)):
         rel, obj = labels.oo_relation[:, h], labels.oo_object[:, h]
@@ -231,9 +289,9 @@ def demote_unconfirmed_eoo(labels: FrameLabels) -> None:
 
 
 def demote_eoo_with_partner_moved_later(labels: FrameLabels) -> None:
-    """Offline, in place: an E-OO run whose background object some hand moves (Coupled-Motion) after the run ends
-    becomes T-OO. A block that is taken up later was waiting to be used, not what this placement was made against
-    (the first block of a letter set down near a block still in the start row)."""
+    """Offline, in place: an E-OO run whose background object some hand moves (Coupled-Motion) after the run
+    ends becomes T-OO. A block that is taken up later was waiting to be used, not what this placement was made
+    against (the first block of a letter set down near a block still in the start row)."""
     t_count = labels.num_frames
     moved_after = np.full(len(labels.objects), -1, dtype=np.int64)  # last Coupled-Motion frame per object
     for k in range(len(labels.hands)):

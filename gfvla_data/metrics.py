@@ -18,8 +18,9 @@ Conventions pinned here (each one has a test):
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Hashable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Hashable, Iterable, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -37,7 +38,7 @@ DEFAULT_BACKGROUND: tuple[Hashable, ...] = ("background",)
 _TIME_SLACK_S = 1e-9  # absorbs float rounding in |start diff| <= tol
 
 
-# ----------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # GRA: graph accuracy.
 
 
@@ -50,16 +51,20 @@ def _by_frame(graphs: Sequence[SceneGraph], name: str) -> dict[int, SceneGraph]:
     return out
 
 
-def graph_accuracy(pred: Sequence[SceneGraph], truth: Sequence[SceneGraph],
-                   position_tol_m: float = GRA_POSITION_TOLERANCE_M, time_tol_frames: int = 0) -> float:
+def graph_accuracy(
+    pred: Sequence[SceneGraph],
+    truth: Sequence[SceneGraph],
+    position_tol_m: float = GRA_POSITION_TOLERANCE_M,
+    time_tol_frames: int = 0,
+) -> float:
     """GRA: fraction of truth frames whose predicted graph (same `frame_index`) `graphs_equal` the truth one.
 
     A truth frame with no predicted graph counts as wrong; predicted frames absent from the truth are ignored.
 
-    `time_tol_frames` = k > 0 forgives boundary blur edge by edge: frame t is correct when its nodes match (as in
-    `graphs_equal`) and every predicted edge at t is a truth edge somewhere in frames [t-k, t+k], and every
-    truth edge at t is a predicted edge somewhere in [t-k, t+k]. A 1 s centred window blurs each transition by up
-    to half its length, so `gfvla` reports GRA with k = half the window (see docs/engine.md, "Accuracy").
+    `time_tol_frames` = k > 0 forgives boundary blur edge by edge: frame t is correct when its nodes match (as
+    in `graphs_equal`) and every predicted edge at t is a truth edge somewhere in frames [t-k, t+k], and every
+    truth edge at t is a predicted edge somewhere in [t-k, t+k]. A 1 s centred window blurs each transition by
+    up to half its length, so `gfvla` reports GRA with k = half the window (see docs/engine.md, "Accuracy").
     """
     t = _by_frame(truth, "truth graphs")
     if not t:
@@ -85,8 +90,11 @@ def graph_accuracy(pred: Sequence[SceneGraph], truth: Sequence[SceneGraph],
         if i not in p:
             continue
         pg = p[i]
-        if not graphs_equal(SceneGraph(pg.frame_index, pg.timestamp, pg.nodes, []),
-                            SceneGraph(g.frame_index, g.timestamp, g.nodes, []), position_tol_m):
+        if not graphs_equal(
+            SceneGraph(pg.frame_index, pg.timestamp, pg.nodes, []),
+            SceneGraph(g.frame_index, g.timestamp, g.nodes, []),
+            position_tol_m,
+        ):
             continue
         if edges_p[i] <= near(edges_t, i) and edges_t[i] <= near(edges_p, i):
             correct += 1
@@ -112,7 +120,7 @@ def edge_accuracy(pred: Sequence[SceneGraph], truth: Sequence[SceneGraph]) -> fl
     return total / len(t)
 
 
-# ----------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # TSA: temporal segmentation accuracy on time segments.
 
 
@@ -137,11 +145,12 @@ def _check_segments(segments: Sequence[Segment], name: str) -> list[tuple[float,
     return [s for _, s in sorted(enumerate(out), key=lambda kv: (kv[1][0], kv[1][1], kv[0]))]
 
 
-def temporal_segmentation_accuracy(pred: Sequence[Segment], truth: Sequence[Segment],
-                                   tol_s: float = TSA_TOLERANCE_S) -> TsaResult:
+def temporal_segmentation_accuracy(
+    pred: Sequence[Segment], truth: Sequence[Segment], tol_s: float = TSA_TOLERANCE_S
+) -> TsaResult:
     """TSA: a truth segment is matched by a not-yet-matched predicted segment with the same label whose start
-    and end are each within `tol_s` of the truth's. Greedy one-to-one: truth segments in time order each take the
-    earliest eligible prediction. TSA = matched / max(len(truth), len(pred)), so extra predicted segments
+    and end are each within `tol_s` of the truth's. Greedy one-to-one: truth segments in time order each take
+    the earliest eligible prediction. TSA = matched / max(len(truth), len(pred)), so extra predicted segments
     (over-segmentation) lower the score as missed ones do.
     """
     t = _check_segments(truth, "truth segments")
@@ -156,10 +165,12 @@ def temporal_segmentation_accuracy(pred: Sequence[Segment], truth: Sequence[Segm
                 matched += 1
                 break
     denom = max(len(t), len(p))
-    return TsaResult(matched=matched, n_truth=len(t), n_pred=len(p), tsa=1.0 if denom == 0 else matched / denom)
+    return TsaResult(
+        matched=matched, n_truth=len(t), n_pred=len(p), tsa=1.0 if denom == 0 else matched / denom
+    )
 
 
-# ----------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # Frame-label metrics: frame accuracy, MS-TCN segments, F1@k, edit score.
 
 
@@ -171,19 +182,24 @@ def _as_list(labels: Sequence[Hashable] | np.ndarray) -> list:
 def _paired(pred, truth) -> tuple[list, list]:
     p, t = _as_list(pred), _as_list(truth)
     if len(p) != len(t):
-        raise GfvlaError(f"frame labels: prediction has {len(p)} frames, truth {len(t)}; align them to the same frames")
+        raise GfvlaError(
+            f"frame labels: prediction has {len(p)} frames, truth {len(t)}; align them to the same frames"
+        )
     return p, t
 
 
-def frame_accuracy(pred_labels: Sequence[Hashable], truth_labels: Sequence[Hashable],
-                   ignore: Iterable[Hashable] = ()) -> float:
+def frame_accuracy(
+    pred_labels: Sequence[Hashable], truth_labels: Sequence[Hashable], ignore: Iterable[Hashable] = ()
+) -> float:
     """Fraction of frames whose predicted label equals the truth (MS-TCN's "Acc", which counts background
     frames, divided by 100). Frames whose *truth* label is in `ignore` are left out."""
     p, t = _paired(pred_labels, truth_labels)
     skip = set(ignore)
     pairs = [(a, b) for a, b in zip(p, t) if b not in skip]
     if not pairs:
-        raise GfvlaError("frame labels: no frames to score (empty, or all ignored); pass non-empty label arrays")
+        raise GfvlaError(
+            "frame labels: no frames to score (empty, or all ignored); pass non-empty label arrays"
+        )
     return sum(a == b for a, b in pairs) / len(pairs)
 
 
@@ -196,8 +212,9 @@ class LabelSegment:
     end: int
 
 
-def segments_from_labels(labels: Sequence[Hashable],
-                         background: Iterable[Hashable] = DEFAULT_BACKGROUND) -> list[LabelSegment]:
+def segments_from_labels(
+    labels: Sequence[Hashable], background: Iterable[Hashable] = DEFAULT_BACKGROUND
+) -> list[LabelSegment]:
     """Split a frame-label array at label changes and drop runs whose label is in `background`."""
     lab = _as_list(labels)
     bg = set(background)
@@ -211,8 +228,9 @@ def segments_from_labels(labels: Sequence[Hashable],
     return out
 
 
-def labels_to_time_segments(labels: Sequence[Hashable], fps: float,
-                            background: Iterable[Hashable] = DEFAULT_BACKGROUND) -> list[Segment]:
+def labels_to_time_segments(
+    labels: Sequence[Hashable], fps: float, background: Iterable[Hashable] = DEFAULT_BACKGROUND
+) -> list[Segment]:
     """Frame labels -> TSA segments (start / fps, end / fps, label), end exclusive as in `segments_from_labels`."""
     if not fps > 0:
         raise GfvlaError(f"fps: must be positive, got {fps!r}")
@@ -228,15 +246,19 @@ class SegmentCounts:
     fp: int
     fn: int
 
-    def __add__(self, other: "SegmentCounts") -> "SegmentCounts":
+    def __add__(self, other: SegmentCounts) -> SegmentCounts:
         return SegmentCounts(self.tp + other.tp, self.fp + other.fp, self.fn + other.fn)
 
 
-def segment_counts(pred_labels: Sequence[Hashable], truth_labels: Sequence[Hashable], overlap: float,
-                   background: Iterable[Hashable] = DEFAULT_BACKGROUND) -> SegmentCounts:
-    """MS-TCN's `f_score`: each predicted segment, in order, picks the truth segment with the highest IoU among
-    those of the same label (first on ties; other labels score 0, disjoint same-label ones negative). It is a
-    TP if that IoU >= `overlap` and the truth segment is not yet hit, else a FP, even when another truth
+def segment_counts(
+    pred_labels: Sequence[Hashable],
+    truth_labels: Sequence[Hashable],
+    overlap: float,
+    background: Iterable[Hashable] = DEFAULT_BACKGROUND,
+) -> SegmentCounts:
+    """MS-TCN's `f_score`: each predicted segment, in order, picks the truth segment with the highest IoU
+    among those of the same label (first on ties; other labels score 0, disjoint same-label ones negative). It
+    is a TP if that IoU >= `overlap` and the truth segment is not yet hit, else a FP, even when another truth
     segment would have qualified. FN = truth segments never hit."""
     # overlap 0 would let a label mismatch (IoU 0) count as a hit in MS-TCN's rule, so it is refused.
     if not 0.0 < overlap <= 1.0:
@@ -274,17 +296,22 @@ def f1_from_counts(c: SegmentCounts) -> float:
     return 1.0 if denom == 0 else 2 * c.tp / denom
 
 
-def f1_scores(pred_labels: Sequence[Hashable], truth_labels: Sequence[Hashable],
-              overlaps: Sequence[float] = F1_OVERLAPS,
-              background: Iterable[Hashable] = DEFAULT_BACKGROUND) -> dict[float, float]:
+def f1_scores(
+    pred_labels: Sequence[Hashable],
+    truth_labels: Sequence[Hashable],
+    overlaps: Sequence[float] = F1_OVERLAPS,
+    background: Iterable[Hashable] = DEFAULT_BACKGROUND,
+) -> dict[float, float]:
     """Per-video F1@k for each IoU threshold k in `overlaps`, as {k: F1 in [0, 1]}."""
     bg = tuple(background)
     return {k: f1_from_counts(segment_counts(pred_labels, truth_labels, k, bg)) for k in overlaps}
 
 
-def f1_scores_over_videos(videos: Iterable[tuple[Sequence[Hashable], Sequence[Hashable]]],
-                          overlaps: Sequence[float] = F1_OVERLAPS,
-                          background: Iterable[Hashable] = DEFAULT_BACKGROUND) -> dict[float, float]:
+def f1_scores_over_videos(
+    videos: Iterable[tuple[Sequence[Hashable], Sequence[Hashable]]],
+    overlaps: Sequence[float] = F1_OVERLAPS,
+    background: Iterable[Hashable] = DEFAULT_BACKGROUND,
+) -> dict[float, float]:
     """Dataset F1@k as MS-TCN reports it: TP/FP/FN summed over `(pred_labels, truth_labels)` videos, then F1."""
     bg = tuple(background)
     totals = {k: SegmentCounts(0, 0, 0) for k in overlaps}
@@ -309,8 +336,11 @@ def levenshtein(a: Sequence[Hashable], b: Sequence[Hashable]) -> int:
     return prev[-1]
 
 
-def edit_score(pred_labels: Sequence[Hashable], truth_labels: Sequence[Hashable],
-               background: Iterable[Hashable] = DEFAULT_BACKGROUND) -> float:
+def edit_score(
+    pred_labels: Sequence[Hashable],
+    truth_labels: Sequence[Hashable],
+    background: Iterable[Hashable] = DEFAULT_BACKGROUND,
+) -> float:
     """MS-TCN's segmental edit score, in [0, 100]: (1 - levenshtein(P, Y) / max(|P|, |Y|)) * 100 over the
     segment label sequences. MS-TCN averages it per video; both empty gives 100 (MS-TCN: 0/0)."""
     p_lab, t_lab = _paired(pred_labels, truth_labels)
@@ -321,7 +351,7 @@ def edit_score(pred_labels: Sequence[Hashable], truth_labels: Sequence[Hashable]
     return 100.0 if n == 0 else (1.0 - levenshtein(p, y) / n) * 100.0
 
 
-# ----------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # Plans: PC, OA, VC.
 
 
@@ -336,8 +366,8 @@ def _occurrence_keys(steps: Sequence[Hashable]) -> list[tuple[Hashable, int]]:
 
 
 def plan_coverage(pred_steps: Sequence[Hashable], truth_steps: Sequence[Hashable]) -> float:
-    """PC: fraction of truth steps present in the prediction, as multisets (a step the truth has twice needs two
-    predicted copies). Order is ignored; see `ordering_accuracy`."""
+    """PC: fraction of truth steps present in the prediction, as multisets (a step the truth has twice needs
+    two predicted copies). Order is ignored; see `ordering_accuracy`."""
     if len(truth_steps) == 0:
         raise GfvlaError("truth_steps: empty; plan coverage needs at least one ground-truth step")
     pc, tc = Counter(pred_steps), Counter(truth_steps)
@@ -376,7 +406,7 @@ def verification_correctness(predicted: Sequence[bool], observed: Sequence[bool]
     return sum(a == b for a, b in zip(p, o)) / len(p)
 
 
-# ----------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # Execution: GSR, PSR, TSR, PTR.
 
 EVENT_KINDS: tuple[str, ...] = ("grasp", "place")
@@ -386,7 +416,9 @@ def _field(event: Any, name: str, k: int) -> Any:
     try:
         return event[name] if isinstance(event, Mapping) else getattr(event, name)
     except (KeyError, AttributeError):
-        raise GfvlaError(f"events[{k}]: has no {name!r}; pass dicts or objects with 'kind' and 'success'") from None
+        raise GfvlaError(
+            f"events[{k}]: has no {name!r}; pass dicts or objects with 'kind' and 'success'"
+        ) from None
 
 
 def success_rate(events: Iterable[Any], kind: str) -> float | None:
@@ -399,7 +431,9 @@ def success_rate(events: Iterable[Any], kind: str) -> float | None:
     for k, ev in enumerate(events):
         ev_kind = _field(ev, "kind", k)
         if ev_kind not in EVENT_KINDS:
-            raise GfvlaError(f"events[{k}]: kind {ev_kind!r} is not one of {EVENT_KINDS}; filter other events out")
+            raise GfvlaError(
+                f"events[{k}]: kind {ev_kind!r} is not one of {EVENT_KINDS}; filter other events out"
+            )
         if ev_kind != kind:
             continue
         attempts += 1
@@ -431,10 +465,12 @@ class Transferability:
     ratio_to_source: float | None  # ptr / source TSR; None when either is None or the source TSR is 0
 
 
-def plan_transferability(target_successes: Sequence[bool], source_tsr: float | None = None) -> Transferability:
+def plan_transferability(
+    target_successes: Sequence[bool], source_tsr: float | None = None
+) -> Transferability:
     """PTR: fraction of plans, made in a source setting, that succeed when executed in a target setting
-    (one bool per plan), and its ratio to the source setting's TSR (e.g. `task_success_rate(source_episodes)`),
-    where 1.0 means no loss from the transfer."""
+    (one bool per plan), and its ratio to the source setting's TSR (e.g.
+    `task_success_rate(source_episodes)`), where 1.0 means no loss from the transfer."""
     s = _check_bools(target_successes, "target_successes")
     if source_tsr is not None and not 0.0 <= source_tsr <= 1.0:
         raise GfvlaError(f"source_tsr: must be a rate in [0, 1] or None, got {source_tsr!r}")
@@ -443,7 +479,7 @@ def plan_transferability(target_successes: Sequence[bool], source_tsr: float | N
     return Transferability(n_plans=len(s), n_success=sum(s), ptr=ptr, ratio_to_source=ratio)
 
 
-# ----------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # 6DPE: 6-D pose error.
 
 # Proper rotations about the object's own z axis that map the object onto itself. Only z symmetries: table-top
@@ -463,18 +499,20 @@ class PoseError:
 def _poses(x: Any, name: str) -> np.ndarray:
     a = np.asarray(x, dtype=np.float64)
     if a.shape[-1:] != (6,) or a.ndim not in (1, 2):
-        raise GfvlaError(f"{name}: expected (x, y, z, roll, pitch, yaw) or an (N, 6) array, got shape {a.shape}")
+        raise GfvlaError(
+            f"{name}: expected (x, y, z, roll, pitch, yaw) or an (N, 6) array, got shape {a.shape}"
+        )
     if not np.all(np.isfinite(a)):
         raise GfvlaError(f"{name}: contains NaN or inf; drop masked poses before scoring")
     return a
 
 
 def pose_error_6d(pred_pose: Any, true_pose: Any, lam: float = 0.1, symmetry: str = "none") -> PoseError:
-    """6DPE between poses (x, y, z, roll, pitch, yaw): metres, radians; angles are scipy's extrinsic 'xyz' Euler
-    angles, R = Rz(yaw) Ry(pitch) Rx(roll). `lam` is in m/rad (0.1: 10 degrees weigh about 1.7 cm).
+    """6DPE between poses (x, y, z, roll, pitch, yaw): metres, radians; angles are scipy's extrinsic 'xyz'
+    Euler angles, R = Rz(yaw) Ry(pitch) Rx(roll). `lam` is in m/rad (0.1: 10 degrees weigh about 1.7 cm).
 
-    `symmetry` ("none", "box": 180-degree, "cube": 90-degree about the object's z axis) takes the rotation error
-    as the minimum over the true rotation composed with each symmetry rotation about its own z axis.
+    `symmetry` ("none", "box": 180-degree, "cube": 90-degree about the object's z axis) takes the rotation
+    error as the minimum over the true rotation composed with each symmetry rotation about its own z axis.
     """
     if symmetry not in SYMMETRY_ORDERS:
         raise GfvlaError(f"symmetry: {symmetry!r} is not one of {sorted(SYMMETRY_ORDERS)}")
@@ -482,7 +520,9 @@ def pose_error_6d(pred_pose: Any, true_pose: Any, lam: float = 0.1, symmetry: st
         raise GfvlaError(f"lam: must be a finite weight >= 0 (m/rad), got {lam!r}")
     p, t = _poses(pred_pose, "pred_pose"), _poses(true_pose, "true_pose")
     if p.shape != t.shape:
-        raise GfvlaError(f"poses: pred shape {p.shape} vs true shape {t.shape}; pass the same number of poses")
+        raise GfvlaError(
+            f"poses: pred shape {p.shape} vs true shape {t.shape}; pass the same number of poses"
+        )
     single = p.ndim == 1
     p2, t2 = p.reshape(-1, 6), t.reshape(-1, 6)
     pos = np.linalg.norm(p2[:, :3] - t2[:, :3], axis=1)

@@ -2,9 +2,9 @@
 describes the model), compiled with numba.
 
 `motion_onset` takes the raw positions around a detected onset, finds the rest level, the sensor's noise, the
-samples to fit (from the rest, after its last settling step, until the block has covered its reach) and the best
-onset on a half-frame grid; `motion_stop` is the same run backwards in time. The compiled steps reproduce numpy's
-arithmetic (medians, norms, sums in numpy's order), so an onset does not depend on how it was computed.
+samples to fit (from the rest, after its last settling step, until the block has covered its reach) and the
+best onset on a half-frame grid; `motion_stop` is the same run backwards in time. The compiled steps reproduce
+numpy's arithmetic (medians, norms, sums in numpy's order), so an onset does not depend on how it was computed.
 """
 
 from __future__ import annotations
@@ -30,16 +30,17 @@ _GRID = 0.5  # frames between candidate onsets
 
 
 def noise_sigma(seg: np.ndarray) -> float:
-    """Per-axis sensor noise of a (n, A) stretch of raw positions at rest or moving smoothly: the robust spread of
-    second differences (which cancel smooth motion) divided by sqrt(6)."""
+    """Per-axis sensor noise of a (n, A) stretch of raw positions at rest or moving smoothly: the robust
+    spread of second differences (which cancel smooth motion) divided by sqrt(6)."""
     return float(_noise_sigma_rows(seg))
 
 
-def motion_onset(pos: np.ndarray, detected: int, half: int, lo: int = 0, hi: int | None = None,
-                 quantum: float = 0.01) -> float | None:
-    """The frame (on a half-frame grid) where the entity whose raw positions are `pos` (T, A; NaN = masked) starts
-    moving, searched within `detected` +- `half`; only samples in [lo, hi) are used, and [lo, hi) should hold the
-    rest before and the whole motion. None when the data show no onset there."""
+def motion_onset(
+    pos: np.ndarray, detected: int, half: int, lo: int = 0, hi: int | None = None, quantum: float = 0.01
+) -> float | None:
+    """The frame (on a half-frame grid) where the entity whose raw positions are `pos` (T, A; NaN = masked)
+    starts moving, searched within `detected` +- `half`; only samples in [lo, hi) are used, and [lo, hi)
+    should hold the rest before and the whole motion. None when the data show no onset there."""
     t_count = pos.shape[0]
     hi = t_count if hi is None else hi
     start, end, c0, u = _fit_range(pos, int(detected), int(half), int(lo), int(hi), float(quantum))
@@ -102,9 +103,9 @@ def _row_distance(seg, c0):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def _fit_range(pos, detected, half, lo, hi, quantum):  # pragma: no cover - compiled
-    """The samples `motion_onset` fits: (start, end, c0), the rest level c0 (per axis) and the range [start, end)
-    from the rest (after its last settling step) until the block has covered its reach; start = -1 when the data
-    show no motion to fit there."""
+    """The samples `motion_onset` fits: (start, end, c0), the rest level c0 (per axis) and the range [start,
+    end) from the rest (after its last settling step) until the block has covered its reach; start = -1 when
+    the data show no motion to fit there."""
     t_count, a_count = pos.shape
     none = (-1, -1, np.zeros(a_count), np.zeros(a_count))
     # Three windows after the detected onset hold enough of any motion (the fit stops at `_MAX_REACH` anyway).
@@ -112,7 +113,7 @@ def _fit_range(pos, detected, half, lo, hi, quantum):  # pragma: no cover - comp
     start = max(lo, detected - 2 * half)
     if hi - start < 8:
         return none
-    rest = _finite_rows(pos[start:max(start + 3, detected - half)])
+    rest = _finite_rows(pos[start : max(start + 3, detected - half)])
     if rest.shape[0] < 2:
         return none
     c0 = np.empty(a_count)
@@ -139,9 +140,10 @@ def _fit_range(pos, detected, half, lo, hi, quantum):  # pragma: no cover - comp
             break
     if end < 0:
         return none
-    # A settling step on the rest side (the block drops a few millimetres as the hand lets go: a jump far above
-    # the noise but below the floor) separates two rest levels; the fit starts after the last one: a jump near
-    # rest followed by `_QUIET` samples without one (a rest level), not the growing steps of the motion itself.
+    # A settling step on the rest side (the block drops a few millimetres as the hand lets go: a jump far
+    # above the noise but below the floor) separates two rest levels; the fit starts after the last one: a
+    # jump near rest followed by `_QUIET` samples without one (a rest level), not the growing steps of the
+    # motion itself.
     n = end - start
     big = np.zeros(n - 1, dtype=np.bool_)
     for i in range(n - 1):
@@ -164,7 +166,7 @@ def _fit_range(pos, detected, half, lo, hi, quantum):  # pragma: no cover - comp
             last_step = i + 1
     if last_step >= 0:
         start = start + last_step
-        c0 = _nan_median_rows(pos[start:min(start + 3, end)])
+        c0 = _nan_median_rows(pos[start : min(start + 3, end)])
     u = pos[end - 1] - c0  # the direction of the motion
     norm = 0.0
     for a in range(a_count):
@@ -175,8 +177,8 @@ def _fit_range(pos, detected, half, lo, hi, quantum):  # pragma: no cover - comp
 
 @njit(cache=True)
 def _onset_fit(x, start, detected, half):  # pragma: no cover - compiled
-    """The onset on the half-frame grid within `detected` +- `half` that fits the displacements x (frames start,
-    start + 1, ...; NaN = masked) best, or NaN when no fit beats rest alone."""
+    """The onset on the half-frame grid within `detected` +- `half` that fits the displacements x (frames
+    start, start + 1, ...; NaN = masked) best, or NaN when no fit beats rest alone."""
     keep = np.isfinite(x)
     t = np.arange(start, start + len(x)).astype(np.float64)[keep]
     x = x[keep]
@@ -209,9 +211,9 @@ def _nan_median_rows(seg):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def _best_onset(t, x, t0s):  # pragma: no cover - compiled
-    """Least squares of x ~ c + a d^3 + b d^4, d = max(t - t0, 0), for each candidate t0 (3x3 normal equations,
-    RSS = x.x - coef.(B^T x)); the candidate with the smallest RSS whose cubic term moves away from rest, and that
-    RSS (index -1 when none does)."""
+    """Least squares of x ~ c + a d^3 + b d^4, d = max(t - t0, 0), for each candidate t0 (3x3 normal
+    equations, RSS = x.x - coef.(B^T x)); the candidate with the smallest RSS whose cubic term moves away from
+    rest, and that RSS (index -1 when none does)."""
     n = len(x)
     xx = 0.0
     sx = 0.0
@@ -249,10 +251,11 @@ def _best_onset(t, x, t0s):  # pragma: no cover - compiled
     return best_k, best_rss
 
 
-def motion_stop(pos: np.ndarray, detected: int, half: int, lo: int = 0, hi: int | None = None,
-                quantum: float = 0.01) -> float | None:
-    """The frame where the entity comes to rest (the last frame of its motion), near `detected`: `motion_onset`
-    run backwards in time."""
+def motion_stop(
+    pos: np.ndarray, detected: int, half: int, lo: int = 0, hi: int | None = None, quantum: float = 0.01
+) -> float | None:
+    """The frame where the entity comes to rest (the last frame of its motion), near `detected`:
+    `motion_onset` run backwards in time."""
     t_count = pos.shape[0]
     hi = t_count if hi is None else min(hi, t_count)
     rev = pos[::-1]

@@ -1,5 +1,5 @@
-"""numpy's order of summation in numba: a compiled sum that equals `np.sum` of a 1-D float64 array exactly, for
-kernels whose results are compared with thresholds and must not depend on the rounding of a different order."""
+"""numpy's order of summation in numba: a compiled sum that equals `np.sum` of a 1-D float64 array exactly,
+for kernels whose results are compared with thresholds and must not depend on the rounding of a different order."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ def _block_sum(v, lo, n):  # pragma: no cover - compiled
         for i in range(n):
             s += v[lo + i]
         return s
-    r = v[lo:lo + 8].copy()
+    r = v[lo : lo + 8].copy()
     i = 8
     while i < n - n % 8:
         for j in range(8):
@@ -30,11 +30,11 @@ def _block_sum(v, lo, n):  # pragma: no cover - compiled
 
 @njit(cache=True)
 def pairwise_sum(v):  # pragma: no cover - compiled
-    """Sum of the 1-D array v in numpy's order, so that it equals np.sum exactly: numpy adds up buffers of 8192
-    values one after the other, each summed pairwise (see `_pairwise_run`)."""
+    """Sum of the 1-D array v in numpy's order, so that it equals np.sum exactly: numpy adds up buffers of
+    8192 values one after the other, each summed pairwise (see `_pairwise_run`)."""
     total = _pairwise_run(v[:8192])
     for c in range(8192, len(v), 8192):
-        total += _pairwise_run(v[c:c + 8192])
+        total += _pairwise_run(v[c : c + 8192])
     return total
 
 

@@ -33,15 +33,25 @@ OO_PAIR_COLORS = ("#17becf", "#bcbd22", "#393b79", "#7f7f7f", "#637939", "#9edae
 
 # Colour words a block name may carry, as the simulated block world paints them.
 NAMED_COLORS = {
-    "red": "#d91f1a", "blue": "#1f4dd9", "green": "#1aa633", "yellow": "#f2cc1a", "orange": "#f2801a",
-    "purple": "#8c33b3", "cyan": "#1abfcc", "pink": "#f273a6", "brown": "#804d26", "black": "#262626",
-    "white": "#f2f2f2", "grey": "#8c8c8c", "gray": "#8c8c8c",
+    "red": "#d91f1a",
+    "blue": "#1f4dd9",
+    "green": "#1aa633",
+    "yellow": "#f2cc1a",
+    "orange": "#f2801a",
+    "purple": "#8c33b3",
+    "cyan": "#1abfcc",
+    "pink": "#f273a6",
+    "brown": "#804d26",
+    "black": "#262626",
+    "white": "#f2f2f2",
+    "grey": "#8c8c8c",
+    "gray": "#8c8c8c",
 }
 UNKNOWN_OBJECT_COLOR = "#969aa0"
 
 
 def hand_side(hand: str, index: int) -> str:
-    """"left" or "right": from the hand's name where it says so, else by roster order (left first)."""
+    """ "left" or "right": from the hand's name where it says so, else by roster order (left first)."""
     name = hand.lower()
     if "left" in name:
         return "left"
@@ -72,4 +82,4 @@ def pair_color(rank: int) -> str:
 
 
 def rgb(hex_color: str) -> tuple[int, int, int]:
-    return tuple(int(hex_color[i:i + 2], 16) for i in (1, 3, 5))
+    return tuple(int(hex_color[i : i + 2], 16) for i in (1, 3, 5))

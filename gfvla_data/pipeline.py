@@ -37,5 +37,12 @@ def analyze(tracks: Tracks, config: EngineConfig | None = None, instruction: str
     graphs = FrameGraphs(tracks, labels, features)
     seg = segment(labels, tracks, cfg)
     plan = make_plan(tracks, features, seg, instruction, cfg.mi_threshold, cfg.oo_distance_m)
-    return Analysis(tracks=tracks, config=cfg, features=features, labels=labels, graphs=graphs,
-                    segmentation=seg, plan=plan)
+    return Analysis(
+        tracks=tracks,
+        config=cfg,
+        features=features,
+        labels=labels,
+        graphs=graphs,
+        segmentation=seg,
+        plan=plan,
+    )

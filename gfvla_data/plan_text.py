@@ -9,8 +9,11 @@ import numpy as np
 
 
 def _compact(value: Any) -> str:
-    return json.dumps(value, default=lambda v: v.tolist() if isinstance(v, (np.generic, np.ndarray)) else str(v),
-                      separators=(",", ":"))
+    return json.dumps(
+        value,
+        default=lambda v: v.tolist() if isinstance(v, (np.generic, np.ndarray)) else str(v),
+        separators=(",", ":"),
+    )
 
 
 def plan_text(plan: dict) -> str:
@@ -22,7 +25,9 @@ def plan_text(plan: dict) -> str:
             continue
         param = step.get("param")
         if isinstance(param, dict):  # gfvla.plan/1: {"left": ..., "right": ...}
-            param = ", ".join(f"{k}={v if isinstance(v, str) or v is None else _compact(v)}" for k, v in param.items())
+            param = ", ".join(
+                f"{k}={v if isinstance(v, str) or v is None else _compact(v)}" for k, v in param.items()
+            )
         elif param is not None and not isinstance(param, str):
             param = _compact(param)
         head = f"{step.get('node', '?')}({param})" if param else str(step.get("node", "?"))

@@ -59,8 +59,13 @@ class Subtask:
         return subtask_label(self.hand, self.object, self.target)
 
     def to_dict(self) -> dict:
-        return {"start_frame": self.start_frame, "end_frame": self.end_frame, "hand": self.hand,
-                "object": self.object, "target": self.target}
+        return {
+            "start_frame": self.start_frame,
+            "end_frame": self.end_frame,
+            "hand": self.hand,
+            "object": self.object,
+            "target": self.target,
+        }
 
     @property
     def description(self) -> str:
@@ -83,9 +88,9 @@ class Segmentation:
         col = {h: k for k, h in enumerate(self.hands)}
         for i, p in enumerate(self.primitives):
             if p.relation != "e_oo":
-                prim[p.start_frame:p.end_frame, col[p.hand]] = i
+                prim[p.start_frame : p.end_frame, col[p.hand]] = i
         for i, s in enumerate(self.subtasks):
-            sub[s.start_frame:s.end_frame, col[s.hand]] = i
+            sub[s.start_frame : s.end_frame, col[s.hand]] = i
         return prim, sub
 
     def time_segments(self) -> list[tuple[float, float, str]]:
@@ -97,7 +102,9 @@ class Segmentation:
             "schema": SEGMENTS_SCHEMA,
             "fps": self.fps,
             "num_frames": self.num_frames,
-            "primitives": [dict(asdict(p), objects=list(p.objects), description=p.description) for p in self.primitives],
+            "primitives": [
+                dict(asdict(p), objects=list(p.objects), description=p.description) for p in self.primitives
+            ],
             "subtasks": [dict(asdict(s), label=s.label, description=s.description) for s in self.subtasks],
         }
 
@@ -117,17 +124,24 @@ def segment(labels: FrameLabels, tracks: Tracks, config: EngineConfig) -> Segmen
     o_count = len(labels.objects)
 
     for k, hand in enumerate(hand_names):
-        ho_key = np.where(labels.ho_relation[:, k] != NONE,
-                          labels.ho_relation[:, k].astype(np.int64) * 4096 + labels.ho_object[:, k], -1)
+        ho_key = np.where(
+            labels.ho_relation[:, k] != NONE,
+            labels.ho_relation[:, k].astype(np.int64) * 4096 + labels.ho_object[:, k],
+            -1,
+        )
         eoo = labels.oo_relation[:, k] == E_OO
         oo_key = np.where(eoo, labels.ho_object[:, k].astype(np.int64) * 4096 + labels.oo_object[:, k], -1)
         hand_prims: list[tuple[int, Primitive]] = []
         for s, e, key in _runs_of(ho_key):
             if e - s >= min_len:
-                hand_prims.append((s, Primitive(s, e, hand, RELATION_NAMES[key // 4096], (obj_name[key % 4096],))))
+                hand_prims.append(
+                    (s, Primitive(s, e, hand, RELATION_NAMES[key // 4096], (obj_name[key % 4096],)))
+                )
         for s, e, key in _runs_of(oo_key):
             if e - s >= min_len:
-                hand_prims.append((s, Primitive(s, e, hand, "e_oo", (obj_name[key // 4096], obj_name[key % 4096]))))
+                hand_prims.append(
+                    (s, Primitive(s, e, hand, "e_oo", (obj_name[key // 4096], obj_name[key % 4096])))
+                )
         hand_prims.sort(key=lambda x: (x[0], x[1].relation == "e_oo"))
         base = len(primitives)
         primitives.extend(p for _, p in hand_prims)
@@ -153,9 +167,17 @@ def segment(labels: FrameLabels, tracks: Tracks, config: EngineConfig) -> Segmen
             subtasks.append(current)
         for sub in subtasks:
             if sub.hand == hand:
-                sub.primitives = [base + j for j, (_, p) in enumerate(hand_prims)
-                                  if p.start_frame >= sub.start_frame and p.end_frame <= sub.end_frame]
+                sub.primitives = [
+                    base + j
+                    for j, (_, p) in enumerate(hand_prims)
+                    if p.start_frame >= sub.start_frame and p.end_frame <= sub.end_frame
+                ]
 
     subtasks.sort(key=lambda s: (s.start_frame, s.hand))
-    return Segmentation(fps=float(tracks.fps), num_frames=tracks.num_frames, hands=hand_names,
-                        primitives=primitives, subtasks=subtasks)
+    return Segmentation(
+        fps=float(tracks.fps),
+        num_frames=tracks.num_frames,
+        hands=hand_names,
+        primitives=primitives,
+        subtasks=subtasks,
+    )

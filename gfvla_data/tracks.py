@@ -5,9 +5,9 @@ On disk (Parquet or CSV), long format, one row per entity per frame:
     frame_index (int)  timestamp (s)  entity (str)  kind (hand|object)  label (str)
     x y z (m, world/table frame)  roll pitch yaw (rad)  [valid (bool), optional]  [confidence (float), optional]
 
-In memory a `Tracks` holds dense arrays over a constant-rate frame grid: position (T, E, 3), orientation (T, E, 3),
-valid (T, E). A frame that has no row for an entity, or a row with `valid=false`, is masked (`valid` False, pose NaN):
-never invented. Reading validates once; everything downstream trusts a `Tracks`.
+In memory a `Tracks` holds dense arrays over a constant-rate frame grid: position (T, E, 3), orientation (T,
+E, 3), valid (T, E). A frame that has no row for an entity, or a row with `valid=false`, is masked (`valid`
+False, pose NaN): never invented. Reading validates once; everything downstream trusts a `Tracks`.
 """
 
 from __future__ import annotations
@@ -124,8 +124,12 @@ def read_tracks(path: str | Path) -> Tracks:
     except TracksError:
         raise
     except Exception as exc:  # pandas/pyarrow raise many types for corrupt input
-        _fail(src, f"cannot be read as {path.suffix[1:]} ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}); "
-              "re-export the file")
+        _fail(
+            src,
+            f"cannot be read as {path.suffix[1:]} ({type(exc).__name__}: "
+            f"{str(exc).splitlines()[0] if str(exc) else ''}); "
+            "re-export the file",
+        )
     return tracks_from_frame(df, source=src)
 
 
@@ -160,7 +164,11 @@ def tracks_from_frame(df: pd.DataFrame, source: str = "<frame>") -> Tracks:
     bad_kind = ~kinds.isin(KINDS)
     if bad_kind.any():
         row = df[bad_kind].iloc[0]
-        _fail(source, f"entity {row['entity']!r} frame {row['frame_index']}: unknown kind {row['kind']!r}; use 'hand' or 'object'")
+        _fail(
+            source,
+            f"entity {row['entity']!r} frame {row['frame_index']}: unknown kind {row['kind']!r}; use 'hand' "
+            "or 'object'",
+        )
 
     try:
         frame_index = pd.to_numeric(df["frame_index"], errors="raise").to_numpy()
@@ -172,16 +180,27 @@ def tracks_from_frame(df: pd.DataFrame, source: str = "<frame>") -> Tracks:
     frame_index = frame_index.astype(np.int64)
     if not np.all(np.isfinite(timestamp)):
         i = int(np.flatnonzero(~np.isfinite(timestamp))[0])
-        _fail(source, f"entity {df['entity'].iloc[i]!r} frame {frame_index[i]}: timestamp is NaN/inf; every row needs a finite time")
+        _fail(
+            source,
+            f"entity {df['entity'].iloc[i]!r} frame {frame_index[i]}: timestamp is NaN/inf; every row needs "
+            "a finite time",
+        )
 
     valid = np.ones(len(df), dtype=bool)
     if "valid" in df.columns:
         v = df["valid"]
         if v.dtype != bool:
-            v = v.astype(str).str.lower().map({"true": True, "1": True, "false": False, "0": False, "1.0": True, "0.0": False})
+            v = (
+                v.astype(str)
+                .str.lower()
+                .map({"true": True, "1": True, "false": False, "0": False, "1.0": True, "0.0": False})
+            )
             if v.isna().any():
                 i = int(np.flatnonzero(v.isna().to_numpy())[0])
-                _fail(source, f"entity {df['entity'].iloc[i]!r} frame {frame_index[i]}: valid must be true/false")
+                _fail(
+                    source,
+                    f"entity {df['entity'].iloc[i]!r} frame {frame_index[i]}: valid must be true/false",
+                )
         valid = v.to_numpy(dtype=bool)
 
     entity_names = df["entity"].astype(str).to_numpy()
@@ -190,7 +209,11 @@ def tracks_from_frame(df: pd.DataFrame, source: str = "<frame>") -> Tracks:
     dup = key.duplicated()
     if dup.any():
         i = int(np.flatnonzero(dup.to_numpy())[0])
-        _fail(source, f"entity {entity_names[i]!r} frame {frame_index[i]}: duplicated row; keep one row per entity per frame")
+        _fail(
+            source,
+            f"entity {entity_names[i]!r} frame {frame_index[i]}: duplicated row; keep one row per entity per "
+            "frame",
+        )
 
     # Entities and their constant kind/label.
     entities: list[Entity] = []
@@ -201,8 +224,11 @@ def tracks_from_frame(df: pd.DataFrame, source: str = "<frame>") -> Tracks:
         if name in index_of:
             ent = entities[index_of[name]]
             if ent.kind != kinds_np[i] or ent.label != labels[i]:
-                _fail(source, f"entity {name!r} frame {frame_index[i]}: kind/label change from "
-                      f"{ent.kind}/{ent.label} to {kinds_np[i]}/{labels[i]}; an entity keeps one kind and label")
+                _fail(
+                    source,
+                    f"entity {name!r} frame {frame_index[i]}: kind/label change from "
+                    f"{ent.kind}/{ent.label} to {kinds_np[i]}/{labels[i]}; an entity keeps one kind and label",
+                )
             continue
         index_of[name] = len(entities)
         entities.append(Entity(name=name, kind=kinds_np[i], label=labels[i]))
@@ -214,13 +240,19 @@ def tracks_from_frame(df: pd.DataFrame, source: str = "<frame>") -> Tracks:
     mismatch = np.abs(ts_of_row - timestamp) > 1e-6
     if mismatch.any():
         i = int(np.flatnonzero(mismatch)[0])
-        _fail(source, f"entity {entity_names[i]!r} frame {frame_index[i]}: timestamp {timestamp[i]} differs from "
-              f"{ts_of_row[i]} of other rows of that frame; rows of a frame share one timestamp")
+        _fail(
+            source,
+            f"entity {entity_names[i]!r} frame {frame_index[i]}: timestamp {timestamp[i]} differs from "
+            f"{ts_of_row[i]} of other rows of that frame; rows of a frame share one timestamp",
+        )
     dts = np.diff(frame_ts)
     if np.any(dts <= 0):
         k = int(np.flatnonzero(dts <= 0)[0])
-        _fail(source, f"frame {frames[k + 1]}: timestamp {frame_ts[k + 1]} is not after frame {frames[k]} "
-              f"({frame_ts[k]}); timestamps must increase with frame_index")
+        _fail(
+            source,
+            f"frame {frames[k + 1]}: timestamp {frame_ts[k + 1]} is not after frame {frames[k]} "
+            f"({frame_ts[k]}); timestamps must increase with frame_index",
+        )
 
     # Constant frame rate on the frame_index grid: dt per index step must be constant.
     if len(frames) >= 2:
@@ -230,9 +262,12 @@ def tracks_from_frame(df: pd.DataFrame, source: str = "<frame>") -> Tracks:
         bad = np.abs(per_step - period) > FRAME_RATE_TOLERANCE * period
         if bad.any():
             k = int(np.flatnonzero(bad)[0])
-            _fail(source, f"frame {frames[k + 1]}: interval {per_step[k]:.4f} s per frame differs from the median "
-                  f"{period:.4f} s (variable frame rate or a gap in timestamps); resample first with "
-                  "'gfvla tracks resample --fps N'")
+            _fail(
+                source,
+                f"frame {frames[k + 1]}: interval {per_step[k]:.4f} s per frame differs from the median "
+                f"{period:.4f} s (variable frame rate or a gap in timestamps); resample first with "
+                "'gfvla tracks resample --fps N'",
+            )
         fps = 1.0 / period
     else:
         fps = 30.0
@@ -251,8 +286,11 @@ def tracks_from_frame(df: pd.DataFrame, source: str = "<frame>") -> Tracks:
     if bad_pose.any():
         i = int(np.flatnonzero(bad_pose)[0])
         col = POSE_COLUMNS[int(np.flatnonzero(~np.isfinite(pose[i]))[0])]
-        _fail(source, f"entity {entity_names[i]!r} frame {frame_index[i]}: {col} is NaN/inf in a valid row; "
-              "mark undetected frames with valid=false instead")
+        _fail(
+            source,
+            f"entity {entity_names[i]!r} frame {frame_index[i]}: {col} is NaN/inf in a valid row; "
+            "mark undetected frames with valid=false instead",
+        )
 
     position = np.full((t_count, e_count, 3), np.nan)
     orientation = np.full((t_count, e_count, 3), np.nan)
@@ -268,8 +306,15 @@ def tracks_from_frame(df: pd.DataFrame, source: str = "<frame>") -> Tracks:
         confidence[fi, ei] = np.where(np.isfinite(conf), conf, 0.0)
 
     tracks = Tracks(
-        entities=tuple(entities), frame_index=grid, timestamp=grid_ts, position=position,
-        orientation=orientation, valid=mask, fps=float(fps), confidence=confidence, source=source,
+        entities=tuple(entities),
+        frame_index=grid,
+        timestamp=grid_ts,
+        position=position,
+        orientation=orientation,
+        valid=mask,
+        fps=float(fps),
+        confidence=confidence,
+        source=source,
     )
     check_plausible(tracks)
     return tracks
@@ -287,22 +332,28 @@ def check_plausible(tracks: Tracks) -> None:
         if span.max() > MAX_PLAUSIBLE_SPAN_M or mag.max() > 10 * MAX_PLAUSIBLE_SPAN_M:
             k = int(np.argmax(np.abs(p).max(axis=1)))
             frame = int(tracks.frame_index[np.flatnonzero(ok)[k]])
-            _fail(tracks.source, f"entity {ent.name!r} frame {frame}: positions span {span.max():.1f} m; "
-                  "x/y/z must be metres (millimetres? divide by 1000)")
+            _fail(
+                tracks.source,
+                f"entity {ent.name!r} frame {frame}: positions span {span.max():.1f} m; "
+                "x/y/z must be metres (millimetres? divide by 1000)",
+            )
         a = np.abs(tracks.orientation[ok, j])
         if a.max() > MAX_PLAUSIBLE_ANGLE_RAD:
             k = int(np.argmax(a.max(axis=1)))
             frame = int(tracks.frame_index[np.flatnonzero(ok)[k]])
-            _fail(tracks.source, f"entity {ent.name!r} frame {frame}: angle {a.max():.1f} rad is implausible; "
-                  "roll/pitch/yaw must be radians (degrees? multiply by pi/180)")
+            _fail(
+                tracks.source,
+                f"entity {ent.name!r} frame {frame}: angle {a.max():.1f} rad is implausible; "
+                "roll/pitch/yaw must be radians (degrees? multiply by pi/180)",
+            )
 
 
 def resample_tracks(tracks: Tracks, fps: float, max_gap_s: float = 0.25) -> Tracks:
     """Resample onto a constant `fps` grid spanning the recording.
 
-    Positions are interpolated linearly and orientations by slerp between the two neighbouring valid samples of
-    each entity. A grid time is masked when its neighbouring valid samples are more than `max_gap_s` apart (a
-    detection gap is never bridged by invention) or when it lies outside the entity's valid span.
+    Positions are interpolated linearly and orientations by slerp between the two neighbouring valid samples
+    of each entity. A grid time is masked when its neighbouring valid samples are more than `max_gap_s` apart
+    (a detection gap is never bridged by invention) or when it lies outside the entity's valid span.
     """
     from scipy.spatial.transform import Rotation, Slerp
 
@@ -325,7 +376,11 @@ def resample_tracks(tracks: Tracks, fps: float, max_gap_s: float = 0.25) -> Trac
         lo = hi - 1
         # A grid time on a valid sample is that sample, whatever gap follows or precedes it.
         on_sample = (np.abs(ts[hi] - grid) <= 1e-9) | (np.abs(ts[lo] - grid) <= 1e-9)
-        inside = (grid >= ts[0] - 1e-9) & (grid <= ts[-1] + 1e-9) & ((ts[hi] - ts[lo] <= max_gap_s + 1e-9) | on_sample)
+        inside = (
+            (grid >= ts[0] - 1e-9)
+            & (grid <= ts[-1] + 1e-9)
+            & ((ts[hi] - ts[lo] <= max_gap_s + 1e-9) | on_sample)
+        )
         pos = tracks.position[ok, j]
         for k in range(3):
             position[inside, j, k] = np.interp(grid[inside], ts, pos[:, k])
@@ -334,8 +389,15 @@ def resample_tracks(tracks: Tracks, fps: float, max_gap_s: float = 0.25) -> Trac
         orientation[inside, j] = slerp(np.clip(grid[inside], ts[0], ts[-1])).as_euler("xyz")
         valid[inside, j] = True
     return Tracks(
-        entities=tracks.entities, frame_index=np.arange(n, dtype=np.int64), timestamp=grid, position=position,
-        orientation=orientation, valid=valid, fps=float(fps), confidence=None, source=tracks.source,
+        entities=tracks.entities,
+        frame_index=np.arange(n, dtype=np.int64),
+        timestamp=grid,
+        position=position,
+        orientation=orientation,
+        valid=valid,
+        fps=float(fps),
+        confidence=None,
+        source=tracks.source,
     )
 
 
@@ -351,12 +413,19 @@ def make_tracks(
     """Build `Tracks` from arrays (for generators and tests); masked samples get NaN pose."""
     position = np.asarray(position, dtype=np.float64).copy()
     t_count, e_count, _ = position.shape
-    orientation = np.zeros_like(position) if orientation is None else np.asarray(orientation, dtype=np.float64).copy()
+    orientation = (
+        np.zeros_like(position) if orientation is None else np.asarray(orientation, dtype=np.float64).copy()
+    )
     valid = np.ones((t_count, e_count), dtype=bool) if valid is None else np.asarray(valid, dtype=bool).copy()
     position[~valid] = np.nan
     orientation[~valid] = np.nan
     return Tracks(
-        entities=tuple(entities), frame_index=np.arange(t_count, dtype=np.int64),
-        timestamp=t0 + np.arange(t_count) / fps, position=position, orientation=orientation, valid=valid,
-        fps=float(fps), source=source,
+        entities=tuple(entities),
+        frame_index=np.arange(t_count, dtype=np.int64),
+        timestamp=t0 + np.arange(t_count) / fps,
+        position=position,
+        orientation=orientation,
+        valid=valid,
+        fps=float(fps),
+        source=source,
     )

@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
 
 from gfvla_data.errors import GfvlaError
 from gfvla_data.fileio import read_document
@@ -28,7 +28,9 @@ class DatasetFiles:
     def info(self) -> dict:
         """meta/info.json; a missing or unreadable one is a GfvlaError naming it."""
         if not self.info_path.is_file():
-            raise GfvlaError(f"{self.root}: not a LeRobot dataset (no meta/info.json); pass a dataset root folder")
+            raise GfvlaError(
+                f"{self.root}: not a LeRobot dataset (no meta/info.json); pass a dataset root folder"
+            )
         return read_document(self.info_path, "json")
 
     def features(self) -> dict:
@@ -53,7 +55,7 @@ class DatasetFiles:
         rows.sort(key=lambda e: e["episode_index"])
         return rows
 
-    def tables(self, columns: list[str] | None = None) -> Iterator[tuple[Path, "object"]]:
+    def tables(self, columns: list[str] | None = None) -> Iterator[tuple[Path, object]]:
         """(file, pyarrow table of `columns`, default all) for every data file, in path order."""
         import pyarrow.parquet as pq
 
@@ -69,5 +71,7 @@ class DatasetFiles:
         """The MP4 of video feature `key` in chunk `chunk`, file `file` (info.json's video_path template)."""
         template = (info if info is not None else self.info()).get("video_path")
         if not template:
-            raise GfvlaError(f"{self.info_path}: no video_path, yet feature {key!r} is a video; repair the metadata")
+            raise GfvlaError(
+                f"{self.info_path}: no video_path, yet feature {key!r} is a video; repair the metadata"
+            )
         return self.root / template.format(video_key=key, chunk_index=chunk, file_index=file)

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 from collections import defaultdict
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Mapping, Sequence
 
 SPAN_COLUMNS = ("chunk_index", "file_index", "from_timestamp", "to_timestamp")
 
@@ -26,17 +26,23 @@ def video_features(info: dict) -> dict[str, dict]:
 
 
 def video_spans(info: dict, episodes: Mapping[str, Sequence], key: str) -> list[EpisodeVideoSpan] | None:
-    """The spans of video feature `key`, one per row of `episodes` (meta/episodes as columns) in row order; None
-    when the table lacks one of the feature's `videos/<key>/...` columns."""
+    """The spans of video feature `key`, one per row of `episodes` (meta/episodes as columns) in row order;
+    None when the table lacks one of the feature's `videos/<key>/...` columns."""
     cols = [f"videos/{key}/{c}" for c in SPAN_COLUMNS]
     if any(c not in episodes for c in cols):
         return None
     chunk, file, t0, t1 = (episodes[c] for c in cols)
     template = info["video_path"]
-    return [EpisodeVideoSpan(template.format(video_key=key, chunk_index=int(chunk[i]), file_index=int(file[i])),
-                             int(episodes["episode_index"][i]), float(t0[i]), float(t1[i]),
-                             int(episodes["length"][i]))
-            for i in range(len(chunk))]
+    return [
+        EpisodeVideoSpan(
+            template.format(video_key=key, chunk_index=int(chunk[i]), file_index=int(file[i])),
+            int(episodes["episode_index"][i]),
+            float(t0[i]),
+            float(t1[i]),
+            int(episodes["length"][i]),
+        )
+        for i in range(len(chunk))
+    ]
 
 
 def spans_by_file(spans: list[EpisodeVideoSpan]) -> dict[str, list[EpisodeVideoSpan]]:

@@ -1,6 +1,6 @@
 """The one H.264 MP4 writer of gfvla's recordings (raw camera streams of demo folders and rollouts, not the
-videos of a LeRobot dataset, which LeRobot's own encoders write). PyAV is imported when a writer opens, so that
-importing this module loads no FFmpeg library."""
+videos of a LeRobot dataset, which LeRobot's own encoders write). PyAV is imported when a writer opens, so
+that importing this module loads no FFmpeg library."""
 
 from __future__ import annotations
 
@@ -13,8 +13,9 @@ import numpy as np
 class H264Writer:
     """Constant-rate H.264 (yuv420p) MP4 through PyAV's bundled FFmpeg, one RGB frame at a time."""
 
-    def __init__(self, path: str | Path, width: int, height: int, fps: float, crf: int = 18,
-                 preset: str = "superfast"):  # superfast: ~2 ms/frame at 640x480 (veryfast: ~3)
+    def __init__(
+        self, path: str | Path, width: int, height: int, fps: float, crf: int = 18, preset: str = "superfast"
+    ):  # superfast: ~2 ms/frame at 640x480 (veryfast: ~3)
         import av  # lazily: see the module's docstring
 
         self._av = av

@@ -31,14 +31,32 @@ def summarize_runs(runs: list[dict]) -> dict:
     checks = [tuple(v) for r in runs for v in r.get("verifications", [])]
     rewards = [r["cross_hand"]["mean_reward"] for r in runs if r["cross_hand"].get("mean_reward") is not None]
     return {
-        "runs": len(runs), "tsr": task_success_rate([r["success"] for r in runs]),
-        "gsr": float(np.mean(grasps)) if grasps else None, "psr": float(np.mean(places)) if places else None,
-        "pos_err_mm": float(np.mean(pos) * 1000) if pos else None, "rot_err_deg": float(np.mean(rot)) if rot else None,
+        "runs": len(runs),
+        "tsr": task_success_rate([r["success"] for r in runs]),
+        "gsr": float(np.mean(grasps)) if grasps else None,
+        "psr": float(np.mean(places)) if places else None,
+        "pos_err_mm": float(np.mean(pos) * 1000) if pos else None,
+        "rot_err_deg": float(np.mean(rot)) if rot else None,
         "vc": verification_correctness([a for a, _ in checks], [b for _, b in checks]) if checks else None,
         "cross_hand_reward": float(np.mean(rewards)) if rewards else None,
         "time_s": float(np.mean([r["time_s"] for r in runs])),
-        "failures": [{"seed": r["seed"], "tree": r["tree_status"], **(r["failed"] or {
-            "reason": "every node verified, the task's own check failed: "
-                      + "; ".join(f"{p['object']} {p['pos_err_m'] * 100:.1f} cm off" for p in r["pose_error_6d"] if not p["ok"])})}
-            for r in runs if not r["success"]],
+        "failures": [
+            {
+                "seed": r["seed"],
+                "tree": r["tree_status"],
+                **(
+                    r["failed"]
+                    or {
+                        "reason": "every node verified, the task's own check failed: "
+                        + "; ".join(
+                            f"{p['object']} {p['pos_err_m'] * 100:.1f} cm off"
+                            for p in r["pose_error_6d"]
+                            if not p["ok"]
+                        )
+                    }
+                ),
+            }
+            for r in runs
+            if not r["success"]
+        ],
     }

@@ -26,7 +26,9 @@ def exp1_figure(results: dict, path: Path) -> None:
     names = list(fams)
     x = np.arange(len(names))
     fig, ax = plt.subplots(figsize=(8, 3.2))
-    for k, (key, label) in enumerate((("gra", "GRA (lenient)"), ("gra_exact", "GRA (frame-exact)"), ("tsa", "TSA"))):
+    for k, (key, label) in enumerate(
+        (("gra", "GRA (lenient)"), ("gra_exact", "GRA (frame-exact)"), ("tsa", "TSA"))
+    ):
         vals = [np.mean([r[key] for r in fams[n]]) for n in names]
         ax.bar(x + (k - 1) * 0.27, vals, 0.27, label=label)
     ax.axhline(0.95, color="k", lw=0.8, ls="--", label="paper GRA > 0.95")

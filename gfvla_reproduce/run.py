@@ -1,5 +1,5 @@
-"""One reproduction run: record demos, convert them, score them (Exp I, II), execute their plans (Exp III, IV) and
-the ablations; returns everything as one JSON-ready dict (`results.json`)."""
+"""One reproduction run: record demos, convert them, score them (Exp I, II), execute their plans (Exp III, IV)
+and the ablations; returns everything as one JSON-ready dict (`results.json`)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,6 @@ import sys
 import time
 from dataclasses import dataclass, replace
 from pathlib import Path
-
 
 from gfvla_data.metrics import plan_transferability, task_success_rate
 from gfvla_data.plan import Plan, PlanStep
@@ -39,8 +38,16 @@ def record(study: Study, out: Path) -> list[Demo]:
     for i, task in enumerate(study.tasks):
         seed = study.demo_seed0 + 10 * i
         folder = out / task
-        record_demos(task, study.demos_per_task, folder, seed=seed, width=study.width, height=study.height,
-                     depth=study.perception == "aruco", progress=False)
+        record_demos(
+            task,
+            study.demos_per_task,
+            folder,
+            seed=seed,
+            width=study.width,
+            height=study.height,
+            depth=study.perception == "aruco",
+            progress=False,
+        )
         for k in range(study.demos_per_task):
             d = folder / f"demo_{k:06d}"
             if study.perception == "exact":  # the recording's exact tracks stand in for a tracker's output
@@ -54,8 +61,17 @@ def convert(demos: list[Demo], out: Path, study: Study, config: Path | None = No
     from gfvla_conversion.run.convert import convert as run_convert
 
     backend = "tracks" if study.perception == "exact" else "aruco"
-    summary = run_convert(ConvertOptions(kind="demos", sources=[d.folder for d in demos], out=out, backend=backend,
-                                         config=config, on_error="fail", progress=False))
+    summary = run_convert(
+        ConvertOptions(
+            kind="demos",
+            sources=[d.folder for d in demos],
+            out=out,
+            backend=backend,
+            config=config,
+            on_error="fail",
+            progress=False,
+        )
+    )
     return summary.out
 
 
@@ -65,14 +81,16 @@ def score(dataset: Path) -> list[dict]:
     from lerobot_env_gfvla.imitation import read_demo_plans
 
     demos = {d.episode: d for d in read_demo_plans(dataset)}
-    return [{"task": demos[q.episode_index].task, "seed": demos[q.episode_index].seed, **q.to_dict()}
-            for q in score_dataset(dataset)]
+    return [
+        {"task": demos[q.episode_index].task, "seed": demos[q.episode_index].seed, **q.to_dict()}
+        for q in score_dataset(dataset)
+    ]
 
 
 def object_list_plan(plan: Plan) -> Plan:
-    """The 'no graph' ablation: what a planner knows from the instruction and the object list alone — one pick and
-    place per object in the list's (alphabetical) order, at the recorded table poses, with no relation to any
-    other block (order and relations are what the scene graph adds)."""
+    """The 'no graph' ablation: what a planner knows from the instruction and the object list alone — one pick
+    and place per object in the list's (alphabetical) order, at the recorded table poses, with no relation to
+    any other block (order and relations are what the scene graph adds)."""
     pairs: dict[str, tuple[str, dict]] = {}
     for s in plan.steps:
         if s.node != "PlaceObjDual":
@@ -80,13 +98,20 @@ def object_list_plan(plan: Plan) -> Plan:
         for side in ("left", "right"):
             v = s.param.get(side)
             if v is not None:
-                pairs[v["object"]] = (side, {k: val for k, val in v.items() if k != "relative"} | {"target": None})
+                pairs[v["object"]] = (
+                    side,
+                    {k: val for k, val in v.items() if k != "relative"} | {"target": None},
+                )
     steps = []
     for obj in sorted(pairs):
         side, value = pairs[obj]
         other = "right" if side == "left" else "left"
-        steps.append(PlanStep("PickObjDual", {side: obj, other: None}, "in the object list", f"{obj} is held"))
-        steps.append(PlanStep("PlaceObjDual", {side: value, other: None}, "its recorded pose", f"{obj} is placed"))
+        steps.append(
+            PlanStep("PickObjDual", {side: obj, other: None}, "in the object list", f"{obj} is held")
+        )
+        steps.append(
+            PlanStep("PlaceObjDual", {side: value, other: None}, "its recorded pose", f"{obj} is placed")
+        )
     return Plan(plan.task, steps, "object list only")
 
 
@@ -109,21 +134,35 @@ def execute_demos(dataset: Path, study: Study) -> dict:
         full = ExecutionOptions()
         own = execute_runs(demo.plan, task, [demo.seed], full)
         fresh = execute_runs(demo.plan, task, new, full)
-        entry = {"episode": demo.episode, "demo_seed": demo.seed, "new_seeds": new, "own": summarize_runs(own),
-                 "new": summarize_runs(fresh), "runs": own + fresh}
-        tr = plan_transferability([r["success"] for r in fresh], task_success_rate([r["success"] for r in own]))
+        entry = {
+            "episode": demo.episode,
+            "demo_seed": demo.seed,
+            "new_seeds": new,
+            "own": summarize_runs(own),
+            "new": summarize_runs(fresh),
+            "runs": own + fresh,
+        }
+        tr = plan_transferability(
+            [r["success"] for r in fresh], task_success_rate([r["success"] for r in own])
+        )
         entry["ptr"], entry["ptr_ratio"] = tr.ptr, tr.ratio_to_source
-        few = new[:study.ablation_layouts]
+        few = new[: study.ablation_layouts]
         if study.ablations and few:
             entry["ablations"] = {
                 "no_verify": summarize_runs(execute_runs(demo.plan, task, few, replace(full, verify=False))),
                 "no_graph": summarize_runs(execute_runs(object_list_plan(demo.plan), task, few, full)),
-                "absolute_only": summarize_runs(execute_runs(demo.plan, task, few, replace(full, placement="absolute"))),
-                "plan_arms": summarize_runs(execute_runs(demo.plan, task, few, replace(full, arm_choice="plan"))),
+                "absolute_only": summarize_runs(
+                    execute_runs(demo.plan, task, few, replace(full, placement="absolute"))
+                ),
+                "plan_arms": summarize_runs(
+                    execute_runs(demo.plan, task, few, replace(full, arm_choice="plan"))
+                ),
             }
         out[task] = entry
-        _log(f"{task}: own layout {'ok' if own[0]['success'] else 'FAILED'}, new layouts TSR "
-             f"{entry['new'].get('tsr')} ({time.perf_counter() - t0:.0f} s)")
+        _log(
+            f"{task}: own layout {'ok' if own[0]['success'] else 'FAILED'}, new layouts TSR "
+            f"{entry['new'].get('tsr')} ({time.perf_counter() - t0:.0f} s)"
+        )
     return out
 
 
@@ -141,12 +180,15 @@ def execute_literal(dataset: Path, study: Study) -> dict:
 
 
 def reproduce(study: Study, work: Path, policy: PolicyTraining | None = None) -> dict:
-    """Everything under `work` (demos/, datasets/, policy/); returns the results. With `policy`, Exp II also scores
-    and executes the plans of the GF-VLA policy trained on the demos, and of each of its ablation switches."""
+    """Everything under `work` (demos/, datasets/, policy/); returns the results. With `policy`, Exp II also
+    scores and executes the plans of the GF-VLA policy trained on the demos, and of each of its ablation switches."""
     t_start = time.perf_counter()
     timings = {}
     t = time.perf_counter()
-    _log(f"recording {study.demos_per_task} demo(s) for each of {len(study.tasks)} tasks ({study.width}x{study.height})")
+    _log(
+        f"recording {study.demos_per_task} demo(s) for each of {len(study.tasks)} tasks "
+        f"({study.width}x{study.height})"
+    )
     demos = record(study, work / "demos")
     timings["record_s"] = time.perf_counter() - t
     t = time.perf_counter()
@@ -157,8 +199,10 @@ def reproduce(study: Study, work: Path, policy: PolicyTraining | None = None) ->
     scores = score(dataset)
     timings["score_s"] = time.perf_counter() - t
     t = time.perf_counter()
-    _log(f"executing plans: own layout + {study.new_layouts} new layouts per task"
-         + (", with ablations" if study.ablations else ""))
+    _log(
+        f"executing plans: own layout + {study.new_layouts} new layouts per task"
+        + (", with ablations" if study.ablations else "")
+    )
     executions = execute_demos(dataset, study)
     timings["execute_s"] = time.perf_counter() - t
     literal = None
@@ -176,5 +220,12 @@ def reproduce(study: Study, work: Path, policy: PolicyTraining | None = None) ->
         policy_plans = evaluate_policy_plans(dataset, study, executions, policy, work / "policy")
         timings["policy_s"] = time.perf_counter() - t
     timings["total_s"] = time.perf_counter() - t_start
-    return {"schema": "gfvla.reproduce/1", "study": study.to_dict(), "scores": scores, "executions": executions,
-            "literal": literal, "policy_plans": policy_plans, "timings": {k: round(v, 1) for k, v in timings.items()}}
+    return {
+        "schema": "gfvla.reproduce/1",
+        "study": study.to_dict(),
+        "scores": scores,
+        "executions": executions,
+        "literal": literal,
+        "policy_plans": policy_plans,
+        "timings": {k: round(v, 1) for k, v in timings.items()},
+    }

@@ -9,9 +9,20 @@ from gfvla_data.errors import GfvlaError
 # Experiment III: grasp / place over shape generalization, spatial relation, absolute and relative pose.
 EXP3_TASKS = ("shape_cube", "shape_cuboid", "shape_prism", "spatial_next_to", "pose_6d", "relative_above")
 # Experiment IV: long-horizon assemblies, one human demo each.
-EXP4_TASKS = ("letter_R", "letter_V", "letter_L", "letter_M", "letters_VLM", "tower_square", "tower_asymmetric",
-              "tower_triangular_base")
-PERCEPTION = ("exact", "aruco")  # exact: the recorded tracks given to the `tracks` back-end; aruco: markers in video
+EXP4_TASKS = (
+    "letter_R",
+    "letter_V",
+    "letter_L",
+    "letter_M",
+    "letters_VLM",
+    "tower_square",
+    "tower_asymmetric",
+    "tower_triangular_base",
+)
+PERCEPTION = (
+    "exact",
+    "aruco",
+)  # exact: the recorded tracks given to the `tracks` back-end; aruco: markers in video
 
 # The paper's figures (arXiv 2508.05342: abstract and Exp IV; real dual-arm hardware, human RGB-D videos).
 PAPER = {"gra": "> 0.95", "tsa": "0.93", "gsr": "0.94", "psr": "0.89", "tsr": "0.90", "tsr_exp4": "0.88-0.92"}
@@ -45,12 +56,18 @@ class Study:
 
 
 QUICK = Study("quick", EXP3_TASKS + EXP4_TASKS, demos_per_task=1, new_layouts=3, ablation_layouts=1)
-FULL = Study("full", EXP3_TASKS + EXP4_TASKS, demos_per_task=3, new_layouts=10, ablation_layouts=3,
-             literal_engine=True)
+FULL = Study(
+    "full", EXP3_TASKS + EXP4_TASKS, demos_per_task=3, new_layouts=10, ablation_layouts=3, literal_engine=True
+)
 
 
-def make_study(quick: bool, perception: str = "exact", new_layouts: int | None = None,
-               tasks: list[str] | None = None, demos_per_task: int | None = None) -> Study:
+def make_study(
+    quick: bool,
+    perception: str = "exact",
+    new_layouts: int | None = None,
+    tasks: list[str] | None = None,
+    demos_per_task: int | None = None,
+) -> Study:
     from lerobot_env_gfvla.tasks import parse_task
 
     s = QUICK if quick else FULL
@@ -70,7 +87,9 @@ def make_study(quick: bool, perception: str = "exact", new_layouts: int | None =
         for t in tasks:
             parse_task(t)
             if t not in EXP3_TASKS + EXP4_TASKS:
-                raise GfvlaError(f"--tasks {t}: not in the paper's experiments; choose from "
-                                 f"{list(EXP3_TASKS + EXP4_TASKS)}")
+                raise GfvlaError(
+                    f"--tasks {t}: not in the paper's experiments; choose from "
+                    f"{list(EXP3_TASKS + EXP4_TASKS)}"
+                )
         s = replace(s, tasks=tuple(tasks))
     return s

@@ -15,12 +15,13 @@ profiles. Ground truth comes from the script itself, not from the engine:
 
 Scenarios: `pick_place`, `pass_by` (brushes past a block without stopping, then places far from it),
 `resting_hand` (a hand rests next to a block it never moves), `stacking`, `two_hands` (both hands at once),
-`tower_of_three` (two blocks stacked in turn), `handover_place` (one hand sets a block down mid-table, the other
-reaches in just after it stops and takes it on), `handover_direct` (hand to hand in mid-air, the giving hand
-retreating while the other carries), `slow_place` (a 4 s careful placement), `regrasp` (lift, put back, let go for
-0.7 s, take up again), `push` (the hand pushes a block along the table from its side), `letter_chain` (three
-strokes of a letter, each next to the one before; the last comes in past the first and is set down next to the
-second). Not in `SCENARIOS` (not part of the example set): `busy_table`, two minutes of both hands moving ten blocks (for benchmarks).
+`tower_of_three` (two blocks stacked in turn), `handover_place` (one hand sets a block down mid-table, the
+other reaches in just after it stops and takes it on), `handover_direct` (hand to hand in mid-air, the giving
+hand retreating while the other carries), `slow_place` (a 4 s careful placement), `regrasp` (lift, put back,
+let go for 0.7 s, take up again), `push` (the hand pushes a block along the table from its side),
+`letter_chain` (three strokes of a letter, each next to the one before; the last comes in past the first and
+is set down next to the second). Not in `SCENARIOS` (not part of the example set): `busy_table`, two minutes
+of both hands moving ten blocks (for benchmarks).
 """
 
 from __future__ import annotations
@@ -36,8 +37,20 @@ from gfvla_data.tracks import Entity, Tracks, make_tracks
 
 BLOCK_HALF_HEIGHT = 0.025
 GRASP_OFFSET = np.array([0.0, 0.0, 0.035])  # hand (palm) above the block centre while holding it
-SCENARIOS = ("pick_place", "pass_by", "resting_hand", "stacking", "two_hands", "tower_of_three", "handover_place",
-             "handover_direct", "slow_place", "regrasp", "push", "letter_chain")
+SCENARIOS = (
+    "pick_place",
+    "pass_by",
+    "resting_hand",
+    "stacking",
+    "two_hands",
+    "tower_of_three",
+    "handover_place",
+    "handover_direct",
+    "slow_place",
+    "regrasp",
+    "push",
+    "letter_chain",
+)
 
 
 def min_jerk(s: np.ndarray) -> np.ndarray:
@@ -61,8 +74,8 @@ class Hold:
 
 @dataclass(frozen=True)
 class Carry:
-    """The hand carries `block` so that it ends centred at `to`; `via` bends the path (quadratic Bezier control
-    point of the block centre) so that it can pass near something without stopping."""
+    """The hand carries `block` so that it ends centred at `to`; `via` bends the path (quadratic Bezier
+    control point of the block centre) so that it can pass near something without stopping."""
 
     block: str
     to: tuple[float, float, float]
@@ -82,7 +95,9 @@ class SyntheticDemo:
     tracks: Tracks  # what a perception front-end would give (noise, drops)
     truth_tracks: Tracks  # noiseless, complete
     truth_labels: FrameLabels
-    truth_subtasks: list[dict] = field(default_factory=list)  # start_frame, end_frame (exclusive), hand, object, target
+    truth_subtasks: list[dict] = field(
+        default_factory=list
+    )  # start_frame, end_frame (exclusive), hand, object, target
     truth_plan: list[tuple[str, str, str]] = field(default_factory=list)  # (node, side, object)
 
 
@@ -91,8 +106,9 @@ class _Scene:
     blocks: dict[str, tuple[str, tuple[float, float, float]]]  # name -> (shape label, start centre)
     scripts: dict[str, list]  # hand -> steps
     instruction: str
-    hand_rest: dict[str, tuple[float, float, float]] = field(default_factory=lambda: {
-        "left_hand": (-0.35, -0.25, 0.15), "right_hand": (0.35, -0.25, 0.15)})
+    hand_rest: dict[str, tuple[float, float, float]] = field(
+        default_factory=lambda: {"left_hand": (-0.35, -0.25, 0.15), "right_hand": (0.35, -0.25, 0.15)}
+    )
     order: tuple[str, ...] = ("left_hand", "right_hand")  # scripts are integrated in this order: a hand that
     # takes a block from the other one comes after it
 
@@ -101,26 +117,60 @@ def _z(z: float = 0.0) -> float:
     return BLOCK_HALF_HEIGHT + z
 
 
-def _pick_and_carry(block_at, block: str, to, *, reach=1.0, hold=0.3, carry=1.5, dock=0.6, leave_to=None,
-                    leave=1.0, place_near=None, via=None, yaw_change=0.0, grasp=tuple(GRASP_OFFSET)) -> list:
+def _pick_and_carry(
+    block_at,
+    block: str,
+    to,
+    *,
+    reach=1.0,
+    hold=0.3,
+    carry=1.5,
+    dock=0.6,
+    leave_to=None,
+    leave=1.0,
+    place_near=None,
+    via=None,
+    yaw_change=0.0,
+    grasp=tuple(GRASP_OFFSET),
+) -> list:
     above = tuple(np.add(block_at, grasp))
-    steps = [Reach(above, reach), Hold(hold),
-             Carry(block, to, carry, place_near=place_near, via=via, yaw_change=yaw_change, grasp=grasp), Hold(dock)]
+    steps = [
+        Reach(above, reach),
+        Hold(hold),
+        Carry(block, to, carry, place_near=place_near, via=via, yaw_change=yaw_change, grasp=grasp),
+        Hold(dock),
+    ]
     if leave_to is not None:
         steps.append(Reach(leave_to, leave))
     return steps
 
 
 def _scene(name: str, rng: np.random.Generator) -> _Scene:
-    j = lambda s=0.01: float(rng.uniform(-s, s))  # small layout jitter per seed
+    def j(s=0.01):
+        return float(rng.uniform(-s, s))  # small layout jitter per seed
+
     if name == "pick_place":
         red, blue = (0.10 + j(), 0.05 + j(), _z()), (-0.10 + j(), 0.15 + j(), _z())
         target = (blue[0] + 0.09, blue[1], _z())
         return _Scene(
-            blocks={"red_cube": ("cube", red), "blue_cuboid": ("cuboid", blue), "green_prism": ("prism", (0.30, 0.25, _z()))},
-            scripts={"right_hand": [Hold(0.5)] + _pick_and_carry(red, "red_cube", target, place_near="blue_cuboid",
-                                                                  leave_to=(0.35, -0.25, 0.15), yaw_change=0.5) + [Hold(0.5)],
-                     "left_hand": [Hold(6.5)]},
+            blocks={
+                "red_cube": ("cube", red),
+                "blue_cuboid": ("cuboid", blue),
+                "green_prism": ("prism", (0.30, 0.25, _z())),
+            },
+            scripts={
+                "right_hand": [Hold(0.5)]
+                + _pick_and_carry(
+                    red,
+                    "red_cube",
+                    target,
+                    place_near="blue_cuboid",
+                    leave_to=(0.35, -0.25, 0.15),
+                    yaw_change=0.5,
+                )
+                + [Hold(0.5)],
+                "left_hand": [Hold(6.5)],
+            },
             instruction="place the red cube next to the blue cuboid",
         )
     if name == "pass_by":
@@ -129,9 +179,12 @@ def _scene(name: str, rng: np.random.Generator) -> _Scene:
         via = (0.0, 0.02, 0.12)  # bends the carry over the blue block, within 0.2 m, without stopping
         return _Scene(
             blocks={"red_cube": ("cube", red), "blue_cuboid": ("cuboid", blue)},
-            scripts={"right_hand": [Hold(0.5)] + _pick_and_carry(red, "red_cube", target, carry=2.0, via=via,
-                                                                  leave_to=(0.35, -0.25, 0.15)) + [Hold(0.5)],
-                     "left_hand": [Hold(7.0)]},
+            scripts={
+                "right_hand": [Hold(0.5)]
+                + _pick_and_carry(red, "red_cube", target, carry=2.0, via=via, leave_to=(0.35, -0.25, 0.15))
+                + [Hold(0.5)],
+                "left_hand": [Hold(7.0)],
+            },
             instruction="move the red cube to the left side",
         )
     if name == "resting_hand":
@@ -140,9 +193,12 @@ def _scene(name: str, rng: np.random.Generator) -> _Scene:
         rest_next_to_green = (green[0] + 0.07, green[1] - 0.05, 0.05)
         return _Scene(
             blocks={"red_cube": ("cube", red), "green_prism": ("prism", green)},
-            scripts={"right_hand": [Hold(0.5)] + _pick_and_carry(red, "red_cube", target,
-                                                                  leave_to=(0.35, -0.25, 0.15)) + [Hold(0.5)],
-                     "left_hand": [Reach(rest_next_to_green, 1.2), Hold(4.0), Reach((-0.35, -0.25, 0.15), 1.0)]},
+            scripts={
+                "right_hand": [Hold(0.5)]
+                + _pick_and_carry(red, "red_cube", target, leave_to=(0.35, -0.25, 0.15))
+                + [Hold(0.5)],
+                "left_hand": [Reach(rest_next_to_green, 1.2), Hold(4.0), Reach((-0.35, -0.25, 0.15), 1.0)],
+            },
             instruction="move the red cube to the back right",
         )
     if name == "stacking":
@@ -150,62 +206,118 @@ def _scene(name: str, rng: np.random.Generator) -> _Scene:
         on_top = (blue[0], blue[1], _z(2 * BLOCK_HALF_HEIGHT))
         return _Scene(
             blocks={"blue_cube": ("cube", blue), "red_cube": ("cube", red)},
-            scripts={"right_hand": [Hold(0.5)] + _pick_and_carry(red, "red_cube", on_top, carry=1.8,
-                                                                  place_near="blue_cube", leave_to=(0.35, -0.25, 0.15)) + [Hold(0.5)],
-                     "left_hand": [Hold(6.8)]},
+            scripts={
+                "right_hand": [Hold(0.5)]
+                + _pick_and_carry(
+                    red, "red_cube", on_top, carry=1.8, place_near="blue_cube", leave_to=(0.35, -0.25, 0.15)
+                )
+                + [Hold(0.5)],
+                "left_hand": [Hold(6.8)],
+            },
             instruction="stack the red cube on the blue cube",
         )
     if name == "two_hands":
         red, blue = (0.22 + j(), 0.0 + j(), _z()), (-0.22 + j(), 0.0 + j(), _z())
         yellow, green = (0.30, 0.30, _z()), (-0.30, 0.30, _z())
         return _Scene(
-            blocks={"red_cube": ("cube", red), "blue_cube": ("cube", blue), "yellow_cuboid": ("cuboid", yellow),
-                    "green_cuboid": ("cuboid", green)},
+            blocks={
+                "red_cube": ("cube", red),
+                "blue_cube": ("cube", blue),
+                "yellow_cuboid": ("cuboid", yellow),
+                "green_cuboid": ("cuboid", green),
+            },
             scripts={
-                "right_hand": [Hold(0.5)] + _pick_and_carry(red, "red_cube", (yellow[0], yellow[1] - 0.10, _z()),
-                                                            place_near="yellow_cuboid", leave_to=(0.35, -0.25, 0.15)) + [Hold(0.6)],
-                "left_hand": [Hold(0.8)] + _pick_and_carry(blue, "blue_cube", (green[0], green[1] - 0.10, _z()),
-                                                           carry=1.7, place_near="green_cuboid",
-                                                           leave_to=(-0.35, -0.25, 0.15)) + [Hold(0.3)],
+                "right_hand": [Hold(0.5)]
+                + _pick_and_carry(
+                    red,
+                    "red_cube",
+                    (yellow[0], yellow[1] - 0.10, _z()),
+                    place_near="yellow_cuboid",
+                    leave_to=(0.35, -0.25, 0.15),
+                )
+                + [Hold(0.6)],
+                "left_hand": [Hold(0.8)]
+                + _pick_and_carry(
+                    blue,
+                    "blue_cube",
+                    (green[0], green[1] - 0.10, _z()),
+                    carry=1.7,
+                    place_near="green_cuboid",
+                    leave_to=(-0.35, -0.25, 0.15),
+                )
+                + [Hold(0.3)],
             },
             instruction="put the red cube by the yellow block and the blue cube by the green block",
         )
     if name == "tower_of_three":
-        base, mid, top = (0.0 + j(), 0.10 + j(), _z()), (0.20 + j(), -0.05 + j(), _z()), (-0.18 + j(), -0.08 + j(), _z())
+        base, mid, top = (
+            (0.0 + j(), 0.10 + j(), _z()),
+            (0.20 + j(), -0.05 + j(), _z()),
+            (-0.18 + j(), -0.08 + j(), _z()),
+        )
         on_base = (base[0], base[1], _z(2 * BLOCK_HALF_HEIGHT))
         on_mid = (base[0], base[1], _z(4 * BLOCK_HALF_HEIGHT))
         return _Scene(
             blocks={"blue_cube": ("cube", base), "red_cube": ("cube", mid), "green_cube": ("cube", top)},
-            scripts={"right_hand": [Hold(0.5)] + _pick_and_carry(mid, "red_cube", on_base, carry=1.6,
-                                                                  place_near="blue_cube", leave_to=(0.30, -0.15, 0.20))
-                     + _pick_and_carry(top, "green_cube", on_mid, reach=1.2, carry=1.8, place_near="red_cube",
-                                       via=(base[0] - 0.08, base[1] - 0.05, 0.25),  # over the tower, not past its foot
-                                       leave_to=(0.35, -0.25, 0.15)) + [Hold(0.5)],
-                     "left_hand": [Hold(11.0)]},
+            scripts={
+                "right_hand": [Hold(0.5)]
+                + _pick_and_carry(
+                    mid, "red_cube", on_base, carry=1.6, place_near="blue_cube", leave_to=(0.30, -0.15, 0.20)
+                )
+                + _pick_and_carry(
+                    top,
+                    "green_cube",
+                    on_mid,
+                    reach=1.2,
+                    carry=1.8,
+                    place_near="red_cube",
+                    via=(base[0] - 0.08, base[1] - 0.05, 0.25),  # over the tower, not past its foot
+                    leave_to=(0.35, -0.25, 0.15),
+                )
+                + [Hold(0.5)],
+                "left_hand": [Hold(11.0)],
+            },
             instruction="build a tower: red cube on the blue cube, green cube on top",
         )
     if name in ("handover_place", "handover_direct"):
-        # The right hand brings the red cube to the middle; the left hand takes it to the green cuboid. "place":
-        # the right hand sets it down and leaves, the left hand reaches in just after the block stops; "direct":
-        # hand to hand in mid-air, the right hand retreating while the left one carries the block away.
+        # The right hand brings the red cube to the middle; the left hand takes it to the green cuboid.
+        # "place": the right hand sets it down and leaves, the left hand reaches in just after the block
+        # stops; "direct": hand to hand in mid-air, the right hand retreating while the left one carries the block away.
         red, green = (0.25 + j(), 0.0 + j(), _z()), (-0.28 + j(), 0.25 + j(), _z())
         target = (green[0], green[1] - 0.10, _z())
         side = (-0.06, 0.0, 0.0)  # the left hand holds the block from its left side
         if name == "handover_place":
             meet = (0.0 + j(), 0.05 + j(), _z())
-            right = [Hold(0.5)] + _pick_and_carry(red, "red_cube", meet, dock=0.4, leave_to=(0.35, -0.25, 0.15))
+            right = [Hold(0.5)] + _pick_and_carry(
+                red, "red_cube", meet, dock=0.4, leave_to=(0.35, -0.25, 0.15)
+            )
             # the left hand waits within reach, 12 cm off the meeting point, and moves in as the block stops
             left = [Hold(1.5), Reach(tuple(np.add(meet, (-0.12, 0.0, 0.03))), 1.5), Hold(0.3)]
-            left += _pick_and_carry(meet, "red_cube", target, reach=0.6, place_near="green_cuboid", grasp=side,
-                                    leave_to=(-0.35, -0.25, 0.15)) + [Hold(0.3)]
+            left += _pick_and_carry(
+                meet,
+                "red_cube",
+                target,
+                reach=0.6,
+                place_near="green_cuboid",
+                grasp=side,
+                leave_to=(-0.35, -0.25, 0.15),
+            ) + [Hold(0.3)]
             right += [Hold(3.0)]
         else:
             meet = (0.0 + j(), 0.05 + j(), 0.12)
-            right = [Hold(0.5)] + _pick_and_carry(red, "red_cube", meet, dock=1.2, leave_to=(0.35, -0.25, 0.15))
+            right = [Hold(0.5)] + _pick_and_carry(
+                red, "red_cube", meet, dock=1.2, leave_to=(0.35, -0.25, 0.15)
+            )
             right += [Hold(3.1)]
-            left = [Hold(2.8), Reach(tuple(np.add(meet, side)), 1.2), Hold(0.5),
-                    Carry("red_cube", target, 1.5, place_near="green_cuboid", grasp=side), Hold(0.6),
-                    Reach((-0.35, -0.25, 0.15), 1.0), Hold(0.3)]
+            left = [
+                Hold(2.8),
+                Reach(tuple(np.add(meet, side)), 1.2),
+                Hold(0.5),
+                Carry("red_cube", target, 1.5, place_near="green_cuboid", grasp=side),
+                Hold(0.6),
+                Reach((-0.35, -0.25, 0.15), 1.0),
+                Hold(0.3),
+            ]
         return _Scene(
             blocks={"red_cube": ("cube", red), "green_cuboid": ("cuboid", green)},
             scripts={"right_hand": right, "left_hand": left},
@@ -213,9 +325,9 @@ def _scene(name: str, rng: np.random.Generator) -> _Scene:
             order=("right_hand", "left_hand"),
         )
     if name == "letter_chain":
-        # Three strokes of a letter, each placed next to the one before. The first goes to its spot within d_oo of
-        # the third, still waiting at its start; the third comes in past the first (within d_oo of it before the
-        # second) and ends next to the second, 10 cm from it and 14 cm from the first.
+        # Three strokes of a letter, each placed next to the one before. The first goes to its spot within
+        # d_oo of the third, still waiting at its start; the third comes in past the first (within d_oo of it
+        # before the second) and ends next to the second, 10 cm from it and 14 cm from the first.
         first, second = (-0.25 + j(), -0.05 + j(), _z()), (-0.30 + j(), 0.30 + j(), _z())
         third = (0.10 + j(0.005), -0.045 + j(0.005), _z())
         slot1 = (-0.05, 0.08, _z())
@@ -223,11 +335,29 @@ def _scene(name: str, rng: np.random.Generator) -> _Scene:
         slot3 = (0.05, 0.18, _z())
         rest_l, rest_r = (-0.35, -0.25, 0.15), (0.35, -0.25, 0.15)
         left = [Hold(0.5)] + _pick_and_carry(first, "red_cube", slot1, leave_to=rest_l)
-        left += _pick_and_carry(second, "red_cuboid", slot2, place_near="red_cube", yaw_change=1.2, leave_to=rest_l)
-        right = [Hold(9.6)] + _pick_and_carry(third, "blue_cuboid", slot3, carry=1.8, place_near="red_cuboid",
-                                              via=(0.10, 0.02, 0.10), yaw_change=-1.2, leave_to=rest_r) + [Hold(0.5)]
+        left += _pick_and_carry(
+            second, "red_cuboid", slot2, place_near="red_cube", yaw_change=1.2, leave_to=rest_l
+        )
+        right = (
+            [Hold(9.6)]
+            + _pick_and_carry(
+                third,
+                "blue_cuboid",
+                slot3,
+                carry=1.8,
+                place_near="red_cuboid",
+                via=(0.10, 0.02, 0.10),
+                yaw_change=-1.2,
+                leave_to=rest_r,
+            )
+            + [Hold(0.5)]
+        )
         return _Scene(
-            blocks={"red_cube": ("cube", first), "red_cuboid": ("cuboid", second), "blue_cuboid": ("cuboid", third)},
+            blocks={
+                "red_cube": ("cube", first),
+                "red_cuboid": ("cuboid", second),
+                "blue_cuboid": ("cuboid", third),
+            },
             scripts={"left_hand": left + [Hold(5.5)], "right_hand": right},
             instruction="build the letter with the blocks, each next to the one before",
         )
@@ -236,10 +366,14 @@ def _scene(name: str, rng: np.random.Generator) -> _Scene:
         target = (blue[0] + 0.09, blue[1], _z())
         return _Scene(
             blocks={"red_cube": ("cube", red), "blue_cuboid": ("cuboid", blue)},
-            scripts={"right_hand": [Hold(0.5)] + _pick_and_carry(red, "red_cube", target, carry=4.0,
-                                                                  place_near="blue_cuboid",
-                                                                  leave_to=(0.35, -0.25, 0.15)) + [Hold(0.5)],
-                     "left_hand": [Hold(8.9)]},
+            scripts={
+                "right_hand": [Hold(0.5)]
+                + _pick_and_carry(
+                    red, "red_cube", target, carry=4.0, place_near="blue_cuboid", leave_to=(0.35, -0.25, 0.15)
+                )
+                + [Hold(0.5)],
+                "left_hand": [Hold(8.9)],
+            },
             instruction="slowly place the red cube next to the blue cuboid",
         )
     if name == "regrasp":
@@ -248,11 +382,21 @@ def _scene(name: str, rng: np.random.Generator) -> _Scene:
         above = tuple(np.add(red, GRASP_OFFSET))
         return _Scene(
             blocks={"red_cube": ("cube", red), "blue_cuboid": ("cuboid", blue)},
-            scripts={"right_hand": [Hold(0.5), Reach(above, 1.0), Hold(0.3), Carry("red_cube", lifted, 0.5),
-                                    Carry("red_cube", red, 0.6), Hold(0.7),
-                                    Carry("red_cube", (blue[0] + 0.09, blue[1], _z()), 1.5, place_near="blue_cuboid"),
-                                    Hold(0.6), Reach((0.35, -0.25, 0.15), 1.0), Hold(0.5)],
-                     "left_hand": [Hold(6.7)]},
+            scripts={
+                "right_hand": [
+                    Hold(0.5),
+                    Reach(above, 1.0),
+                    Hold(0.3),
+                    Carry("red_cube", lifted, 0.5),
+                    Carry("red_cube", red, 0.6),
+                    Hold(0.7),
+                    Carry("red_cube", (blue[0] + 0.09, blue[1], _z()), 1.5, place_near="blue_cuboid"),
+                    Hold(0.6),
+                    Reach((0.35, -0.25, 0.15), 1.0),
+                    Hold(0.5),
+                ],
+                "left_hand": [Hold(6.7)],
+            },
             instruction="put the red cube next to the blue cuboid",
         )
     if name == "push":
@@ -260,10 +404,19 @@ def _scene(name: str, rng: np.random.Generator) -> _Scene:
         behind = (0.06, 0.0, 0.0)  # the hand pushes from the block's +x side, along the table
         return _Scene(
             blocks={"red_cube": ("cube", red), "blue_cuboid": ("cuboid", blue)},
-            scripts={"right_hand": [Hold(0.5)] + _pick_and_carry(red, "red_cube", (0.02, red[1], _z()),
-                                                                  place_near="blue_cuboid", grasp=behind,
-                                                                  leave_to=(0.35, -0.25, 0.15)) + [Hold(0.5)],
-                     "left_hand": [Hold(5.9)]},
+            scripts={
+                "right_hand": [Hold(0.5)]
+                + _pick_and_carry(
+                    red,
+                    "red_cube",
+                    (0.02, red[1], _z()),
+                    place_near="blue_cuboid",
+                    grasp=behind,
+                    leave_to=(0.35, -0.25, 0.15),
+                )
+                + [Hold(0.5)],
+                "left_hand": [Hold(5.9)],
+            },
             instruction="push the red cube towards the blue cuboid",
         )
     if name == "busy_table":
@@ -279,9 +432,12 @@ def _scene(name: str, rng: np.random.Generator) -> _Scene:
             while t < 115.0:
                 n = names[k % 5]
                 to = home[n] if at[n] != home[n] else (home[n][0], home[n][1] - 0.12, _z())
-                near = min((o for o in names if o != n), key=lambda o: float(np.linalg.norm(np.subtract(at[o], to))))
-                moves = _pick_and_carry(at[n], n, to, carry=1.2, dock=0.5, leave_to=(x0 + 0.12, -0.05, 0.15),
-                                        place_near=near)
+                near = min(
+                    (o for o in names if o != n), key=lambda o: float(np.linalg.norm(np.subtract(at[o], to)))
+                )
+                moves = _pick_and_carry(
+                    at[n], n, to, carry=1.2, dock=0.5, leave_to=(x0 + 0.12, -0.05, 0.15), place_near=near
+                )
                 steps += moves
                 t += sum(m.duration for m in moves)
                 at[n], k = to, k + 1
@@ -305,7 +461,9 @@ def make_demo(
     scene = _scene(scenario, rng)
     hands = list(scene.hand_rest)
     blocks = list(scene.blocks)
-    entities = [Entity(h, "hand", "hand") for h in hands] + [Entity(b, "object", scene.blocks[b][0]) for b in blocks]
+    entities = [Entity(h, "hand", "hand") for h in hands] + [
+        Entity(b, "object", scene.blocks[b][0]) for b in blocks
+    ]
     duration = max(sum(s.duration for s in steps) for steps in scene.scripts.values())
     t_count = int(round(duration * fps)) + 1
     ts = np.arange(t_count) / fps
@@ -324,13 +482,13 @@ def make_demo(
         steps = scene.scripts.get(h, [])
         for step in steps:
             f0, f1 = int(round(t0 * fps)), int(round((t0 + step.duration) * fps))
-            s = min_jerk((ts[f0:f1 + 1] - t0) / step.duration)[:, None] if f1 > f0 else np.ones((1, 1))
+            s = min_jerk((ts[f0 : f1 + 1] - t0) / step.duration)[:, None] if f1 > f0 else np.ones((1, 1))
             if isinstance(step, Reach):
                 end = np.array(step.to, dtype=float)
-                pos[f0:f1 + 1, hi] = cur + (end - cur) * s
+                pos[f0 : f1 + 1, hi] = cur + (end - cur) * s
                 cur = end
             elif isinstance(step, Hold):
-                pos[f0:f1 + 1, hi] = cur
+                pos[f0 : f1 + 1, hi] = cur
             elif isinstance(step, Carry):
                 bi = e_index[step.block]
                 b0 = pos[f0, bi].copy()
@@ -340,13 +498,13 @@ def make_demo(
                 else:
                     c = np.array(step.via, dtype=float)
                     path = (1 - s) ** 2 * b0 + 2 * (1 - s) * s * c + s**2 * b1
-                pos[f0:f1 + 1, bi] = path
-                pos[f1 + 1:, bi] = b1
+                pos[f0 : f1 + 1, bi] = path
+                pos[f1 + 1 :, bi] = b1
                 y0 = yaw[f0, bi]
-                yaw[f0:f1 + 1, bi] = y0 + step.yaw_change * s[:, 0]
-                yaw[f1 + 1:, bi] = y0 + step.yaw_change
+                yaw[f0 : f1 + 1, bi] = y0 + step.yaw_change * s[:, 0]
+                yaw[f1 + 1 :, bi] = y0 + step.yaw_change
                 grasp = np.array(step.grasp, dtype=float)
-                pos[f0:f1 + 1, hi] = path + grasp
+                pos[f0 : f1 + 1, hi] = path + grasp
                 cur = b1 + grasp
                 carries[h].append((f0, f1, step))
             t0 += step.duration
@@ -360,10 +518,23 @@ def make_demo(
 
     noisy_pos = pos + rng.normal(0.0, noise_m, pos.shape) if noise_m > 0 else pos
     valid = rng.random((t_count, len(entities))) >= drop_rate if drop_rate > 0 else None
-    observed = make_tracks(entities, noisy_pos, fps, orientation=orient, valid=valid,
-                           source=f"synthetic:{scenario}:{seed}:noise={noise_m}:drop={drop_rate}")
-    return SyntheticDemo(name=scenario, instruction=scene.instruction, tracks=observed, truth_tracks=truth,
-                         truth_labels=labels, truth_subtasks=subtasks, truth_plan=plan)
+    observed = make_tracks(
+        entities,
+        noisy_pos,
+        fps,
+        orientation=orient,
+        valid=valid,
+        source=f"synthetic:{scenario}:{seed}:noise={noise_m}:drop={drop_rate}",
+    )
+    return SyntheticDemo(
+        name=scenario,
+        instruction=scene.instruction,
+        tracks=observed,
+        truth_tracks=truth,
+        truth_labels=labels,
+        truth_subtasks=subtasks,
+        truth_plan=plan,
+    )
 
 
 def _truth_labels(truth: Tracks, carries, hands, blocks, e_index, cfg: EngineConfig):
@@ -382,13 +553,18 @@ def _truth_labels(truth: Tracks, carries, hands, blocks, e_index, cfg: EngineCon
         for n, (f0, f1, step) in enumerate(carries[h]):
             bi = e_index[step.block]
             m = slot[step.block]
-            ho_rel[f0:f1 + 1, k] = COUPLED_MOTION
-            ho_obj[f0:f1 + 1, k] = m
-            # Docked until the hand leaves reach (instantaneous distance), takes the block up again, or the other
-            # hand starts moving the block (a handover).
-            nxt = [c[0] for c in carries[h][n + 1:n + 2]]
-            nxt += [g0 for other in hands if other != h for g0, _, st in carries[other]
-                    if st.block == step.block and g0 > f1]
+            ho_rel[f0 : f1 + 1, k] = COUPLED_MOTION
+            ho_obj[f0 : f1 + 1, k] = m
+            # Docked until the hand leaves reach (instantaneous distance), takes the block up again, or the
+            # other hand starts moving the block (a handover).
+            nxt = [c[0] for c in carries[h][n + 1 : n + 2]]
+            nxt += [
+                g0
+                for other in hands
+                if other != h
+                for g0, _, st in carries[other]
+                if st.block == step.block and g0 > f1
+            ]
             stop = min(nxt, default=t_count)
             f = f1 + 1
             while f < stop and np.linalg.norm(pos[f, hi] - pos[f, bi]) <= cfg.ho_distance_m:
@@ -400,7 +576,9 @@ def _truth_labels(truth: Tracks, carries, hands, blocks, e_index, cfg: EngineCon
             span = np.arange(f0, end)
             others = [b for b in blocks if b != step.block]
             if others:
-                d = np.stack([np.linalg.norm(pos[span, e_index[b]] - pos[span, bi], axis=1) for b in others], axis=1)
+                d = np.stack(
+                    [np.linalg.norm(pos[span, e_index[b]] - pos[span, bi], axis=1) for b in others], axis=1
+                )
                 near = d.min(axis=1) <= cfg.oo_distance_m
                 nearest = np.argmin(d, axis=1)
                 for i, f in enumerate(span):
@@ -415,22 +593,43 @@ def _truth_labels(truth: Tracks, carries, hands, blocks, e_index, cfg: EngineCon
                     first = outside[-1] + 1 if len(outside) else 0
                     oo_rel[span[first:], k] = E_OO
                     oo_obj[span[first:], k] = slot[step.place_near]
-            subtasks.append({"start_frame": int(f0), "end_frame": int(end), "hand": h, "object": step.block,
-                             "target": step.place_near})
+            subtasks.append(
+                {
+                    "start_frame": int(f0),
+                    "end_frame": int(end),
+                    "hand": h,
+                    "object": step.block,
+                    "target": step.place_near,
+                }
+            )
     # A block put down without a target and taken up again by the same hand stays one subtask (a regrasp).
     merged: list[dict] = []
     for sub in sorted(subtasks, key=lambda s: (s["hand"], s["start_frame"])):
         prev = merged[-1] if merged else None
-        if prev and prev["hand"] == sub["hand"] and prev["object"] == sub["object"] and prev["target"] is None:
+        if (
+            prev
+            and prev["hand"] == sub["hand"]
+            and prev["object"] == sub["object"]
+            and prev["target"] is None
+        ):
             prev["end_frame"], prev["target"] = sub["end_frame"], sub["target"]
         else:
             merged.append(sub)
     subtasks = sorted(merged, key=lambda s: (s["start_frame"], s["hand"]))
-    from gfvla_data.plan import step_keys_for  # the planner's grouping of simultaneous subtasks into dual steps
+    from gfvla_data.plan import (
+        step_keys_for,  # the planner's grouping of simultaneous subtasks into dual steps
+    )
     from gfvla_data.segmentation import Subtask
 
-    plan = step_keys_for([Subtask(s["start_frame"], s["end_frame"], s["hand"], s["object"], s["target"])
-                          for s in subtasks])
-    labels = FrameLabels(hands=list(truth.hands), objects=list(objects), ho_relation=ho_rel, ho_object=ho_obj,
-                         oo_relation=oo_rel, oo_object=oo_obj)
+    plan = step_keys_for(
+        [Subtask(s["start_frame"], s["end_frame"], s["hand"], s["object"], s["target"]) for s in subtasks]
+    )
+    labels = FrameLabels(
+        hands=list(truth.hands),
+        objects=list(objects),
+        ho_relation=ho_rel,
+        ho_object=ho_obj,
+        oo_relation=oo_rel,
+        oo_object=oo_obj,
+    )
     return labels, subtasks, plan

@@ -11,7 +11,7 @@ task and language rows; demos and trials differ only in what they carry (trials 
 
 from __future__ import annotations
 
-from typing import Mapping
+from collections.abc import Mapping
 
 import rerun.blueprint as rrb
 
@@ -37,7 +37,7 @@ def camera_views(camera_paths: list[str]) -> list[rrb.Spatial2DView | rrb.Tabs]:
     paths = list(dict.fromkeys(camera_paths))
     out = []
     for p in paths:
-        if p.endswith(DEPTH_SUFFIX) and p[:-len(DEPTH_SUFFIX)] in paths:
+        if p.endswith(DEPTH_SUFFIX) and p[: -len(DEPTH_SUFFIX)] in paths:
             continue
         name = p.split("/", 1)[-1]
         rgb_view = rrb.Spatial2DView(origin=p, name=name)
@@ -50,14 +50,18 @@ def camera_views(camera_paths: list[str]) -> list[rrb.Spatial2DView | rrb.Tabs]:
 
 
 def _time_series(path: str, name: str, legend: bool) -> rrb.TimeSeriesView:
-    return rrb.TimeSeriesView(origin=path, name=name,
-                              plot_legend=rrb.PlotLegend(corner="RightTop", visible=legend))
+    return rrb.TimeSeriesView(
+        origin=path, name=name, plot_legend=rrb.PlotLegend(corner="RightTop", visible=legend)
+    )
 
 
 def _vector_paths(series_paths: set[str]) -> list[str]:
-    return [p for p in sorted(series_paths)
-            if not p.startswith(("curves/", "segmentation/", "world/", "language/", "cameras/"))
-            and p not in TEXT_PATHS]
+    return [
+        p
+        for p in sorted(series_paths)
+        if not p.startswith(("curves/", "segmentation/", "world/", "language/", "cameras/"))
+        and p not in TEXT_PATHS
+    ]
 
 
 def curve_views(series_paths: set[str], legends: Mapping[str, bool]) -> list:
@@ -68,10 +72,15 @@ def curve_views(series_paths: set[str], legends: Mapping[str, bool]) -> list:
             continue
         view = _time_series(p, name, legends.get(p, True))
         partner = next((q for q, host in TABBED_WITH.items() if host == p and q in present), None)
-        views.append(rrb.Tabs(view, _time_series(partner, present[partner], legends.get(partner, True)),
-                              name=name) if partner else view)
+        views.append(
+            rrb.Tabs(view, _time_series(partner, present[partner], legends.get(partner, True)), name=name)
+            if partner
+            else view
+        )
     if any(p.startswith("segmentation/") for p in series_paths):
-        views.append(rrb.StateTimelineView(origin="segmentation", name="segmentation: HO and OO relation per hand"))
+        views.append(
+            rrb.StateTimelineView(origin="segmentation", name="segmentation: HO and OO relation per hand")
+        )
     return views
 
 
@@ -80,10 +89,16 @@ def scene_views(series_paths: set[str], eye: rrb.EyeControls3D | None) -> list:
     if "graph" in series_paths:
         (x0, x1), (y0, y1) = GRAPH_BOUNDS
         off = rrb.archetypes.ForceLink(enabled=False)
-        out.append(rrb.GraphView(origin="graph", name="scene graph",
-                                 visual_bounds=rrb.VisualBounds2D(x_range=[x0, x1], y_range=[y0, y1]),
-                                 force_link=off, force_many_body=rrb.archetypes.ForceManyBody(enabled=False),
-                                 force_collision_radius=rrb.archetypes.ForceCollisionRadius(enabled=False)))
+        out.append(
+            rrb.GraphView(
+                origin="graph",
+                name="scene graph",
+                visual_bounds=rrb.VisualBounds2D(x_range=[x0, x1], y_range=[y0, y1]),
+                force_link=off,
+                force_many_body=rrb.archetypes.ForceManyBody(enabled=False),
+                force_collision_radius=rrb.archetypes.ForceCollisionRadius(enabled=False),
+            )
+        )
     if any(p.startswith("world/") for p in series_paths):
         out.append(rrb.Spatial3DView(origin="world", name="3D world", eye_controls=eye))
     return out
@@ -98,24 +113,35 @@ def text_views(series_paths: set[str], legends: Mapping[str, bool], vectors_show
     if any(p.startswith("language/") for p in series_paths):
         out.append(rrb.TextLogView(origin="language", name="language rows"))
     if not vectors_shown:
-        out += [_time_series(p, p.replace("/", "."), legends.get(p, True)) for p in _vector_paths(series_paths)]
+        out += [
+            _time_series(p, p.replace("/", "."), legends.get(p, True)) for p in _vector_paths(series_paths)
+        ]
     return out
 
 
-def build_blueprint(series_paths: set[str], camera_paths: list[str], legends: Mapping[str, bool] | None = None,
-                    eye: rrb.EyeControls3D | None = None) -> rrb.Blueprint:
+def build_blueprint(
+    series_paths: set[str],
+    camera_paths: list[str],
+    legends: Mapping[str, bool] | None = None,
+    eye: rrb.EyeControls3D | None = None,
+) -> rrb.Blueprint:
     """`legends`: per time-series path whether its legend is shown (default yes); `eye`: the 3D view's camera."""
     legends = legends or {}
     columns, shares = [], []
     cams = camera_views(camera_paths)
     if cams:
-        columns.append(rrb.Vertical(*cams, name="cameras") if len(cams) <= 2 else
-                       rrb.Grid(*cams, grid_columns=2, name="cameras"))
+        columns.append(
+            rrb.Vertical(*cams, name="cameras")
+            if len(cams) <= 2
+            else rrb.Grid(*cams, grid_columns=2, name="cameras")
+        )
         shares.append(COLUMN_SHARES["cameras"] * (1.0 if len(cams) <= 2 else 1.6))
     curves = curve_views(series_paths, legends)
     vectors_as_curves = not curves  # a plain dataset: its state and action are the curves
     if vectors_as_curves:
-        curves = [_time_series(p, p.replace("/", "."), legends.get(p, True)) for p in _vector_paths(series_paths)]
+        curves = [
+            _time_series(p, p.replace("/", "."), legends.get(p, True)) for p in _vector_paths(series_paths)
+        ]
     if curves:
         segmentation = isinstance(curves[-1], rrb.StateTimelineView)
         shares_c = [1.0] * (len(curves) - segmentation) + [1.25] * segmentation  # four lanes need the room
@@ -129,8 +155,12 @@ def build_blueprint(series_paths: set[str], camera_paths: list[str], legends: Ma
     if text:
         side.append(rrb.Tabs(*text, name="plan and rows", active_tab=0) if len(text) > 1 else text[0])
     if side:
-        columns.append(rrb.Vertical(*side, row_shares=[1.0, 1.1][:len(side)], name="side"))
+        columns.append(rrb.Vertical(*side, row_shares=[1.0, 1.1][: len(side)], name="side"))
         shares.append(COLUMN_SHARES["side"])
     layout = rrb.Horizontal(*columns, column_shares=shares) if len(columns) > 1 else columns[0]
-    return rrb.Blueprint(layout, rrb.BlueprintPanel(state="collapsed"), rrb.SelectionPanel(state="collapsed"),
-                         rrb.TimePanel(state="collapsed", timeline="frame_index", play_state="paused"))
+    return rrb.Blueprint(
+        layout,
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(state="collapsed", timeline="frame_index", play_state="paused"),
+    )

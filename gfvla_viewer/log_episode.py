@@ -2,8 +2,8 @@
 
 Cameras: H.264 / AV1 videos go in as the episode's own MP4 (`rr.AssetVideo`) plus one `rr.VideoFrameReference`
 per frame (columnar, no decoding); other codecs and depth are decoded with PyAV and sent as `rr.EncodedImage`
-(JPEG) or `rr.EncodedDepthImage` (16-bit PNG, millimetres); `image` features are sent as the PNG bytes stored in
-the parquet.
+(JPEG) or `rr.EncodedDepthImage` (16-bit PNG, millimetres); `image` features are sent as the PNG bytes stored
+in the parquet.
 """
 
 from __future__ import annotations
@@ -24,10 +24,14 @@ from gfvla_viewer.video import decode_frames, depth_floor_mm, episode_mp4, is_as
 IMAGE_PREFIX = "observation.images."
 JPEG_QUALITY = 90
 DEPTH_COLORMAP = "turbo"
-DEPTH_PNG_LEVEL = 1  # zlib level: the fastest; higher levels shrink depth PNGs little and cost several times more
+DEPTH_PNG_LEVEL = (
+    1  # zlib level: the fastest; higher levels shrink depth PNGs little and cost several times more
+)
 DEPTH_SAMPLE_EVERY = 10  # frames between the samples that set a depth stream's colour range
 DEPTH_PERCENTILES = (1.0, 99.0)  # of the sampled valid pixels: the scene's depth span, robust to stray pixels
-EYE_DIRECTION = np.array([0.0, -0.78, 0.62])  # the 3D view looks at the scene from the demonstrator's side, above
+EYE_DIRECTION = np.array(
+    [0.0, -0.78, 0.62]
+)  # the 3D view looks at the scene from the demonstrator's side, above
 EYE_MIN_DISTANCE_M = 0.6
 
 
@@ -36,12 +40,14 @@ def recording_id(dataset_name: str, index: int) -> str:
 
 
 def camera_path(key: str) -> str:
-    return "cameras/" + (key[len(IMAGE_PREFIX):] if key.startswith(IMAGE_PREFIX) else key)
+    return "cameras/" + (key[len(IMAGE_PREFIX) :] if key.startswith(IMAGE_PREFIX) else key)
 
 
 def time_columns(ep: Episode, rows: np.ndarray) -> list[rr.TimeColumn]:
-    return [rr.TimeColumn("frame_index", sequence=ep.frame_index[rows]),
-            rr.TimeColumn("timestamp", duration=ep.timestamp[rows])]
+    return [
+        rr.TimeColumn("frame_index", sequence=ep.frame_index[rows]),
+        rr.TimeColumn("timestamp", duration=ep.timestamp[rows]),
+    ]
 
 
 def send_series(rec: rr.RecordingStream, ep: Episode, series: list[Series]) -> None:
@@ -65,13 +71,20 @@ def log_cameras(rec: rr.RecordingStream, ep: Episode, progress: bool = True) -> 
         if is_asset_codec(span):
             asset = rr.AssetVideo(contents=episode_mp4(span), media_type="video/mp4")
             rec.log(path, asset, static=True)
-            nanos = asset.read_frame_timestamps_nanos()[:ep.num_frames]
+            nanos = asset.read_frame_timestamps_nanos()[: ep.num_frames]
             rows = np.arange(len(nanos))
-            rec.send_columns(path, indexes=time_columns(ep, rows),
-                             columns=rr.VideoFrameReference.columns_nanos(nanos))
+            rec.send_columns(
+                path, indexes=time_columns(ep, rows), columns=rr.VideoFrameReference.columns_nanos(nanos)
+            )
             continue
-        frames = tqdm(decode_frames(span), total=ep.num_frames, desc=f"decode {key}", leave=False,
-                      disable=not progress, unit="frame")
+        frames = tqdm(
+            decode_frames(span),
+            total=ep.num_frames,
+            desc=f"decode {key}",
+            leave=False,
+            disable=not progress,
+            unit="frame",
+        )
         samples = []
         floor = depth_floor_mm(span) if span.is_depth else 0
         for i, frame in enumerate(frames):
@@ -115,8 +128,9 @@ def depth_style(valid_mm: np.ndarray) -> rr.EncodedDepthImage:
     if valid_mm.size == 0:
         return rr.EncodedDepthImage.from_fields(colormap=DEPTH_COLORMAP)
     lo, hi = np.percentile(valid_mm, DEPTH_PERCENTILES)
-    return rr.EncodedDepthImage.from_fields(colormap=DEPTH_COLORMAP,
-                                            depth_range=[float(lo), float(max(hi, lo + 1.0))])
+    return rr.EncodedDepthImage.from_fields(
+        colormap=DEPTH_COLORMAP, depth_range=[float(lo), float(max(hi, lo + 1.0))]
+    )
 
 
 def log_frusta(rec: rr.RecordingStream, ep: Episode) -> None:
@@ -138,8 +152,16 @@ def log_frusta(rec: rr.RecordingStream, ep: Episode) -> None:
             continue
         path = f"world/cameras/{cam}"
         rec.log(path, rr.Transform3D(translation=t[:3, 3], mat3x3=t[:3, :3]), static=True)
-        rec.log(path, rr.Pinhole(image_from_camera=k, resolution=res, camera_xyz=rr.ViewCoordinates.RDF,
-                                 image_plane_distance=0.1), static=True)
+        rec.log(
+            path,
+            rr.Pinhole(
+                image_from_camera=k,
+                resolution=res,
+                camera_xyz=rr.ViewCoordinates.RDF,
+                image_plane_distance=0.1,
+            ),
+            static=True,
+        )
 
 
 def log_episode(rec: rr.RecordingStream, ep: Episode, progress: bool = True) -> list[Series]:
@@ -162,24 +184,34 @@ def camera_paths(ep: Episode) -> list[str]:
 
 def legends(series: list[Series]) -> dict[str, bool]:
     """A legend only where it can list every series without covering the plot."""
-    return {s.path: s.fields["scalars"].shape[1] <= LEGEND_MAX_SERIES for s in series if s.archetype is rr.Scalars}
+    return {
+        s.path: s.fields["scalars"].shape[1] <= LEGEND_MAX_SERIES for s in series if s.archetype is rr.Scalars
+    }
 
 
 def world_eye(series: list[Series]) -> rrb.EyeControls3D | None:
-    """Frame the hands and objects (not the camera frusta, which would make them tiny): look at their centre from
-    the demonstrator's side, from far enough to see where all of them go during the episode."""
-    centers = [s.fields["centers"] for s in series if s.path.startswith(("world/objects/", "world/hands/"))
-               and "centers" in s.fields and not s.path.endswith("/label")]
+    """Frame the hands and objects (not the camera frusta, which would make them tiny): look at their centre
+    from the demonstrator's side, from far enough to see where all of them go during the episode."""
+    centers = [
+        s.fields["centers"]
+        for s in series
+        if s.path.startswith(("world/objects/", "world/hands/"))
+        and "centers" in s.fields
+        and not s.path.endswith("/label")
+    ]
     points = np.concatenate([c for c in centers if len(c)]) if any(len(c) for c in centers) else None
     if points is None:
         return None
     target = points.mean(axis=0)
     extent = float(np.max(np.ptp(points[:, :2], axis=0)))
     distance = max(EYE_MIN_DISTANCE_M, 1.3 * extent)
-    return rrb.EyeControls3D(kind="Orbital", position=target + distance * EYE_DIRECTION, look_target=target,
-                             eye_up=[0.0, 0.0, 1.0])
+    return rrb.EyeControls3D(
+        kind="Orbital", position=target + distance * EYE_DIRECTION, look_target=target, eye_up=[0.0, 0.0, 1.0]
+    )
 
 
 def new_recording(dataset_name: str, index: int) -> rr.RecordingStream:
     """One recording per episode, all of a dataset under one application (the viewer lists them together)."""
-    return rr.RecordingStream(application_id=f"gfvla {dataset_name}", recording_id=recording_id(dataset_name, index))
+    return rr.RecordingStream(
+        application_id=f"gfvla {dataset_name}", recording_id=recording_id(dataset_name, index)
+    )

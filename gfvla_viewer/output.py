@@ -7,8 +7,8 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import rerun as rr
 
@@ -19,7 +19,9 @@ LogFn = Callable[[rr.RecordingStream], None]
 
 def check_output(path: Path, force: bool) -> None:
     if path.suffix != ".rrd":
-        raise GfvlaError(f"{path}: a recording file ends in .rrd; pass e.g. --save {path.with_suffix('.rrd').name}")
+        raise GfvlaError(
+            f"{path}: a recording file ends in .rrd; pass e.g. --save {path.with_suffix('.rrd').name}"
+        )
     if path.exists() and not force:
         raise GfvlaError(f"{path}: exists; choose another --save path or pass --force")
     if not path.parent.is_dir():
@@ -27,8 +29,8 @@ def check_output(path: Path, force: bool) -> None:
 
 
 def save(recordings: list[tuple[rr.RecordingStream, LogFn]], path: Path) -> Path:
-    """Log every recording into `path`: one recording per episode; several are merged into one file (the viewer
-    then offers them in its recording selector). Written under a temporary name and renamed at the end."""
+    """Log every recording into `path`: one recording per episode; several are merged into one file (the
+    viewer then offers them in its recording selector). Written under a temporary name and renamed at the end."""
     tmp = path.with_name(f".{path.name}.partial")
     with tempfile.TemporaryDirectory(prefix="gfvla-view-", dir=path.parent) as scratch:
         parts = []
@@ -53,7 +55,9 @@ def _merge(parts: list[Path], out: Path) -> None:
     if done.returncode != 0:
         out.unlink(missing_ok=True)
         tail = (done.stderr or done.stdout).strip().splitlines()[-1:] or ["?"]
-        raise GfvlaError(f"rerun rrd merge failed ({tail[0]}); view the episodes one at a time with --episode N")
+        raise GfvlaError(
+            f"rerun rrd merge failed ({tail[0]}); view the episodes one at a time with --episode N"
+        )
 
 
 def spawn(recordings: list[tuple[rr.RecordingStream, LogFn]]) -> None:
@@ -61,13 +65,16 @@ def spawn(recordings: list[tuple[rr.RecordingStream, LogFn]]) -> None:
         try:
             rec.spawn()
         except Exception as exc:  # no viewer binary / no display
-            raise GfvlaError(f"cannot start the rerun viewer ({exc}); use --save FILE.rrd and open it "
-                             "elsewhere") from None
+            raise GfvlaError(
+                f"cannot start the rerun viewer ({exc}); use --save FILE.rrd and open it elsewhere"
+            ) from None
         log(rec)
         rec.flush()
 
 
-def serve(recordings: list[tuple[rr.RecordingStream, LogFn]], grpc_port: int | None, web_port: int | None) -> None:
+def serve(
+    recordings: list[tuple[rr.RecordingStream, LogFn]], grpc_port: int | None, web_port: int | None
+) -> None:
     """A gRPC server holding the recordings plus a web viewer connected to it; runs until Ctrl-C."""
     url = None
     for rec, log in recordings:
@@ -78,7 +85,10 @@ def serve(recordings: list[tuple[rr.RecordingStream, LogFn]], grpc_port: int | N
         log(rec)
         rec.flush()
     rr.serve_web_viewer(web_port=web_port, open_browser=False, connect_to=url)
-    print(f"serving {len(recordings)} recording(s) at {url}; web viewer on port {web_port or 9090}; Ctrl-C stops",
-          file=sys.stderr)
+    print(
+        f"serving {len(recordings)} recording(s) at {url}; web viewer on port {web_port or 9090}; Ctrl-C "
+        "stops",
+        file=sys.stderr,
+    )
     while True:
         time.sleep(1.0)

@@ -1,10 +1,10 @@
 """Pure: the plan as short human text for the viewer, the current subtask first.
 
 A gfvla.plan/1 step says `PickObjDual({"left": None, "right": "red_cuboid"})` and
-`PlaceObjDual({"right": {"object": ..., "target": ..., "pose": [x y z roll pitch yaw], "relative": ...}})`; the
-viewer writes that as "right hand: pick red_cuboid" and "right hand: place red_cuboid at (-0.05, 0.12) m, yaw 90°".
-Steps it does not recognise are shown as `plan_text` writes them. The reasons, verifications and the planner's
-final analysis stay in the dataset's plan row (the viewer's language rows).
+`PlaceObjDual({"right": {"object": ..., "target": ..., "pose": [x y z roll pitch yaw], "relative": ...}})`;
+the viewer writes that as "right hand: pick red_cuboid" and "right hand: place red_cuboid at (-0.05, 0.12) m,
+yaw 90°". Steps it does not recognise are shown as `plan_text` writes them. The reasons, verifications and the
+planner's final analysis stay in the dataset's plan row (the viewer's language rows).
 """
 
 from __future__ import annotations
@@ -62,8 +62,8 @@ def step_objects(step: Any) -> list[str]:
 
 
 def steps_of_subtasks(plan: dict, subtasks: list[dict]) -> dict[int, list[int]]:
-    """subtask index -> its plan steps: the k-th subtask moving an object owns the k-th pick and the k-th place of
-    that object (the plan's steps name objects, not subtasks)."""
+    """subtask index -> its plan steps: the k-th subtask moving an object owns the k-th pick and the k-th
+    place of that object (the plan's steps name objects, not subtasks)."""
     by_object: dict[str, list[int]] = {}
     for i, s in enumerate(subtasks):
         by_object.setdefault(s.get("object") or "", []).append(i)
@@ -94,15 +94,24 @@ def plan_markdown(plan: dict, segments: dict, current: set[int], frame: int) -> 
     if current:
         for i in sorted(current):
             s = subtasks[i]
-            lines += [f"#### ▶ Now ({_span(s, fps)})", "", f"**{s.get('description') or s.get('label')}**", ""]
+            lines += [
+                f"#### ▶ Now ({_span(s, fps)})",
+                "",
+                f"**{s.get('description') or s.get('label')}**",
+                "",
+            ]
             lines += [f"- {step_text(steps[j])}" for j in owned.get(i, [])]
             lines.append("")
     else:
         upcoming = [i for i, s in enumerate(subtasks) if s["start_frame"] > frame]
         if upcoming:
             s = subtasks[upcoming[0]]
-            lines += [f"#### Next (from {s['start_frame'] / fps:.2f} s)", "",
-                      f"{s.get('description') or s.get('label')}", ""]
+            lines += [
+                f"#### Next (from {s['start_frame'] / fps:.2f} s)",
+                "",
+                f"{s.get('description') or s.get('label')}",
+                "",
+            ]
         elif subtasks:
             lines += [f"#### Done: {len(subtasks)} subtask(s) finished", ""]
         else:

@@ -1,15 +1,16 @@
 """One episode of a LeRobot v3.0 dataset, read straight from its parquet files.
 
-No `LeRobotDataset` (and so no torch) is needed: the metadata is `meta/info.json` plus `meta/episodes/*.parquet`,
-the frames are the episode's rows of its `data/*.parquet` file. Videos stay on disk (`VideoSpan` says where the
-episode lies in which MP4); `image` features (PNG bytes in the parquet) are read lazily, one row group at a time.
+No `LeRobotDataset` (and so no torch) is needed: the metadata is `meta/info.json` plus
+`meta/episodes/*.parquet`, the frames are the episode's rows of its `data/*.parquet` file. Videos stay on disk
+(`VideoSpan` says where the episode lies in which MP4); `image` features (PNG bytes in the parquet) are read
+lazily, one row group at a time.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 import pyarrow.parquet as pq
@@ -96,21 +97,34 @@ def open_dataset(path: str | Path) -> DatasetMeta:
     info = files.info()
     version = str(info.get("codebase_version", "?"))
     if not version.startswith("v3."):
-        raise GfvlaError(f"{root}: a LeRobot {version} dataset, the viewer reads v3.x; convert it with "
-                         "'python -m lerobot.scripts.convert_dataset_v21_to_v30'")
+        raise GfvlaError(
+            f"{root}: a LeRobot {version} dataset, the viewer reads v3.x; convert it with "
+            "'python -m lerobot.scripts.convert_dataset_v21_to_v30'"
+        )
     if not files.episode_files():
         raise GfvlaError(f"{root}: no meta/episodes/*.parquet; the dataset was not finalized, write it again")
-    return DatasetMeta(root=root, name=root.name, fps=int(info["fps"]), features=info.get("features", {}),
-                       episodes=files.episodes(), video_path=info.get("video_path"), data_path=info.get("data_path"))
+    return DatasetMeta(
+        root=root,
+        name=root.name,
+        fps=int(info["fps"]),
+        features=info.get("features", {}),
+        episodes=files.episodes(),
+        video_path=info.get("video_path"),
+        data_path=info.get("data_path"),
+    )
 
 
 def _episode_row(meta: DatasetMeta, index: int) -> dict:
     if not 0 <= index < meta.total_episodes:
-        raise GfvlaError(f"episode {index}: {meta.root} has {meta.total_episodes} episodes "
-                         f"(0..{meta.total_episodes - 1}); pick one of those")
+        raise GfvlaError(
+            f"episode {index}: {meta.root} has {meta.total_episodes} episodes "
+            f"(0..{meta.total_episodes - 1}); pick one of those"
+        )
     row = meta.episodes[index]
     if row["episode_index"] != index:
-        raise GfvlaError(f"{meta.root}: meta/episodes has no row for episode {index}; repair the dataset's metadata")
+        raise GfvlaError(
+            f"{meta.root}: meta/episodes has no row for episode {index}; repair the dataset's metadata"
+        )
     return row
 
 
@@ -119,14 +133,25 @@ def _video_spans(meta: DatasetMeta, row: dict) -> dict[str, VideoSpan]:
     for key in meta.keys_of("video"):
         f = meta.features[key]
         info = f.get("info") or {}
-        path = DatasetFiles(meta.root).video_file(key, row[f"videos/{key}/chunk_index"],
-                                                  row[f"videos/{key}/file_index"], info={"video_path": meta.video_path})
+        path = DatasetFiles(meta.root).video_file(
+            key,
+            row[f"videos/{key}/chunk_index"],
+            row[f"videos/{key}/file_index"],
+            info={"video_path": meta.video_path},
+        )
         if not path.is_file():
-            raise GfvlaError(f"{path}: video of {key} missing; the dataset is incomplete, "
-                             "download or convert it again")
-        spans[key] = VideoSpan(key=key, path=path, from_s=float(row[f"videos/{key}/from_timestamp"]),
-                               to_s=float(row[f"videos/{key}/to_timestamp"]), codec=str(info.get("video.codec", "")),
-                               is_depth=bool(info.get("is_depth_map") or info.get("video.is_depth_map")), info=info)
+            raise GfvlaError(
+                f"{path}: video of {key} missing; the dataset is incomplete, download or convert it again"
+            )
+        spans[key] = VideoSpan(
+            key=key,
+            path=path,
+            from_s=float(row[f"videos/{key}/from_timestamp"]),
+            to_s=float(row[f"videos/{key}/to_timestamp"]),
+            codec=str(info.get("video.codec", "")),
+            is_depth=bool(info.get("is_depth_map") or info.get("video.is_depth_map")),
+            info=info,
+        )
     return spans
 
 
@@ -155,10 +180,19 @@ def read_episode(meta: DatasetMeta, index: int) -> Episode:
     if "language_persistent" in table.column_names and table.num_rows:
         language = list(table.column("language_persistent")[0].as_py() or [])
     tasks = _tasks(meta, table.column("task_index").to_numpy()) if "task_index" in table.column_names else []
-    return Episode(meta=meta, index=index, frame_index=table.column("frame_index").to_numpy().astype(np.int64),
-                   timestamp=table.column("timestamp").to_numpy().astype(np.float64), vectors=vectors,
-                   strings=strings, tasks=tasks, language=language, videos=_video_spans(meta, row),
-                   image_keys=image_keys, data_file=data_file)
+    return Episode(
+        meta=meta,
+        index=index,
+        frame_index=table.column("frame_index").to_numpy().astype(np.int64),
+        timestamp=table.column("timestamp").to_numpy().astype(np.float64),
+        vectors=vectors,
+        strings=strings,
+        tasks=tasks,
+        language=language,
+        videos=_video_spans(meta, row),
+        image_keys=image_keys,
+        data_file=data_file,
+    )
 
 
 def _numeric(col) -> np.ndarray:
@@ -167,7 +201,11 @@ def _numeric(col) -> np.ndarray:
 
     arr = col.combine_chunks()
     n = len(arr)
-    while pa.types.is_list(arr.type) or pa.types.is_fixed_size_list(arr.type) or pa.types.is_large_list(arr.type):
+    while (
+        pa.types.is_list(arr.type)
+        or pa.types.is_fixed_size_list(arr.type)
+        or pa.types.is_large_list(arr.type)
+    ):
         arr = arr.flatten()
     return arr.to_numpy(zero_copy_only=False).reshape(n, -1)
 

@@ -1,8 +1,8 @@
 """Pure: what an object looks like in the 3D view, from its roster name and label.
 
 The shape is the first shape word in the label or name (`cube`, `cuboid`, `prism` / `triangle`), with the
-simulated block world's dimensions; the colour is `gfvla_data.palette.object_color`. An object with no shape word
-is drawn as a 5 cm cube: the viewer has no other source for its geometry.
+simulated block world's dimensions; the colour is `gfvla_data.palette.object_color`. An object with no shape
+word is drawn as a 5 cm cube: the viewer has no other source for its geometry.
 """
 
 from __future__ import annotations
@@ -18,16 +18,27 @@ PRISM_HALF = (0.03, 0.03, 0.02)  # 6 cm long, 6 cm wide base, 4 cm tall ridge al
 
 def _prism_mesh() -> tuple[np.ndarray, np.ndarray]:
     hx, hy, hz = PRISM_HALF
-    verts = np.array([(sx * hx, sy * hy, -hz) for sx in (-1, 1) for sy in (-1, 1)]
-                     + [(sx * hx, 0.0, hz) for sx in (-1, 1)], dtype=np.float64)
+    verts = np.array(
+        [(sx * hx, sy * hy, -hz) for sx in (-1, 1) for sy in (-1, 1)]
+        + [(sx * hx, 0.0, hz) for sx in (-1, 1)],
+        dtype=np.float64,
+    )
     # vertices: 0 (-,-) 1 (-,+) 2 (+,-) 3 (+,+) at the base; 4 (-x) 5 (+x) on the ridge
-    tris = np.array([(0, 2, 1), (1, 2, 3), (0, 4, 2), (2, 4, 5), (1, 3, 4), (3, 5, 4), (0, 1, 4), (2, 5, 3)],
-                    dtype=np.uint32)
+    tris = np.array(
+        [(0, 2, 1), (1, 2, 3), (0, 4, 2), (2, 4, 5), (1, 3, 4), (3, 5, 4), (0, 1, 4), (2, 5, 3)],
+        dtype=np.uint32,
+    )
     return verts, tris
 
 
 BOX_HALF = {"cube": (0.025, 0.025, 0.025), "cuboid": (0.05, 0.025, 0.025)}
-SHAPE_WORDS = {"cube": "cube", "cuboid": "cuboid", "prism": "prism", "triangle": "prism", "triangular": "prism"}
+SHAPE_WORDS = {
+    "cube": "cube",
+    "cuboid": "cuboid",
+    "prism": "prism",
+    "triangle": "prism",
+    "triangular": "prism",
+}
 
 
 @dataclass(frozen=True)
@@ -35,7 +46,9 @@ class ObjectLook:
     shape: str  # "cube", "cuboid" or "prism"
     color: tuple[int, int, int]
     half_size: tuple[float, float, float]
-    mesh: tuple[np.ndarray, np.ndarray] | None = None  # (vertices in the object frame, triangles) for non-boxes
+    mesh: tuple[np.ndarray, np.ndarray] | None = (
+        None  # (vertices in the object frame, triangles) for non-boxes
+    )
 
 
 def object_look(name: str, label: str = "") -> ObjectLook:

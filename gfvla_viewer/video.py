@@ -1,7 +1,7 @@
 """Camera streams of one episode, from the dataset's MP4 chunks (PyAV; torchcodec does not load here).
 
-rerun decodes H.264 and AV1 itself, so for those the episode's span of the MP4 is copied packet by packet into a
-small MP4 of its own (no re-encoding) and logged as an `rr.AssetVideo`. Other codecs (HEVC, and every depth
+rerun decodes H.264 and AV1 itself, so for those the episode's span of the MP4 is copied packet by packet into
+a small MP4 of its own (no re-encoding) and logged as an `rr.AssetVideo`. Other codecs (HEVC, and every depth
 stream: LeRobot stores depth as 12-bit HEVC) are decoded here, frame by frame.
 """
 
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import io
 import math
-from typing import Iterator
+from collections.abc import Iterator
 
 import numpy as np
 
@@ -52,11 +52,14 @@ def episode_mp4(span: VideoSpan) -> bytes:
                 dst.mux(packet)
                 count += 1
     except av.FFmpegError as exc:
-        raise GfvlaError(f"{span.path}: cannot read video ({exc}); the file is damaged, "
-                         "convert the dataset again") from None
+        raise GfvlaError(
+            f"{span.path}: cannot read video ({exc}); the file is damaged, convert the dataset again"
+        ) from None
     if count == 0:
-        raise GfvlaError(f"{span.path}: no frames in [{span.from_s}, {span.to_s}) s for {span.key}; "
-                         "meta/episodes does not match the video, repair the dataset")
+        raise GfvlaError(
+            f"{span.path}: no frames in [{span.from_s}, {span.to_s}) s for {span.key}; "
+            "meta/episodes does not match the video, repair the dataset"
+        )
     return buf.getvalue()
 
 
@@ -84,12 +87,13 @@ def decode_frames(span: VideoSpan) -> Iterator[np.ndarray]:
                 else:
                     yield _dequantize(frame.to_ndarray(format="gray12le"), depth_args)
     except av.FFmpegError as exc:
-        raise GfvlaError(f"{span.path}: cannot decode video ({exc}); the file is damaged, "
-                         "convert the dataset again") from None
+        raise GfvlaError(
+            f"{span.path}: cannot decode video ({exc}); the file is damaged, convert the dataset again"
+        ) from None
 
 
-# LeRobot's 12-bit depth quantizer (lerobot.datasets.depth_utils), inverted here in NumPy so that viewing needs
-# no torch; the defaults are lerobot.configs.video's, and tests compare against lerobot's own dequantize_depth.
+# LeRobot's 12-bit depth quantizer (lerobot.datasets.depth_utils), inverted here in NumPy so that viewing
+# needs no torch; the defaults are lerobot.configs.video's, and tests compare against lerobot's own dequantize_depth.
 DEPTH_QMAX = 4095
 DEPTH_DEFAULTS = {"depth_min": 0.01, "depth_max": 10.0, "shift": 3.5, "use_log": True}
 
@@ -100,8 +104,10 @@ def depth_floor_mm(span: VideoSpan) -> int:
 
 
 def _depth_args(span: VideoSpan) -> dict:
-    return {k: span.info.get(f"video.{k}", v) if span.info.get(f"video.{k}") is not None else v
-            for k, v in DEPTH_DEFAULTS.items()}
+    return {
+        k: span.info.get(f"video.{k}", v) if span.info.get(f"video.{k}") is not None else v
+        for k, v in DEPTH_DEFAULTS.items()
+    }
 
 
 def _dequantize(codes: np.ndarray, args: dict) -> np.ndarray:

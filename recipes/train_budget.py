@@ -26,8 +26,10 @@ def seconds_per_step(log: str) -> float:
         n = int(step) * (1000 if thousand else 1)
         stamps[n] = datetime.strptime(stamp, "%Y-%m-%d %H:%M:%S")
     if 100 not in stamps or 300 not in stamps:
-        raise SystemExit("train_budget: the calibration log has no step 100 and step 300 lines; run lerobot-train "
-                         "with --steps=300 --log_freq=100")
+        raise SystemExit(
+            "train_budget: the calibration log has no step 100 and step 300 lines; run lerobot-train "
+            "with --steps=300 --log_freq=100"
+        )
     return max((stamps[300] - stamps[100]).total_seconds(), 1.0) / 200
 
 
@@ -40,21 +42,29 @@ def _pct(x: float | None) -> str:
 
 
 def summary(work: Path, runs: list[str]) -> str:
-    rows = ["| run | steps | training | TSR | 95 % interval | GSR | PSR | 6DPE position / rotation | plans not parsed |",
-            "|---|---|---|---|---|---|---|---|---|"]
+    rows = [
+        "| run | steps | training | TSR | 95 % interval | GSR | PSR | 6DPE position / rotation | plans not "
+        "parsed |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
     for run in runs:
         result = json.loads((work / f"eval_{run}.json").read_text())
         wins = sum(bool(r["success"]) for r in result["runs"])
         lo, hi = result["success_ci95"]
         pe = result["pose_error_6d"]
-        pose = ("-" if pe["pos_m_mean"] is None else
-                f"{1000 * pe['pos_m_mean']:.1f} mm / {pe['rot_deg_mean']:.1f} deg")
+        pose = (
+            "-"
+            if pe["pos_m_mean"] is None
+            else f"{1000 * pe['pos_m_mean']:.1f} mm / {pe['rot_deg_mean']:.1f} deg"
+        )
         info = result.get("plan_info")
         plans = "-" if info is None else f"{info['parse_failures']} of {info['generated']}"
         steps = (work / f"steps_{run}").read_text().strip()
         minutes = int((work / f"train_{run}.seconds").read_text()) / 60
-        rows.append(f"| {run} | {steps} | {minutes:.1f} min | {wins}/{result['episodes']} | {_pct(lo)} to "
-                    f"{_pct(hi)} | {_pct(result['gsr'])} | {_pct(result['psr'])} | {pose} | {plans} |")
+        rows.append(
+            f"| {run} | {steps} | {minutes:.1f} min | {wins}/{result['episodes']} | {_pct(lo)} to "
+            f"{_pct(hi)} | {_pct(result['gsr'])} | {_pct(result['psr'])} | {pose} | {plans} |"
+        )
     return "\n".join(rows)
 
 

@@ -49,7 +49,9 @@ def wait_http(url: str, timeout_s: float) -> str:
 
 def start(cmd: list[str], log: Path, env: dict | None = None) -> subprocess.Popen:
     # Own process group, so that stopping it also stops the renderer and GPU processes Chromium forks.
-    return subprocess.Popen(cmd, stdout=log.open("wb"), stderr=subprocess.STDOUT, start_new_session=True, env=env)
+    return subprocess.Popen(
+        cmd, stdout=log.open("wb"), stderr=subprocess.STDOUT, start_new_session=True, env=env
+    )
 
 
 def stop(proc: subprocess.Popen) -> None:
@@ -62,8 +64,14 @@ def stop(proc: subprocess.Popen) -> None:
             proc.wait()
 
 
-async def capture(ws_url: str, page_url: str, out: Path, size: tuple[int, int], wait_s: float,
-                  clicks: list[tuple[float, float]]) -> None:
+async def capture(
+    ws_url: str,
+    page_url: str,
+    out: Path,
+    size: tuple[int, int],
+    wait_s: float,
+    clicks: list[tuple[float, float]],
+) -> None:
     import websockets
 
     async with websockets.connect(ws_url, max_size=64 * 2**20) as ws:
@@ -85,7 +93,10 @@ async def capture(ws_url: str, page_url: str, out: Path, size: tuple[int, int], 
         await call("Page.enable")
         await call("Page.navigate", url=page_url)
         await asyncio.sleep(wait_s)
-        for x, y in clicks:  # egui draws on one canvas, without a DOM or accessibility tree: click by position
+        for (
+            x,
+            y,
+        ) in clicks:  # egui draws on one canvas, without a DOM or accessibility tree: click by position
             await call("Input.dispatchMouseEvent", type="mouseMoved", x=x, y=y)
             await asyncio.sleep(0.5)
             await click(call, x, y)
@@ -106,12 +117,21 @@ def main() -> int:
     ap.add_argument("recording", type=Path)
     ap.add_argument("out", type=Path)
     ap.add_argument("--size", default="1600x1000")
-    ap.add_argument("--wait", type=float, default=25.0, help="seconds for the page to load and the data to stream")
-    ap.add_argument("--click", action="append", default=[], metavar="X,Y",
-                    help="click this page position (pixels) before the screenshot, e.g. a tab's title; repeatable")
+    ap.add_argument(
+        "--wait", type=float, default=25.0, help="seconds for the page to load and the data to stream"
+    )
+    ap.add_argument(
+        "--click",
+        action="append",
+        default=[],
+        metavar="X,Y",
+        help="click this page position (pixels) before the screenshot, e.g. a tab's title; repeatable",
+    )
     args = ap.parse_args()
     if not args.recording.is_file():
-        raise SystemExit(f"{args.recording}: no such recording; write one with 'gfvla view DATASET --save FILE.rrd'")
+        raise SystemExit(
+            f"{args.recording}: no such recording; write one with 'gfvla view DATASET --save FILE.rrd'"
+        )
     if args.out.suffix != ".png":
         raise SystemExit(f"{args.out}: the screenshot is a PNG; pass a path ending in .png")
     chromium = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -123,17 +143,44 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="gfvla-shot-") as tmp:
         tmp = Path(tmp)
         env = {**os.environ, "CI": "1"}  # rerun sends no usage analytics under CI
-        viewer = start([str(RERUN), "--serve-web", "--bind", "127.0.0.1", "--port", str(grpc_port),
-                        "--web-viewer-port", str(web_port), "--hide-welcome-screen", str(args.recording)],
-                       tmp / "rerun.log", env)
+        viewer = start(
+            [
+                str(RERUN),
+                "--serve-web",
+                "--bind",
+                "127.0.0.1",
+                "--port",
+                str(grpc_port),
+                "--web-viewer-port",
+                str(web_port),
+                "--hide-welcome-screen",
+                str(args.recording),
+            ],
+            tmp / "rerun.log",
+            env,
+        )
         browser = None
         try:
             wait_http(f"http://127.0.0.1:{web_port}/", 30)
-            browser = start([chromium, "--headless=new", "--no-sandbox", "--disable-gpu-sandbox",
-                             "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--ignore-gpu-blocklist",
-                             f"--window-size={w},{h}", f"--remote-debugging-port={cdp_port}",
-                             "--remote-debugging-address=127.0.0.1", f"--user-data-dir={tmp / 'profile'}",
-                             "--no-first-run", "--disable-extensions", "about:blank"], tmp / "chromium.log")
+            browser = start(
+                [
+                    chromium,
+                    "--headless=new",
+                    "--no-sandbox",
+                    "--disable-gpu-sandbox",
+                    "--use-angle=swiftshader",
+                    "--enable-unsafe-swiftshader",
+                    "--ignore-gpu-blocklist",
+                    f"--window-size={w},{h}",
+                    f"--remote-debugging-port={cdp_port}",
+                    "--remote-debugging-address=127.0.0.1",
+                    f"--user-data-dir={tmp / 'profile'}",
+                    "--no-first-run",
+                    "--disable-extensions",
+                    "about:blank",
+                ],
+                tmp / "chromium.log",
+            )
             targets = json.loads(wait_http(f"http://127.0.0.1:{cdp_port}/json/list", 30))
             ws = next(t["webSocketDebuggerUrl"] for t in targets if t.get("type") == "page")
             grpc = f"rerun+http://127.0.0.1:{grpc_port}/proxy"

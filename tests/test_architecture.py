@@ -89,8 +89,8 @@ def test_the_check_sees_an_upward_import(tmp_path, monkeypatch):
     assert upward_imports() == [f"{fake}/leak.py:2 (gfvla_data) imports gfvla_conversion"]
 
 
-# gfvla_conversion's rooms, highest first: a room imports only itself and the rooms after it. The modules directly
-# in the package (the `gfvla` subcommands) are the door above them all.
+# gfvla_conversion's rooms, highest first: a room imports only itself and the rooms after it. The modules
+# directly in the package (the `gfvla` subcommands) are the door above them all.
 CONVERSION = PACKAGES["gfvla_conversion"]
 DOOR = ("__init__", "cli", "commands", "push_command")
 ROOMS = ("hub", "run", "check", "write", "readers", "perception", "lerobot_changes", "common")
@@ -108,16 +108,25 @@ def imported_modules(path: Path, package: str) -> list[tuple[int, str]]:
     counts as `package.room.x` when x is a module, else `package.room`."""
     folder = PACKAGES[package]
     tree = ast.parse(path.read_text(), filename=str(path))
-    typing_only = {id(n) for block in ast.walk(tree) if isinstance(block, ast.If) and _is_type_checking(block.test)
-                   for stmt in block.body for n in ast.walk(stmt)}  # names for annotations: no import at run time
+    typing_only = {
+        id(n)
+        for block in ast.walk(tree)
+        if isinstance(block, ast.If) and _is_type_checking(block.test)
+        for stmt in block.body
+        for n in ast.walk(stmt)
+    }  # names for annotations: no import at run time
     found = []
     for node in ast.walk(tree):
         if id(node) in typing_only:
             continue
         if isinstance(node, ast.Import):
             found += [(node.lineno, a.name) for a in node.names if a.name.split(".")[0] == package]
-        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module \
-                and node.module.split(".")[0] == package:
+        elif (
+            isinstance(node, ast.ImportFrom)
+            and node.level == 0
+            and node.module
+            and node.module.split(".")[0] == package
+        ):
             base = folder.joinpath(*node.module.split(".")[1:])
             for a in node.names:
                 sub = base / a.name
@@ -128,7 +137,8 @@ def imported_modules(path: Path, package: str) -> list[tuple[int, str]]:
 
 def _is_type_checking(test: ast.expr) -> bool:
     return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
-        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING")
+        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"
+    )
 
 
 def room_of(module: str) -> str:
@@ -140,7 +150,9 @@ def room_of(module: str) -> str:
 def conversion_graph() -> dict[str, set[tuple[int, str]]]:
     graph: dict[str, set[tuple[int, str]]] = defaultdict(set)
     for path in sorted(CONVERSION.rglob("*.py")):
-        graph[module_name(path, CONVERSION, "gfvla_conversion")] |= set(imported_modules(path, "gfvla_conversion"))
+        graph[module_name(path, CONVERSION, "gfvla_conversion")] |= set(
+            imported_modules(path, "gfvla_conversion")
+        )
     return graph
 
 
@@ -171,12 +183,15 @@ def test_no_room_of_the_converters_imports_a_room_above_it():
 
 
 def test_the_room_check_sees_an_import_back_up():
-    graph = {"gfvla_conversion.common.schema": {(3, "gfvla_conversion.write.writer")},
-             "gfvla_conversion.readers.demos": {(5, "gfvla_conversion.cli")},
-             "gfvla_conversion.run.convert": {(7, "gfvla_conversion.readers.demos")}}
+    graph = {
+        "gfvla_conversion.common.schema": {(3, "gfvla_conversion.write.writer")},
+        "gfvla_conversion.readers.demos": {(5, "gfvla_conversion.cli")},
+        "gfvla_conversion.run.convert": {(7, "gfvla_conversion.readers.demos")},
+    }
     assert room_imports_upward(graph) == [
         "gfvla_conversion.common.schema:3 (common) imports gfvla_conversion.write.writer",
-        "gfvla_conversion.readers.demos:5 (readers) imports gfvla_conversion.cli"]
+        "gfvla_conversion.readers.demos:5 (readers) imports gfvla_conversion.cli",
+    ]
 
 
 def import_loops(graph: dict[str, set[tuple[int, str]]]) -> list[list[str]]:
@@ -214,7 +229,10 @@ def import_loops(graph: dict[str, set[tuple[int, str]]]) -> list[list[str]]:
 
 def package_graph(package: str) -> dict[str, set[tuple[int, str]]]:
     folder = PACKAGES[package]
-    return {module_name(p, folder, package): set(imported_modules(p, package)) for p in sorted(folder.rglob("*.py"))}
+    return {
+        module_name(p, folder, package): set(imported_modules(p, package))
+        for p in sorted(folder.rglob("*.py"))
+    }
 
 
 @pytest.mark.parametrize("package", sorted(PACKAGES))
@@ -232,11 +250,17 @@ def private_imports(folder: Path) -> list[str]:
     bad = []
     for path in sorted(folder.rglob("*.py")):
         for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
-            if isinstance(node, ast.ImportFrom) and node.level == 0 and node.module \
-                    and node.module.split(".")[0] in PACKAGES:
+            if (
+                isinstance(node, ast.ImportFrom)
+                and node.level == 0
+                and node.module
+                and node.module.split(".")[0] in PACKAGES
+            ):
                 for a in node.names:
                     if a.name.startswith("_") and not a.name.startswith("__"):
-                        bad.append(f"{path.relative_to(folder.parent)}:{node.lineno} imports {node.module}.{a.name}")
+                        bad.append(
+                            f"{path.relative_to(folder.parent)}:{node.lineno} imports {node.module}.{a.name}"
+                        )
     return bad
 
 

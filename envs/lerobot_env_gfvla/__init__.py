@@ -1,7 +1,7 @@
 """lerobot_env_gfvla: the simulated dual-arm block world of gfvla (MuJoCo).
 
-Importing the package registers the gymnasium id `lerobot_env_gfvla/GfvlaBlocks-v0`; when LeRobot is loaded (its
-plugin discovery imports this package by distribution name) it also registers the `EnvConfig` subclass
+Importing the package registers the gymnasium id `lerobot_env_gfvla/GfvlaBlocks-v0`; when LeRobot is loaded
+(its plugin discovery imports this package by distribution name) it also registers the `EnvConfig` subclass
 `gfvla_blocks`. Import `lerobot_env_gfvla.configuration` to register it explicitly.
 """
 
@@ -17,13 +17,16 @@ def _register_gym() -> None:
     import gymnasium as gym
 
     if "lerobot_env_gfvla/GfvlaBlocks-v0" not in gym.registry:
-        gym.register(id="lerobot_env_gfvla/GfvlaBlocks-v0", entry_point="lerobot_env_gfvla.env:GfvlaBlocksEnv",
-                     max_episode_steps=300)
+        gym.register(
+            id="lerobot_env_gfvla/GfvlaBlocks-v0",
+            entry_point="lerobot_env_gfvla.env:GfvlaBlocksEnv",
+            max_episode_steps=300,
+        )
 
 
 _register_gym()
-# LeRobot's import costs seconds: pull the EnvConfig in only when LeRobot itself is loading us (or is loaded), so
-# `gfvla sim ...` stays fast.
+# LeRobot's import costs seconds: pull the EnvConfig in only when LeRobot itself is loading us (or is loaded),
+# so `gfvla sim ...` stays fast.
 if "lerobot" in sys.modules:
     from lerobot_env_gfvla import configuration  # noqa: F401,E402
 
@@ -38,7 +41,9 @@ def require_mujoco():
     try:
         import mujoco
     except Exception as exc:  # MuJoCo imports its GL backend eagerly; PyOpenGL fails in several ways
-        raise GfvlaError(f"MuJoCo cannot load with MUJOCO_GL={gl!r} ({type(exc).__name__}: "
-                         f"{str(exc).splitlines()[0] if str(exc) else ''}); install Mesa EGL (apt-get install libegl1) "
-                         "or OSMesa (apt-get install libosmesa6), or set MUJOCO_GL=egl") from None
+        raise GfvlaError(
+            f"MuJoCo cannot load with MUJOCO_GL={gl!r} ({type(exc).__name__}: "
+            f"{str(exc).splitlines()[0] if str(exc) else ''}); install Mesa EGL (apt-get install libegl1) "
+            "or OSMesa (apt-get install libosmesa6), or set MUJOCO_GL=egl"
+        ) from None
     return mujoco

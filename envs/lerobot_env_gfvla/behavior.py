@@ -36,7 +36,7 @@ from lerobot_env_gfvla.scene import ARMS
 from lerobot_env_gfvla.sim import BlockWorld
 from lerobot_env_gfvla.skill_backends import ScriptedSkills, SkillBackend, SkillFailed
 from lerobot_env_gfvla.skills import ArmCommands, Goal
-from lerobot_env_gfvla.success import MAX_TILT, tilt_of, check_slot
+from lerobot_env_gfvla.success import MAX_TILT, check_slot, tilt_of
 from lerobot_env_gfvla.tasks import TaskSpec
 
 ARM_CHOICES = ("cross-hand", "plan")
@@ -57,8 +57,16 @@ class NodeOutcome:
     reason: str = ""
 
     def to_dict(self) -> dict:
-        return {"step": self.step, "node": self.node, "side": self.side, "object": self.object, "arm": self.arm,
-                "status": self.status, "attempts": self.attempts, "reason": self.reason}
+        return {
+            "step": self.step,
+            "node": self.node,
+            "side": self.side,
+            "object": self.object,
+            "arm": self.arm,
+            "status": self.status,
+            "attempts": self.attempts,
+            "reason": self.reason,
+        }
 
 
 @dataclass
@@ -92,12 +100,17 @@ def held_check(ex: Execution, o: NodeOutcome, rest_z: float) -> tuple[bool, str]
     pose = w.block_pose(o.object)
     holder = w.held_by(o.object)
     if holder != o.arm:
-        return False, (f"{o.object} is not in the {o.arm} gripper after the grasp "
-                       f"({'held by the ' + holder + ' gripper' if holder else 'not held'}; it lies at "
-                       f"x {pose.pos[0]:.3f}, y {pose.pos[1]:.3f}, z {pose.pos[2]:.3f} m)")
+        return False, (
+            f"{o.object} is not in the {o.arm} gripper after the grasp "
+            f"({'held by the ' + holder + ' gripper' if holder else 'not held'}; it lies at "
+            f"x {pose.pos[0]:.3f}, y {pose.pos[1]:.3f}, z {pose.pos[2]:.3f} m)"
+        )
     lift = float(pose.pos[2]) - rest_z
     if lift < LIFT_M:
-        return False, f"{o.object} rose only {lift * 100:.1f} cm in the {o.arm} gripper (needs {LIFT_M * 100:.0f} cm)"
+        return (
+            False,
+            f"{o.object} rose only {lift * 100:.1f} cm in the {o.arm} gripper (needs {LIFT_M * 100:.0f} cm)",
+        )
     return True, f"{o.object} held by the {o.arm} gripper, lifted {lift * 100:.1f} cm"
 
 
@@ -117,7 +130,9 @@ def placed_check(ex: Execution, o: NodeOutcome) -> tuple[bool, str]:
     if ex.task.yaw_tol < np.pi:
         yerr = yaw_error(float(pose.rpy[2]), goal.yaw, SHAPES[shape].symmetry)
         if yerr > ex.task.yaw_tol:
-            reasons.append(f"yaw {np.degrees(yerr):.1f} deg off (tolerance {np.degrees(ex.task.yaw_tol):.0f} deg)")
+            reasons.append(
+                f"yaw {np.degrees(yerr):.1f} deg off (tolerance {np.degrees(ex.task.yaw_tol):.0f} deg)"
+            )
     tilt = tilt_of(pose.quat)
     if tilt > MAX_TILT:
         reasons.append(f"tilted {np.degrees(tilt):.0f} deg")
@@ -127,8 +142,8 @@ def placed_check(ex: Execution, o: NodeOutcome) -> tuple[bool, str]:
 
 
 class SkillNode(py_trees.behaviour.Behaviour):
-    """Runs one plan side's skill from the execution's skill back-end: one command per tick until the skill ends
-    (success, then the verify node checks) or the back-end gives up (failure, with its reason)."""
+    """Runs one plan side's skill from the execution's skill back-end: one command per tick until the skill
+    ends (success, then the verify node checks) or the back-end gives up (failure, with its reason)."""
 
     def __init__(self, name: str, ex: Execution, outcome: NodeOutcome, fixed_arm: str | None):
         super().__init__(name)
@@ -143,8 +158,13 @@ class SkillNode(py_trees.behaviour.Behaviour):
         w = ex.world
         goal = ex.goal(o.object)
         if self.fixed_arm is None and goal is not None and o.attempts == 0:
-            d = score_choice(w.tcp_pose("left").pos, w.tcp_pose("right").pos, w.block_pose(o.object).pos, goal.pos,
-                             used=o.side)
+            d = score_choice(
+                w.tcp_pose("left").pos,
+                w.tcp_pose("right").pos,
+                w.block_pose(o.object).pos,
+                goal.pos,
+                used=o.side,
+            )
             ex.decisions.append(d)
             if ex.arm_choice == "cross-hand":
                 return d.chosen
@@ -245,16 +265,21 @@ def _side_subtree(ex: Execution, outcome: NodeOutcome, verify: bool, fixed_arm: 
     label = f"{outcome.step}:{outcome.node}:{outcome.side}:{outcome.object}"
     skill = SkillNode(f"{label}:skill", ex, outcome, fixed_arm)
     if not verify:
-        return py_trees.composites.Sequence(label, memory=True, children=[skill, Unverified(f"{label}:done", ex, outcome)])
-    check = (VerifyHeld(f"{label}:verify", ex, outcome, skill) if outcome.node == "PickObjDual"
-             else VerifyPlaced(f"{label}:verify", ex, outcome))
+        return py_trees.composites.Sequence(
+            label, memory=True, children=[skill, Unverified(f"{label}:done", ex, outcome)]
+        )
+    check = (
+        VerifyHeld(f"{label}:verify", ex, outcome, skill)
+        if outcome.node == "PickObjDual"
+        else VerifyPlaced(f"{label}:verify", ex, outcome)
+    )
     seq = py_trees.composites.Sequence(label, memory=True, children=[skill, check])
     return py_trees.decorators.Retry(f"{label}:retry_once", seq, num_failures=2)
 
 
 def build_tree(plan: Plan, ex: Execution, verify: bool = True) -> py_trees.behaviour.Behaviour:
-    """The behaviour tree of `plan` over the world in `ex`; a plan naming a block that is not in the scene, placing
-    a block it never picked, or holding one object twice in a dual step is refused in one line."""
+    """The behaviour tree of `plan` over the world in `ex`; a plan naming a block that is not in the scene,
+    placing a block it never picked, or holding one object twice in a dual step is refused in one line."""
     if ex.placement_mode not in PLACEMENT_MODES:
         raise GfvlaError(f"placement mode {ex.placement_mode!r}: use one of {list(PLACEMENT_MODES)}")
     if ex.arm_choice not in ARM_CHOICES:
@@ -274,10 +299,14 @@ def build_tree(plan: Plan, ex: Execution, verify: bool = True) -> py_trees.behav
             if step.node == "PlaceObjDual":
                 p = placement_from_param(value, f"{where}, {side}")
                 if ex.placement_mode == "absolute" and p.pose is None:
-                    raise GfvlaError(f"{where}, {side}: {p.object} has no absolute pose; use placement mode 'plan'")
+                    raise GfvlaError(
+                        f"{where}, {side}: {p.object} has no absolute pose; use placement mode 'plan'"
+                    )
                 if p.reference is not None and p.reference not in blocks:
-                    raise GfvlaError(f"{where}, {side}: relative to {p.reference!r}, which is not in this scene "
-                                     f"(blocks: {sorted(blocks)})")
+                    raise GfvlaError(
+                        f"{where}, {side}: relative to {p.reference!r}, which is not in this scene "
+                        f"(blocks: {sorted(blocks)})"
+                    )
                 ex.placements[p.object] = p
                 obj = p.object
                 if obj not in picked:
@@ -286,11 +315,15 @@ def build_tree(plan: Plan, ex: Execution, verify: bool = True) -> py_trees.behav
                 obj = str(value)
                 picked.add(obj)
             if obj not in blocks:
-                raise GfvlaError(f"{where}, {side}: {obj!r} is not in this scene (blocks: {sorted(blocks)}); "
-                                 "check the plan's object names against the task")
+                raise GfvlaError(
+                    f"{where}, {side}: {obj!r} is not in this scene (blocks: {sorted(blocks)}); "
+                    "check the plan's object names against the task"
+                )
             objects.append(obj)
         if len(set(objects)) < len(objects):
-            raise GfvlaError(f"{where}: both arms hold {objects[0]!r}; a dual step moves two different objects")
+            raise GfvlaError(
+                f"{where}: both arms hold {objects[0]!r}; a dual step moves two different objects"
+            )
         dual = len(sides) == 2
         children = []
         for (side, _), obj in zip(sides, objects):
@@ -298,9 +331,13 @@ def build_tree(plan: Plan, ex: Execution, verify: bool = True) -> py_trees.behav
             ex.outcomes.append(outcome)
             children.append(_side_subtree(ex, outcome, verify, fixed_arm=side if dual else None))
         if dual:
-            steps.append(py_trees.composites.Parallel(
-                f"{i}:{step.node}:dual", policy=py_trees.common.ParallelPolicy.SuccessOnAll(synchronise=True),
-                children=children))
+            steps.append(
+                py_trees.composites.Parallel(
+                    f"{i}:{step.node}:dual",
+                    policy=py_trees.common.ParallelPolicy.SuccessOnAll(synchronise=True),
+                    children=children,
+                )
+            )
         else:
             steps.append(children[0])
     return py_trees.composites.Sequence("plan", memory=True, children=steps)

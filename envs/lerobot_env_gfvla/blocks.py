@@ -7,9 +7,15 @@ from dataclasses import dataclass
 import numpy as np
 
 COLORS: dict[str, tuple[float, float, float]] = {
-    "red": (0.85, 0.12, 0.1), "blue": (0.12, 0.3, 0.85), "green": (0.1, 0.65, 0.2),
-    "yellow": (0.95, 0.8, 0.1), "orange": (0.95, 0.5, 0.1), "purple": (0.55, 0.2, 0.7),
-    "cyan": (0.1, 0.75, 0.8), "pink": (0.95, 0.45, 0.65), "brown": (0.5, 0.3, 0.15),
+    "red": (0.85, 0.12, 0.1),
+    "blue": (0.12, 0.3, 0.85),
+    "green": (0.1, 0.65, 0.2),
+    "yellow": (0.95, 0.8, 0.1),
+    "orange": (0.95, 0.5, 0.1),
+    "purple": (0.55, 0.2, 0.7),
+    "cyan": (0.1, 0.75, 0.8),
+    "pink": (0.95, 0.45, 0.65),
+    "brown": (0.5, 0.3, 0.15),
 }
 
 
@@ -28,7 +34,9 @@ class Shape:
     name: str
     half: tuple[float, float, float]  # bounding half-extents in the block frame (x along the long side)
     mesh: tuple[tuple[float, float, float], ...] | None  # convex hull vertices; None = box
-    grasp_axis: str  # block axis the fingers close along ("y" across a cuboid, "x" across a prism's end faces)
+    grasp_axis: (
+        str  # block axis the fingers close along ("y" across a cuboid, "x" across a prism's end faces)
+    )
     symmetry: int  # yaw symmetry order about z
     faces: tuple[MarkerFace, ...]
     mass: float
@@ -54,7 +62,9 @@ def _box_faces(hx, hy, hz, plate):
 
 def _prism():
     hx, hy, hz = 0.03, 0.03, 0.02  # 6 cm long, 6 cm wide base, 4 cm tall ridge along x
-    verts = tuple((sx * hx, sy * hy, -hz) for sx in (-1, 1) for sy in (-1, 1)) + tuple((sx * hx, 0.0, hz) for sx in (-1, 1))
+    verts = tuple((sx * hx, sy * hy, -hz) for sx in (-1, 1) for sy in (-1, 1)) + tuple(
+        (sx * hx, 0.0, hz) for sx in (-1, 1)
+    )
     n = np.array([0.0, 2 * hz, 2 * hy * 0.5])  # outward normal of the +y sloped face (rise 2hz over run hy)
     n = n / np.linalg.norm(n)
     up = np.cross(n, (1, 0, 0))  # in-plane, pointing up the slope

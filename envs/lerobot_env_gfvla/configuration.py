@@ -23,15 +23,15 @@ class GfvlaBlocksEnvConfig(EnvConfig):
 
     Observations: `pixels/<cam>` (HxWx3 uint8; `cameras`, default top only) -> observation.images.<cam>,
     `agent_pos` (14-D) -> observation.state and, with obs_type `pixels_agent_pos_env_state`, block poses ->
-    observation.environment_state. Action: 14-D absolute Cartesian targets (per arm x y z roll pitch yaw gripper,
-    left first, gripper 1 = open) at 5 Hz. `task` is a task name from `gfvla sim tasks` (with +variations).
-    `episode_length` (env steps) defaults to the task's own step limit.
+    observation.environment_state. Action: 14-D absolute Cartesian targets (per arm x y z roll pitch yaw
+    gripper, left first, gripper 1 = open) at 5 Hz. `task` is a task name from `gfvla sim tasks` (with
+    +variations). `episode_length` (env steps) defaults to the task's own step limit.
 
-    `dataset_root` = the root of the dataset a policy was trained on: the observations then follow it (cameras and
-    their size, `observation.environment_state` in its object order, `observation.scene_graph` with its roster
-    and engine settings, computed causally in the env), whatever `obs_type`, `cameras` and the sizes say. A
-    dataset feature the env cannot provide is a one-line error. `scene_graph=true` without a dataset gives the
-    graph over the task's own grippers and blocks.
+    `dataset_root` = the root of the dataset a policy was trained on: the observations then follow it (cameras
+    and their size, `observation.environment_state` in its object order, `observation.scene_graph` with its
+    roster and engine settings, computed causally in the env), whatever `obs_type`, `cameras` and the sizes
+    say. A dataset feature the env cannot provide is a one-line error. `scene_graph=true` without a dataset
+    gives the graph over the task's own grippers and blocks.
     """
 
     task: str | None = "letter_L"
@@ -44,12 +44,18 @@ class GfvlaBlocksEnvConfig(EnvConfig):
     render_mode: str = "rgb_array"
     dataset_root: str | None = None
     scene_graph: bool = False
-    features: dict[str, PolicyFeature] = field(default_factory=lambda: {
-        ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(14,)),
-    })
-    features_map: dict[str, str] = field(default_factory=lambda: {
-        ACTION: ACTION, "agent_pos": OBS_STATE, "environment_state": OBS_ENV_STATE,
-    })
+    features: dict[str, PolicyFeature] = field(
+        default_factory=lambda: {
+            ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(14,)),
+        }
+    )
+    features_map: dict[str, str] = field(
+        default_factory=lambda: {
+            ACTION: ACTION,
+            "agent_pos": OBS_STATE,
+            "environment_state": OBS_ENV_STATE,
+        }
+    )
 
     def __post_init__(self):
         from lerobot_env_gfvla.tasks import make_layout
@@ -63,16 +69,21 @@ class GfvlaBlocksEnvConfig(EnvConfig):
             from lerobot_env_gfvla.scene import ARMS
 
             ids = [p.block.id for p in layout.placements]
-            self._scene_graph = {"hands": [f"{a}_gripper" for a in ARMS], "objects": ids,
-                                 "max_entities": 2 + len(ids), "engine": {}}
+            self._scene_graph = {
+                "hands": [f"{a}_gripper" for a in ARMS],
+                "objects": ids,
+                "max_entities": 2 + len(ids),
+                "engine": {},
+            }
         self.features["agent_pos"] = PolicyFeature(type=FeatureType.STATE, shape=(14,))
         if self.obs_type.startswith("pixels"):
             for cam in self.cameras:
-                # Keyed by the policy-side name: lerobot-eval --eval.recording=true writes these keys as dataset
-                # features, which cannot hold a '/'.
+                # Keyed by the policy-side name: lerobot-eval --eval.recording=true writes these keys as
+                # dataset features, which cannot hold a '/'.
                 key = f"{OBS_IMAGES}.{cam}"
                 self.features[key] = PolicyFeature(
-                    type=FeatureType.VISUAL, shape=(self.observation_height, self.observation_width, 3))
+                    type=FeatureType.VISUAL, shape=(self.observation_height, self.observation_width, 3)
+                )
                 self.features_map[key] = key
         if self.obs_type.endswith("env_state"):
             n = len(self._env_state_objects or layout.placements)
@@ -87,35 +98,56 @@ class GfvlaBlocksEnvConfig(EnvConfig):
         from lerobot_env_gfvla.dataset_obs import read_dataset_observation
 
         obs = read_dataset_observation(self.dataset_root)
-        env_side = (f"env gfvla_blocks (task {self.task}) observes cameras {[c.name for c in layout.cameras]}, "
-                    "agent_pos, environment_state, scene_graph")
+        env_side = (
+            f"env gfvla_blocks (task {self.task}) observes cameras {[c.name for c in layout.cameras]}, "
+            "agent_pos, environment_state, scene_graph"
+        )
         if obs.unknown:
-            raise GfvlaError(f"dataset {obs.root}: feature {obs.unknown[0]} has no counterpart in the env: "
-                             f"{env_side}; train without it or extend the env")
+            raise GfvlaError(
+                f"dataset {obs.root}: feature {obs.unknown[0]} has no counterpart in the env: "
+                f"{env_side}; train without it or extend the env"
+            )
         missing = [c for c in obs.cameras if c not in {cam.name for cam in layout.cameras}]
         if missing:
-            raise GfvlaError(f"dataset {obs.root}: camera {OBS_IMAGES}.{missing[0]} has no counterpart in the env: "
-                             f"{env_side}")
+            raise GfvlaError(
+                f"dataset {obs.root}: camera {OBS_IMAGES}.{missing[0]} has no counterpart in the env: "
+                f"{env_side}"
+            )
         sizes = set(obs.cameras.values())
         if len(sizes) > 1:
-            raise GfvlaError(f"dataset {obs.root}: cameras have different sizes {obs.cameras}; env gfvla_blocks "
-                             "renders every camera at one size: convert with one image size")
+            raise GfvlaError(
+                f"dataset {obs.root}: cameras have different sizes {obs.cameras}; env gfvla_blocks "
+                "renders every camera at one size: convert with one image size"
+            )
         blocks = [p.block.id for p in layout.placements]
         roster = (obs.scene_graph or {}).get("objects") or obs.env_state_objects
         if roster is not None and [b for b in blocks if b not in roster]:
             extra = [b for b in blocks if b not in roster]
-            raise GfvlaError(f"dataset {obs.root}: its objects {list(roster)} lack the env's blocks {extra} (task "
-                             f"{self.task}); evaluate on the task the dataset was recorded on")
+            raise GfvlaError(
+                f"dataset {obs.root}: its objects {list(roster)} lack the env's blocks {extra} (task "
+                f"{self.task}); evaluate on the task the dataset was recorded on"
+            )
         if obs.fps != CONTROL_HZ:
             logging.getLogger(__name__).warning(
-                "dataset %s is at %d fps but gfvla_blocks steps at %d Hz: a policy that plays one dataset frame per "
-                "env step runs %.3gx too slow; convert with 'gfvla convert trials ... --fps %d', or give the policy "
-                "a stride of %g frames per step", obs.root, obs.fps, CONTROL_HZ, CONTROL_HZ, obs.fps / CONTROL_HZ,
-                CONTROL_HZ, obs.fps / CONTROL_HZ)
+                "dataset %s is at %d fps but gfvla_blocks steps at %d Hz: a policy that plays one dataset "
+                "frame per "
+                "env step runs %.3gx too slow; convert with 'gfvla convert trials ... --fps %d', or give the "
+                "policy "
+                "a stride of %g frames per step",
+                obs.root,
+                obs.fps,
+                CONTROL_HZ,
+                CONTROL_HZ,
+                obs.fps / CONTROL_HZ,
+                CONTROL_HZ,
+                obs.fps / CONTROL_HZ,
+            )
         self.cameras = list(obs.cameras)
         if obs.cameras:
             self.observation_height, self.observation_width = next(iter(sizes))
-        self.obs_type = ("pixels_" if obs.cameras else "") + "agent_pos" + ("_env_state" if obs.env_state_objects else "")
+        self.obs_type = (
+            ("pixels_" if obs.cameras else "") + "agent_pos" + ("_env_state" if obs.env_state_objects else "")
+        )
         self._env_state_objects = obs.env_state_objects
         self._scene_graph = obs.scene_graph
 
@@ -132,7 +164,14 @@ class GfvlaBlocksEnvConfig(EnvConfig):
         from lerobot_env_gfvla.tasks import make_layout
 
         steps = self.episode_length or make_layout(self.task, 0).max_steps
-        return {"task": self.task, "obs_type": self.obs_type, "cameras": tuple(self.cameras),
-                "observation_width": self.observation_width, "observation_height": self.observation_height,
-                "render_mode": self.render_mode, "max_episode_steps": steps,
-                "env_state_objects": self._env_state_objects, "scene_graph": self._scene_graph}
+        return {
+            "task": self.task,
+            "obs_type": self.obs_type,
+            "cameras": tuple(self.cameras),
+            "observation_width": self.observation_width,
+            "observation_height": self.observation_height,
+            "render_mode": self.render_mode,
+            "max_episode_steps": steps,
+            "env_state_objects": self._env_state_objects,
+            "scene_graph": self._scene_graph,
+        }

@@ -1,7 +1,7 @@
-"""Scripted human demonstrations: two mocap hands move with minimum-jerk reaches of varied speed, pause, sometimes
-regrasp, sometimes pass near other blocks while carrying, and mostly use the hand nearest the block (human habit),
-sometimes the hand the cross-hand rule picks. A hand carries a block through a weld constraint switched on at
-grasp and off at release (README: "Demonstrator hands"); placements then settle under physics.
+"""Scripted human demonstrations: two mocap hands move with minimum-jerk reaches of varied speed, pause,
+sometimes regrasp, sometimes pass near other blocks while carrying, and mostly use the hand nearest the block
+(human habit), sometimes the hand the cross-hand rule picks. A hand carries a block through a weld constraint
+switched on at grasp and off at release (README: "Demonstrator hands"); placements then settle under physics.
 
 `Demonstrator.run()` is a generator advanced once per physics step; it keeps a log (`DemoLog`) of what it did,
 from which ground truth is derived (groundtruth.py).
@@ -9,13 +9,13 @@ from which ground truth is derived (groundtruth.py).
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import Iterator
 
 import numpy as np
 
 from lerobot_env_gfvla.blocks import SHAPES
-from lerobot_env_gfvla.geometry import min_jerk, quat_from_rpy, rot_from_quat, wrap
+from lerobot_env_gfvla.geometry import min_jerk, rot_from_quat, wrap
 from lerobot_env_gfvla.plan import HANDS_AT_REST, PlanStep, make_plan
 from lerobot_env_gfvla.scene import HAND_PALM_HALF
 from lerobot_env_gfvla.sim import BlockWorld
@@ -64,7 +64,9 @@ class Demonstrator:
         wobble = 0.006 * np.array([np.sin(1.3 * t + (arm == "left")), np.sin(0.9 * t), 0.5 * np.sin(1.7 * t)])
         self.w.set_hand(other, p + wobble, (0.0, 0.0, yaw))
 
-    def _reach(self, arm: str, pos, yaw: float, speed: float | None = None, min_s: float = 0.35) -> Iterator[None]:
+    def _reach(
+        self, arm: str, pos, yaw: float, speed: float | None = None, min_s: float = 0.35
+    ) -> Iterator[None]:
         p0, y0 = self.pose[arm]
         p1 = np.asarray(pos, float)
         speed = speed or self.rng.uniform(0.25, 0.55)
@@ -124,24 +126,34 @@ class Demonstrator:
             place = np.asarray(step.slot.pos) + [0, 0, 0.002] - off
             lift_z = CARRY_Z - off[2]
             yield from self._reach(arm, [hp.pos[0], hp.pos[1], lift_z], hyaw, speed=rng.uniform(0.25, 0.45))
-            others = [o for o in w.block_ids if o != b and w.block_pose(o).pos[2] < 0.035
-                      and o not in {x.block for x in self.plan}]
+            others = [
+                o
+                for o in w.block_ids
+                if o != b and w.block_pose(o).pos[2] < 0.035 and o not in {x.block for x in self.plan}
+            ]
             others = others or [o for o in w.block_ids if o != b and w.block_pose(o).pos[2] < 0.035]
             if others and rng.random() < P_PASS_BY:  # swing by another block on the way (a T-OO moment)
                 o = others[int(rng.integers(len(others)))]
                 op = w.block_pose(o).pos
                 sl.pass_by = o
-                yield from self._reach(arm, [op[0] + rng.uniform(-0.04, 0.04), op[1] + 0.06, 0.15 - off[2]],
-                                       (hyaw + place_hyaw) / 2)
+                yield from self._reach(
+                    arm,
+                    [op[0] + rng.uniform(-0.04, 0.04), op[1] + 0.06, 0.15 - off[2]],
+                    (hyaw + place_hyaw) / 2,
+                )
             yield from self._reach(arm, [place[0], place[1], lift_z], place_hyaw)
             sl.final_approach = w.time
-            yield from self._reach(arm, [place[0], place[1], place[2] + 0.04], place_hyaw, speed=rng.uniform(0.15, 0.3))
+            yield from self._reach(
+                arm, [place[0], place[1], place[2] + 0.04], place_hyaw, speed=rng.uniform(0.15, 0.3)
+            )
             yield from self._reach(arm, place, place_hyaw, speed=rng.uniform(0.05, 0.1), min_s=0.3)
             sl.setdowns.append(w.time)
             yield from self._pause(arm, 0.15, 0.4)
             w.detach(arm)
             sl.releases.append(w.time)
             yield from self._pause(arm, 0.05, 0.2)
-            yield from self._reach(arm, [place[0], place[1], place[2] + 0.08], place_hyaw, speed=rng.uniform(0.2, 0.35))
+            yield from self._reach(
+                arm, [place[0], place[1], place[2] + 0.08], place_hyaw, speed=rng.uniform(0.2, 0.35)
+            )
             yield from self._reach(arm, REST[arm] + rng.uniform(-0.03, 0.03, 3), 0.0)
         yield from self._hold("left", 0.8)  # the scene at rest at the end

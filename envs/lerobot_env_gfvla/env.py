@@ -1,13 +1,13 @@
 """Gymnasium env of the block world for LeRobot: 14-D absolute Cartesian actions at 5 Hz, interpolated to physics.
 
-Observation (dict): `pixels` = {camera: HxWx3 uint8} (top camera by default), `agent_pos` = 14-D measured state
-(per arm x, y, z, roll, pitch, yaw of the TCP, gripper openness 1 = open; left arm first) and, with
-`obs_type="pixels_agent_pos_env_state"`, `environment_state` = per block x, y, z, roll, pitch, yaw (task order, or
-the training dataset's object order given as `env_state_objects`; a block of that list the task lacks reads zeros)
-and, with `scene_graph` = {"hands", "objects", "max_entities", "engine"} (the training dataset's roster and engine
-settings), `scene_graph` = the causal GraphEncoding vector of `scene_graph_obs` (-> observation.scene_graph).
-The TCP frame is the gripper's: z points from the fingertips up to the wrist, so a gripper pointing straight down
-has roll = pitch = 0; yaw turns the closing direction (its y axis).
+Observation (dict): `pixels` = {camera: HxWx3 uint8} (top camera by default), `agent_pos` = 14-D measured
+state (per arm x, y, z, roll, pitch, yaw of the TCP, gripper openness 1 = open; left arm first) and, with
+`obs_type="pixels_agent_pos_env_state"`, `environment_state` = per block x, y, z, roll, pitch, yaw (task
+order, or the training dataset's object order given as `env_state_objects`; a block of that list the task
+lacks reads zeros) and, with `scene_graph` = {"hands", "objects", "max_entities", "engine"} (the training
+dataset's roster and engine settings), `scene_graph` = the causal GraphEncoding vector of `scene_graph_obs`
+(-> observation.scene_graph). The TCP frame is the gripper's: z points from the fingertips up to the wrist, so
+a gripper pointing straight down has roll = pitch = 0; yaw turns the closing direction (its y axis).
 """
 
 from __future__ import annotations
@@ -44,10 +44,20 @@ def _slerp(q0: np.ndarray, q1: np.ndarray, s: float) -> np.ndarray:
 class GfvlaBlocksEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": CONTROL_HZ}
 
-    def __init__(self, task: str = "letter_L", obs_type: str = "pixels_agent_pos", cameras: tuple[str, ...] = ("top",),
-                 observation_width: int = 320, observation_height: int = 240, render_mode: str = "rgb_array",
-                 visualization_width: int = 320, visualization_height: int = 240, shadowsize: int = 256,
-                 env_state_objects: tuple[str, ...] | None = None, scene_graph: dict | None = None):
+    def __init__(
+        self,
+        task: str = "letter_L",
+        obs_type: str = "pixels_agent_pos",
+        cameras: tuple[str, ...] = ("top",),
+        observation_width: int = 320,
+        observation_height: int = 240,
+        render_mode: str = "rgb_array",
+        visualization_width: int = 320,
+        visualization_height: int = 240,
+        shadowsize: int = 256,
+        env_state_objects: tuple[str, ...] | None = None,
+        scene_graph: dict | None = None,
+    ):
         parse_task(task)  # fail early, one line, on a bad name
         self.task = task
         self.obs_type = obs_type
@@ -66,32 +76,41 @@ class GfvlaBlocksEnv(gym.Env):
         self.steps = 0
         self.last_episode: dict | None = None
         self.substep_callback = None  # called after every physics step (recorders hook in here)
-        self.env_state_objects = tuple(env_state_objects) if env_state_objects else tuple(self.world.block_ids)
+        self.env_state_objects = (
+            tuple(env_state_objects) if env_state_objects else tuple(self.world.block_ids)
+        )
         extra = [b for b in self.world.block_ids if b not in self.env_state_objects]
         if extra:
-            raise GfvlaError(f"environment_state: the task {task!r} has blocks {extra} that the training dataset's "
-                             f"objects {list(self.env_state_objects)} lack; evaluate on the dataset's task")
+            raise GfvlaError(
+                f"environment_state: the task {task!r} has blocks {extra} that the training dataset's "
+                f"objects {list(self.env_state_objects)} lack; evaluate on the dataset's task"
+            )
         self.graph_observer = None
         if scene_graph is not None:
             from gfvla_data.config import EngineConfig
             from lerobot_env_gfvla.scene_graph_obs import GraphRoster, SceneGraphObserver
 
-            roster = GraphRoster(tuple(scene_graph["hands"]), tuple(scene_graph["objects"]),
-                                 int(scene_graph["max_entities"]))
-            self.graph_observer = SceneGraphObserver(roster, EngineConfig.from_dict(scene_graph.get("engine") or {}),
-                                                     list(self.world.block_ids))
+            roster = GraphRoster(
+                tuple(scene_graph["hands"]), tuple(scene_graph["objects"]), int(scene_graph["max_entities"])
+            )
+            self.graph_observer = SceneGraphObserver(
+                roster, EngineConfig.from_dict(scene_graph.get("engine") or {}), list(self.world.block_ids)
+            )
         obs = {"agent_pos": spaces.Box(-np.inf, np.inf, (14,), np.float64)}
         if obs_type.startswith("pixels"):
-            obs["pixels"] = spaces.Dict({c: spaces.Box(0, 255, (self.height, self.width, 3), np.uint8)
-                                         for c in self.cameras})
+            obs["pixels"] = spaces.Dict(
+                {c: spaces.Box(0, 255, (self.height, self.width, 3), np.uint8) for c in self.cameras}
+            )
         if obs_type.endswith("env_state"):
-            obs["environment_state"] = spaces.Box(-np.inf, np.inf, (6 * len(self.env_state_objects),), np.float64)
+            obs["environment_state"] = spaces.Box(
+                -np.inf, np.inf, (6 * len(self.env_state_objects),), np.float64
+            )
         if self.graph_observer is not None:
             obs["scene_graph"] = spaces.Box(-np.inf, np.inf, (self.graph_observer.roster.size,), np.float32)
         self.observation_space = spaces.Dict(obs)
         self.action_space = spaces.Box(ACTION_LOW, ACTION_HIGH, dtype=np.float32)
 
-    # ----------------------------------------------------------------------------------------------
+    # --------------------------------------------------------------------------------------------------------
     def _get_renderer(self, viz: bool = False):
         from lerobot_env_gfvla.rendering import SceneRenderer
 
@@ -114,8 +133,12 @@ class GfvlaBlocksEnv(gym.Env):
     def environment_state(self) -> np.ndarray:
         w = self.world
         present = set(w.block_ids)
-        return np.concatenate([np.r_[w.block_pose(b).pos, w.block_pose(b).rpy] if b in present else np.zeros(6)
-                               for b in self.env_state_objects])
+        return np.concatenate(
+            [
+                np.r_[w.block_pose(b).pos, w.block_pose(b).rpy] if b in present else np.zeros(6)
+                for b in self.env_state_objects
+            ]
+        )
 
     def _obs(self) -> dict:
         obs = {"agent_pos": self.agent_pos()}
@@ -132,21 +155,31 @@ class GfvlaBlocksEnv(gym.Env):
         ev = [e.to_dict() for e in self.tracker.events]
         grasps = [e for e in ev if e["kind"] == "grasp"]
         places = [e for e in ev if e["kind"] == "place"]
-        return {"is_success": bool(self.tracker.success), "events": ev,
-                "n_grasps": len(grasps), "n_grasps_ok": sum(bool(e["success"]) for e in grasps),
-                "n_places": len(places), "n_places_ok": sum(bool(e["success"]) for e in places),
-                "seed": self.layout.seed}
+        return {
+            "is_success": bool(self.tracker.success),
+            "events": ev,
+            "n_grasps": len(grasps),
+            "n_grasps_ok": sum(bool(e["success"]) for e in grasps),
+            "n_places": len(places),
+            "n_places_ok": sum(bool(e["success"]) for e in places),
+            "seed": self.layout.seed,
+        }
 
     def episode_summary(self) -> dict:
         """The current episode so far: success, steps, grasp/place events, goal-pose errors."""
-        return {"seed": self.layout.seed, "success": bool(self.tracker.success), "steps": self.steps,
-                "events": [e.to_dict() for e in self.tracker.events], "pose_error_6d": self.tracker.pose_errors()}
+        return {
+            "seed": self.layout.seed,
+            "success": bool(self.tracker.success),
+            "steps": self.steps,
+            "events": [e.to_dict() for e in self.tracker.events],
+            "pose_error_6d": self.tracker.pose_errors(),
+        }
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         if self.tracker is not None and self.steps > 0:
-            # Vector envs reset a finished episode within the step that ends it (gymnasium's same-step autoreset);
-            # its summary stays readable here.
+            # Vector envs reset a finished episode within the step that ends it (gymnasium's same-step
+            # autoreset); its summary stays readable here.
             self.last_episode = self.episode_summary()
         layout_seed = int(seed) if seed is not None else int(self.np_random.integers(0, 2**31 - 1))
         self.layout = make_layout(self.task, layout_seed)
@@ -155,7 +188,9 @@ class GfvlaBlocksEnv(gym.Env):
         self.tracker = SuccessTracker(self.world, self.layout, t0=self.world.time)
         if self.graph_observer is not None:
             self.graph_observer.reset(self.world)
-        self._last_cmd = {a: (self.world.target_pose(a).pos.copy(), self.world.target_pose(a).quat.copy()) for a in ARMS}
+        self._last_cmd = {
+            a: (self.world.target_pose(a).pos.copy(), self.world.target_pose(a).quat.copy()) for a in ARMS
+        }
         self.steps = 0
         return self._obs(), self._info()
 
@@ -164,7 +199,7 @@ class GfvlaBlocksEnv(gym.Env):
         w = self.world
         goals = {}
         for i, arm in enumerate(ARMS):
-            v = a[7 * i:7 * i + 7]
+            v = a[7 * i : 7 * i + 7]
             goals[arm] = (v[:3], quat_from_rpy(v[3:6]))
             w.set_gripper(arm, v[6])
         for k in range(1, self.substeps + 1):

@@ -1,7 +1,7 @@
 """Execute a plan in the block world: build its behaviour tree, tick it once per 5 Hz env step, score the episode.
 
-The result holds the task's own success check (TSR), the per-node outcomes, GSR / PSR from the env's grasp and place
-events, the 6-D pose errors, the simulated time, and the cross-hand decisions with their human-concordance reward.
+The result holds the task's own success check (TSR), the per-node outcomes, GSR / PSR from the env's grasp and
+place events, the 6-D pose errors, the simulated time, and the cross-hand decisions with their human-concordance reward.
 """
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ from gfvla_data.errors import GfvlaError
 from gfvla_data.plan import Plan
 from lerobot_env_gfvla.behavior import Execution, build_tree
 from lerobot_env_gfvla.env import GfvlaBlocksEnv
-from lerobot_env_gfvla.scene import ARMS
 from lerobot_env_gfvla.expert import HOME
+from lerobot_env_gfvla.scene import ARMS
 from lerobot_env_gfvla.skill_backends import ScriptedSkills, SkillBackend
 from lerobot_env_gfvla.skills import ArmCommands, move
 
@@ -48,7 +48,9 @@ class PlanRun:
     steps: int
     both_arms_moving_steps: int  # env steps in which both arms' commands changed
     cross_hand: dict = field(default_factory=dict)
-    verifications: list[list[bool]] = field(default_factory=list)  # [verify said placed, task slot check] per check
+    verifications: list[list[bool]] = field(
+        default_factory=list
+    )  # [verify said placed, task slot check] per check
     skills: dict = field(default_factory=dict)  # the skill back-end that drove the nodes
 
     def to_dict(self) -> dict:
@@ -60,9 +62,16 @@ def _rate(events: list[dict], kind: str) -> float | None:
     return float(np.mean([bool(e["success"]) for e in ev])) if ev else None
 
 
-def execute_plan(plan: Plan, task: str, seed: int, options: ExecutionOptions | None = None,
-                 video: Path | None = None, video_size: tuple[int, int] = (320, 240),
-                 env: GfvlaBlocksEnv | None = None, skills: SkillBackend | None = None) -> PlanRun:
+def execute_plan(
+    plan: Plan,
+    task: str,
+    seed: int,
+    options: ExecutionOptions | None = None,
+    video: Path | None = None,
+    video_size: tuple[int, int] = (320, 240),
+    env: GfvlaBlocksEnv | None = None,
+    skills: SkillBackend | None = None,
+) -> PlanRun:
     """Run `plan` in `task`'s layout for `seed` with the nodes' motion from `skills` (default: the scripted
     primitives); pass `env` (one the back-end's `make_env` gives) to reuse one across seeds."""
     opts = options or ExecutionOptions()
@@ -75,19 +84,20 @@ def execute_plan(plan: Plan, task: str, seed: int, options: ExecutionOptions | N
     try:
         obs, _ = env.reset(seed=seed)
         w = env.world
-        ex = Execution(w, env.layout.task, ArmCommands(w), env.control_dt, opts.placement, opts.arm_choice,
-                       skills=skills)
+        ex = Execution(
+            w, env.layout.task, ArmCommands(w), env.control_dt, opts.placement, opts.arm_choice, skills=skills
+        )
         tree = build_tree(plan, ex, verify=opts.verify)
         if video is not None:
-            from lerobot_env_gfvla.rendering import SceneRenderer
             from gfvla_dataset.video_writer import H264Writer
+            from lerobot_env_gfvla.rendering import SceneRenderer
 
             renderer = SceneRenderer(w.model, *video_size)
             writer = H264Writer(Path(video), *video_size, fps=round(1 / env.control_dt))
         limit = opts.max_steps or 2 * env.layout.max_steps
         info: dict = {}
-        # Both arms to their carrying-height home first, as the expert does: from the start pose (14 cm above the
-        # table, beside the front row) an idle arm stands in the way of the other reaching a block near it.
+        # Both arms to their carrying-height home first, as the expert does: from the start pose (14 cm above
+        # the table, beside the front row) an idle arm stands in the way of the other reaching a block near it.
         homing = [move(ex.cmds, a, HOME[a], 0.0, 1.0, duration=0.6, dt=env.control_dt) for a in ARMS]
         for _ in zip(*homing) if skills.home_first else ():
             obs, _, _, _, info = env.step(ex.cmds.action())
@@ -118,21 +128,36 @@ def execute_plan(plan: Plan, task: str, seed: int, options: ExecutionOptions | N
         if timed_out:
             for o in ex.outcomes:
                 if o.status == "running":
-                    o.status, o.reason = "failure", f"timed out after {env.steps} env steps ({env.steps * env.control_dt:.0f} s)"
+                    o.status, o.reason = (
+                        "failure",
+                        f"timed out after {env.steps} env steps ({env.steps * env.control_dt:.0f} s)",
+                    )
         failed = next((o.to_dict() for o in ex.outcomes if o.status == "failure"), None)
         events = info.get("events", [])
         rewards = [d.reward for d in ex.decisions if d.reward is not None]
         return PlanRun(
-            task=task, seed=seed, success=bool(info.get("is_success", False)),
-            tree_status="timeout" if timed_out else status.name.lower(), failed=failed,
-            nodes=[o.to_dict() for o in ex.outcomes], gsr=_rate(events, "grasp"), psr=_rate(events, "place"),
-            pose_error_6d=env.tracker.pose_errors(), time_s=round(w.time - t0, 3), steps=env.steps,
-            both_arms_moving_steps=int(both), verifications=[list(v) for v in ex.verifications],
+            task=task,
+            seed=seed,
+            success=bool(info.get("is_success", False)),
+            tree_status="timeout" if timed_out else status.name.lower(),
+            failed=failed,
+            nodes=[o.to_dict() for o in ex.outcomes],
+            gsr=_rate(events, "grasp"),
+            psr=_rate(events, "place"),
+            pose_error_6d=env.tracker.pose_errors(),
+            time_s=round(w.time - t0, 3),
+            steps=env.steps,
+            both_arms_moving_steps=int(both),
+            verifications=[list(v) for v in ex.verifications],
             skills=skills.describe(),
-            cross_hand={"arm_choice": opts.arm_choice, "decisions": len(ex.decisions),
-                        "agreement_with_plan": agreement_rate(ex.decisions),
-                        "human_concordance_reward": float(np.sum(rewards)) if rewards else None,
-                        "mean_reward": float(np.mean(rewards)) if rewards else None})
+            cross_hand={
+                "arm_choice": opts.arm_choice,
+                "decisions": len(ex.decisions),
+                "agreement_with_plan": agreement_rate(ex.decisions),
+                "human_concordance_reward": float(np.sum(rewards)) if rewards else None,
+                "mean_reward": float(np.mean(rewards)) if rewards else None,
+            },
+        )
     finally:
         if writer is not None:
             writer.close()

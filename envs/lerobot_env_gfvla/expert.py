@@ -1,9 +1,9 @@
-"""The dual-arm robot expert: executes the plan through Cartesian waypoints at the 5 Hz command rate, reading the
-true block poses (it is privileged) and compensating the in-hand offset it measures after each lift."""
+"""The dual-arm robot expert: executes the plan through Cartesian waypoints at the 5 Hz command rate, reading
+the true block poses (it is privileged) and compensating the in-hand offset it measures after each lift."""
 
 from __future__ import annotations
 
-from typing import Iterator
+from collections.abc import Iterator
 
 import numpy as np
 
@@ -50,8 +50,15 @@ class ScriptedExpert:
     def _action(self) -> np.ndarray:
         return np.concatenate([self.cmd["left"], self.cmd["right"]]).astype(np.float32)
 
-    def _move(self, arm: str, pos, yaw: float | None = None, grip: float | None = None,
-              duration: float | None = None, min_s: float = 0.4) -> Iterator[np.ndarray]:
+    def _move(
+        self,
+        arm: str,
+        pos,
+        yaw: float | None = None,
+        grip: float | None = None,
+        duration: float | None = None,
+        min_s: float = 0.4,
+    ) -> Iterator[np.ndarray]:
         for _ in cartesian_move(self.cmd, arm, pos, yaw, grip, duration, self.dt, min_s):
             yield self._action()
 
@@ -60,8 +67,8 @@ class ScriptedExpert:
             yield self._action()
 
     def _grasp_yaw(self, step, byaw: float, placed: list) -> float:
-        """Wrist yaw for the grasp: the fingers must close along the shape's grasp axis; where the shape allows two
-        axes (a cube), take the one whose pads stay farthest from blocks already placed near the slot."""
+        """Wrist yaw for the grasp: the fingers must close along the shape's grasp axis; where the shape
+        allows two axes (a cube), take the one whose pads stay farthest from blocks already placed near the slot."""
         w = self.env.world
         shape = SHAPES[w.block_shape[step.block]]
         base = byaw + (np.pi / 2 if shape.grasp_axis == "x" else 0.0)
@@ -76,8 +83,11 @@ class ScriptedExpert:
             best = np.inf
             for side in (-1, 1):
                 c = np.asarray(step.slot.pos[:2]) + side * axis * (half + 0.01)
-                pad = footprint([*c, 0], [np.cos(tool / 2), 0, 0, np.sin(tool / 2)], "cube") * 0 + c + \
-                    np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]]) * 0.012
+                pad = (
+                    footprint([*c, 0], [np.cos(tool / 2), 0, 0, np.sin(tool / 2)], "cube") * 0
+                    + c
+                    + np.array([[1, 1], [-1, 1], [-1, -1], [1, -1]]) * 0.012
+                )
                 for other in placed:
                     op = w.block_pose(other.block)
                     best = min(best, polygon_gap(pad, footprint(op.pos, op.quat, w.block_shape[other.block])))

@@ -11,8 +11,14 @@ def quat_from_rpy(rpy) -> np.ndarray:
     # Closed form of Rz(yaw) Ry(pitch) Rx(roll); scipy's Rotation is ~50x slower per call in the physics loop.
     r, p, y = (0.5 * float(v) for v in rpy)
     cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-    return np.array([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
-                     cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy])
+    return np.array(
+        [
+            cr * cp * cy + sr * sp * sy,
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+        ]
+    )
 
 
 def rpy_from_quat(q) -> np.ndarray:
@@ -50,15 +56,22 @@ def quat_mul(a, b) -> np.ndarray:
     """Hamilton product a * b of (w, x, y, z) quaternions."""
     aw, ax, ay, az = (float(v) for v in a)
     bw, bx, by, bz = (float(v) for v in b)
-    return np.array([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw])
+    return np.array(
+        [
+            aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+        ]
+    )
 
 
 def rotation_error(q_a, q_b, symmetry: int = 1) -> float:
     """Angle (rad) between two orientations, minimised over the shape's rotations about its own z axis.
 
-    Closed form (the success check calls it 50 times per simulated second per goal block; scipy's Rotation costs
-    ~2 ms a call): the angle of conj(q_a) * q_b * q_k is 2 acos |<q_a, q_b * q_k>|, q_k the k-th symmetry about z."""
+    Closed form (the success check calls it 50 times per simulated second per goal block; scipy's Rotation
+    costs ~2 ms a call): the angle of conj(q_a) * q_b * q_k is 2 acos |<q_a, q_b * q_k>|, q_k the k-th
+    symmetry about z."""
     qa = np.asarray(q_a, dtype=float) / np.linalg.norm(q_a)
     qb = np.asarray(q_b, dtype=float) / np.linalg.norm(q_b)
     best = np.pi
@@ -72,4 +85,4 @@ def rotation_error(q_a, q_b, symmetry: int = 1) -> float:
 def min_jerk(s):
     """Minimum-jerk time scaling 10s^3 - 15s^4 + 6s^5 on [0, 1]."""
     s = np.clip(s, 0.0, 1.0)
-    return s ** 3 * (10 - 15 * s + 6 * s * s)
+    return s**3 * (10 - 15 * s + 6 * s * s)

@@ -1,5 +1,5 @@
-"""Ground truth of a demonstration from what the script and the physics did: per-frame relations (scene graphs),
-subtask segments, the plan and the hand used per step. The rules (also in envs/README.md):
+"""Ground truth of a demonstration from what the script and the physics did: per-frame relations (scene
+graphs), subtask segments, the plan and the hand used per step. The rules (also in envs/README.md):
 
 - coupled_motion hand -> block: from each grasp (carry weld on) until that carry's set-down (block at rest pose).
 - docked hand -> block: from set-down until the hand has let go and is more than 0.15 m (centre distance) from the
@@ -11,8 +11,9 @@ subtask segments, the plan and the hand used per step. The rules (also in envs/R
 - t_oo block -> other: while the hand holds the block (coupled_motion or docked) and it is not in its e_oo stretch,
   the nearest other block (centre distance) if it is within 0.2 m (incidental pass-bys, and a block set down at an
   absolute spot near another one), as `gfvla_reproduce.synthetic` defines it.
-A scene graph relates a manipulated block to at most one other block per frame (the paper's OO relation is with the
-nearest object; `gfvla_reproduce.synthetic` writes its truth the same way), so neither rule lists several blocks at once.
+A scene graph relates a manipulated block to at most one other block per frame (the paper's OO relation is
+with the nearest object; `gfvla_reproduce.synthetic` writes its truth the same way), so neither rule lists
+several blocks at once.
 - segments: one per plan step, from the first coupled_motion frame to the frame after the final release.
 """
 
@@ -74,7 +75,7 @@ def relations(log: DemoLog, fl: FrameLog) -> tuple[list[set[tuple[str, str, str]
                 leave = r0
                 while leave < t_count and d_hand[leave] <= DOCK_LEAVE_M:
                     leave += 1
-                docked[s0:min(nxt, max(leave, r0))] = True
+                docked[s0 : min(nxt, max(leave, r0))] = True
         dock_end = int(np.flatnonzero(docked)[-1]) + 1 if docked.any() else sdn[-1]
         final_set = sdn[-1]
         ref = sl.step.slot.ref
@@ -107,25 +108,48 @@ def relations(log: DemoLog, fl: FrameLog) -> tuple[list[set[tuple[str, str, str]
         end = min(t_count, dock_end)
         seq = []
         for k in range(start, end):
-            for (s, tgt, r) in sorted(edges[k], key=lambda e: (RELATIONS.index(e[2]), e)):
+            for s, tgt, r in sorted(edges[k], key=lambda e: (RELATIONS.index(e[2]), e)):
                 if (s == b or tgt == b) and r not in seq:
                     seq.append(r)
-        segments.append({"start_frame": int(start), "end_frame": int(end), "hand": hand, "object": b,
-                         "target": sl.step.slot.ref, "relation_sequence": seq})
+        segments.append(
+            {
+                "start_frame": int(start),
+                "end_frame": int(end),
+                "hand": hand,
+                "object": b,
+                "target": sl.step.slot.ref,
+                "relation_sequence": seq,
+            }
+        )
     return edges, segments
 
 
 def scene_graphs(fl: FrameLog, edges: list[set[tuple[str, str, str]]]) -> list[SceneGraph]:
     out = []
     for k in range(len(fl.times)):
-        nodes = [Node(eid, kind, label, tuple(float(v) for v in (*fl.position[k, i], *fl.orientation[k, i])))
-                 for i, (eid, kind, label) in enumerate(fl.entities)]
-        out.append(SceneGraph(k, float(fl.times[k]), nodes, [Edge(s, t, r) for (s, t, r) in sorted(edges[k])]))
+        nodes = [
+            Node(eid, kind, label, tuple(float(v) for v in (*fl.position[k, i], *fl.orientation[k, i])))
+            for i, (eid, kind, label) in enumerate(fl.entities)
+        ]
+        out.append(
+            SceneGraph(k, float(fl.times[k]), nodes, [Edge(s, t, r) for (s, t, r) in sorted(edges[k])])
+        )
     return out
 
 
 def hands_json(log: DemoLog) -> dict:
-    return {"schema": "gfvla.hands/1", "steps": [
-        {"step": i, "object": sl.step.block, "hand": f"{sl.step.arm}_hand", "habit_hand": f"{sl.step.habit_arm}_hand",
-         "cross_hand_rule": f"{sl.step.cross_arm}_hand", "regrasp": len(sl.grasps) > 1, "pass_by": sl.pass_by}
-        for i, sl in enumerate(log.steps)]}
+    return {
+        "schema": "gfvla.hands/1",
+        "steps": [
+            {
+                "step": i,
+                "object": sl.step.block,
+                "hand": f"{sl.step.arm}_hand",
+                "habit_hand": f"{sl.step.habit_arm}_hand",
+                "cross_hand_rule": f"{sl.step.cross_arm}_hand",
+                "regrasp": len(sl.grasps) > 1,
+                "pass_by": sl.pass_by,
+            }
+            for i, sl in enumerate(log.steps)
+        ],
+    }

@@ -1,5 +1,5 @@
-"""Imitation from one converted human demonstration: read the episode's plan (`gf.plan`) from an enriched LeRobot
-dataset and execute it on the robot, in the demo's own layout (its recorded seed) and in new ones (PTR)."""
+"""Imitation from one converted human demonstration: read the episode's plan (`gf.plan`) from an enriched
+LeRobot dataset and execute it on the robot, in the demo's own layout (its recorded seed) and in new ones (PTR)."""
 
 from __future__ import annotations
 
@@ -30,15 +30,19 @@ def read_demo_plans(dataset: str | Path) -> list[DemoPlan]:
     root = Path(dataset)
     files = sorted((root / "data").rglob("*.parquet"))
     if not (root / "meta" / "info.json").exists() or not files:
-        raise GfvlaError(f"{root}: not a LeRobot dataset root (no meta/info.json or data/*.parquet); pass the folder "
-                         "written by 'gfvla convert demos'")
+        raise GfvlaError(
+            f"{root}: not a LeRobot dataset root (no meta/info.json or data/*.parquet); pass the folder "
+            "written by 'gfvla convert demos'"
+        )
     out: dict[int, DemoPlan] = {}
     for f in files:
         try:
             t = pq.read_table(f, columns=["episode_index", "gf.plan", "gf.provenance"])
         except (KeyError, ValueError):
-            raise GfvlaError(f"{f}: has no gf.plan / gf.provenance columns; convert the demos with 'gfvla convert "
-                             "demos' (a plain LeRobot dataset carries no plan)") from None
+            raise GfvlaError(
+                f"{f}: has no gf.plan / gf.provenance columns; convert the demos with 'gfvla convert "
+                "demos' (a plain LeRobot dataset carries no plan)"
+            ) from None
         eps = t.column("episode_index").to_pylist()
         for k, episode in enumerate(eps):
             if episode in out or (k and eps[k - 1] == episode):
@@ -48,8 +52,9 @@ def read_demo_plans(dataset: str | Path) -> list[DemoPlan]:
             prov = json.loads(prov_text) if prov_text else {}
             meta = prov.get("metadata") or {}
             seed = meta.get("seed")
-            out[episode] = DemoPlan(episode, plan, meta.get("task"), None if seed is None else int(seed),
-                                    prov.get("source"))
+            out[episode] = DemoPlan(
+                episode, plan, meta.get("task"), None if seed is None else int(seed), prov.get("source")
+            )
     return [out[e] for e in sorted(out)]
 
 
@@ -74,23 +79,36 @@ class Imitation:
         new = [r.success for r in self.new_layouts]
         own = None if self.own_layout is None else task_success_rate([self.own_layout.success])
         tr = plan_transferability(new, own) if new else None
-        return {"episode": self.episode, "task": self.task, "demo_seed": self.demo_seed,
-                "own_layout_success": None if self.own_layout is None else self.own_layout.success,
-                "new_layout_seeds": [r.seed for r in self.new_layouts],
-                "new_layout_successes": new,
-                "ptr": None if tr is None else tr.ptr,
-                "ptr_ratio_to_own": None if tr is None else tr.ratio_to_source,
-                "failures": [{"seed": r.seed, **(r.failed or {"reason": "tree succeeded, the task check did not"})}
-                             for r in ([self.own_layout] if self.own_layout else []) + self.new_layouts
-                             if not r.success]}
+        return {
+            "episode": self.episode,
+            "task": self.task,
+            "demo_seed": self.demo_seed,
+            "own_layout_success": None if self.own_layout is None else self.own_layout.success,
+            "new_layout_seeds": [r.seed for r in self.new_layouts],
+            "new_layout_successes": new,
+            "ptr": None if tr is None else tr.ptr,
+            "ptr_ratio_to_own": None if tr is None else tr.ratio_to_source,
+            "failures": [
+                {"seed": r.seed, **(r.failed or {"reason": "tree succeeded, the task check did not"})}
+                for r in ([self.own_layout] if self.own_layout else []) + self.new_layouts
+                if not r.success
+            ],
+        }
 
 
-def imitate(demo: DemoPlan, task: str, seeds: list[int], options: ExecutionOptions | None = None,
-            own_layout: bool = True) -> Imitation:
+def imitate(
+    demo: DemoPlan,
+    task: str,
+    seeds: list[int],
+    options: ExecutionOptions | None = None,
+    own_layout: bool = True,
+) -> Imitation:
     """Execute the demo's plan in its own layout (when its seed is known and `own_layout`) and at `seeds`."""
     if demo.task is not None and demo.task != task:
-        raise GfvlaError(f"episode {demo.episode} was recorded in task {demo.task!r}, not {task!r}; pass --task "
-                         f"{demo.task}")
+        raise GfvlaError(
+            f"episode {demo.episode} was recorded in task {demo.task!r}, not {task!r}; pass --task "
+            f"{demo.task}"
+        )
     env = GfvlaBlocksEnv(task, obs_type="agent_pos")
     try:
         own = None

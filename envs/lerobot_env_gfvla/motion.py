@@ -1,9 +1,9 @@
-"""The arm motion both the scripted expert and the plan skills use: a minimum-jerk Cartesian move, one command per
-control step."""
+"""The arm motion both the scripted expert and the plan skills use: a minimum-jerk Cartesian move, one command
+per control step."""
 
 from __future__ import annotations
 
-from typing import Iterator
+from collections.abc import Iterator
 
 import numpy as np
 
@@ -12,11 +12,19 @@ from lerobot_env_gfvla.geometry import min_jerk
 SPEED = 0.35  # m/s for free-space moves
 
 
-def cartesian_move(cmd: dict[str, np.ndarray], arm: str, pos, yaw: float | None = None, grip: float | None = None,
-                   duration: float | None = None, dt: float = 0.2, min_s: float = 0.4) -> Iterator[None]:
+def cartesian_move(
+    cmd: dict[str, np.ndarray],
+    arm: str,
+    pos,
+    yaw: float | None = None,
+    grip: float | None = None,
+    duration: float | None = None,
+    dt: float = 0.2,
+    min_s: float = 0.4,
+) -> Iterator[None]:
     """Move `cmd[arm]` (x, y, z, roll, pitch, yaw, gripper) to `pos` (and yaw / gripper) along a minimum-jerk
-    profile, updating it in place once per control step of `dt` seconds; the gripper reaches its goal on the last
-    step."""
+    profile, updating it in place once per control step of `dt` seconds; the gripper reaches its goal on the
+    last step."""
     start = cmd[arm].copy()
     goal = start.copy()
     goal[:3] = pos

@@ -20,8 +20,8 @@ class PlanStep:
     arm: str  # the arm/hand that executes the step
 
 
-# Where the demonstrator's hands rest between steps (they return there after each placement): the cross-hand rule
-# is applied from these positions, as the executor applies it from the arms' positions when a pick starts.
+# Where the demonstrator's hands rest between steps (they return there after each placement): the cross-hand
+# rule is applied from these positions, as the executor applies it from the arms' positions when a pick starts.
 HANDS_AT_REST = {"left": (-0.30, -0.27, 0.14), "right": (0.30, -0.27, 0.14)}
 
 
@@ -65,13 +65,31 @@ def plan_json(layout: Layout, steps: list[PlanStep]) -> dict:
         place = {"object": st.block, "target": target, "pose": pose}
         if target:
             ref = _goal_pose(layout, target)
-            place["relative"] = {"to": target, "offset": relative_offset(pose, ref), "ref_yaw": round(ref[5], 4)}
-        out.append({"node": "PickObjDual", "param": {st.arm: st.block, other: None},
-                    "reason": f"{st.block} is needed for the task and the {st.arm} hand is free",
-                    "verify": f"{st.block} is held by the {st.arm} hand"})
-        out.append({"node": "PlaceObjDual",
-                    "param": {st.arm: place, other: None},
-                    "reason": f"put {st.block} " + (f"relative to {target}" if target else "at its goal pose"),
-                    "verify": f"{st.block} rests within tolerance of its goal"})
-    return {"schema": "gfvla.plan/1", "task": layout.name, "instruction": layout.task.instruction, "steps": out,
-            "final_analysis": f"{len(steps)} block(s) placed: {', '.join(s.block for s in steps)}"}
+            place["relative"] = {
+                "to": target,
+                "offset": relative_offset(pose, ref),
+                "ref_yaw": round(ref[5], 4),
+            }
+        out.append(
+            {
+                "node": "PickObjDual",
+                "param": {st.arm: st.block, other: None},
+                "reason": f"{st.block} is needed for the task and the {st.arm} hand is free",
+                "verify": f"{st.block} is held by the {st.arm} hand",
+            }
+        )
+        out.append(
+            {
+                "node": "PlaceObjDual",
+                "param": {st.arm: place, other: None},
+                "reason": f"put {st.block} " + (f"relative to {target}" if target else "at its goal pose"),
+                "verify": f"{st.block} rests within tolerance of its goal",
+            }
+        )
+    return {
+        "schema": "gfvla.plan/1",
+        "task": layout.name,
+        "instruction": layout.task.instruction,
+        "steps": out,
+        "final_analysis": f"{len(steps)} block(s) placed: {', '.join(s.block for s in steps)}",
+    }

@@ -9,38 +9,74 @@ from pathlib import Path
 
 
 def _execution_args(q) -> None:
-    q.add_argument("--placement", choices=["plan", "absolute"], default="plan",
-                   help="plan: relative to the reference block where the plan gives one (default); absolute: "
-                        "always the recorded table pose")
-    q.add_argument("--arm-choice", choices=["cross-hand", "plan"], default="cross-hand",
-                   help="cross-hand: the paper's rule picks the arm of each single step (default); plan: the plan's side")
-    q.add_argument("--no-verify", action="store_true", help="skip the verify conditions and retries (ablation)")
+    q.add_argument(
+        "--placement",
+        choices=["plan", "absolute"],
+        default="plan",
+        help="plan: relative to the reference block where the plan gives one (default); absolute: "
+        "always the recorded table pose",
+    )
+    q.add_argument(
+        "--arm-choice",
+        choices=["cross-hand", "plan"],
+        default="cross-hand",
+        help="cross-hand: the paper's rule picks the arm of each single step (default); plan: the plan's side",
+    )
+    q.add_argument(
+        "--no-verify", action="store_true", help="skip the verify conditions and retries (ablation)"
+    )
 
 
 def add_parsers(sub) -> None:
-    q = sub.add_parser("execute-plan", help="execute a gfvla.plan/1 plan as a behaviour tree; one JSON line",
-                       description="Build a py_trees behaviour tree from PLAN.json and execute it with the dual-arm "
-                                   "robot in TASK's layout for SEED. Prints one JSON line: success, per-node "
-                                   "outcomes, GSR, PSR, 6DPE, time.")
+    q = sub.add_parser(
+        "execute-plan",
+        help="execute a gfvla.plan/1 plan as a behaviour tree; one JSON line",
+        description="Build a py_trees behaviour tree from PLAN.json and execute it with the dual-arm "
+        "robot in TASK's layout for SEED. Prints one JSON line: success, per-node "
+        "outcomes, GSR, PSR, 6DPE, time.",
+    )
     q.add_argument("plan", type=Path, help="plan JSON (schema gfvla.plan/1), e.g. from 'gfvla graph --plan'")
     q.add_argument("--task", required=True, help="task name (see 'gfvla sim tasks')")
     q.add_argument("--seed", type=int, default=0, help="layout seed")
-    q.add_argument("--video", type=Path, default=None, help="write the top camera as MP4 here (must not exist)")
+    q.add_argument(
+        "--video", type=Path, default=None, help="write the top camera as MP4 here (must not exist)"
+    )
     _execution_args(q)
-    q.add_argument("--skills", choices=["scripted", "policy"], default="scripted",
-                   help="where each node's motion comes from: scripted: the expert's pick and place primitives "
-                        "(default); policy: a LeRobot policy checkpoint (--policy-path), stepped until the node's "
-                        "verify condition holds or --node-steps run out")
-    q.add_argument("--policy-path", "--policy.path", dest="policy_path", type=Path, default=None,
-                   help="with --skills policy: the checkpoint's pretrained_model folder")
-    q.add_argument("--dataset-root", type=Path, default=None,
-                   help="with --skills policy: the policy's training dataset; the env's observations follow it")
+    q.add_argument(
+        "--skills",
+        choices=["scripted", "policy"],
+        default="scripted",
+        help="where each node's motion comes from: scripted: the expert's pick and place primitives "
+        "(default); policy: a LeRobot policy checkpoint (--policy-path), stepped until the node's "
+        "verify condition holds or --node-steps run out",
+    )
+    q.add_argument(
+        "--policy-path",
+        "--policy.path",
+        dest="policy_path",
+        type=Path,
+        default=None,
+        help="with --skills policy: the checkpoint's pretrained_model folder",
+    )
+    q.add_argument(
+        "--dataset-root",
+        type=Path,
+        default=None,
+        help="with --skills policy: the policy's training dataset; the env's observations follow it",
+    )
     q.add_argument("--device", default="cpu", help="with --skills policy: torch device of the policy")
-    q.add_argument("--node-steps", type=int, default=None,
-                   help="with --skills policy: env steps (5 Hz) a node side gets before it fails (default 60)")
-    q = sub.add_parser("imitate", help="execute a converted human demo's plan in its own and in new layouts (PTR)",
-                       description="Read episode N's plan from a dataset written by 'gfvla convert demos', execute "
-                                   "it in the demo's own layout (its recorded seed) and at --seeds; one JSON line.")
+    q.add_argument(
+        "--node-steps",
+        type=int,
+        default=None,
+        help="with --skills policy: env steps (5 Hz) a node side gets before it fails (default 60)",
+    )
+    q = sub.add_parser(
+        "imitate",
+        help="execute a converted human demo's plan in its own and in new layouts (PTR)",
+        description="Read episode N's plan from a dataset written by 'gfvla convert demos', execute "
+        "it in the demo's own layout (its recorded seed) and at --seeds; one JSON line.",
+    )
     q.add_argument("dataset", type=Path, help="enriched LeRobot dataset root")
     q.add_argument("--episode", type=int, default=0)
     q.add_argument("--task", required=True, help="the task the demo shows (see 'gfvla sim tasks')")
@@ -61,14 +97,21 @@ def _skills(args):
     from lerobot_env_gfvla.skill_backends import DEFAULT_NODE_STEPS, ScriptedSkills, load_policy_skills
 
     if args.skills == "scripted":
-        given = [f"--{n.replace('_', '-')}" for n in ("policy_path", "dataset_root", "node_steps")
-                 if getattr(args, n) is not None]
+        given = [
+            f"--{n.replace('_', '-')}"
+            for n in ("policy_path", "dataset_root", "node_steps")
+            if getattr(args, n) is not None
+        ]
         if given:
-            raise GfvlaError(f"{given[0]} applies to --skills policy only; add --skills policy or drop {given[0]}")
+            raise GfvlaError(
+                f"{given[0]} applies to --skills policy only; add --skills policy or drop {given[0]}"
+            )
         return ScriptedSkills()
     if args.policy_path is None:
-        raise GfvlaError("--skills policy needs --policy-path CKPT (a checkpoint's pretrained_model folder, e.g. "
-                         "outputs/RUN/checkpoints/last/pretrained_model)")
+        raise GfvlaError(
+            "--skills policy needs --policy-path CKPT (a checkpoint's pretrained_model folder, e.g. "
+            "outputs/RUN/checkpoints/last/pretrained_model)"
+        )
     node_steps = DEFAULT_NODE_STEPS if args.node_steps is None else args.node_steps
     if node_steps < 1:
         raise GfvlaError(f"--node-steps {node_steps}: a policy needs at least 1 env step per node")

@@ -25,8 +25,17 @@ from lerobot_env_gfvla.writers import atomic_dir, calibration, write_depth_png, 
 MAX_DEMO_S = 240.0
 
 
-def record_demo(task: str, seed: int, out: Path, width: int = 640, height: int = 480, fps: int = 30,
-                depth: bool = True, shadowsize: int = 256, shadows: bool = False) -> dict:
+def record_demo(
+    task: str,
+    seed: int,
+    out: Path,
+    width: int = 640,
+    height: int = 480,
+    fps: int = 30,
+    depth: bool = True,
+    shadowsize: int = 256,
+    shadows: bool = False,
+) -> dict:
     """Record one demonstration into the existing empty folder `out`; returns timing figures."""
     layout = make_layout(task, seed)
     world = BlockWorld(layout, "hands", shadowsize=shadowsize)
@@ -45,8 +54,9 @@ def record_demo(task: str, seed: int, out: Path, width: int = 640, height: int =
         if depth and cam.depth:
             depth_dirs[cam.name] = d / "depth"
             depth_dirs[cam.name].mkdir()
-    entities = [("left_hand", "hand", "hand"), ("right_hand", "hand", "hand")] + \
-        [(b, "object", world.block_shape[b]) for b in world.block_ids]
+    entities = [("left_hand", "hand", "hand"), ("right_hand", "hand", "hand")] + [
+        (b, "object", world.block_shape[b]) for b in world.block_ids
+    ]
     pos, rpy, times = [], [], []
     t_render = 0.0
     gen = demo.run()
@@ -81,7 +91,9 @@ def record_demo(task: str, seed: int, out: Path, width: int = 640, height: int =
             running = False
         world.step()
         if world.time - t0 > MAX_DEMO_S:
-            raise GfvlaError(f"task {task} seed {seed}: demonstration ran past {MAX_DEMO_S} s; this is a bug, report it")
+            raise GfvlaError(
+                f"task {task} seed {seed}: demonstration ran past {MAX_DEMO_S} s; this is a bug, report it"
+            )
     for w in writers.values():
         w.close()
     renderer.close()
@@ -90,8 +102,13 @@ def record_demo(task: str, seed: int, out: Path, width: int = 640, height: int =
     edges, segments = relations(demo.log, fl)
     gt = out / "ground_truth"
     gt.mkdir()
-    tracks = make_tracks([Entity(*e) for e in entities], fl.position, fps, orientation=fl.orientation,
-                         source=str(gt / "tracks.parquet"))
+    tracks = make_tracks(
+        [Entity(*e) for e in entities],
+        fl.position,
+        fps,
+        orientation=fl.orientation,
+        source=str(gt / "tracks.parquet"),
+    )
     write_tracks(tracks, gt / "tracks.parquet")
     write_graphs_jsonl(scene_graphs(fl, edges), gt / "graphs.jsonl")
     write_json(gt / "segments.json", {"schema": "gfvla.segments/1", "fps": fps, "subtasks": segments})
@@ -99,15 +116,34 @@ def record_demo(task: str, seed: int, out: Path, width: int = 640, height: int =
     write_json(gt / "hands.json", hands_json(demo.log))
     write_markers_yaml(out / "markers.yaml", world.markers)
     (out / "instruction.txt").write_text(layout.task.instruction + "\n")
-    write_json(out / "meta.json", {
-        "format": "gfvla.demo/1", "fps": float(fps), "num_frames": k, "task": layout.name,
-        "instruction": layout.task.instruction, "cameras": [c.name for c in cams], "seed": seed,
-        "source": f"gfvla sim record-demos (lerobot_env_gfvla {__version__}, mujoco {mujoco.__version__})"})
+    write_json(
+        out / "meta.json",
+        {
+            "format": "gfvla.demo/1",
+            "fps": float(fps),
+            "num_frames": k,
+            "task": layout.name,
+            "instruction": layout.task.instruction,
+            "cameras": [c.name for c in cams],
+            "seed": seed,
+            "source": f"gfvla sim record-demos (lerobot_env_gfvla {__version__}, mujoco {mujoco.__version__})",
+        },
+    )
     return {"frames": k, "duration_s": k / fps, "render_s": t_render}
 
 
-def record_demos(task: str, episodes: int, out: Path, seed: int = 0, width: int = 640, height: int = 480,
-                 fps: int = 30, depth: bool = True, progress: bool = True, shadows: bool = False) -> list[dict]:
+def record_demos(
+    task: str,
+    episodes: int,
+    out: Path,
+    seed: int = 0,
+    width: int = 640,
+    height: int = 480,
+    fps: int = 30,
+    depth: bool = True,
+    progress: bool = True,
+    shadows: bool = False,
+) -> list[dict]:
     make_layout(task, seed)  # unknown task names fail here, before anything is written
     if episodes < 1:
         raise GfvlaError(f"--episodes {episodes}: need at least 1 episode")

@@ -1,7 +1,7 @@
 """Off-screen rendering on the CPU: an OpenGL context (EGL, OSMesa as fallback) and one pass giving RGB and depth.
 
-Why not `mujoco.Renderer`: it renders twice for RGB + depth; reading both buffers after one `mjr_render` halves the
-cost of RGB-D recording.
+Why not `mujoco.Renderer`: it renders twice for RGB + depth; reading both buffers after one `mjr_render`
+halves the cost of RGB-D recording.
 """
 
 from __future__ import annotations
@@ -48,8 +48,10 @@ def make_gl_context(width: int, height: int):
             raise
         except Exception as exc:  # backends fail with ImportError, RuntimeError, OpenGL errors...
             errors.append(f"{backend}: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}")
-    raise GfvlaError("no off-screen OpenGL for MuJoCo (" + "; ".join(errors) + "); install Mesa EGL "
-                     "(apt-get install libegl1) or OSMesa (apt-get install libosmesa6) and set MUJOCO_GL=egl|osmesa")
+    raise GfvlaError(
+        "no off-screen OpenGL for MuJoCo (" + "; ".join(errors) + "); install Mesa EGL "
+        "(apt-get install libegl1) or OSMesa (apt-get install libosmesa6) and set MUJOCO_GL=egl|osmesa"
+    )
 
 
 def backend() -> str | None:
@@ -59,15 +61,17 @@ def backend() -> str | None:
 class SceneRenderer:
     """Renders named cameras of one model at one resolution; `render(data, cam, depth=True)` -> (rgb, depth_m)."""
 
-    def __init__(self, model: mujoco.MjModel, width: int, height: int, max_geom: int = 2000, shadows: bool = False):
+    def __init__(
+        self, model: mujoco.MjModel, width: int, height: int, max_geom: int = 2000, shadows: bool = False
+    ):
         self.model, self.width, self.height = model, int(width), int(height)
         # The offscreen buffer must hold the requested size.
         model.vis.global_.offwidth = max(model.vis.global_.offwidth, self.width)
         model.vis.global_.offheight = max(model.vis.global_.offheight, self.height)
         self._gl = make_gl_context(self.width, self.height)
         self._scene = mujoco.MjvScene(model, maxgeom=max_geom)
-        # Shadows triple the cost of a frame on llvmpipe (measured: ~9 ms -> ~35 ms at 640x480 on one core), so
-        # they are opt-in; the shadow map itself is kept small (<quality shadowsize> in scene.py).
+        # Shadows triple the cost of a frame on llvmpipe (measured: ~9 ms -> ~35 ms at 640x480 on one core),
+        # so they are opt-in; the shadow map itself is kept small (<quality shadowsize> in scene.py).
         self._scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = int(bool(shadows))
         self._con = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._con)
@@ -80,14 +84,20 @@ class SceneRenderer:
         ext = model.stat.extent
         self._near, self._far = model.vis.map.znear * ext, model.vis.map.zfar * ext
 
-    def render(self, data: mujoco.MjData, camera: str, depth: bool = False) -> tuple[np.ndarray, np.ndarray | None]:
+    def render(
+        self, data: mujoco.MjData, camera: str, depth: bool = False
+    ) -> tuple[np.ndarray, np.ndarray | None]:
         cam_id = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_CAMERA, camera)
         if cam_id < 0:
-            raise GfvlaError(f"camera {camera!r} is not in the world; cameras are "
-                             f"{[self.model.camera(i).name for i in range(self.model.ncam)]}")
+            raise GfvlaError(
+                f"camera {camera!r} is not in the world; cameras are "
+                f"{[self.model.camera(i).name for i in range(self.model.ncam)]}"
+            )
         self._gl.make_current()
         self._cam.fixedcamid = cam_id
-        mujoco.mjv_updateScene(self.model, data, self._opt, None, self._cam, mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+        mujoco.mjv_updateScene(
+            self.model, data, self._opt, None, self._cam, mujoco.mjtCatBit.mjCAT_ALL, self._scene
+        )
         mujoco.mjr_render(self._rect, self._scene, self._con)
         mujoco.mjr_readPixels(self._rgb, self._depth if depth else None, self._rect, self._con)
         rgb = np.flipud(self._rgb).copy()  # OpenGL's origin is bottom-left

@@ -1,15 +1,16 @@
 """The env's `scene_graph` observation: the engine's scene graph of what the env observes, computed causally.
 
-A policy trained on a converted dataset reads `observation.scene_graph`, the flat `GraphEncoding` vector over the
-dataset's entity roster (hands first, then objects; length 8N + 4N^2). In the env the same vector is computed from
-the simulator's poses of the two grippers (the hands of robot trials: their TCPs, as `ee_pose` records them) and
-the blocks (as `/objects/<id>/pose` records them), sampled at `sample_hz` (30 Hz, the trials' object-pose rate) inside
-the physics loop, never at the 5 Hz control rate: the engine's 1 s window then holds 30 samples, as in the dataset.
+A policy trained on a converted dataset reads `observation.scene_graph`, the flat `GraphEncoding` vector over
+the dataset's entity roster (hands first, then objects; length 8N + 4N^2). In the env the same vector is
+computed from the simulator's poses of the two grippers (the hands of robot trials: their TCPs, as `ee_pose`
+records them) and the blocks (as `/objects/<id>/pose` records them), sampled at `sample_hz` (30 Hz, the
+trials' object-pose rate) inside the physics loop, never at the 5 Hz control rate: the engine's 1 s window
+then holds 30 samples, as in the dataset.
 
-Causal: after every env step the engine runs over the history observed so far (window_mode `causal`, the offline-only
-rules off) and the vector is the graph of the latest sample, so nothing after that instant is used. The engine's
-interaction state machine needs the history (Docked follows Coupled-Motion), so the whole episode is kept; its cost
-grows with the episode (a few ms per step for single-block tasks).
+Causal: after every env step the engine runs over the history observed so far (window_mode `causal`, the
+offline-only rules off) and the vector is the graph of the latest sample, so nothing after that instant is
+used. The engine's interaction state machine needs the history (Docked follows Coupled-Motion), so the whole
+episode is kept; its cost grows with the episode (a few ms per step for single-block tasks).
 """
 
 from __future__ import annotations
@@ -44,26 +45,34 @@ class GraphRoster:
 
     @property
     def size(self) -> int:
-        return 8 * self.max_entities + 4 * self.max_entities ** 2
+        return 8 * self.max_entities + 4 * self.max_entities**2
 
 
 def hand_arm(name: str) -> str:
     for arm in ("left", "right"):
         if arm in name.lower():
             return arm
-    raise GfvlaError(f"roster hand {name!r} names no arm; the env's hands are its grippers, so a hand must have "
-                     "'left' or 'right' in its name (as the topic map's left_gripper / right_gripper do)")
+    raise GfvlaError(
+        f"roster hand {name!r} names no arm; the env's hands are its grippers, so a hand must have "
+        "'left' or 'right' in its name (as the topic map's left_gripper / right_gripper do)"
+    )
 
 
 def causal_config(config: EngineConfig) -> EngineConfig:
     """The dataset's engine settings with the online window and without the rules that look ahead."""
-    return dataclasses.replace(config, window_mode="causal", confirm_eoo_by_release=False, refine_boundaries=False)
+    return dataclasses.replace(
+        config, window_mode="causal", confirm_eoo_by_release=False, refine_boundaries=False
+    )
 
 
 def _last_frame(obj, count: int):
-    changes = {f.name: getattr(obj, f.name)[-1:] for f in dataclasses.fields(obj)
-               if isinstance(getattr(obj, f.name), np.ndarray) and getattr(obj, f.name).ndim >= 1
-               and getattr(obj, f.name).shape[0] == count}
+    changes = {
+        f.name: getattr(obj, f.name)[-1:]
+        for f in dataclasses.fields(obj)
+        if isinstance(getattr(obj, f.name), np.ndarray)
+        and getattr(obj, f.name).ndim >= 1
+        and getattr(obj, f.name).shape[0] == count
+    }
     return dataclasses.replace(obj, **changes)
 
 
@@ -84,14 +93,18 @@ class SceneGraphObserver:
     def __post_init__(self) -> None:
         extra = [b for b in self.block_ids if b not in self.roster.objects]
         if extra:
-            raise GfvlaError(f"scene graph: the env's blocks {extra} are not in the training dataset's roster "
-                             f"{list(self.roster.objects)}; evaluate on the task the dataset was converted from")
+            raise GfvlaError(
+                f"scene graph: the env's blocks {extra} are not in the training dataset's roster "
+                f"{list(self.roster.objects)}; evaluate on the task the dataset was converted from"
+            )
         self._arms = [hand_arm(h) for h in self.roster.hands]
         self._objects = [o for o in self.roster.objects if o in self.block_ids]  # absent ones stay padded
         self.config = causal_config(self.config)
         self._encoding = make_encoding(self.roster.names, self.roster.max_entities)
-        self._entities = tuple([Entity(h, "hand", "gripper") for h in self.roster.hands]
-                               + [Entity(o, "object", o) for o in self._objects])
+        self._entities = tuple(
+            [Entity(h, "hand", "gripper") for h in self.roster.hands]
+            + [Entity(o, "object", o) for o in self._objects]
+        )
 
     def reset(self, world) -> None:
         self._rows = []

@@ -1,5 +1,5 @@
-"""The running world: model + data for one layout, with the handles that demonstrators, experts and the env use.
-Knows nothing about tasks' success or recording formats."""
+"""The running world: model + data for one layout, with the handles that demonstrators, experts and the env
+use. Knows nothing about tasks' success or recording formats."""
 
 from __future__ import annotations
 
@@ -36,24 +36,40 @@ class BlockWorld:
         self.block_ids = [p.block.id for p in layout.placements]
         self.block_shape = {p.block.id: p.block.shape for p in layout.placements}
         self._body = {n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n) for n in self.block_ids}
-        self._qadr = {n: m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"{n}_free")]
-                      for n in self.block_ids}
-        self._block_geom = {n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{n}_geom") for n in self.block_ids}
+        self._qadr = {
+            n: m.jnt_qposadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, f"{n}_free")]
+            for n in self.block_ids
+        }
+        self._block_geom = {
+            n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{n}_geom") for n in self.block_ids
+        }
         self._geom_block = {g: n for n, g in self._block_geom.items()}
         self.table_geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "table")
         if agents == "hands":
-            self._mocap = {a: m.body_mocapid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"{a}_hand")] for a in ARMS}
-            self._carry = {(a, b): mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, f"carry_{a}_{b}")
-                           for a in ARMS for b in self.block_ids}
+            self._mocap = {
+                a: m.body_mocapid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"{a}_hand")] for a in ARMS
+            }
+            self._carry = {
+                (a, b): mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_EQUALITY, f"carry_{a}_{b}")
+                for a in ARMS
+                for b in self.block_ids
+            }
             self._hand_body = {a: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"{a}_hand") for a in ARMS}
             self.carried: dict[str, str | None] = {a: None for a in ARMS}
         else:
-            self._mocap = {a: m.body_mocapid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"{a}_target")] for a in ARMS}
+            self._mocap = {
+                a: m.body_mocapid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"{a}_target")] for a in ARMS
+            }
             self._tcp = {a: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, f"{a}_tcp") for a in ARMS}
-            self._fingers = {a: [i for i in range(m.nu) if m.actuator(i).name.startswith(f"{a}_finger")] for a in ARMS}
-            self._finger_qadr = {a: [m.jnt_qposadr[m.actuator_trnid[i, 0]] for i in self._fingers[a]] for a in ARMS}
-            self._gripper_bodies = {a: self._subtree(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"{a}_gripper"))
-                                    for a in ARMS}
+            self._fingers = {
+                a: [i for i in range(m.nu) if m.actuator(i).name.startswith(f"{a}_finger")] for a in ARMS
+            }
+            self._finger_qadr = {
+                a: [m.jnt_qposadr[m.actuator_trnid[i, 0]] for i in self._fingers[a]] for a in ARMS
+            }
+            self._gripper_bodies = {
+                a: self._subtree(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, f"{a}_gripper")) for a in ARMS
+            }
             for a in ARMS:
                 self.set_gripper(a, 1.0)
         mujoco.mj_forward(m, self.data)
@@ -71,7 +87,7 @@ class BlockWorld:
         mujoco.mj_step(self.model, self.data, nstep=n)
 
     def block_pose(self, block: str) -> Pose:
-        q = self.data.qpos[self._qadr[block]:self._qadr[block] + 7]
+        q = self.data.qpos[self._qadr[block] : self._qadr[block] + 7]
         return Pose(q[:3].copy(), q[3:7].copy())
 
     def block_speed(self, block: str) -> float:
@@ -192,8 +208,8 @@ class BlockWorld:
         mujoco.mj_resetData(m, d)
         for p in layout.placements:
             a = self._qadr[p.block.id]
-            d.qpos[a:a + 3] = p.pos
-            d.qpos[a + 3:a + 7] = quat_from_rpy(p.rpy)
+            d.qpos[a : a + 3] = p.pos
+            d.qpos[a + 3 : a + 7] = quat_from_rpy(p.rpy)
         for cam in layout.cameras:
             cid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_CAMERA, cam.name)
             x, y = cam.axes()

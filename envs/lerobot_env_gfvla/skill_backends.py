@@ -1,8 +1,8 @@
 """Skill back-ends: where the motion of a plan node's side comes from when its behaviour tree runs.
 
-A back-end gives each `SkillNode` a generator that sets the arms' next 5 Hz commands in `ArmCommands` and yields
-once per env step; it ends when the side's motion is done (the tree's verify node then checks the world) or raises
-`SkillFailed` with the reason (the tree's retry / fail logic applies). Two exist:
+A back-end gives each `SkillNode` a generator that sets the arms' next 5 Hz commands in `ArmCommands` and
+yields once per env step; it ends when the side's motion is done (the tree's verify node then checks the
+world) or raises `SkillFailed` with the reason (the tree's retry / fail logic applies). Two exist:
 
 * `ScriptedSkills` (default): the expert's pick and place primitives (`skills.py`), privileged block poses.
 * `PolicySkills`: a LeRobot policy checkpoint (GF-VLA or any other) drives the robot. Observations come from the
@@ -16,9 +16,10 @@ A third back-end implements the `SkillBackend` protocol.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable, Iterator, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 
@@ -31,7 +32,9 @@ if TYPE_CHECKING:
     from lerobot_env_gfvla.env import GfvlaBlocksEnv
 
 SKILL_BACKENDS = ("scripted", "policy")
-DEFAULT_NODE_STEPS = 60  # env steps (12 s at 5 Hz) a policy gets per node side; a scripted pick or place takes 20-35
+DEFAULT_NODE_STEPS = (
+    60  # env steps (12 s at 5 Hz) a policy gets per node side; a scripted pick or place takes 20-35
+)
 Condition = Callable[[], "tuple[bool, str]"]  # the side's verify condition now: (holds, why / why not)
 Skill = Iterator[None]
 
@@ -80,8 +83,12 @@ class ScriptedSkills:
     def skill(self, ex: Execution, outcome: NodeOutcome, condition: Condition) -> Skill:
         placed = tuple(ex.placed)
         if outcome.node == "PickObjDual":
-            return pick(ex.world, ex.cmds, outcome.arm, outcome.object, ex.goal(outcome.object), placed, ex.dt)
-        return place(ex.world, ex.cmds, outcome.arm, outcome.object, lambda: ex.goal(outcome.object), placed, ex.dt)
+            return pick(
+                ex.world, ex.cmds, outcome.arm, outcome.object, ex.goal(outcome.object), placed, ex.dt
+            )
+        return place(
+            ex.world, ex.cmds, outcome.arm, outcome.object, lambda: ex.goal(outcome.object), placed, ex.dt
+        )
 
     def describe(self) -> dict:
         return {"backend": self.name}
@@ -115,8 +122,10 @@ class PolicyDriver:
         act = self.env_postprocessor({ACTION: self.postprocessor(act)})[ACTION]
         out = act.to("cpu").numpy().reshape(-1)
         if out.shape != (14,):
-            raise GfvlaError(f"the policy's action has {out.size} values; env gfvla_blocks takes 14 (per arm x y z "
-                             "roll pitch yaw gripper, left first)")
+            raise GfvlaError(
+                f"the policy's action has {out.size} values; env gfvla_blocks takes 14 (per arm x y z "
+                "roll pitch yaw gripper, left first)"
+            )
         return out.astype(np.float64)
 
 
@@ -126,11 +135,22 @@ class PolicySkills:
     name = "policy"
     home_first = False  # the policy starts where its training episodes started
 
-    def __init__(self, driver: PolicyDriver, env_kwargs: dict, node_steps: int = DEFAULT_NODE_STEPS,
-                 label: str = "policy", info: dict | None = None):
+    def __init__(
+        self,
+        driver: PolicyDriver,
+        env_kwargs: dict,
+        node_steps: int = DEFAULT_NODE_STEPS,
+        label: str = "policy",
+        info: dict | None = None,
+    ):
         if node_steps < 1:
             raise GfvlaError(f"--node-steps {node_steps}: a policy needs at least 1 env step per node")
-        self.driver, self.env_kwargs, self.node_steps, self.label = driver, dict(env_kwargs), int(node_steps), label
+        self.driver, self.env_kwargs, self.node_steps, self.label = (
+            driver,
+            dict(env_kwargs),
+            int(node_steps),
+            label,
+        )
         self.info = dict(info or {})
         self._obs: dict | None = None
         self._action: np.ndarray | None = None
@@ -159,12 +179,14 @@ class PolicySkills:
                 return
             a = self._act()
             for i, arm in enumerate(ARMS):
-                ex.cmds.cmd[arm] = a[7 * i:7 * i + 7].copy()
+                ex.cmds.cmd[arm] = a[7 * i : 7 * i + 7].copy()
             yield
         ok, why = condition()
         if not ok:
-            raise SkillFailed(f"{self.label} did not reach the node's verify condition within {self.node_steps} env "
-                              f"steps ({self.node_steps * ex.dt:.0f} s): {why}")
+            raise SkillFailed(
+                f"{self.label} did not reach the node's verify condition within {self.node_steps} env "
+                f"steps ({self.node_steps * ex.dt:.0f} s): {why}"
+            )
 
     def describe(self) -> dict:
         return {"backend": self.name, **self.info, "node_steps": self.node_steps}
@@ -175,16 +197,25 @@ PROCESSOR_FILES = ("policy_preprocessor.json", "policy_postprocessor.json")
 
 def _check_checkpoint(path: Path) -> None:
     if not path.is_dir():
-        raise GfvlaError(f"--policy-path {path}: not a folder; pass a checkpoint's pretrained_model folder, e.g. "
-                         "outputs/RUN/checkpoints/last/pretrained_model")
+        raise GfvlaError(
+            f"--policy-path {path}: not a folder; pass a checkpoint's pretrained_model folder, e.g. "
+            "outputs/RUN/checkpoints/last/pretrained_model"
+        )
     missing = [f for f in ("config.json", "model.safetensors", *PROCESSOR_FILES) if not (path / f).is_file()]
     if missing:
-        raise GfvlaError(f"--policy-path {path}: not a LeRobot policy checkpoint (no {missing[0]}); pass a "
-                         "checkpoint's pretrained_model folder, e.g. outputs/RUN/checkpoints/last/pretrained_model")
+        raise GfvlaError(
+            f"--policy-path {path}: not a LeRobot policy checkpoint (no {missing[0]}); pass a "
+            "checkpoint's pretrained_model folder, e.g. outputs/RUN/checkpoints/last/pretrained_model"
+        )
 
 
-def load_policy_skills(policy_path: Path, task: str, dataset_root: Path | None = None, device: str = "cpu",
-                       node_steps: int = DEFAULT_NODE_STEPS) -> PolicySkills:
+def load_policy_skills(
+    policy_path: Path,
+    task: str,
+    dataset_root: Path | None = None,
+    device: str = "cpu",
+    node_steps: int = DEFAULT_NODE_STEPS,
+) -> PolicySkills:
     """The policy back-end of a checkpoint, loaded as `gfvla sim eval-policy` loads it (LeRobot's plugin
     registration, `make_policy`, `make_pre_post_processors`, `make_env_pre_post_processors`)."""
     policy_path = Path(policy_path)
@@ -202,25 +233,39 @@ def load_policy_skills(policy_path: Path, task: str, dataset_root: Path | None =
     try:
         policy_cfg = PreTrainedConfig.from_pretrained(str(policy_path))
     except Exception as exc:  # draccus / json errors of a config.json that is not a policy's
-        raise GfvlaError(f"--policy-path {policy_path}: config.json is not a LeRobot policy config "
-                         f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
+        raise GfvlaError(
+            f"--policy-path {policy_path}: config.json is not a LeRobot policy config "
+            f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})"
+        ) from None
     policy_cfg.pretrained_path = str(policy_path)
     policy_cfg.device = device
     check_policy_inputs_match(policy_cfg, env_cfg)
     action = policy_cfg.output_features.get("action")
     if action is None or tuple(action.shape) != (14,):
-        raise GfvlaError(f"--policy-path {policy_path}: the policy's action has shape "
-                         f"{None if action is None else tuple(action.shape)}; env gfvla_blocks takes 14 values (per "
-                         "arm x y z roll pitch yaw gripper, left first)")
+        raise GfvlaError(
+            f"--policy-path {policy_path}: the policy's action has shape "
+            f"{None if action is None else tuple(action.shape)}; env gfvla_blocks takes 14 values (per "
+            "arm x y z roll pitch yaw gripper, left first)"
+        )
     policy = make_policy(cfg=policy_cfg, env_cfg=env_cfg)
     policy.eval()
     pre, post = make_pre_post_processors(
-        policy_cfg=policy_cfg, pretrained_path=str(policy_path),
-        preprocessor_overrides={"device_processor": {"device": str(policy.config.device)}})
+        policy_cfg=policy_cfg,
+        pretrained_path=str(policy_path),
+        preprocessor_overrides={"device_processor": {"device": str(policy.config.device)}},
+    )
     env_pre, env_post = make_env_pre_post_processors(env_cfg=env_cfg, policy_cfg=policy_cfg)
     kwargs = {k: v for k, v in env_cfg.gym_kwargs.items() if k != "max_episode_steps"}
     driver = PolicyDriver(policy, pre, post, env_pre, env_post, task_description="")
-    skills = PolicySkills(driver, kwargs, node_steps, label=f"policy {policy_cfg.type}",
-                          info={"policy": str(policy_path), "policy_type": policy_cfg.type,
-                                "dataset_root": str(dataset_root) if dataset_root else None})
+    skills = PolicySkills(
+        driver,
+        kwargs,
+        node_steps,
+        label=f"policy {policy_cfg.type}",
+        info={
+            "policy": str(policy_path),
+            "policy_type": policy_cfg.type,
+            "dataset_root": str(dataset_root) if dataset_root else None,
+        },
+    )
     return skills

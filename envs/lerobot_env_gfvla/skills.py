@@ -1,15 +1,15 @@
 """Pick and place skills per arm: the scripted expert's primitives as generators of 5 Hz Cartesian commands.
 
-A skill is a generator that updates one arm's 7-D command (x, y, z, roll, pitch, yaw, gripper) in `ArmCommands`
-and yields once per control step; the caller steps the env with both arms' commands after every yield, so two
-skills advanced in the same tick move both arms at once. Skills read the true block poses (privileged, as the
-expert does): the block's pose before the grasp, its in-hand offset after the lift.
+A skill is a generator that updates one arm's 7-D command (x, y, z, roll, pitch, yaw, gripper) in
+`ArmCommands` and yields once per control step; the caller steps the env with both arms' commands after every
+yield, so two skills advanced in the same tick move both arms at once. Skills read the true block poses
+(privileged, as the expert does): the block's pose before the grasp, its in-hand offset after the lift.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Iterator
 
 import numpy as np
 
@@ -42,8 +42,16 @@ class ArmCommands:
         return np.concatenate([self.cmd[a] for a in ARMS]).astype(np.float32)
 
 
-def move(cmds: ArmCommands, arm: str, pos, yaw: float | None = None, grip: float | None = None,
-         duration: float | None = None, dt: float = 0.2, min_s: float = 0.4) -> Skill:
+def move(
+    cmds: ArmCommands,
+    arm: str,
+    pos,
+    yaw: float | None = None,
+    grip: float | None = None,
+    duration: float | None = None,
+    dt: float = 0.2,
+    min_s: float = 0.4,
+) -> Skill:
     """Minimum-jerk Cartesian move of one arm to `pos` (and yaw / gripper), one command per control step."""
     yield from cartesian_move(cmds.cmd, arm, pos, yaw, grip, duration, dt, min_s)
 
@@ -54,8 +62,8 @@ def wait(seconds: float, dt: float = 0.2) -> Skill:
 
 
 def grasp_yaw(world: BlockWorld, block: str, goal: Goal | None, placed: list[str]) -> float:
-    """Wrist yaw for the grasp: the fingers close along the shape's grasp axis; where the shape allows two axes (a
-    cube), the one whose pads stay farthest from the blocks already placed near the goal."""
+    """Wrist yaw for the grasp: the fingers close along the shape's grasp axis; where the shape allows two
+    axes (a cube), the one whose pads stay farthest from the blocks already placed near the goal."""
     shape = SHAPES[world.block_shape[block]]
     byaw = float(world.block_pose(block).rpy[2])
     base = byaw + (np.pi / 2 if shape.grasp_axis == "x" else 0.0)
@@ -79,8 +87,15 @@ def grasp_yaw(world: BlockWorld, block: str, goal: Goal | None, placed: list[str
     return fold_yaw(max(options, key=clearance))
 
 
-def pick(world: BlockWorld, cmds: ArmCommands, arm: str, block: str, goal: Goal | None = None,
-         placed: tuple[str, ...] = (), dt: float = 0.2) -> Skill:
+def pick(
+    world: BlockWorld,
+    cmds: ArmCommands,
+    arm: str,
+    block: str,
+    goal: Goal | None = None,
+    placed: tuple[str, ...] = (),
+    dt: float = 0.2,
+) -> Skill:
     """Open above the block, descend, close, lift to the carrying height."""
     pose = world.block_pose(block)
     gyaw = grasp_yaw(world, block, goal, list(placed))
@@ -93,11 +108,18 @@ def pick(world: BlockWorld, cmds: ArmCommands, arm: str, block: str, goal: Goal 
     yield from move(cmds, arm, [*pose.pos[:2], Z_SAFE], duration=0.6, dt=dt)
 
 
-def place(world: BlockWorld, cmds: ArmCommands, arm: str, block: str, goal_fn, placed: tuple[str, ...] = (),
-          dt: float = 0.2) -> Skill:
-    """Carry the held block over its goal (in-hand offset compensated), set it down, release, go home. `goal_fn()`
-    gives the goal now (a relative goal follows its reference block). A block not in this arm's fingers (a retry
-    after a failed placement) is grasped again first."""
+def place(
+    world: BlockWorld,
+    cmds: ArmCommands,
+    arm: str,
+    block: str,
+    goal_fn,
+    placed: tuple[str, ...] = (),
+    dt: float = 0.2,
+) -> Skill:
+    """Carry the held block over its goal (in-hand offset compensated), set it down, release, go home.
+    `goal_fn()` gives the goal now (a relative goal follows its reference block). A block not in this arm's
+    fingers (a retry after a failed placement) is grasped again first."""
     if world.held_by(block) != arm:
         yield from move(cmds, arm, [*cmds.cmd[arm][:2], Z_SAFE], grip=1.0, duration=0.4, dt=dt)
         yield from pick(world, cmds, arm, block, goal_fn(), placed, dt)
@@ -111,7 +133,9 @@ def place(world: BlockWorld, cmds: ArmCommands, arm: str, block: str, goal_fn, p
     sym = 2 * np.pi / shape.symmetry
     # Among the goal's symmetric yaws, the one the wrist reaches with the smallest turn.
     cands = [goal.yaw + k * sym - dyaw for k in range(-shape.symmetry, shape.symmetry + 1)]
-    tyaw_goal = float(wrap(min(cands, key=lambda y: abs(wrap(y - tyaw)) + 10 * (abs(wrap(y)) > np.pi / 2 + 1e-6))))
+    tyaw_goal = float(
+        wrap(min(cands, key=lambda y: abs(wrap(y - tyaw)) + 10 * (abs(wrap(y)) > np.pi / 2 + 1e-6)))
+    )
     c, s = np.cos(tyaw_goal), np.sin(tyaw_goal)
     off_w = np.array([c * off[0] - s * off[1], s * off[0] + c * off[1], off[2]])
     target = np.asarray(goal.pos) - off_w

@@ -65,8 +65,12 @@ def polygon_gap(p: np.ndarray, q: np.ndarray) -> float:
             sep = max(sep, b.min() - a.max(), a.min() - b.max())
     if sep <= 0:
         return float(sep)
-    return float(min(min(_seg_dist(v, q[i], q[(i + 1) % len(q)]) for v in p for i in range(len(q))),
-                     min(_seg_dist(v, p[i], p[(i + 1) % len(p)]) for v in q for i in range(len(p)))))
+    return float(
+        min(
+            min(_seg_dist(v, q[i], q[(i + 1) % len(q)]) for v in p for i in range(len(q))),
+            min(_seg_dist(v, p[i], p[(i + 1) % len(p)]) for v in q for i in range(len(p))),
+        )
+    )
 
 
 def check_slot(world: BlockWorld, layout: Layout, slot: Slot) -> SlotResult:
@@ -83,9 +87,15 @@ def check_slot(world: BlockWorld, layout: Layout, slot: Slot) -> SlotResult:
     if task.check == "next_to":
         ref = world.block_pose(slot.ref)
         start = next(p for p in layout.placements if p.block.id == slot.ref)
-        gap = polygon_gap(footprint(pose.pos, pose.quat, shape), footprint(ref.pos, ref.quat, world.block_shape[slot.ref]))
-        ok = (-0.003 <= gap <= 0.03 and abs(pose.pos[2] - 0.025) <= 0.01 and tilt <= MAX_TILT
-              and np.linalg.norm(ref.pos[:2] - np.asarray(start.pos[:2])) <= 0.02)
+        gap = polygon_gap(
+            footprint(pose.pos, pose.quat, shape), footprint(ref.pos, ref.quat, world.block_shape[slot.ref])
+        )
+        ok = (
+            -0.003 <= gap <= 0.03
+            and abs(pose.pos[2] - 0.025) <= 0.01
+            and tilt <= MAX_TILT
+            and np.linalg.norm(ref.pos[:2] - np.asarray(start.pos[:2])) <= 0.02
+        )
         err = float(np.linalg.norm(pose.pos - slot.pos))
         return SlotResult(slot.block, ok, err, np.degrees(yaw_error(yaw, slot.yaw, sym)))
     if task.check == "on_top":
@@ -93,9 +103,16 @@ def check_slot(world: BlockWorld, layout: Layout, slot: Slot) -> SlotResult:
         want_z = ref.pos[2] + SHAPES[world.block_shape[slot.ref]].half[2] + SHAPES[shape].half[2]
         xy = float(np.linalg.norm(pose.pos[:2] - ref.pos[:2]))
         yerr = yaw_error(yaw, float(ref.rpy[2]), 2)
-        ok = (xy <= task.pos_tol and abs(pose.pos[2] - want_z) <= 0.01 and yerr <= task.yaw_tol
-              and tilt <= MAX_TILT and slot.ref in world.contacts(slot.block))
-        return SlotResult(slot.block, ok, float(np.linalg.norm(pose.pos - [*ref.pos[:2], want_z])), np.degrees(yerr))
+        ok = (
+            xy <= task.pos_tol
+            and abs(pose.pos[2] - want_z) <= 0.01
+            and yerr <= task.yaw_tol
+            and tilt <= MAX_TILT
+            and slot.ref in world.contacts(slot.block)
+        )
+        return SlotResult(
+            slot.block, ok, float(np.linalg.norm(pose.pos - [*ref.pos[:2], want_z])), np.degrees(yerr)
+        )
     err = float(np.linalg.norm(pose.pos - slot.pos))
     from lerobot_env_gfvla.geometry import quat_from_rpy
 
@@ -106,9 +123,12 @@ def check_slot(world: BlockWorld, layout: Layout, slot: Slot) -> SlotResult:
 
 def goal_reached(world: BlockWorld, layout: Layout) -> tuple[bool, list[SlotResult]]:
     res = [check_slot(world, layout, s) for s in layout.slots]
-    held = any(world.carried.get(a) for a in world.carried) if world.agents == "hands" else \
-        any(world.held_by(s.block) for s in layout.slots) or any(
-            f"{a}_gripper" in world.contacts(s.block) for s in layout.slots for a in ("left", "right"))
+    held = (
+        any(world.carried.get(a) for a in world.carried)
+        if world.agents == "hands"
+        else any(world.held_by(s.block) for s in layout.slots)
+        or any(f"{a}_gripper" in world.contacts(s.block) for s in layout.slots for a in ("left", "right"))
+    )
     return all(r.ok for r in res) and not held, res
 
 
@@ -121,15 +141,21 @@ class Event:
     success: bool | None = None
 
     def to_dict(self) -> dict:
-        return {"t": round(self.t, 4), "kind": self.kind, "arm": self.arm, "object": self.object,
-                "success": bool(self.success) if self.success is not None else None}
+        return {
+            "t": round(self.t, 4),
+            "kind": self.kind,
+            "arm": self.arm,
+            "object": self.object,
+            "success": bool(self.success) if self.success is not None else None,
+        }
 
 
 @dataclass
 class SuccessTracker:
-    """Follows a running episode: holds the goal for hold_s, and logs grasp/place events from what the grippers
-    and the physics did (grasp = a closed gripper lifts the block >= 2 cm off its support; place = the gripper
-    opens while holding it; the place succeeds when the block then satisfies its slot check, 0.5 s later)."""
+    """Follows a running episode: holds the goal for hold_s, and logs grasp/place events from what the
+    grippers and the physics did (grasp = a closed gripper lifts the block >= 2 cm off its support; place =
+    the gripper opens while holding it; the place succeeds when the block then satisfies its slot check, 0.5 s
+    later)."""
 
     world: BlockWorld
     layout: Layout
@@ -192,6 +218,12 @@ class SuccessTracker:
         return self.success
 
     def pose_errors(self) -> list[dict]:
-        return [{"object": r.block, "pos_err_m": round(float(r.pos_err_m), 5),
-                 "rot_err_deg": None if not np.isfinite(r.rot_err_deg) else round(float(r.rot_err_deg), 3), "ok": bool(r.ok)}
-                for r in goal_reached(self.world, self.layout)[1]]
+        return [
+            {
+                "object": r.block,
+                "pos_err_m": round(float(r.pos_err_m), 5),
+                "rot_err_deg": None if not np.isfinite(r.rot_err_deg) else round(float(r.rot_err_deg), 3),
+                "ok": bool(r.ok),
+            }
+            for r in goal_reached(self.world, self.layout)[1]
+        ]

@@ -1,14 +1,15 @@
 """Tasks as data: which blocks, where each must end (slots), how success is judged, the instruction.
 
-A task name is `<base>[+<variation>...]`, e.g. `letter_L`, `tower_square+distractor`, `shape_prism+shifted_camera`.
-Variations: `distractor` (an extra block nobody needs), `shifted_camera` (cameras moved and tilted a few cm/deg),
-`fixed_init` (no per-seed randomization of the initial block poses; randomized is the default).
+A task name is `<base>[+<variation>...]`, e.g. `letter_L`, `tower_square+distractor`,
+`shape_prism+shifted_camera`. Variations: `distractor` (an extra block nobody needs), `shifted_camera`
+(cameras moved and tilted a few cm/deg), `fixed_init` (no per-seed randomization of the initial block poses;
+randomized is the default).
 """
 
 from __future__ import annotations
 
 import dataclasses
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -89,15 +90,25 @@ def _letter(blocks: list[tuple[str, float, float, float]], ax: float, ay: float)
 LETTERS = {
     "L": [("cuboid", 0.0, 0.075, 90.0), ("cube", 0.0, -0.01, 0.0), ("cuboid", 0.085, -0.01, 0.0)],
     "V": [("cube", 0.0, -0.01, 0.0), ("cuboid", -0.05, 0.085, 110.0), ("cuboid", 0.05, 0.085, 70.0)],
-    "R": [("cuboid", 0.0, 0.05, 90.0), ("cuboid", 0.0, 0.16, 90.0), ("cube", 0.065, 0.16, 0.0),
-          ("cuboid", 0.085, 0.035, -56.3)],
-    "M": [("cuboid", -0.13, 0.06, 90.0), ("cuboid", -0.05, 0.07, -70.0), ("cuboid", 0.05, 0.07, 70.0),
-          ("cuboid", 0.13, 0.06, 90.0)],
+    "R": [
+        ("cuboid", 0.0, 0.05, 90.0),
+        ("cuboid", 0.0, 0.16, 90.0),
+        ("cube", 0.065, 0.16, 0.0),
+        ("cuboid", 0.085, 0.035, -56.3),
+    ],
+    "M": [
+        ("cuboid", -0.13, 0.06, 90.0),
+        ("cuboid", -0.05, 0.07, -70.0),
+        ("cuboid", 0.05, 0.07, 70.0),
+        ("cuboid", 0.13, 0.06, 90.0),
+    ],
 }
 _PALETTE = ("red", "blue", "green", "yellow", "orange", "cyan", "pink", "brown")
 
 
-def _letter_task(letters: str, anchors: list[tuple[float, float]]) -> tuple[tuple[BlockSpec, ...], tuple[Slot, ...]]:
+def _letter_task(
+    letters: str, anchors: list[tuple[float, float]]
+) -> tuple[tuple[BlockSpec, ...], tuple[Slot, ...]]:
     slots: list[Slot] = []
     counts: dict[str, int] = {}
     for letter, (ax, ay) in zip(letters, anchors):
@@ -117,54 +128,96 @@ def _registry() -> dict[str, TaskSpec]:
     for shape, target in (("cube", (0.12, 0.12)), ("cuboid", (-0.12, 0.14)), ("prism", (0.0, 0.16))):
         bid = next(b.id for b in trio if b.shape == shape)
         t[f"shape_{shape}"] = TaskSpec(
-            f"shape_{shape}", "shape_generalization",
+            f"shape_{shape}",
+            "shape_generalization",
             f"Pick up the {SHAPE_WORDS[shape]} and place it at x = {target[0]:.2f} m, y = {target[1]:.2f} m.",
-            trio, (Slot(bid, (*target, _z(shape))),), check="location", yaw_tol=np.pi)
+            trio,
+            (Slot(bid, (*target, _z(shape))),),
+            check="location",
+            yaw_tol=np.pi,
+        )
     t["spatial_next_to"] = TaskSpec(
-        "spatial_next_to", "spatial_relation", "Place the long block next to the square block.",
+        "spatial_next_to",
+        "spatial_relation",
+        "Place the long block next to the square block.",
         (_b("blue_cuboid"), _b("red_cube"), _b("green_prism")),
-        (Slot("blue_cuboid", (0.0, 0.0, 0.0), 0.0, "red_cube"),), check="next_to")  # slot chosen per seed
+        (Slot("blue_cuboid", (0.0, 0.0, 0.0), 0.0, "red_cube"),),
+        check="next_to",
+    )  # slot chosen per seed
     t["pose_6d"] = TaskSpec(
-        "pose_6d", "absolute_pose",
+        "pose_6d",
+        "absolute_pose",
         "Place the long block at x = 0.05 m, y = 0.12 m, z = 0.025 m, roll 0, pitch 0, yaw 45 degrees.",
-        (_b("blue_cuboid"), _b("red_cube")), (Slot("blue_cuboid", (0.05, 0.12, 0.025), 45 * DEG),))
+        (_b("blue_cuboid"), _b("red_cube")),
+        (Slot("blue_cuboid", (0.05, 0.12, 0.025), 45 * DEG),),
+    )
     t["relative_above"] = TaskSpec(
-        "relative_above", "relative_pose", "Place the triangle block intersecting the cube from above.",
-        (_b("green_prism"), _b("red_cube")), (Slot("green_prism", (0.0, 0.0, 0.0), 0.0, "red_cube"),),
-        check="on_top", pos_tol=0.015)
+        "relative_above",
+        "relative_pose",
+        "Place the triangle block intersecting the cube from above.",
+        (_b("green_prism"), _b("red_cube")),
+        (Slot("green_prism", (0.0, 0.0, 0.0), 0.0, "red_cube"),),
+        check="on_top",
+        pos_tol=0.015,
+    )
     # The paper's assemblies.
     t["single_hand_move"] = TaskSpec(
-        "single_hand_move", "single_hand", "Move the red block to the marked spot with one hand.",
-        (_b("red_cube"),), (Slot("red_cube", (0.08, 0.1, 0.025)),), check="location", yaw_tol=np.pi,
-        single_arm=True)
+        "single_hand_move",
+        "single_hand",
+        "Move the red block to the marked spot with one hand.",
+        (_b("red_cube"),),
+        (Slot("red_cube", (0.08, 0.1, 0.025)),),
+        check="location",
+        yaw_tol=np.pi,
+        single_arm=True,
+    )
     for letter, ax in (("L", -0.05), ("V", 0.0), ("R", -0.04), ("M", 0.0)):
         blocks, slots = _letter_task(letter, [(ax, 0.04)])
-        t[f"letter_{letter}"] = TaskSpec(f"letter_{letter}", "letters", f"Build the letter {letter} with the blocks.",
-                                         blocks, slots)
+        t[f"letter_{letter}"] = TaskSpec(
+            f"letter_{letter}", "letters", f"Build the letter {letter} with the blocks.", blocks, slots
+        )
     blocks, slots = _letter_task("VLM", [(-0.30, 0.06), (-0.17, 0.06), (0.16, 0.06)])
     t["letters_VLM"] = TaskSpec("letters_VLM", "letters", "Spell VLM with the blocks.", blocks, slots)
     y = 0.12
     t["tower_square"] = TaskSpec(
-        "tower_square", "towers", "Stack the three square blocks into a tower.",
+        "tower_square",
+        "towers",
+        "Stack the three square blocks into a tower.",
         (_b("red_cube"), _b("blue_cube"), _b("green_cube")),
-        (Slot("red_cube", (0.0, y, 0.025)), Slot("blue_cube", (0.0, y, 0.075), 0.0, "red_cube"),
-         Slot("green_cube", (0.0, y, 0.125), 0.0, "blue_cube")), hold_s=1.0)
+        (
+            Slot("red_cube", (0.0, y, 0.025)),
+            Slot("blue_cube", (0.0, y, 0.075), 0.0, "red_cube"),
+            Slot("green_cube", (0.0, y, 0.125), 0.0, "blue_cube"),
+        ),
+        hold_s=1.0,
+    )
     t["tower_asymmetric"] = TaskSpec(
-        "tower_asymmetric", "towers",
+        "tower_asymmetric",
+        "towers",
         "Stack the square block on one end of the long block and put the triangle block on top.",
         (_b("blue_cuboid"), _b("red_cube"), _b("green_prism")),
-        (Slot("blue_cuboid", (0.0, y, 0.025)), Slot("red_cube", (0.025, y, 0.075), 0.0, "blue_cuboid"),
-         Slot("green_prism", (0.025, y, 0.12), 0.0, "red_cube")), hold_s=1.0)
+        (
+            Slot("blue_cuboid", (0.0, y, 0.025)),
+            Slot("red_cube", (0.025, y, 0.075), 0.0, "blue_cuboid"),
+            Slot("green_prism", (0.025, y, 0.12), 0.0, "red_cube"),
+        ),
+        hold_s=1.0,
+    )
     side = 0.07  # 2 cm between base cubes: the finger pads (1 cm thick) need the room
     h = side * np.sqrt(3) / 2
     t["tower_triangular_base"] = TaskSpec(
-        "tower_triangular_base", "towers",
+        "tower_triangular_base",
+        "towers",
         "Put three square blocks in a triangle and stack the fourth on top of them.",
         (_b("red_cube"), _b("blue_cube"), _b("green_cube"), _b("yellow_cube")),
-        (Slot("red_cube", (-side / 2, y - h / 3, 0.025)),
-         Slot("blue_cube", (side / 2, y - h / 3, 0.025), 0.0, "red_cube"),
-         Slot("green_cube", (0.0, y + 2 * h / 3, 0.025), 0.0, "blue_cube"),
-         Slot("yellow_cube", (0.0, y, 0.075), 0.0, "green_cube")), hold_s=1.0)
+        (
+            Slot("red_cube", (-side / 2, y - h / 3, 0.025)),
+            Slot("blue_cube", (side / 2, y - h / 3, 0.025), 0.0, "red_cube"),
+            Slot("green_cube", (0.0, y + 2 * h / 3, 0.025), 0.0, "blue_cube"),
+            Slot("yellow_cube", (0.0, y, 0.075), 0.0, "green_cube"),
+        ),
+        hold_s=1.0,
+    )
     return t
 
 
@@ -182,7 +235,9 @@ DISTRACTOR = BlockSpec("purple", "prism")
 def parse_task(name: str) -> tuple[TaskSpec, tuple[str, ...]]:
     base, *variations = str(name).split("+")
     if base not in TASKS:
-        raise GfvlaError(f"unknown task {base!r}; choose one of {sorted(TASKS)} (optionally +{'/+'.join(VARIATIONS)})")
+        raise GfvlaError(
+            f"unknown task {base!r}; choose one of {sorted(TASKS)} (optionally +{'/+'.join(VARIATIONS)})"
+        )
     for v in variations:
         if v not in VARIATIONS:
             raise GfvlaError(f"unknown variation {v!r} in task {name!r}; variations are {list(VARIATIONS)}")
@@ -225,7 +280,9 @@ def make_layout(name: str, seed: int) -> Layout:
         placements[k] = BlockPlacement(placements[k].block, (rx, ry, 0.0255), (0.0, 0.0, ryaw))
         mover = next(p for p in placements if p.block.id == task.slots[0].block)
         if task.check == "next_to":
-            side = 1.0 if mover.pos[0] > rx else -1.0  # beside the cube, on the side the long block comes from
+            side = (
+                1.0 if mover.pos[0] > rx else -1.0
+            )  # beside the cube, on the side the long block comes from
             off = np.array([np.cos(ryaw), np.sin(ryaw)]) * 0.085 * side
             slots = (dataclasses.replace(task.slots[0], pos=(rx + off[0], ry + off[1], 0.025), yaw=ryaw),)
         else:

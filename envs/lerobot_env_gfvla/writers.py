@@ -24,8 +24,13 @@ def write_depth_png(path: Path, depth_m: np.ndarray, max_m: float = 10.0) -> Non
 
 def calibration(cam: CameraSpec, width: int, height: int) -> dict:
     k = cam.intrinsics(width, height)
-    return {**k, "T_world_camera": cam.T_world_camera().round(6).tolist(), "depth_scale_m": 0.001,
-            "model": "pinhole", "frame_id": f"camera_{cam.name}"}
+    return {
+        **k,
+        "T_world_camera": cam.T_world_camera().round(6).tolist(),
+        "depth_scale_m": 0.001,
+        "model": "pinhole",
+        "frame_id": f"camera_{cam.name}",
+    }
 
 
 def write_json(path: Path, obj) -> None:
@@ -33,9 +38,20 @@ def write_json(path: Path, obj) -> None:
 
 
 def write_markers_yaml(path: Path, markers: list[Marker]) -> None:
-    doc = {"dictionary": ARUCO_DICT_NAME, "markers": [
-        {"id": m.id, "entity": m.entity, "kind": m.kind, "label": m.label, "size_m": round(m.size_m, 6),
-         "T_entity_marker": np.round(m.T_entity_marker, 6).tolist()} for m in markers]}
+    doc = {
+        "dictionary": ARUCO_DICT_NAME,
+        "markers": [
+            {
+                "id": m.id,
+                "entity": m.entity,
+                "kind": m.kind,
+                "label": m.label,
+                "size_m": round(m.size_m, 6),
+                "T_entity_marker": np.round(m.T_entity_marker, 6).tolist(),
+            }
+            for m in markers
+        ],
+    }
     path.write_text(yaml.safe_dump(doc, sort_keys=False))
 
 

@@ -5,8 +5,8 @@ scene graphs, segments, plans -> metrics against the exact ground truth, a paper
 summary table.
 
 Stage "sim" (when the simulated world, lerobot_env_gfvla, is installed): record a few human demonstrations and
-dual-arm robot trials in the MuJoCo block world, convert both into enriched LeRobot datasets (ArUco perception for
-the demos, the shipped topic map for the trials), validate them, and score the converted demos against the
+dual-arm robot trials in the MuJoCo block world, convert both into enriched LeRobot datasets (ArUco perception
+for the demos, the shipped topic map for the trials), validate them, and score the converted demos against the
 recordings' ground truth (detection, position error, GRA, TSA, PC, OA).
 """
 
@@ -26,15 +26,25 @@ from gfvla_data.errors import GfvlaError
 EXAMPLE_NOISE_M = 0.002
 EXAMPLE_DROP_RATE = 0.01
 SIM_TASK = "spatial_next_to"
-SIM_SIZE = ("640", "480")  # width, height of the recordings (ArUco needs ~15 px markers: 320x240 loses the side ones)
+SIM_SIZE = (
+    "640",
+    "480",
+)  # width, height of the recordings (ArUco needs ~15 px markers: 320x240 loses the side ones)
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("example", help="run the main job on built-in examples and print the metrics",
-                       description=__doc__.split("\n\n")[1] if __doc__ else None)
-    p.add_argument("--out", type=Path, default=Path("example_output"), help="output folder (replaced if it exists)")
+    p = sub.add_parser(
+        "example",
+        help="run the main job on built-in examples and print the metrics",
+        description=__doc__.split("\n\n")[1] if __doc__ else None,
+    )
+    p.add_argument(
+        "--out", type=Path, default=Path("example_output"), help="output folder (replaced if it exists)"
+    )
     p.add_argument("--seeds", type=int, default=3, help="synthetic demos per scenario (default 3)")
-    p.add_argument("--sim-task", default=SIM_TASK, help=f"simulated task for the sim stage (default {SIM_TASK})")
+    p.add_argument(
+        "--sim-task", default=SIM_TASK, help=f"simulated task for the sim stage (default {SIM_TASK})"
+    )
     p.add_argument("--sim-episodes", type=int, default=2, help="demos and trials recorded (default 2 each)")
     p.add_argument("--no-sim", action="store_true", help="run only the engine stage")
     p.set_defaults(func=run)
@@ -55,8 +65,11 @@ def run(args: argparse.Namespace) -> int:
         summary["sim"] = run_sim_stage(out / "sim", args.sim_task, args.sim_episodes)
     summary["seconds"] = round(time.perf_counter() - t0, 2)
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    print(f"\nwrote {out}/ (summary.json, engine/*/ graphs, plans, figures"
-          + (", sim/ recordings and datasets" if "sim" in summary else "") + f") in {summary['seconds']} s")
+    print(
+        f"\nwrote {out}/ (summary.json, engine/*/ graphs, plans, figures"
+        + (", sim/ recordings and datasets" if "sim" in summary else "")
+        + f") in {summary['seconds']} s"
+    )
     return 0
 
 
@@ -86,15 +99,57 @@ def run_sim_stage(out: Path, task: str, episodes: int) -> dict:
     w, h = SIM_SIZE
     t0 = time.perf_counter()
     n = str(episodes)
-    _gfvla("sim", "record-demos", "--task", task, "--episodes", n, "--out", str(out / "demos"), "--width", w,
-           "--height", h)
-    _gfvla("sim", "record-trials", "--task", task, "--episodes", n, "--out", str(out / "trials"), "--width", w,
-           "--height", h)
+    _gfvla(
+        "sim",
+        "record-demos",
+        "--task",
+        task,
+        "--episodes",
+        n,
+        "--out",
+        str(out / "demos"),
+        "--width",
+        w,
+        "--height",
+        h,
+    )
+    _gfvla(
+        "sim",
+        "record-trials",
+        "--task",
+        task,
+        "--episodes",
+        n,
+        "--out",
+        str(out / "trials"),
+        "--width",
+        w,
+        "--height",
+        h,
+    )
     recorded = time.perf_counter()
-    _gfvla("convert", "demos", str(out / "demos"), "--out", str(out / "demos_dataset"), "--repo-id",
-           "gfvla/example_demos", "--no-progress")
-    _gfvla("convert", "trials", str(out / "trials"), "--out", str(out / "trials_dataset"), "--repo-id",
-           "gfvla/example_trials", "--map", str(_recipe("gfvla_sim_trials.yaml")), "--no-progress")
+    _gfvla(
+        "convert",
+        "demos",
+        str(out / "demos"),
+        "--out",
+        str(out / "demos_dataset"),
+        "--repo-id",
+        "gfvla/example_demos",
+        "--no-progress",
+    )
+    _gfvla(
+        "convert",
+        "trials",
+        str(out / "trials"),
+        "--out",
+        str(out / "trials_dataset"),
+        "--repo-id",
+        "gfvla/example_trials",
+        "--map",
+        str(_recipe("gfvla_sim_trials.yaml")),
+        "--no-progress",
+    )
     converted = time.perf_counter()
     _gfvla("validate", str(out / "demos_dataset"), "--quiet")
     _gfvla("validate", str(out / "trials_dataset"), "--quiet")
@@ -102,9 +157,14 @@ def run_sim_stage(out: Path, task: str, episodes: int) -> dict:
     rows = score_dataset(out / "demos_dataset")
     print_table(rows)
     return {
-        "task": task, "episodes": episodes, "size": f"{w}x{h}",
-        "seconds": {"record": round(recorded - t0, 1), "convert": round(converted - recorded, 1),
-                    "validate_and_score": round(time.perf_counter() - converted, 1)},
+        "task": task,
+        "episodes": episodes,
+        "size": f"{w}x{h}",
+        "seconds": {
+            "record": round(recorded - t0, 1),
+            "convert": round(converted - recorded, 1),
+            "validate_and_score": round(time.perf_counter() - converted, 1),
+        },
         "demos": [r.to_dict() for r in rows],
         "mean": {k: float(np.mean([getattr(r, k) for r in rows])) for k in ("gra", "gra_exact", "tsa")},
     }
@@ -117,17 +177,26 @@ def _recipe(name: str) -> Path:
 
 
 def run_engine_stage(out: Path, seeds: int) -> dict:
-    from gfvla_data.evaluation import boundary_shifts, evaluate, format_shift_table, merge_shifts, shift_summary
+    from gfvla_data.evaluation import (
+        boundary_shifts,
+        evaluate,
+        format_shift_table,
+        merge_shifts,
+        shift_summary,
+    )
     from gfvla_data.graphs import build_graphs
     from gfvla_data.pipeline import analyze
-    from gfvla_viewer.plotting import curves_from_analysis, plot_figure
     from gfvla_data.scene_graph import write_graphs_jsonl
-    from gfvla_reproduce.synthetic import SCENARIOS, make_demo
     from gfvla_data.tracks import write_tracks
+    from gfvla_reproduce.synthetic import SCENARIOS, make_demo
+    from gfvla_viewer.plotting import curves_from_analysis, plot_figure
 
     out.mkdir(parents=True)
-    print(f"engine: {len(SCENARIOS)} synthetic scenarios x {seeds} seeds, noise {EXAMPLE_NOISE_M * 1000:g} mm, "
-          f"{EXAMPLE_DROP_RATE:.0%} dropped frames", file=sys.stderr)
+    print(
+        f"engine: {len(SCENARIOS)} synthetic scenarios x {seeds} seeds, noise {EXAMPLE_NOISE_M * 1000:g} mm, "
+        f"{EXAMPLE_DROP_RATE:.0%} dropped frames",
+        file=sys.stderr,
+    )
     rows, shifts = [], []
     for scenario in SCENARIOS:
         scores = []
@@ -145,7 +214,9 @@ def run_engine_stage(out: Path, seeds: int) -> dict:
                 write_graphs_jsonl(truth, d / "truth_graphs.jsonl")
                 (d / "segments.json").write_text(json.dumps(analysis.segmentation.to_dict(), indent=2))
                 (d / "plan.json").write_text(json.dumps(analysis.plan.to_dict(), indent=2))
-                plot_figure(curves_from_analysis(analysis, title=f"{scenario}: {demo.instruction}"), d / "figure.png")
+                plot_figure(
+                    curves_from_analysis(analysis, title=f"{scenario}: {demo.instruction}"), d / "figure.png"
+                )
         row = {"scenario": scenario, **{k: float(np.mean([s[k] for s in scores])) for k in scores[0]}}
         rows.append(row)
     overall = {k: float(np.mean([r[k] for r in rows])) for k in rows[0] if k != "scenario"}
@@ -153,16 +224,33 @@ def run_engine_stage(out: Path, seeds: int) -> dict:
     pooled = merge_shifts(shifts)
     print("\nwhere frame-exact errors are: boundary shifts against the ground truth, all synthetic demos")
     print(format_shift_table(pooled))
-    return {"noise_m": EXAMPLE_NOISE_M, "drop_rate": EXAMPLE_DROP_RATE, "seeds": seeds, "scenarios": rows,
-            "mean": overall, "boundary_shifts": shift_summary(pooled)}
+    return {
+        "noise_m": EXAMPLE_NOISE_M,
+        "drop_rate": EXAMPLE_DROP_RATE,
+        "seeds": seeds,
+        "scenarios": rows,
+        "mean": overall,
+        "boundary_shifts": shift_summary(pooled),
+    }
 
 
 def _print_table(rows: list[dict], overall: dict) -> None:
-    cols = [("GRA", "gra"), ("GRA exact", "gra_exact"), ("TSA", "tsa"), ("F1@10", "f1_10"), ("F1@25", "f1_25"),
-            ("F1@50", "f1_50"), ("Edit", "edit"), ("PC", "pc"), ("OA", "oa")]
+    cols = [
+        ("GRA", "gra"),
+        ("GRA exact", "gra_exact"),
+        ("TSA", "tsa"),
+        ("F1@10", "f1_10"),
+        ("F1@25", "f1_25"),
+        ("F1@50", "f1_50"),
+        ("Edit", "edit"),
+        ("PC", "pc"),
+        ("OA", "oa"),
+    ]
     head = f"{'scenario':16s}" + "".join(f"{c:>10s}" for c, _ in cols)
     print(head)
     print("-" * len(head))
     for r in rows + [{"scenario": "mean", **overall}]:
-        print(f"{r['scenario']:16s}" + "".join(
-            f"{r[k]:10.1f}" if k == "edit" else f"{r[k]:10.3f}" for _, k in cols))
+        print(
+            f"{r['scenario']:16s}"
+            + "".join(f"{r[k]:10.1f}" if k == "edit" else f"{r[k]:10.3f}" for _, k in cols)
+        )

@@ -19,15 +19,23 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "(.parquet or .csv, see docs/engine.md) and write one scene graph per frame as JSON lines.",
     )
     p.add_argument("tracks", type=Path, help="tracks file (.parquet or .csv)")
-    p.add_argument("--out", type=Path, required=True, help="output JSON-lines file, one scene graph per frame")
-    p.add_argument("--segments", type=Path, help="also write primitives and subtasks as JSON (gfvla.segments/1)")
+    p.add_argument(
+        "--out", type=Path, required=True, help="output JSON-lines file, one scene graph per frame"
+    )
+    p.add_argument(
+        "--segments", type=Path, help="also write primitives and subtasks as JSON (gfvla.segments/1)"
+    )
     p.add_argument("--plan", type=Path, help="also write the chain-of-thought plan as JSON (gfvla.plan/1)")
     p.add_argument("--plot", type=Path, help="also draw the paper-style figure as a PNG")
     p.add_argument("--config", type=Path, help="engine config (YAML or JSON) overriding the defaults")
     p.add_argument("--resample-fps", type=float, help="resample the tracks to this constant fps first")
     p.add_argument("--instruction", default="", help="task instruction recorded in the plan")
-    p.add_argument("--truth", type=Path, help="ground-truth graphs (.jsonl, e.g. from 'gfvla tracks synth --truth'): "
-                   "print GRA (lenient and frame-exact) and where boundaries are off")
+    p.add_argument(
+        "--truth",
+        type=Path,
+        help="ground-truth graphs (.jsonl, e.g. from 'gfvla tracks synth --truth'): "
+        "print GRA (lenient and frame-exact) and where boundaries are off",
+    )
     p.add_argument("--force", action="store_true", help="overwrite existing outputs")
     p.set_defaults(func=run)
 
@@ -35,9 +43,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from gfvla_data.config import EngineConfig
     from gfvla_data.pipeline import analyze
-    from gfvla_viewer.plotting import curves_from_analysis, plot_figure
     from gfvla_data.scene_graph import write_graphs_jsonl
     from gfvla_data.tracks import read_tracks, resample_tracks
+    from gfvla_viewer.plotting import curves_from_analysis, plot_figure
 
     outputs = [p for p in (args.out, args.segments, args.plan, args.plot) if p is not None]
     for p in outputs:
@@ -49,7 +57,9 @@ def run(args: argparse.Namespace) -> int:
         raise GfvlaError("--out, --segments, --plan and --plot must be different files")
     cfg = EngineConfig.from_file(args.config) if args.config else EngineConfig()
     if args.truth is not None and not args.truth.is_file():
-        raise GfvlaError(f"{args.truth}: no such file; pass the ground-truth graphs (.jsonl) or leave out --truth")
+        raise GfvlaError(
+            f"{args.truth}: no such file; pass the ground-truth graphs (.jsonl) or leave out --truth"
+        )
     t0 = time.perf_counter()
     tracks = read_tracks(args.tracks)
     if args.resample_fps:
@@ -63,9 +73,13 @@ def run(args: argparse.Namespace) -> int:
     if args.plot:
         plot_figure(curves_from_analysis(analysis, title=args.instruction or args.tracks.name), args.plot)
     seg = analysis.segmentation
-    print(f"{args.tracks}: {tracks.num_frames} frames at {tracks.fps:g} fps, {len(tracks.entities)} entities -> "
-          f"{args.out} ({len(seg.primitives)} primitives, {len(seg.subtasks)} subtasks) in "
-          f"{time.perf_counter() - t0:.2f} s", file=sys.stderr)
+    print(
+        f"{args.tracks}: {tracks.num_frames} frames at {tracks.fps:g} fps, {len(tracks.entities)} entities "
+        "-> "
+        f"{args.out} ({len(seg.primitives)} primitives, {len(seg.subtasks)} subtasks) in "
+        f"{time.perf_counter() - t0:.2f} s",
+        file=sys.stderr,
+    )
     if args.truth:
         _print_accuracy(analysis, args.truth)
     return 0
@@ -80,7 +94,9 @@ def _print_accuracy(analysis, truth_path: Path) -> None:
     half = analysis.features.window // 2
     lenient = metrics.graph_accuracy(analysis.graphs, truth, time_tol_frames=half)
     exact = metrics.graph_accuracy(analysis.graphs, truth)
-    print(f"against {truth_path}: GRA {lenient:.3f} (edges within {half} frames), frame-exact GRA {exact:.3f}")
+    print(
+        f"against {truth_path}: GRA {lenient:.3f} (edges within {half} frames), frame-exact GRA {exact:.3f}"
+    )
     print(format_shift_table(boundary_shifts(analysis.graphs, truth, 2 * half)))
 
 

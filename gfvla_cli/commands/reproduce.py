@@ -1,5 +1,5 @@
-"""`gfvla reproduce --out DIR [--quick]`: the paper's four experiments re-run in the block world (tables, JSON,
-figures). The experiments live in `gfvla_reproduce`; this module only parses arguments and writes the outputs."""
+"""`gfvla reproduce --out DIR [--quick]`: the paper's four experiments re-run in the block world (tables,
+JSON, figures). The experiments live in `gfvla_reproduce`; this module only parses arguments and writes the outputs."""
 
 from __future__ import annotations
 
@@ -16,30 +16,54 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "reproduce",
         help="re-run the paper's Exp I-IV and ablations in the simulated block world",
-        description="Record simulated human demos of the paper's tasks, convert them, score graphs, segments and "
-        "plans against ground truth (Exp I, II), execute each task's demo plan with the dual-arm robot in its own "
+        description="Record simulated human demos of the paper's tasks, convert them, score graphs, segments "
+        "and "
+        "plans against ground truth (Exp I, II), execute each task's demo plan with the dual-arm robot in "
+        "its own "
         "and in new layouts (Exp III, IV) with ablations, and write DIR/tables.md, DIR/results.json, "
-        "DIR/figures/*.png (the demos and datasets stay under DIR/work/). --quick fits in about 30 minutes on 2 cores; "
+        "DIR/figures/*.png (the demos and datasets stay under DIR/work/). --quick fits in about 30 minutes "
+        "on 2 cores; "
         "--policy-plans adds the GF-VLA policy's generated plans (one lerobot-train run per variant).",
     )
     p.add_argument("--out", type=Path, required=True, help="new output folder (must not exist)")
-    p.add_argument("--quick", action="store_true", help="1 demo per task, 3 new layouts (ablations in 1), no "
-                   "literal-rules conversion; default (full): 3 demos per task, 10 new layouts (ablations in 3), "
-                   "literal rules")
-    p.add_argument("--perception", choices=["exact", "aruco"], default="exact",
-                   help="exact: the recordings' tracks through the tracks back-end (default); aruco: markers in "
-                        "640x480 RGB-D video (slower)")
+    p.add_argument(
+        "--quick",
+        action="store_true",
+        help="1 demo per task, 3 new layouts (ablations in 1), no "
+        "literal-rules conversion; default (full): 3 demos per task, 10 new layouts (ablations in 3), "
+        "literal rules",
+    )
+    p.add_argument(
+        "--perception",
+        choices=["exact", "aruco"],
+        default="exact",
+        help="exact: the recordings' tracks through the tracks back-end (default); aruco: markers in "
+        "640x480 RGB-D video (slower)",
+    )
     p.add_argument("--new-layouts", type=int, default=None, help="new layouts per task (quick 3, full 10)")
-    p.add_argument("--demos-per-task", type=int, default=None, help="demos per task for Exp I/II (quick 1, full 3)")
+    p.add_argument(
+        "--demos-per-task", type=int, default=None, help="demos per task for Exp I/II (quick 1, full 3)"
+    )
     p.add_argument("--tasks", nargs="+", default=None, help="a subset of the experiments' tasks")
-    p.add_argument("--policy-plans", action="store_true",
-                   help="Exp II also for the GF-VLA policy: train it (lerobot-train, a tiny in-code config) on the "
-                   "converted demos once per variant (full, no graph, no CoT, single head), generate a plan per demo "
-                   "with its LLM head, score PC/OA/VC and execute each task's plan like the rule planner's")
-    p.add_argument("--policy-steps", type=int, default=None,
-                   help="lerobot-train steps per policy variant (quick 200, full 1000; the plan head gets half)")
-    p.add_argument("--policy-variants", nargs="+", default=None,
-                   help="a subset of the policy variants: gfvla no_graph no_cot single_head")
+    p.add_argument(
+        "--policy-plans",
+        action="store_true",
+        help="Exp II also for the GF-VLA policy: train it (lerobot-train, a tiny in-code config) on the "
+        "converted demos once per variant (full, no graph, no CoT, single head), generate a plan per demo "
+        "with its LLM head, score PC/OA/VC and execute each task's plan like the rule planner's",
+    )
+    p.add_argument(
+        "--policy-steps",
+        type=int,
+        default=None,
+        help="lerobot-train steps per policy variant (quick 200, full 1000; the plan head gets half)",
+    )
+    p.add_argument(
+        "--policy-variants",
+        nargs="+",
+        default=None,
+        help="a subset of the policy variants: gfvla no_graph no_cot single_head",
+    )
     p.set_defaults(func=run)
 
 

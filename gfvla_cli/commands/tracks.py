@@ -10,17 +10,23 @@ from gfvla_data.errors import GfvlaError
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("tracks", help="check, resample or generate tracks files",
-                       description="Tools for the engine's tracks format (docs/engine.md, 'Tracks format').")
+    p = sub.add_parser(
+        "tracks",
+        help="check, resample or generate tracks files",
+        description="Tools for the engine's tracks format (docs/engine.md, 'Tracks format').",
+    )
     tsub = p.add_subparsers(dest="tracks_command", metavar="ACTION", required=True)
 
     c = tsub.add_parser("check", help="validate a tracks file and print a summary as JSON")
     c.add_argument("tracks", type=Path)
     c.set_defaults(func=run_check)
 
-    r = tsub.add_parser("resample", help="resample a tracks file onto a constant fps grid",
-                        description="Linear interpolation for positions, slerp for orientations; grid times whose "
-                        "neighbouring valid samples are more than --max-gap apart stay masked (never invented).")
+    r = tsub.add_parser(
+        "resample",
+        help="resample a tracks file onto a constant fps grid",
+        description="Linear interpolation for positions, slerp for orientations; grid times whose "
+        "neighbouring valid samples are more than --max-gap apart stay masked (never invented).",
+    )
     r.add_argument("tracks", type=Path)
     r.add_argument("--fps", type=float, required=True)
     r.add_argument("--out", type=Path, required=True)
@@ -28,9 +34,14 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--force", action="store_true")
     r.set_defaults(func=run_resample)
 
-    s = tsub.add_parser("synth", help="write a synthetic demo's tracks (and its ground truth) for trying the engine")
-    s.add_argument("scenario", help="pick_place | pass_by | resting_hand | stacking | two_hands | tower_of_three | "
-                   "handover_place | handover_direct | slow_place | regrasp | push")
+    s = tsub.add_parser(
+        "synth", help="write a synthetic demo's tracks (and its ground truth) for trying the engine"
+    )
+    s.add_argument(
+        "scenario",
+        help="pick_place | pass_by | resting_hand | stacking | two_hands | tower_of_three | "
+        "handover_place | handover_direct | slow_place | regrasp | push",
+    )
     s.add_argument("--out", type=Path, required=True, help="tracks file (.parquet or .csv)")
     s.add_argument("--truth", type=Path, help="also write ground-truth graphs (.jsonl) here")
     s.add_argument("--seed", type=int, default=0)
@@ -50,10 +61,19 @@ def run_check(args) -> int:
 
     t = read_tracks(args.tracks)
     summary = {
-        "file": str(args.tracks), "frames": t.num_frames, "fps": round(t.fps, 6),
+        "file": str(args.tracks),
+        "frames": t.num_frames,
+        "fps": round(t.fps, 6),
         "duration_s": round(float(t.timestamp[-1] - t.timestamp[0]), 6),
-        "entities": [{"entity": e.name, "kind": e.kind, "label": e.label,
-                      "valid_fraction": round(float(t.valid[:, j].mean()), 4)} for j, e in enumerate(t.entities)],
+        "entities": [
+            {
+                "entity": e.name,
+                "kind": e.kind,
+                "label": e.label,
+                "valid_fraction": round(float(t.valid[:, j].mean()), 4),
+            }
+            for j, e in enumerate(t.entities)
+        ],
     }
     print(json.dumps(summary))
     return 0
@@ -72,8 +92,8 @@ def run_resample(args) -> int:
 def run_synth(args) -> int:
     from gfvla_data.graphs import build_graphs
     from gfvla_data.scene_graph import write_graphs_jsonl
-    from gfvla_reproduce.synthetic import make_demo
     from gfvla_data.tracks import write_tracks
+    from gfvla_reproduce.synthetic import make_demo
 
     _check_out(args.out, args.force)
     if args.truth:

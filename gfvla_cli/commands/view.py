@@ -26,12 +26,20 @@ on headless machines too.
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("view", help="browse episodes, scene graphs and information curves in rerun",
-                       description=VIEW_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = sub.add_parser(
+        "view",
+        help="browse episodes, scene graphs and information curves in rerun",
+        description=VIEW_HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("dataset", type=Path, help="LeRobot v3 dataset root (the folder holding meta/info.json)")
-    p.add_argument("--episode", type=int, nargs="+", default=[0], metavar="N", help="episode index(es) (default 0)")
+    p.add_argument(
+        "--episode", type=int, nargs="+", default=[0], metavar="N", help="episode index(es) (default 0)"
+    )
     out = p.add_mutually_exclusive_group()
-    out.add_argument("--save", type=Path, metavar="FILE.rrd", help="write a .rrd file (see the default above)")
+    out.add_argument(
+        "--save", type=Path, metavar="FILE.rrd", help="write a .rrd file (see the default above)"
+    )
     out.add_argument("--spawn", action="store_true", help="stream into a local rerun viewer")
     out.add_argument("--serve", action="store_true", help="serve over gRPC + web viewer until Ctrl-C")
     p.add_argument("--grpc-port", type=int, help="with --serve (default rerun's 9876)")
@@ -40,10 +48,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
 
-    q = sub.add_parser("plot", help="draw the paper-style figure of one episode of a converted dataset",
-                       description="The figure of `gfvla graph --plot` (HO mutual information and distance, OO "
-                       "distance entropy and distance, the coloured segmentation bar), drawn from the gf.* "
-                       "columns of a dataset written by `gfvla convert`.")
+    q = sub.add_parser(
+        "plot",
+        help="draw the paper-style figure of one episode of a converted dataset",
+        description="The figure of `gfvla graph --plot` (HO mutual information and distance, OO "
+        "distance entropy and distance, the coloured segmentation bar), drawn from the gf.* "
+        "columns of a dataset written by `gfvla convert`.",
+    )
     q.add_argument("dataset", type=Path, help="gfvla-enriched LeRobot v3 dataset root")
     q.add_argument("--episode", type=int, required=True, metavar="N")
     q.add_argument("--out", type=Path, required=True, metavar="FIG.png")
@@ -59,23 +70,24 @@ def default_save_path(name: str, episodes: list[int]) -> Path:
 
 
 def run(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
     from tqdm import tqdm
 
+    from gfvla_conversion.hub.dataset_source import resolve_dataset
     from gfvla_viewer import output
     from gfvla_viewer.log_episode import log_episode, new_recording
     from gfvla_viewer.reader import open_dataset, read_episode
-
-    from dataclasses import replace
-
-    from gfvla_conversion.hub.dataset_source import resolve_dataset
 
     source = resolve_dataset(args.dataset)  # a folder, or a Hub repo id read through LeRobot's cache
     meta = replace(open_dataset(source.root), name=source.name)
     episodes = list(dict.fromkeys(args.episode))
     for n in episodes:  # all checked before anything is written
         if not 0 <= n < meta.total_episodes:
-            raise GfvlaError(f"--episode {n}: {args.dataset} has {meta.total_episodes} episodes "
-                             f"(0..{meta.total_episodes - 1}); pick one of those")
+            raise GfvlaError(
+                f"--episode {n}: {args.dataset} has {meta.total_episodes} episodes "
+                f"(0..{meta.total_episodes - 1}); pick one of those"
+            )
     path = None
     if not (args.spawn or args.serve):
         path = args.save or default_save_path(meta.name, episodes)
@@ -88,6 +100,7 @@ def run(args: argparse.Namespace) -> int:
         def log(rec):
             log_episode(rec, read_episode(meta, n), progress=progress)
             bar.update(1)
+
         return log
 
     recordings = [(new_recording(meta.name, n), logger(n)) for n in episodes]
@@ -97,15 +110,18 @@ def run(args: argparse.Namespace) -> int:
         output.serve(recordings, args.grpc_port, args.web_port)
     else:
         output.save(recordings, path)
-        print(f"{args.dataset}: {len(episodes)} episode(s) -> {path} in {time.perf_counter() - t0:.1f} s; "
-              f"open it with: rerun {path}", file=sys.stderr)
+        print(
+            f"{args.dataset}: {len(episodes)} episode(s) -> {path} in {time.perf_counter() - t0:.1f} s; "
+            f"open it with: rerun {path}",
+            file=sys.stderr,
+        )
     bar.close()
     return 0
 
 
 def run_plot(args: argparse.Namespace) -> int:
-    from gfvla_viewer.plotting import plot_figure
     from gfvla_viewer.curves import curves_from_episode
+    from gfvla_viewer.plotting import plot_figure
     from gfvla_viewer.reader import open_dataset, read_episode
 
     out = args.out

@@ -1,5 +1,5 @@
-"""The `gfvla` CLI's engine commands (graph, tracks, example), in-process through `main(argv)`, plus one run of the
-installed console script."""
+"""The `gfvla` CLI's engine commands (graph, tracks, example), in-process through `main(argv)`, plus one run
+of the installed console script."""
 
 import argparse
 import json
@@ -39,22 +39,47 @@ def synth(tmp_path_factory) -> Path:
     """A noisy pick-and-place tracks file written by `gfvla tracks synth`."""
     d = tmp_path_factory.mktemp("synth")
     out = d / "pick_place.parquet"
-    assert main(["tracks", "synth", "pick_place", "--out", str(out), "--truth", str(d / "truth.jsonl"),
-                 "--noise", "0.002", "--drop", "0.01", "--seed", "1"]) == 0
+    assert (
+        main(
+            [
+                "tracks",
+                "synth",
+                "pick_place",
+                "--out",
+                str(out),
+                "--truth",
+                str(d / "truth.jsonl"),
+                "--noise",
+                "0.002",
+                "--drop",
+                "0.01",
+                "--seed",
+                "1",
+            ]
+        )
+        == 0
+    )
     return out
 
 
 @pytest.fixture(scope="module")
 def graph_run(synth, tmp_path_factory) -> dict[str, Path]:
     d = tmp_path_factory.mktemp("graph")
-    paths = {k: d / n for k, n in [("out", "graphs.jsonl"), ("segments", "segments.json"), ("plan", "plan.json"),
-                                   ("plot", "figure.png")]}
+    paths = {
+        k: d / n
+        for k, n in [
+            ("out", "graphs.jsonl"),
+            ("segments", "segments.json"),
+            ("plan", "plan.json"),
+            ("plot", "figure.png"),
+        ]
+    }
     argv = ["graph", str(synth)] + [x for k, p in paths.items() for x in (f"--{k}", str(p))]
     assert main(argv + ["--instruction", "place the red cube next to the blue cuboid"]) == 0
     return paths
 
 
-# ---------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # Help
 
 
@@ -70,8 +95,14 @@ def _subcommand_paths(parser: argparse.ArgumentParser, prefix=()) -> list[tuple[
 
 def test_help_of_every_subcommand(capsys):
     paths = _subcommand_paths(build_parser())
-    for needed in [("graph",), ("example",), ("tracks",), ("tracks", "check"), ("tracks", "resample"),
-                   ("tracks", "synth")]:
+    for needed in [
+        ("graph",),
+        ("example",),
+        ("tracks",),
+        ("tracks", "check"),
+        ("tracks", "resample"),
+        ("tracks", "synth"),
+    ]:
         assert needed in paths
     for argv in [(), *paths]:
         with pytest.raises(SystemExit) as info:
@@ -86,7 +117,7 @@ def test_no_command_prints_help_and_returns_2(capsys):
     assert "COMMAND" in capsys.readouterr().out
 
 
-# ---------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # gfvla graph
 
 
@@ -110,7 +141,9 @@ def test_graph_writes_one_valid_graph_per_frame(synth, graph_run):
 
 def test_graph_segments_and_plan(synth, graph_run):
     seg = json.loads(graph_run["segments"].read_text())
-    assert seg["schema"] == "gfvla.segments/1" and seg["num_frames"] == 196 and seg["fps"] == pytest.approx(30.0)
+    assert (
+        seg["schema"] == "gfvla.segments/1" and seg["num_frames"] == 196 and seg["fps"] == pytest.approx(30.0)
+    )
     assert len(seg["subtasks"]) == 1 and seg["primitives"]
     plan = json.loads(graph_run["plan"].read_text())
     assert plan["schema"] == PLAN_SCHEMA == "gfvla.plan/1"
@@ -119,7 +152,9 @@ def test_graph_segments_and_plan(synth, graph_run):
     pick, place = plan["steps"]
     assert pick["param"] == {"left": None, "right": "red_cube"}
     assert place["param"]["left"] is None
-    assert place["param"]["right"]["object"] == "red_cube" and place["param"]["right"]["target"] == "blue_cuboid"
+    assert (
+        place["param"]["right"]["object"] == "red_cube" and place["param"]["right"]["target"] == "blue_cuboid"
+    )
     assert len(place["param"]["right"]["pose"]) == 6
     assert all(s["reason"] and s["verify"] for s in plan["steps"]) and plan["final_analysis"]
     Plan.from_dict(plan, where=str(graph_run["plan"]))  # the shape an LLM planner must also produce
@@ -139,8 +174,11 @@ def test_graph_refuses_existing_outputs_without_force(synth, graph_run, capsys, 
     for key in ("out", "segments", "plan", "plot"):
         before = graph_run[key].read_bytes()
         out = tmp_path / "g.jsonl" if key != "out" else graph_run["out"]
-        argv = ["graph", synth, "--out", out, f"--{key}", graph_run[key]] if key != "out" else \
-            ["graph", synth, "--out", out]
+        argv = (
+            ["graph", synth, "--out", out, f"--{key}", graph_run[key]]
+            if key != "out"
+            else ["graph", synth, "--out", out]
+        )
         fails(argv, capsys, graph_run[key], "exists", "--force")
         assert graph_run[key].read_bytes() == before
         assert not (tmp_path / "g.jsonl").exists()  # nothing was written before refusing
@@ -156,22 +194,40 @@ def test_graph_force_overwrites(synth, tmp_path, capsys):
 
 def test_graph_bad_tracks_file(tmp_path, capsys):
     bad = tmp_path / "bad.csv"
-    bad.write_text("frame_index,timestamp,entity,kind,label,x,y,z,roll,pitch,yaw\n"
-                   "0,0.0,left_hand,hand,hand,0.1,0.2,0.1,0,0,0\n"
-                   "1,0.033,left_hand,hand,hand,nan,0.2,0.1,0,0,0\n")
-    fails(["graph", bad, "--out", tmp_path / "g.jsonl"], capsys, bad, "'left_hand'", "frame 1", "x is NaN/inf")
+    bad.write_text(
+        "frame_index,timestamp,entity,kind,label,x,y,z,roll,pitch,yaw\n"
+        "0,0.0,left_hand,hand,hand,0.1,0.2,0.1,0,0,0\n"
+        "1,0.033,left_hand,hand,hand,nan,0.2,0.1,0,0,0\n"
+    )
+    fails(
+        ["graph", bad, "--out", tmp_path / "g.jsonl"], capsys, bad, "'left_hand'", "frame 1", "x is NaN/inf"
+    )
     assert not (tmp_path / "g.jsonl").exists()
-    fails(["graph", tmp_path / "absent.parquet", "--out", tmp_path / "g.jsonl"], capsys, "absent.parquet",
-          "no such file")
+    fails(
+        ["graph", tmp_path / "absent.parquet", "--out", tmp_path / "g.jsonl"],
+        capsys,
+        "absent.parquet",
+        "no such file",
+    )
 
 
 def test_graph_config_errors(synth, tmp_path, capsys):
     cfg = tmp_path / "engine.yaml"
     cfg.write_text("window_s: 0.5\nwindow_lenght: 2\n")
-    fails(["graph", synth, "--out", tmp_path / "g.jsonl", "--config", cfg], capsys, cfg, "'window_lenght'",
-          "known options")
+    fails(
+        ["graph", synth, "--out", tmp_path / "g.jsonl", "--config", cfg],
+        capsys,
+        cfg,
+        "'window_lenght'",
+        "known options",
+    )
     cfg.write_text("mi_threshold: -1\n")
-    fails(["graph", synth, "--out", tmp_path / "g.jsonl", "--config", cfg], capsys, "mi_threshold", "out of range")
+    fails(
+        ["graph", synth, "--out", tmp_path / "g.jsonl", "--config", cfg],
+        capsys,
+        "mi_threshold",
+        "out of range",
+    )
     assert not (tmp_path / "g.jsonl").exists()
 
 
@@ -191,7 +247,7 @@ def test_graph_output_path_errors(synth, tmp_path, capsys):
     fails(["graph", synth, "--out", same, "--plan", same], capsys, "must be different files")
 
 
-# ---------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # gfvla tracks
 
 
@@ -199,7 +255,9 @@ def test_tracks_check_prints_json(synth, capsys):
     capsys.readouterr()
     assert main(["tracks", "check", str(synth)]) == 0
     summary = json.loads(capsys.readouterr().out)
-    assert summary["file"] == str(synth) and summary["frames"] == 196 and summary["fps"] == pytest.approx(30.0)
+    assert (
+        summary["file"] == str(synth) and summary["frames"] == 196 and summary["fps"] == pytest.approx(30.0)
+    )
     assert summary["duration_s"] == pytest.approx(195 / 30)
     ents = {e["entity"]: e for e in summary["entities"]}
     assert set(ents) == {"left_hand", "right_hand", "red_cube", "blue_cuboid", "green_prism"}
@@ -213,7 +271,9 @@ def test_tracks_errors(synth, tmp_path, capsys):
     bad = tmp_path / "bad.parquet"
     bad.write_bytes(b"not parquet")
     fails(["tracks", "check", bad], capsys, bad, "cannot be read as parquet")
-    fails(["tracks", "synth", "juggling", "--out", tmp_path / "t.parquet"], capsys, "'juggling'", "pick_place")
+    fails(
+        ["tracks", "synth", "juggling", "--out", tmp_path / "t.parquet"], capsys, "'juggling'", "pick_place"
+    )
     fails(["tracks", "synth", "pick_place", "--out", synth], capsys, synth, "exists")
     fails(["tracks", "resample", synth, "--fps", "15", "--out", synth], capsys, "exists")
 
@@ -225,7 +285,7 @@ def test_tracks_resample(synth, tmp_path, capsys):
     assert t.fps == pytest.approx(10.0) and t.num_frames == 66 and t.names == read_tracks(synth).names
 
 
-# ---------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # gfvla example
 
 
@@ -275,12 +335,14 @@ def test_example_refuses_a_foreign_folder_and_bad_seeds(tmp_path, capsys):
     fails(["example", "--seeds", "0", "--out", tmp_path / "x"], capsys, "--seeds 0")
 
 
-# ---------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # The installed console script
 
 
 def test_console_script(synth):
     assert GFVLA.exists(), GFVLA
-    ok = subprocess.run([str(GFVLA), "tracks", "check", str(synth)], capture_output=True, text=True, timeout=120)
+    ok = subprocess.run(
+        [str(GFVLA), "tracks", "check", str(synth)], capture_output=True, text=True, timeout=120
+    )
     assert ok.returncode == 0, ok.stderr
     assert json.loads(ok.stdout)["frames"] == 196

@@ -1,5 +1,5 @@
-"""What a conversion tells its user: entities found on too few frames (console and report), after Ctrl-C how to
-continue, and nothing of the libraries' own progress bars or encoder statistics."""
+"""What a conversion tells its user: entities found on too few frames (console and report), after Ctrl-C how
+to continue, and nothing of the libraries' own progress bars or encoder statistics."""
 
 from __future__ import annotations
 
@@ -13,18 +13,24 @@ import time
 import pytest
 
 from fixtures.cli import cli
-from gfvla_conversion.run.detection_report import LOW_DETECTION, low_detection, warning_lines
 from fixtures.sources import TOPIC_MAP, make_bags
+from gfvla_conversion.run.detection_report import LOW_DETECTION, low_detection, warning_lines
 
 pytestmark = pytest.mark.timeout(300)
 
 
 def test_low_detection_rows_and_lines():
-    rows = low_detection([{"index": 1, "source": "b.mcap", "detection_rate": {"hand": 1.0, "block": 0.48}},
-                          {"index": 0, "source": "a.mcap", "detection_rate": {"block": 0.0, "cube": LOW_DETECTION}}])
+    rows = low_detection(
+        [
+            {"index": 1, "source": "b.mcap", "detection_rate": {"hand": 1.0, "block": 0.48}},
+            {"index": 0, "source": "a.mcap", "detection_rate": {"block": 0.0, "cube": LOW_DETECTION}},
+        ]
+    )
     assert [(r["source"], r["entity"]) for r in rows] == [("a.mcap", "block"), ("b.mcap", "block")]
     lines = warning_lines(rows)
-    assert lines[1].startswith("warning: b.mcap: block found on 48 % of frames") and all("\n" not in x for x in lines)
+    assert lines[1].startswith("warning: b.mcap: block found on 48 % of frames") and all(
+        "\n" not in x for x in lines
+    )
 
 
 def test_a_block_lost_for_a_while_is_warned_about(tmp_path, capsys):
@@ -45,8 +51,21 @@ def test_the_console_shows_no_library_progress_bars_or_encoder_statistics(tmp_pa
     out = tmp_path / "ds"
     env = {k: v for k, v in os.environ.items() if k != "HF_DATASETS_DISABLE_PROGRESS_BARS"}
     # two chunks, so LeRobot's aggregate_datasets (and its own progress bars) runs too
-    cmd = [sys.executable, "-m", "gfvla_cli", "convert", "trials", str(bags), "--out", str(out), "--map",
-           str(TOPIC_MAP), "--no-progress", "--chunk-episodes", "1"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "gfvla_cli",
+        "convert",
+        "trials",
+        str(bags),
+        "--out",
+        str(out),
+        "--map",
+        str(TOPIC_MAP),
+        "--no-progress",
+        "--chunk-episodes",
+        "1",
+    ]
     r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=240)
     assert r.returncode == 0, r.stderr[-2000:]
     for noise in ("Map:", "examples/s", "libx264", "kb/s", "Copy data and videos", "Validate all meta data"):
@@ -57,12 +76,31 @@ def test_the_console_shows_no_library_progress_bars_or_encoder_statistics(tmp_pa
 def test_ctrl_c_says_to_resume(tmp_path):
     bags = make_bags(tmp_path / "bags", n=6, duration=1.0)
     out = tmp_path / "ds"
-    cmd = [sys.executable, "-m", "gfvla_cli", "convert", "trials", str(bags), "--out", str(out), "--map",
-           str(TOPIC_MAP), "--no-progress", "--chunk-episodes", "1"]
-    # A shell without job control starts background jobs with SIGINT ignored, and an ignored signal stays ignored
-    # across exec (Python then installs no KeyboardInterrupt handler): give the command Ctrl-C as a terminal would.
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    cmd = [
+        sys.executable,
+        "-m",
+        "gfvla_cli",
+        "convert",
+        "trials",
+        str(bags),
+        "--out",
+        str(out),
+        "--map",
+        str(TOPIC_MAP),
+        "--no-progress",
+        "--chunk-episodes",
+        "1",
+    ]
+    # A shell without job control starts background jobs with SIGINT ignored, and an ignored signal stays
+    # ignored across exec (Python then installs no KeyboardInterrupt handler): give the command Ctrl-C as a
+    # terminal would.
+    proc = subprocess.Popen(
+        cmd,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     chunks = out.with_name("ds.partial") / "chunks"
     deadline = time.monotonic() + 240
     while proc.poll() is None and time.monotonic() < deadline:

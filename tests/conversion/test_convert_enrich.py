@@ -8,14 +8,17 @@ import json
 import numpy as np
 import pytest
 
+from fixtures.cli import cli
 from fixtures.datasets import FPS, H, T, W, carry_tracks
 from gfvla_conversion.common import schema as S
 from gfvla_data.errors import GfvlaError
 from gfvla_data.tracks import write_tracks
-from fixtures.cli import cli
 
 pytestmark = pytest.mark.timeout(180)
-ROSTER = "entities:\n  hands: [{name: left_hand}, {name: right_hand}]\n  objects: [{name: red_cube}, {name: blue_cube}]\n"
+ROSTER = (
+    "entities:\n  hands: [{name: left_hand}, {name: right_hand}]\n"
+    "  objects: [{name: red_cube}, {name: blue_cube}]\n"
+)
 
 
 @pytest.fixture(scope="module")
@@ -24,20 +27,35 @@ def recorded(tmp_path_factory):
     from lerobot.datasets import LeRobotDataset
 
     d = tmp_path_factory.mktemp("rec")
-    feats = {"observation.state": {"dtype": "float32", "shape": (6,), "names": [f"j{i}" for i in range(6)]},
-             "action": {"dtype": "float32", "shape": (6,), "names": [f"j{i}" for i in range(6)]},
-             "observation.images.front": {"dtype": "video", "shape": (H, W, 3),
-                                          "names": ["height", "width", "channels"]}}
-    ds = LeRobotDataset.create("local/rec", fps=FPS, features=feats, root=d / "rec", use_videos=True,
-                               rgb_encoder=RGBEncoderConfig(vcodec="h264", preset="ultrafast"))
+    feats = {
+        "observation.state": {"dtype": "float32", "shape": (6,), "names": [f"j{i}" for i in range(6)]},
+        "action": {"dtype": "float32", "shape": (6,), "names": [f"j{i}" for i in range(6)]},
+        "observation.images.front": {
+            "dtype": "video",
+            "shape": (H, W, 3),
+            "names": ["height", "width", "channels"],
+        },
+    }
+    ds = LeRobotDataset.create(
+        "local/rec",
+        fps=FPS,
+        features=feats,
+        root=d / "rec",
+        use_videos=True,
+        rgb_encoder=RGBEncoderConfig(vcodec="h264", preset="ultrafast"),
+    )
     rng = np.random.default_rng(0)
     (d / "tracks").mkdir()
     for e in range(3):
         for _ in range(T):
-            ds.add_frame({"observation.state": rng.random(6, dtype=np.float32),
-                          "action": rng.random(6, dtype=np.float32),
-                          "observation.images.front": rng.integers(0, 255, (H, W, 3), dtype=np.uint8),
-                          "task": f"put the red cube by the blue cube {e}"})
+            ds.add_frame(
+                {
+                    "observation.state": rng.random(6, dtype=np.float32),
+                    "action": rng.random(6, dtype=np.float32),
+                    "observation.images.front": rng.integers(0, 255, (H, W, 3), dtype=np.uint8),
+                    "task": f"put the red cube by the blue cube {e}",
+                }
+            )
         ds.save_episode()
         write_tracks(carry_tracks(0.01 * e), d / "tracks" / f"episode_{e:06d}.parquet")
     ds.finalize()
@@ -50,8 +68,16 @@ def test_enrich_adds_the_columns(recorded, tmp_path):
 
     before = sorted(p.name for p in (recorded / "rec").rglob("*"))
     out = tmp_path / "enriched"
-    cli("enrich", recorded / "rec", "--tracks", recorded / "tracks", "--out", out,
-        "--entities", recorded / "roster.yaml")
+    cli(
+        "enrich",
+        recorded / "rec",
+        "--tracks",
+        recorded / "tracks",
+        "--out",
+        out,
+        "--entities",
+        recorded / "roster.yaml",
+    )
     assert sorted(p.name for p in (recorded / "rec").rglob("*")) == before  # the input is untouched
     ds = LeRobotDataset("local/enriched", root=out, video_backend="pyav")
     assert ds.meta.total_episodes == 3 and len(ds) == 3 * T
@@ -75,12 +101,33 @@ def test_missing_tracks_fail_or_drop(recorded, tmp_path):
     tracks = tmp_path / "tracks"
     tracks.mkdir()
     for e in (0, 2):
-        (tracks / f"episode_{e}.parquet").write_bytes((recorded / "tracks" / f"episode_{e:06d}.parquet").read_bytes())
+        (tracks / f"episode_{e}.parquet").write_bytes(
+            (recorded / "tracks" / f"episode_{e:06d}.parquet").read_bytes()
+        )
     with pytest.raises(GfvlaError, match="no episode_1.parquet"):
-        cli("enrich", recorded / "rec", "--tracks", tracks, "--out", tmp_path / "o", "--entities", recorded / "roster.yaml")
+        cli(
+            "enrich",
+            recorded / "rec",
+            "--tracks",
+            tracks,
+            "--out",
+            tmp_path / "o",
+            "--entities",
+            recorded / "roster.yaml",
+        )
     assert not (tmp_path / "o").exists() and not (tmp_path / "o.partial").exists()
-    cli("enrich", recorded / "rec", "--tracks", tracks, "--out", tmp_path / "o", "--entities",
-        recorded / "roster.yaml", "--on-error", "skip")
+    cli(
+        "enrich",
+        recorded / "rec",
+        "--tracks",
+        tracks,
+        "--out",
+        tmp_path / "o",
+        "--entities",
+        recorded / "roster.yaml",
+        "--on-error",
+        "skip",
+    )
     from lerobot.datasets import LeRobotDataset
 
     ds = LeRobotDataset("local/o", root=tmp_path / "o", video_backend="pyav")

@@ -1,6 +1,6 @@
-"""Failures of the machine stop a conversion with one line, never count as a bad source, and `--resume` completes
-the run once they are fixed: a full disk (a real tmpfs of a few MB, filled to several levels), a read-only file
-system; and a second run on the same --out is refused while the first holds its lock."""
+"""Failures of the machine stop a conversion with one line, never count as a bad source, and `--resume`
+completes the run once they are fixed: a full disk (a real tmpfs of a few MB, filled to several levels), a
+read-only file system; and a second run on the same --out is refused while the first holds its lock."""
 
 from __future__ import annotations
 
@@ -12,10 +12,10 @@ import uuid
 
 import pytest
 
-from gfvla_conversion.common.environment_errors import EnvironmentFailure
-from gfvla_data.errors import GfvlaError
 from fixtures.cli import cli
 from fixtures.sources import TOPIC_MAP, bags_one_broken, episode_set  # noqa: F401 (the fixture `bags`)
+from gfvla_conversion.common.environment_errors import EnvironmentFailure
+from gfvla_data.errors import GfvlaError
 
 pytestmark = [pytest.mark.timeout(300)]
 
@@ -33,10 +33,14 @@ def small_fs(tmp_path):
     """A 16 MB tmpfs (needs root, as in this project's CI container); unmounted afterwards."""
     d = tmp_path / f"fs-{uuid.uuid4().hex[:6]}"
     d.mkdir()
-    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=16m", "tmpfs", str(d)], capture_output=True, text=True)
+    r = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", "size=16m", "tmpfs", str(d)], capture_output=True, text=True
+    )
     if r.returncode != 0:
-        pytest.skip(f"cannot mount a tmpfs here ({r.stderr.strip() or r.returncode}); the fault-injection test "
-                    "covers ENOSPC without one")
+        pytest.skip(
+            f"cannot mount a tmpfs here ({r.stderr.strip() or r.returncode}); the fault-injection test "
+            "covers ENOSPC without one"
+        )
     yield d
     subprocess.run(["umount", "-l", str(d)], capture_output=True)
 

@@ -1,7 +1,7 @@
-"""Fault injection: a conversion (several chunks, then their aggregation) is run many times with one fault at a
-random write point: an exception from a library, ENOSPC, or SIGKILL. Every time: a non-zero exit with one line that
-says to rerun with --resume (SIGKILL: killed), no good source reported as bad, and --resume ends with exactly the
-episode set of an uninterrupted run."""
+"""Fault injection: a conversion (several chunks, then their aggregation) is run many times with one fault at
+a random write point: an exception from a library, ENOSPC, or SIGKILL. Every time: a non-zero exit with one
+line that says to rerun with --resume (SIGKILL: killed), no good source reported as bad, and --resume ends
+with exactly the episode set of an uninterrupted run."""
 
 from __future__ import annotations
 
@@ -37,8 +37,19 @@ def bags(tmp_path_factory):
 
 
 def _argv(bags, out, *extra):
-    return ["convert", "trials", str(bags), "--out", str(out), "--map", str(TOPIC_MAP), "--no-progress",
-            "--chunk-episodes", "1", *extra]
+    return [
+        "convert",
+        "trials",
+        str(bags),
+        "--out",
+        str(out),
+        "--map",
+        str(TOPIC_MAP),
+        "--no-progress",
+        "--chunk-episodes",
+        "1",
+        *extra,
+    ]
 
 
 def _main(argv) -> tuple[int, str]:
@@ -68,12 +79,14 @@ def _resume_and_check(bags, out, ref_set):
     assert rc == 0, err
     assert episode_set(out) == ref_set
     assert _skipped_names(out.with_name(out.name + ".report.json")) == ["t2.mcap"]  # the broken bag only
-    assert not out.with_name(out.name + ".partial").exists() and not out.with_name(out.name + ".lock").exists()
+    assert (
+        not out.with_name(out.name + ".partial").exists() and not out.with_name(out.name + ".lock").exists()
+    )
 
 
 def _after_fault(out: Path):
-    """What a stopped run may leave: no dataset, or a complete one; a report only beside a complete one, and no
-    chunk manifest that lists a good source as skipped."""
+    """What a stopped run may leave: no dataset, or a complete one; a report only beside a complete one, and
+    no chunk manifest that lists a good source as skipped."""
     report = out.with_name(out.name + ".report.json")
     if report.exists():
         assert out.exists() and _skipped_names(report) == ["t2.mcap"]
@@ -112,11 +125,18 @@ def test_sigkill_at_random_points(bags, reference, tmp_path):
     for run in range(SIGKILL_RUNS):
         at = int(rng.integers(1, calls + 1))
         out = tmp_path / f"ds{run}"
-        code = ("import sys; sys.path.insert(0, sys.argv[1]); from fixtures import faults; "
-                "faults.install_from_env(); from gfvla_cli.main import main; sys.exit(main(sys.argv[2:]))")
+        code = (
+            "import sys; sys.path.insert(0, sys.argv[1]); from fixtures import faults; "
+            "faults.install_from_env(); from gfvla_cli.main import main; sys.exit(main(sys.argv[2:]))"
+        )
         env = {**os.environ, "GFVLA_TEST_FAULT": f"sigkill:{at}"}
-        proc = subprocess.run([sys.executable, "-c", code, str(TESTS), *_argv(bags, out)], env=env,
-                              capture_output=True, text=True, timeout=240)
+        proc = subprocess.run(
+            [sys.executable, "-c", code, str(TESTS), *_argv(bags, out)],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=240,
+        )
         assert proc.returncode == -9, (at, proc.returncode, proc.stderr[-2000:])
         _after_fault(out)
         _resume_and_check(bags, out, ref_set)

@@ -1,19 +1,18 @@
 """gfvla convert: read -> analyze -> shard per source -> aggregate; --on-error skip (report) and fail (nothing
-written); existing outputs refused; the gfvla columns and language rows survive aggregation; demos from a parent
-folder; the slurm executors' sbatch scripts (submission faked) and their pickled payload run rank by rank."""
+written); existing outputs refused; the gfvla columns and language rows survive aggregation; demos from a
+parent folder; the slurm executors' sbatch scripts (submission faked) and their pickled payload run rank by rank."""
 
 from __future__ import annotations
 
-import argparse
 import json
 
 import pyarrow.parquet as pq
 import pytest
 
-from gfvla_conversion.common import schema as S
-from gfvla_data.errors import GfvlaError
 from fixtures.cli import cli
 from fixtures.sources import TOPIC_MAP, bags_one_broken, episode_set, make_demos  # noqa: F401 (the fixture `bags`)
+from gfvla_conversion.common import schema as S
+from gfvla_data.errors import GfvlaError
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -21,8 +20,18 @@ pytestmark = pytest.mark.timeout(240)
 @pytest.fixture(scope="module")
 def converted(bags, tmp_path_factory):
     out = tmp_path_factory.mktemp("conv") / "trials"
-    _, rc = cli("convert", "trials", bags, "--out", out, "--map", TOPIC_MAP, "--repo-id", "local/trials",
-                "--no-progress")
+    _, rc = cli(
+        "convert",
+        "trials",
+        bags,
+        "--out",
+        out,
+        "--map",
+        TOPIC_MAP,
+        "--repo-id",
+        "local/trials",
+        "--no-progress",
+    )
     assert rc == 0
     return out
 
@@ -36,8 +45,17 @@ def test_skip_keeps_going_and_reports(converted, bags, capsys):
 
 
 def test_printed_tables(bags, tmp_path, capsys):
-    cli("convert", "trials", bags / "t1.mcap", bags / "t0.mcap", "--out", tmp_path / "o", "--map", TOPIC_MAP,
-        "--no-progress")
+    cli(
+        "convert",
+        "trials",
+        bags / "t1.mcap",
+        bags / "t0.mcap",
+        "--out",
+        tmp_path / "o",
+        "--map",
+        TOPIC_MAP,
+        "--no-progress",
+    )
     out = capsys.readouterr().out
     assert "1 source(s) skipped" in out and "t1.mcap" in out and "truncated" in out
     for word in ("episodes", "frames", "skipped", "throughput", "time"):
@@ -50,8 +68,16 @@ def test_output_loads_in_lerobot_with_gf_parts(converted):
     ds = LeRobotDataset("local/trials", root=converted, video_backend="pyav")
     assert ds.meta.total_episodes == 2
     item = ds[len(ds) - 1]
-    for key in (S.STATE, S.ACTION, S.GRAPH_ENCODING, S.ENV_STATE, S.GF_ENTROPY, S.GF_RELATION,
-                "observation.images.top", "observation.images.oblique"):
+    for key in (
+        S.STATE,
+        S.ACTION,
+        S.GRAPH_ENCODING,
+        S.ENV_STATE,
+        S.GF_ENTROPY,
+        S.GF_RELATION,
+        "observation.images.top",
+        "observation.images.oblique",
+    ):
         assert key in item, key
     prov = json.loads(item[S.GF_PROVENANCE])
     assert prov["source"].endswith("t2.mcap") and prov["kind"] == "trial"
@@ -71,7 +97,9 @@ def test_output_loads_in_lerobot_with_gf_parts(converted):
 def test_fail_stops_with_nothing_written(bags, tmp_path):
     out = tmp_path / "f"
     with pytest.raises(GfvlaError, match=r"t1\.mcap: .*truncated"):
-        cli("convert", "trials", bags, "--out", out, "--map", TOPIC_MAP, "--on-error", "fail", "--no-progress")
+        cli(
+            "convert", "trials", bags, "--out", out, "--map", TOPIC_MAP, "--on-error", "fail", "--no-progress"
+        )
     assert not out.exists() and not out.with_name("f.partial").exists()
 
 
@@ -90,7 +118,11 @@ def test_resume_refuses_other_sources(bags, tmp_path):
     out = tmp_path / "r"
     prepare(ConvertOptions("trials", [bags / "t0.mcap"], out, topic_map=TOPIC_MAP, progress=False))
     with pytest.raises(GfvlaError, match="other sources"):
-        prepare(ConvertOptions("trials", [bags / "t2.mcap"], out, topic_map=TOPIC_MAP, resume=True, progress=False))
+        prepare(
+            ConvertOptions(
+                "trials", [bags / "t2.mcap"], out, topic_map=TOPIC_MAP, resume=True, progress=False
+            )
+        )
 
 
 def test_user_errors_are_one_line(bags, tmp_path):
@@ -99,7 +131,16 @@ def test_user_errors_are_one_line(bags, tmp_path):
 
         ConvertOptions("trials", [bags], tmp_path / "o")
     with pytest.raises(GfvlaError, match="none of the 1 source") as err:
-        cli("convert", "trials", bags / "t1.mcap", "--out", tmp_path / "o", "--map", TOPIC_MAP, "--no-progress")
+        cli(
+            "convert",
+            "trials",
+            bags / "t1.mcap",
+            "--out",
+            tmp_path / "o",
+            "--map",
+            TOPIC_MAP,
+            "--no-progress",
+        )
     src = str(bags / "t1.mcap")
     assert f"(first: {src}: " in str(err.value) and f"{src}: {src}:" not in str(err.value)  # not "X: X: ..."
     with pytest.raises(GfvlaError, match="unknown perception back-end"):
@@ -115,15 +156,18 @@ def test_demos_from_a_parent_folder(tmp_path):
 
     ds = LeRobotDataset("local/d", root=out, video_backend="pyav")
     assert json.loads(ds[13][S.GF_PROVENANCE])["perception"] == "tracks"
-    assert [e.name for e in S.Roster.from_dict(json.loads(ds[0][S.GF_PROVENANCE])["roster"]).entities] == \
-        ["left_hand", "right_hand", "red_cube"]
+    assert [e.name for e in S.Roster.from_dict(json.loads(ds[0][S.GF_PROVENANCE])["roster"]).entities] == [
+        "left_hand",
+        "right_hand",
+        "red_cube",
+    ]
 
 
 def test_slurm_scripts_and_payload(bags, tmp_path, monkeypatch):
     """The slurm path builds datatrove SlurmPipelineExecutors; sbatch is faked. Running the pickled executors
     rank by rank (as the array tasks would) produces the dataset."""
-    import dill
     import datatrove.executor.slurm as slurm
+    import dill
 
     submitted = []
 
@@ -133,16 +177,42 @@ def test_slurm_scripts_and_payload(bags, tmp_path, monkeypatch):
 
     monkeypatch.setattr(slurm, "launch_slurm_job", fake_launch)
     out = tmp_path / "s"
-    cli("convert", "trials", bags / "t0.mcap", bags / "t2.mcap", "--out", out, "--map", TOPIC_MAP,
-        "--executor", "slurm", "--partition", "cpu", "--time", "01:00:00", "--cpus-per-task", "3",
-        "--mem-per-cpu-gb", "5", "--workers", "8", "--no-progress")
+    cli(
+        "convert",
+        "trials",
+        bags / "t0.mcap",
+        bags / "t2.mcap",
+        "--out",
+        out,
+        "--map",
+        TOPIC_MAP,
+        "--executor",
+        "slurm",
+        "--partition",
+        "cpu",
+        "--time",
+        "01:00:00",
+        "--cpus-per-task",
+        "3",
+        "--mem-per-cpu-gb",
+        "5",
+        "--workers",
+        "8",
+        "--no-progress",
+    )
     jobs = {}  # job name -> first submission (each executor also submits a merge-stats job of the same name)
     for i, (c, a) in enumerate(submitted):
         jobs.setdefault(c.split("#SBATCH --job-name=")[1].split("\n")[0], (c, a, str(101 + i)))
     shard_script, _, shard_id = jobs["gfvla_convert"]
     agg_script, agg_args, _ = jobs["gfvla_convert_aggregate"]
-    for line in ("#SBATCH --partition=cpu", "#SBATCH --cpus-per-task=3", "#SBATCH --mem-per-cpu=5G",
-                 "#SBATCH --time=01:00:00", "#SBATCH --array=0-1%8", "#SBATCH --job-name=gfvla_convert"):
+    for line in (
+        "#SBATCH --partition=cpu",
+        "#SBATCH --cpus-per-task=3",
+        "#SBATCH --mem-per-cpu=5G",
+        "#SBATCH --time=01:00:00",
+        "#SBATCH --array=0-1%8",
+        "#SBATCH --job-name=gfvla_convert",
+    ):
         assert line in shard_script, line
     assert "#SBATCH --array=0-0" in agg_script and "launch_pickled_pipeline" in agg_script
     assert f"--dependency=afterok:{shard_id}" in agg_args

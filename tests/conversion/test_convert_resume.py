@@ -1,6 +1,7 @@
 """Crash safety: a conversion SIGKILLed at several points (inside the only chunk of a one-worker run, after k
-complete chunks, during the aggregation of several chunks) and rerun with --resume ends with exactly the episode set
-of an uninterrupted run (which here runs on datatrove's local executor with 2 workers: two chunks, aggregated)."""
+complete chunks, during the aggregation of several chunks) and rerun with --resume ends with exactly the
+episode set of an uninterrupted run (which here runs on datatrove's local executor with 2 workers: two chunks,
+aggregated)."""
 
 from __future__ import annotations
 
@@ -45,8 +46,12 @@ def complete_chunks(partial):
 
 # kill point -> (reached?, extra convert options: one source per chunk gives several chunks on one worker)
 POINTS = {
-    "inside the only chunk": (lambda p: (p / "chunks").is_dir() and any(
-        q.name.endswith(".partial") for q in (p / "chunks").iterdir()), []),
+    "inside the only chunk": (
+        lambda p: (
+            (p / "chunks").is_dir() and any(q.name.endswith(".partial") for q in (p / "chunks").iterdir())
+        ),
+        [],
+    ),
     "after 2 chunks": (lambda p: len(complete_chunks(p)) >= 2, ["--chunk-episodes", "1"]),
     "during aggregation": (lambda p: (p / "final").exists(), ["--chunk-episodes", "1"]),
 }
@@ -57,8 +62,20 @@ def test_sigkill_then_resume_gives_the_same_episodes(point, bags, reference, tmp
     out = tmp_path / "ds"
     partial = tmp_path / "ds.partial"
     reached, extra = POINTS[point]
-    cmd = [sys.executable, "-m", "gfvla_cli", "convert", "trials", str(bags), "--out", str(out),
-           "--map", str(TOPIC_MAP), "--no-progress", *extra]
+    cmd = [
+        sys.executable,
+        "-m",
+        "gfvla_cli",
+        "convert",
+        "trials",
+        str(bags),
+        "--out",
+        str(out),
+        "--map",
+        str(TOPIC_MAP),
+        "--no-progress",
+        *extra,
+    ]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     killed = False
     deadline = time.monotonic() + 240
@@ -77,7 +94,9 @@ def test_sigkill_then_resume_gives_the_same_episodes(point, bags, reference, tmp
     assert not out.exists()
     with pytest.raises(Exception, match="--resume"):
         cli("convert", "trials", bags, "--out", out, "--map", TOPIC_MAP, "--no-progress", *extra)
-    _, rc = cli("convert", "trials", bags, "--out", out, "--map", TOPIC_MAP, "--resume", "--no-progress", *extra)
+    _, rc = cli(
+        "convert", "trials", bags, "--out", out, "--map", TOPIC_MAP, "--resume", "--no-progress", *extra
+    )
     assert rc == 0 and not partial.exists()
     assert episode_set(out) == reference
     assert len(reference) == 3  # one bag of four is broken and skipped, both times

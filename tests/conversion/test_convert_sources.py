@@ -3,19 +3,15 @@
 from __future__ import annotations
 
 import json
-import shutil
-from pathlib import Path
 
 import numpy as np
-import pyarrow.parquet as pq
 import pytest
 
+from fixtures.bagmaker import write_rosbag2, write_trial
+from fixtures.sources import make_bags, make_demos
 from gfvla_conversion.run.roster_file import read_roster_file
 from gfvla_conversion.run.sources import expand_sources, source_key
 from gfvla_data.errors import GfvlaError
-from fixtures.bagmaker import write_rosbag2, write_trial
-
-from fixtures.sources import TOPIC_MAP, episode_set, make_bags, make_demos
 
 
 def test_sources_expand_files_folders_and_parents(tmp_path):
@@ -47,9 +43,14 @@ def test_source_key_changes_with_the_source(tmp_path):
 
 def test_roster_file(tmp_path):
     f = tmp_path / "r.yaml"
-    f.write_text("entities:\n  hands: [{name: l}, {id: r, label: gripper}]\n  objects: [cube, {name: b, label: block}]\n")
+    f.write_text(
+        "entities:\n  hands: [{name: l}, {id: r, label: gripper}]\n  objects: [cube, {name: b, label: "
+        "block}]\n"
+    )
     r = read_roster_file(f)
-    assert r.names == ["l", "r", "cube", "b"] and r.hands[1].label == "gripper" and r.objects[1].label == "block"
+    assert (
+        r.names == ["l", "r", "cube", "b"] and r.hands[1].label == "gripper" and r.objects[1].label == "block"
+    )
     f.write_text("entities: [1, 2]\n")
     with pytest.raises(GfvlaError, match="hands"):
         read_roster_file(f)

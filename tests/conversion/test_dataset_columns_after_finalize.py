@@ -1,8 +1,8 @@
-"""The engine's columns stay out of LeRobot's `add_frame` and are written after `finalize` with their statistics,
-and the dataset is the one LeRobot writes when every column goes through `add_frame`: the same values and Arrow
-types in the data files, the same `datasets` features, the same meta/episodes statistics columns (values, types,
-order) and the same meta/stats.json. Two rosters: two hands (every feature a list) and one hand (the per-hand
-indices become scalar columns)."""
+"""The engine's columns stay out of LeRobot's `add_frame` and are written after `finalize` with their
+statistics, and the dataset is the one LeRobot writes when every column goes through `add_frame`: the same
+values and Arrow types in the data files, the same `datasets` features, the same meta/episodes statistics
+columns (values, types, order) and the same meta/stats.json. Two rosters: two hands (every feature a list) and
+one hand (the per-hand indices become scalar columns)."""
 
 from __future__ import annotations
 
@@ -45,9 +45,18 @@ def _lerobot(out, sp):
     from gfvla_conversion.write.encoding import depth_encoder, rgb_encoder
 
     features = {k: v for k, v in S.build_features(sp).items() if k not in S.GF_STRING_COLUMNS}
-    ds = LeRobotDataset.create("local/ref", fps=int(sp.fps), features=features, root=out, robot_type=sp.robot_type,
-                               use_videos=True, video_backend="pyav", rgb_encoder=rgb_encoder(sp.vcodec),
-                               depth_encoder=depth_encoder(), streaming_encoding=True)
+    ds = LeRobotDataset.create(
+        "local/ref",
+        fps=int(sp.fps),
+        features=features,
+        root=out,
+        robot_type=sp.robot_type,
+        use_videos=True,
+        video_backend="pyav",
+        rgb_encoder=rgb_encoder(sp.vcodec),
+        depth_encoder=depth_encoder(),
+        streaming_encoding=True,
+    )
     for seed in SEEDS:
         ep = make_episode(seed, depth=True)
         a = analyze(ep.tracks)
@@ -79,10 +88,16 @@ def test_engine_columns_are_not_handed_to_lerobot(tmp_path, monkeypatch):
 
     created, frame_keys = [], set()
     create, add_frame = LeRobotDataset.create, LeRobotDataset.add_frame
-    monkeypatch.setattr(LeRobotDataset, "create",
-                        staticmethod(lambda *a, **k: created.append(k["features"]) or create(*a, **k)))
-    monkeypatch.setattr(LeRobotDataset, "add_frame",
-                        lambda self, frame, *a, **k: frame_keys.update(frame) or add_frame(self, frame, *a, **k))
+    monkeypatch.setattr(
+        LeRobotDataset,
+        "create",
+        staticmethod(lambda *a, **k: created.append(k["features"]) or create(*a, **k)),
+    )
+    monkeypatch.setattr(
+        LeRobotDataset,
+        "add_frame",
+        lambda self, frame, *a, **k: frame_keys.update(frame) or add_frame(self, frame, *a, **k),
+    )
     _gfvla(tmp_path / "ds", _spec(ROSTER))
     assert set(created[0]) == set(S.build_features(_spec(ROSTER))) - AFTER_FINALIZE
     assert not AFTER_FINALIZE & frame_keys and S.STATE in frame_keys

@@ -9,17 +9,17 @@ import numpy as np
 import pytest
 
 from fixtures.datasets import Frames
-from gfvla_conversion.common.episode import DUAL_ARM_NAMES, SourceEpisode
+from gfvla_cli.main import main
 from gfvla_conversion.check.quality import score_dataset
+from gfvla_conversion.common.episode import SourceEpisode
 from gfvla_conversion.common.schema import CameraSpec, DatasetSpec, Roster, RosterEntity
 from gfvla_conversion.write.writer import EnrichedDatasetWriter
-from gfvla_cli.main import main
 from gfvla_data.errors import GfvlaError
 from gfvla_data.graphs import build_graphs
 from gfvla_data.pipeline import analyze
 from gfvla_data.scene_graph import write_graphs_jsonl
-from gfvla_reproduce.synthetic import make_demo
 from gfvla_data.tracks import write_tracks
+from gfvla_reproduce.synthetic import make_demo
 
 H, W = 48, 64
 
@@ -30,17 +30,34 @@ def _source(folder, demo, truth_demo):
     gt.mkdir(parents=True)
     write_tracks(truth_demo.truth_tracks, gt / "tracks.parquet")
     write_graphs_jsonl(build_graphs(truth_demo.truth_tracks, truth_demo.truth_labels), gt / "graphs.jsonl")
-    (gt / "segments.json").write_text(json.dumps({"schema": "gfvla.segments/1", "fps": 30,
-                                                  "subtasks": truth_demo.truth_subtasks}))
-    steps = [{"node": n, "param": {side: obj, ("right" if side == "left" else "left"): None},
-              "reason": "", "verify": ""} for n, side, obj in truth_demo.truth_plan]
+    (gt / "segments.json").write_text(
+        json.dumps({"schema": "gfvla.segments/1", "fps": 30, "subtasks": truth_demo.truth_subtasks})
+    )
+    steps = [
+        {
+            "node": n,
+            "param": {side: obj, ("right" if side == "left" else "left"): None},
+            "reason": "",
+            "verify": "",
+        }
+        for n, side, obj in truth_demo.truth_plan
+    ]
     (gt / "plan.json").write_text(json.dumps({"schema": "gfvla.plan/1", "steps": steps}))
     t = demo.tracks
     state = np.zeros((t.num_frames, 14), np.float32)
     return SourceEpisode(
-        source=folder, source_sha256=hashlib.sha256(str(folder).encode()).hexdigest(), kind="demo", fps=t.fps,
-        timestamps=np.arange(t.num_frames) / t.fps, instruction=demo.instruction, tracks=t, state=state,
-        action=state.copy(), cameras={"top": Frames(t.num_frames, 0)}, perception="tracks")
+        source=folder,
+        source_sha256=hashlib.sha256(str(folder).encode()).hexdigest(),
+        kind="demo",
+        fps=t.fps,
+        timestamps=np.arange(t.num_frames) / t.fps,
+        instruction=demo.instruction,
+        tracks=t,
+        state=state,
+        action=state.copy(),
+        cameras={"top": Frames(t.num_frames, 0)},
+        perception="tracks",
+    )
 
 
 @pytest.fixture(scope="module")
@@ -48,9 +65,12 @@ def scored(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("quality")
     good = make_demo("stacking", seed=0, noise_m=0.002, drop_rate=0.01)
     other = make_demo("two_hands", seed=0)
-    roster = Roster(hands=(RosterEntity("left_hand", "hand", "hand"), RosterEntity("right_hand", "hand", "hand")),
-                    objects=tuple(RosterEntity(n, "object", "cube") for n in ("blue_cube", "red_cube", "blue_cuboid",
-                                                                              "red_cube_2")))
+    roster = Roster(
+        hands=(RosterEntity("left_hand", "hand", "hand"), RosterEntity("right_hand", "hand", "hand")),
+        objects=tuple(
+            RosterEntity(n, "object", "cube") for n in ("blue_cube", "red_cube", "blue_cuboid", "red_cube_2")
+        ),
+    )
     spec = DatasetSpec(roster=roster, fps=30, cameras=(CameraSpec("top", H, W),), vcodec="h264")
     out = tmp / "ds"
     with EnrichedDatasetWriter(out, spec) as w:

@@ -1,7 +1,7 @@
 """The gfvla string columns (scene graph, plan, segments, provenance) stay out of LeRobot's `add_frame` (whose
-per-episode `embed_images` map pays per column on every row) and are written after `finalize`, in the rewrite that
-adds the language columns: the finished dataset holds them with the values `frame_rows` gives, declared as
-`build_features` declares them, in its column order."""
+per-episode `embed_images` map pays per column on every row) and are written after `finalize`, in the rewrite
+that adds the language columns: the finished dataset holds them with the values `frame_rows` gives, declared
+as `build_features` declares them, in its column order."""
 
 from __future__ import annotations
 
@@ -65,8 +65,9 @@ def test_strings_are_not_handed_to_lerobot(written):
 
 def test_strings_hold_the_values_frame_rows_gives(written):
     out, _, _ = written
-    table = pa.concat_tables(t for _, t in DatasetFiles(out).tables(["episode_index", "frame_index",
-                                                                    *S.GF_STRING_COLUMNS]))
+    table = pa.concat_tables(
+        t for _, t in DatasetFiles(out).tables(["episode_index", "frame_index", *S.GF_STRING_COLUMNS])
+    )
     got = table.to_pylist()
     for episode_index, seed in enumerate(SEEDS):
         want = expected_rows(seed)

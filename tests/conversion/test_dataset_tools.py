@@ -17,8 +17,8 @@ from pathlib import Path
 import pytest
 
 from fixtures.datasets import CONFIG, T, analyze, make_episode, spec, validated
-from gfvla_conversion.common import schema as S
 from gfvla_conversion.cli import add_parser
+from gfvla_conversion.common import schema as S
 from gfvla_conversion.write.writer import EnrichedDatasetWriter
 
 pytestmark = pytest.mark.timeout(240)
@@ -45,8 +45,10 @@ def load(root):
 
 
 def sources(ds) -> list[str]:
-    return [json.loads(ds[int(ds.meta.episodes[i]["dataset_from_index"])][S.GF_PROVENANCE])["source"]
-            for i in range(ds.meta.total_episodes)]
+    return [
+        json.loads(ds[int(ds.meta.episodes[i]["dataset_from_index"])][S.GF_PROVENANCE])["source"]
+        for i in range(ds.meta.total_episodes)
+    ]
 
 
 def test_merge_with_lerobot_edit_dataset_keeps_our_columns(pair, tmp_path):
@@ -54,10 +56,25 @@ def test_merge_with_lerobot_edit_dataset_keeps_our_columns(pair, tmp_path):
     out = tmp_path / "merged"
     exe = Path(sys.executable).with_name("lerobot-edit-dataset")
     env = {**os.environ, "HF_HUB_OFFLINE": "1"}
-    r = subprocess.run([str(exe), "--new_repo_id", "local/merged", "--new_root", str(out),
-                        "--operation.type", "merge", "--operation.repo_ids", '["local/a","local/b"]',
-                        "--operation.roots", json.dumps([str(a), str(b)])],
-                       capture_output=True, text=True, env=env, timeout=200)
+    r = subprocess.run(
+        [
+            str(exe),
+            "--new_repo_id",
+            "local/merged",
+            "--new_root",
+            str(out),
+            "--operation.type",
+            "merge",
+            "--operation.repo_ids",
+            '["local/a","local/b"]',
+            "--operation.roots",
+            json.dumps([str(a), str(b)]),
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=200,
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     assert validated(out) == []
     ds = load(out)

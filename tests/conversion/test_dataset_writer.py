@@ -1,5 +1,5 @@
-"""The enriched dataset as written: LeRobot loads it with the documented keys, dtypes and shapes; language rows,
-episode columns and the scene graphs come back; `gfvla validate` passes and catches inflicted damage."""
+"""The enriched dataset as written: LeRobot loads it with the documented keys, dtypes and shapes; language
+rows, episode columns and the scene graphs come back; `gfvla validate` passes and catches inflicted damage."""
 
 from __future__ import annotations
 
@@ -58,12 +58,18 @@ def test_keys_dtypes_shapes(dataset):
     want = {
         "observation.images.top": ((3, H, W), torch.float32),
         "observation.images.top_depth": ((1, H, W), torch.float32),
-        S.STATE: ((14,), torch.float32), S.ACTION: ((14,), torch.float32),
-        S.ENV_STATE: ((6 * 2,), torch.float32), S.GRAPH_ENCODING: ((8 * n + 4 * n * n,), torch.float32),
-        S.GF_ENTROPY: ((n * 3,), torch.float32), S.GF_MI: ((2 * 2,), torch.float32),
-        S.GF_HO_DISTANCE: ((4,), torch.float32), S.GF_OO_DISTANCE: ((4,), torch.float32),
-        S.GF_OO_DISTANCE_ENTROPY: ((4,), torch.float32), S.GF_RELATION: ((8,), torch.int64),
-        S.GF_PRIMITIVE_INDEX: ((2,), torch.int64), S.GF_SUBTASK_INDEX: ((2,), torch.int64),
+        S.STATE: ((14,), torch.float32),
+        S.ACTION: ((14,), torch.float32),
+        S.ENV_STATE: ((6 * 2,), torch.float32),
+        S.GRAPH_ENCODING: ((8 * n + 4 * n * n,), torch.float32),
+        S.GF_ENTROPY: ((n * 3,), torch.float32),
+        S.GF_MI: ((2 * 2,), torch.float32),
+        S.GF_HO_DISTANCE: ((4,), torch.float32),
+        S.GF_OO_DISTANCE: ((4,), torch.float32),
+        S.GF_OO_DISTANCE_ENTROPY: ((4,), torch.float32),
+        S.GF_RELATION: ((8,), torch.int64),
+        S.GF_PRIMITIVE_INDEX: ((2,), torch.int64),
+        S.GF_SUBTASK_INDEX: ((2,), torch.int64),
     }
     for key, (shape, dtype) in want.items():
         assert tuple(item[key].shape) == shape, key
@@ -126,7 +132,9 @@ def test_language_rows(dataset):
     assert styles.count("plan") == 1 and styles.count("subtask") == len(seg.subtasks) >= 1
     assert styles.count("motion") == len(seg.primitives) >= 1
     plan = next(r for r in rows if r["style"] == "plan")
-    assert plan["timestamp"] == 0.0 and plan["content"].startswith("1. PickObjDual(left=red_cube, right=None): ")
+    assert plan["timestamp"] == 0.0 and plan["content"].startswith(
+        "1. PickObjDual(left=red_cube, right=None): "
+    )
     sub = [r for r in rows if r["style"] == "subtask"]
     assert [r["content"] for r in sub] == [s.description for s in seg.subtasks]
     assert [r["timestamp"] for r in sub] == pytest.approx([s.start_frame / FPS for s in seg.subtasks])
@@ -156,7 +164,7 @@ def test_episode_columns_and_filter(dataset):
 
 
 def test_validate_passes(dataset, capsys):
-    
+
     assert validated(dataset) == []
     assert cli("validate", dataset) == 0
 
@@ -282,7 +290,9 @@ def test_error_inside_block_leaves_nothing(tmp_path):
 
 def test_features_refuse_bad_names():
     with pytest.raises(GfvlaError, match="contain '/'"):
-        S.Roster(hands=(S.RosterEntity("a/b", "hand", "hand"),), objects=(S.RosterEntity("c", "object", "c"),))
+        S.Roster(
+            hands=(S.RosterEntity("a/b", "hand", "hand"),), objects=(S.RosterEntity("c", "object", "c"),)
+        )
     with pytest.raises(GfvlaError, match="at least one hand and one object"):
         S.Roster(hands=(), objects=(S.RosterEntity("c", "object", "c"),))
     feats = S.build_features(spec())

@@ -1,6 +1,6 @@
 """LeRobot's dataset modules imported without transformers (`deferred_imports`): a conversion never loads it,
-LeRobot's tokenizer step still builds a real tokenizer afterwards, and whatever else asks for transformers while
-the stand-in is registered (another name, a submodule, another thread) gets the real one.
+LeRobot's tokenizer step still builds a real tokenizer afterwards, and whatever else asks for transformers
+while the stand-in is registered (another name, a submodule, another thread) gets the real one.
 
 Each case runs in a fresh interpreter: they are about what `sys.modules` holds."""
 
@@ -36,14 +36,16 @@ def assert_in_order(out: str, *lines: str) -> None:
 
 
 def run(code: str, *args: str) -> str:
-    r = subprocess.run([sys.executable, "-c", textwrap.dedent(code), *args], capture_output=True, text=True,
-                       timeout=280)
+    r = subprocess.run(
+        [sys.executable, "-c", textwrap.dedent(code), *args], capture_output=True, text=True, timeout=280
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     return r.stdout
 
 
 def test_lerobot_datasets_import_without_transformers_and_the_tokenizer_step_still_works(tmp_path):
-    out = run("""
+    out = run(
+        """
         import sys
         from gfvla_conversion.lerobot_changes.deferred_imports import DeferredName, import_deferring
         import_deferring("lerobot.datasets")
@@ -66,14 +68,17 @@ def test_lerobot_datasets_import_without_transformers_and_the_tokenizer_step_sti
         assert ids == [2, 3, 4, 1, 1, 1], ids
         assert tp.AutoTokenizer.from_pretrained == transformers.AutoTokenizer.from_pretrained
         print("ok", repr(tp.AutoTokenizer))
-    """, str(tmp_path / "tok"))
+    """,
+        str(tmp_path / "tok"),
+    )
     assert "ok <transformers.AutoTokenizer, imported>" in out
 
 
 def test_other_requests_during_the_import_get_the_real_transformers(tmp_path):
     # A module imported through the stand-in that also asks for another name and a submodule, while another
     # thread asks for a third name: all three are the real objects, the two deferred names stay deferred.
-    (tmp_path / "probe_mod.py").write_text(textwrap.dedent("""
+    (tmp_path / "probe_mod.py").write_text(
+        textwrap.dedent("""
         import sys, threading
         from transformers import AutoProcessor, AutoTokenizer
         STAND_IN = type(sys.modules["transformers"]).__name__
@@ -86,8 +91,11 @@ def test_other_requests_during_the_import_get_the_real_transformers(tmp_path):
         t.join()
         import transformers.utils.versions as versions
         from transformers import __version__ as VERSION
-    """))
-    out = run_in(str(tmp_path), """
+    """)
+    )
+    out = run_in(
+        str(tmp_path),
+        """
         from gfvla_conversion.lerobot_changes.deferred_imports import DeferredName, import_deferring
         probe = import_deferring("probe_mod")
         assert probe.STAND_IN == "_StandIn", probe.STAND_IN
@@ -99,13 +107,18 @@ def test_other_requests_during_the_import_get_the_real_transformers(tmp_path):
         assert isinstance(probe.AutoTokenizer, DeferredName)
         assert probe.AutoTokenizer.register == transformers.AutoTokenizer.register
         print("ok")
-    """)
+    """,
+    )
     assert "ok" in out
 
 
 def test_a_failing_import_leaves_no_stand_in(tmp_path):
-    (tmp_path / "broken_mod.py").write_text("from transformers import AutoTokenizer\nraise RuntimeError('boom')\n")
-    run_in(str(tmp_path), """
+    (tmp_path / "broken_mod.py").write_text(
+        "from transformers import AutoTokenizer\nraise RuntimeError('boom')\n"
+    )
+    run_in(
+        str(tmp_path),
+        """
         from gfvla_conversion.lerobot_changes.deferred_imports import import_deferring
         try:
             import_deferring("broken_mod")
@@ -116,7 +129,8 @@ def test_a_failing_import_leaves_no_stand_in(tmp_path):
         assert "transformers" not in sys.modules and "broken_mod" not in sys.modules
         import transformers
         assert type(transformers).__name__ == "_LazyModule"
-    """)
+    """,
+    )
 
 
 def test_with_transformers_already_imported_nothing_is_deferred():
@@ -131,7 +145,8 @@ def test_with_transformers_already_imported_nothing_is_deferred():
 
 def test_a_conversion_never_imports_transformers(tmp_path):
     bags = make_bags(tmp_path / "bags", n=2, duration=1.0)
-    out = run("""
+    out = run(
+        """
         import sys
         from pathlib import Path
         from gfvla_conversion.run.convert import ConvertOptions, convert
@@ -139,18 +154,28 @@ def test_a_conversion_never_imports_transformers(tmp_path):
                                    progress=False))
         assert s.episodes == 2, s
         print("transformers imported:", "transformers" in sys.modules)
-    """, str(bags), str(tmp_path / "out"), str(TOPIC_MAP))
+    """,
+        str(bags),
+        str(tmp_path / "out"),
+        str(TOPIC_MAP),
+    )
     assert "transformers imported: False" in out
 
 
 def test_a_module_and_a_package_stood_in_for_run_only_when_used(tmp_path):
     # `heavy` (a module) and `heavypkg` (a package) print when their code runs; `probe` takes a name of each
-    root = write_tree(tmp_path, {
-        "heavy.py": "print('heavy ran')\nclass Thing:\n    x = 1\nOTHER = 2\n",
-        "heavypkg/__init__.py": "print('heavypkg ran')\ndef make():\n    return 3\n",
-        "heavypkg/sub.py": "VALUE = 4\n",
-        "probe.py": "from heavy import Thing\nfrom heavypkg import make\nprint('probe ran')\n"})
-    out = run_in(root, """
+    root = write_tree(
+        tmp_path,
+        {
+            "heavy.py": "print('heavy ran')\nclass Thing:\n    x = 1\nOTHER = 2\n",
+            "heavypkg/__init__.py": "print('heavypkg ran')\ndef make():\n    return 3\n",
+            "heavypkg/sub.py": "VALUE = 4\n",
+            "probe.py": "from heavy import Thing\nfrom heavypkg import make\nprint('probe ran')\n",
+        },
+    )
+    out = run_in(
+        root,
+        """
         from gfvla_conversion.lerobot_changes.deferred_imports import DeferredName, import_deferring
         probe = import_deferring("probe", {"heavy": frozenset({"Thing"}), "heavypkg": frozenset({"make"})})
         assert "heavy" not in sys.modules and "heavypkg" not in sys.modules
@@ -161,21 +186,31 @@ def test_a_module_and_a_package_stood_in_for_run_only_when_used(tmp_path):
         assert isinstance(heavy.Thing(), probe.Thing) and issubclass(heavy.Thing, probe.Thing)
         import heavypkg.sub
         assert heavypkg.sub.VALUE == 4
-    """)
+    """,
+    )
     assert_in_order(out, "probe ran", "before use", "heavy ran")
     assert out.count("heavy ran") == 1 and out.count("heavypkg ran") == 1
 
 
 def test_a_submodule_imported_during_the_import_is_the_real_one(tmp_path):
-    root = write_tree(tmp_path, {"heavypkg/__init__.py": "def make():\n    return 3\n", "heavypkg/sub.py": "VALUE = 4\n",
-                                 "probe2.py": "from heavypkg import make\nimport heavypkg.sub as sub\n"})
-    run_in(root, """
+    root = write_tree(
+        tmp_path,
+        {
+            "heavypkg/__init__.py": "def make():\n    return 3\n",
+            "heavypkg/sub.py": "VALUE = 4\n",
+            "probe2.py": "from heavypkg import make\nimport heavypkg.sub as sub\n",
+        },
+    )
+    run_in(
+        root,
+        """
         from gfvla_conversion.lerobot_changes.deferred_imports import import_deferring
         probe = import_deferring("probe2", {"heavypkg": frozenset({"make"})})
         import heavypkg
         assert type(heavypkg).__name__ == "module" and probe.sub.VALUE == 4 and heavypkg.sub is probe.sub
         assert probe.make() == 3
-    """)
+    """,
+    )
 
 
 def test_a_conversion_only_process_imports_the_writer_without_torchvision():
@@ -204,8 +239,8 @@ def test_a_conversion_only_process_imports_the_writer_without_torchvision():
 
 
 def test_the_library_keeps_lerobots_dataset_config_parsable():
-    # gfvla used from Python (tests, notebooks) may train in the same process: there torchvision is imported and
-    # LeRobot's DatasetConfig keeps its real field types, which draccus needs.
+    # gfvla used from Python (tests, notebooks) may train in the same process: there torchvision is imported
+    # and LeRobot's DatasetConfig keeps its real field types, which draccus needs.
     run("""
         import sys
         from gfvla_conversion.write import background_import
@@ -221,24 +256,40 @@ def test_the_library_keeps_lerobots_dataset_config_parsable():
 def test_the_gfvla_command_converts_without_torchvision_and_main_from_python_with_it(tmp_path):
     bags = make_bags(tmp_path / "bags", n=1, duration=1.0)
     for entry in ("console_main()", "main(sys.argv[1:])"):
-        out = run(f"""
+        out = run(
+            f"""
             import sys
             from gfvla_cli.main import console_main, main
             rc = {entry}
             print("rc", rc, "torchvision imported:", "torchvision" in sys.modules)
-        """, "convert", "trials", str(bags), "--out", str(tmp_path / entry[:4]), "--map", str(TOPIC_MAP),
-            "--no-progress")
+        """,
+            "convert",
+            "trials",
+            str(bags),
+            "--out",
+            str(tmp_path / entry[:4]),
+            "--map",
+            str(TOPIC_MAP),
+            "--no-progress",
+        )
         imported = entry.startswith("main")
         assert f"rc 0 torchvision imported: {imported}" in out, out
 
 
 def test_a_stood_in_submodule_is_bound_by_import_as_and_runs_only_when_used(tmp_path):
-    root = write_tree(tmp_path, {
-        "heavypkg/__init__.py": "print('heavypkg ran')\n", "heavypkg/sub/__init__.py": "print('heavypkg.sub ran')\n",
-        "heavypkg/sub/leaf.py": "print('leaf ran')\nVALUE = 5\n",
-        "probe3.py": "import heavypkg.sub.leaf as F\nfrom heavypkg import sub\nprint('probe ran')\n"
-                     "def value():\n    return F.VALUE\n"})
-    out = run_in(root, """
+    root = write_tree(
+        tmp_path,
+        {
+            "heavypkg/__init__.py": "print('heavypkg ran')\n",
+            "heavypkg/sub/__init__.py": "print('heavypkg.sub ran')\n",
+            "heavypkg/sub/leaf.py": "print('leaf ran')\nVALUE = 5\n",
+            "probe3.py": "import heavypkg.sub.leaf as F\nfrom heavypkg import sub\nprint('probe ran')\n"
+            "def value():\n    return F.VALUE\n",
+        },
+    )
+    out = run_in(
+        root,
+        """
         from gfvla_conversion.lerobot_changes.deferred_imports import import_deferring
         none = frozenset()
         probe = import_deferring("probe3", {"heavypkg": none, "heavypkg.sub": none, "heavypkg.sub.leaf": none})
@@ -247,17 +298,27 @@ def test_a_stood_in_submodule_is_bound_by_import_as_and_runs_only_when_used(tmp_
         assert probe.value() == 5
         import heavypkg.sub.leaf
         assert heavypkg.sub.leaf.VALUE == 5 and probe.sub.leaf is heavypkg.sub.leaf
-    """)
+    """,
+    )
     assert_in_order(out, "probe ran", "before use", "leaf ran")
     assert out.count("heavypkg ran") == 1 and out.count("leaf ran") == 1
 
 
 def test_no_stand_in_for_a_submodule_of_a_package_imported_for_real(tmp_path):
-    root = write_tree(tmp_path, {"realpkg/__init__.py": "", "realpkg/sub.py": "VALUE = 6\n",
-                                 "probe4.py": "import realpkg.sub as S\nKIND = type(S).__name__\n"})
-    run_in(root, """
+    root = write_tree(
+        tmp_path,
+        {
+            "realpkg/__init__.py": "",
+            "realpkg/sub.py": "VALUE = 6\n",
+            "probe4.py": "import realpkg.sub as S\nKIND = type(S).__name__\n",
+        },
+    )
+    run_in(
+        root,
+        """
         import realpkg
         from gfvla_conversion.lerobot_changes.deferred_imports import import_deferring
         probe = import_deferring("probe4", {"realpkg": frozenset(), "realpkg.sub": frozenset()})
         assert probe.KIND == "module" and probe.S.VALUE == 6, probe.KIND
-    """)
+    """,
+    )

@@ -183,7 +183,9 @@ def test_start_keeping_decodes_in_the_background_and_perception_follows():
         next(iter(kept))[0, 0, 0] = 99  # read-only for perception, as the first pass's frames
     kept.end_perception()
     assert same(list(kept)) and src.decoded == 6 and budget.used == 0  # the writer's pass decoded nothing
-    assert not KeptFrames(CountingSource(), FRAME, FrameBudget(5 * FRAME)).start_keeping()  # no room: as before
+    assert not KeptFrames(
+        CountingSource(), FRAME, FrameBudget(5 * FRAME)
+    ).start_keeping()  # no room: as before
 
 
 def test_a_stream_being_kept_is_waited_for_by_the_writer():

@@ -9,16 +9,16 @@ import shutil
 import numpy as np
 import pytest
 
+from gfvla_conversion.common.episode import DUAL_ARM_NAMES
+from gfvla_conversion.perception.report import perception_report
+from gfvla_conversion.perception.synthetic import default_scene, write_demo
 from gfvla_conversion.readers.demo_frames import FRAME_BUDGET, DepthFrames, VideoFrames
 from gfvla_conversion.readers.demo_state import UNKNOWN_GRIPPER, demo_hand_state
 from gfvla_conversion.readers.demos import read_demo
 from gfvla_conversion.readers.timebase import RunTimeBase
 from gfvla_conversion.run.run_spec import ReaderOptions
-from gfvla_conversion.common.episode import DUAL_ARM_NAMES
-from gfvla_conversion.perception.report import perception_report
-from gfvla_conversion.perception.synthetic import default_scene, write_demo
 from gfvla_data.errors import GfvlaError
-from gfvla_data.tracks import Entity, make_tracks, read_tracks, resample_tracks, write_tracks
+from gfvla_data.tracks import Entity, make_tracks, read_tracks, write_tracks
 
 
 @pytest.fixture(scope="module")
@@ -82,8 +82,9 @@ def test_masked_hand_frames_hold_the_last_valid_pose():
     valid = np.ones((t, 2), dtype=bool)
     valid[[0, 3, 4], 0] = False
     valid[:, 1] = False  # right hand never seen
-    tr = make_tracks([Entity("left_hand", "hand", "hand"), Entity("right_hand", "hand", "hand")], pos, 30.0,
-                     valid=valid)
+    tr = make_tracks(
+        [Entity("left_hand", "hand", "hand"), Entity("right_hand", "hand", "hand")], pos, 30.0, valid=valid
+    )
     opn = {"left_hand": np.array([np.nan, 1.0, 0.2, 0.9, np.nan, 0.0])}
     hs = demo_hand_state(tr, opn)
     assert np.all(np.isfinite(hs.state))
@@ -122,8 +123,10 @@ def test_imported_tracks_reproduce_ground_truth(copy):
 def test_combined_back_ends_merge_entities(copy):
     gt = read_tracks(copy / "ground_truth" / "tracks.parquet")
     j = gt.entity_index("left_hand")
-    write_tracks(make_tracks([gt.entities[j]], gt.position[:, [j]] + 1.0, gt.fps, gt.orientation[:, [j]]),
-                 copy / "tracks.parquet")
+    write_tracks(
+        make_tracks([gt.entities[j]], gt.position[:, [j]] + 1.0, gt.fps, gt.orientation[:, [j]]),
+        copy / "tracks.parquet",
+    )
     ep = read_demo(copy, "tracks+aruco")
     assert ep.perception == "tracks+aruco" and ep.tracks.names == ["left_hand", "right_hand", "red_cube"]
     assert np.allclose(ep.tracks.position[:, 0], gt.position[:, j] + 1.0)  # the first back-end's track wins
@@ -144,6 +147,7 @@ def _drop(name):
     def f(folder):
         (folder / name).unlink()
         return name.split("/")[-1]
+
     return f
 
 
@@ -153,21 +157,25 @@ def _meta(**kw):
         meta.update(kw)
         (folder / "meta.json").write_text(json.dumps(meta))
         return "meta.json"
+
     return f
 
 
-@pytest.mark.parametrize("damage, backend, fix", [
-    (_break_video, "aruco", "truncated|cannot be opened|damaged"),
-    (_drop_depth_frame, "aruco", "depth frames but the video has 24"),
-    (_drop("cameras/top/calibration.json"), "aruco", "no calibration.json"),
-    (_drop("markers.yaml"), "aruco", "needs markers.yaml"),
-    (_drop("meta.json"), "aruco", "missing"),
-    (_meta(num_frames=30), "aruco", "truncated"),
-    (_meta(fps=0), "aruco", "positive number 'fps'"),
-    (lambda f: "", "kalman", "unknown perception back-end"),
-    (lambda f: "", "tracks", "no tracks.parquet"),
-    (lambda f: "", "sam2", "no prompts|no checkpoint"),
-])
+@pytest.mark.parametrize(
+    "damage, backend, fix",
+    [
+        (_break_video, "aruco", "truncated|cannot be opened|damaged"),
+        (_drop_depth_frame, "aruco", "depth frames but the video has 24"),
+        (_drop("cameras/top/calibration.json"), "aruco", "no calibration.json"),
+        (_drop("markers.yaml"), "aruco", "needs markers.yaml"),
+        (_drop("meta.json"), "aruco", "missing"),
+        (_meta(num_frames=30), "aruco", "truncated"),
+        (_meta(fps=0), "aruco", "positive number 'fps'"),
+        (lambda f: "", "kalman", "unknown perception back-end"),
+        (lambda f: "", "tracks", "no tracks.parquet"),
+        (lambda f: "", "sam2", "no prompts|no checkpoint"),
+    ],
+)
 @pytest.mark.parametrize("ahead", [False, True], ids=["decoded-by-perception", "decoded-ahead"])
 def test_user_errors_are_one_line(copy, damage, backend, fix, ahead):
     name = damage(copy)
@@ -180,16 +188,19 @@ def test_user_errors_are_one_line(copy, damage, backend, fix, ahead):
 
 
 def test_frames_decoded_ahead_give_the_same_episode_and_decode_during_the_wait(demo, monkeypatch):
-    """`wait_while_decoding` (the wait for torch's import) is called while the streams decode in the background;
-    the episode, its tracks and the writer's frames are those of perception decoding them itself."""
+    """`wait_while_decoding` (the wait for torch's import) is called while the streams decode in the
+    background; the episode, its tracks and the writer's frames are those of perception decoding them itself."""
     import threading
 
     from gfvla_conversion.readers import demo_frames
 
     decoded_by: list[str] = []
     read_depth = demo_frames._read_depth
-    monkeypatch.setattr(demo_frames, "_read_depth",
-                        lambda p: decoded_by.append(threading.current_thread().name) or read_depth(p))
+    monkeypatch.setattr(
+        demo_frames,
+        "_read_depth",
+        lambda p: decoded_by.append(threading.current_thread().name) or read_depth(p),
+    )
 
     def wait():
         for _ in range(1000):  # up to 10 s for the first depth frames to be decoded behind this wait
@@ -203,7 +214,10 @@ def test_frames_decoded_ahead_give_the_same_episode_and_decode_during_the_wait(d
     plain = read_demo(demo, "aruco")
     assert np.array_equal(ahead.tracks.position, plain.tracks.position, equal_nan=True)
     assert np.array_equal(ahead.tracks.orientation, plain.tracks.orientation, equal_nan=True)
-    assert np.array_equal(ahead.tracks.valid, plain.tracks.valid) and ahead.detection_rate == plain.detection_rate
+    assert (
+        np.array_equal(ahead.tracks.valid, plain.tracks.valid)
+        and ahead.detection_rate == plain.detection_rate
+    )
     assert all(s.kept for s in (*ahead.cameras.values(), *ahead.depth.values()))
     for a, b in ((ahead.cameras["top"], plain.cameras["top"]), (ahead.depth["top"], plain.depth["top"])):
         assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
@@ -218,4 +232,8 @@ def test_a_demo_is_decoded_ahead_only_while_torch_is_being_imported(demo, monkey
     monkeypatch.setattr(sources, "torch_pending", lambda: pending)
     monkeypatch.setattr(demos, "read_demo", lambda *a, **k: got.update(k) or "episode")
     assert sources.read_source("demos", demo, ReaderOptions(backend="aruco"), RunTimeBase(None)) == "episode"
-    assert (got["wait_while_decoding"] is sources.wait_for_torch) if pending else got["wait_while_decoding"] is None
+    assert (
+        (got["wait_while_decoding"] is sources.wait_for_torch)
+        if pending
+        else got["wait_while_decoding"] is None
+    )

@@ -1,7 +1,7 @@
-"""The depth videos' x265 settings: coding units of at most 16 px and mode decision at rate-distortion level 1 by
-default (`EncodingOptions.depth_ctu`, `depth_rd`), the preset's own on request; LeRobot's keyframe interval by default, another on request (`depth_gop`); bad values
-refused in one line; the video stays lossless (it decodes to exactly the 12-bit codes LeRobot's quantization gives
-each frame) and has its keyframes where asked."""
+"""The depth videos' x265 settings: coding units of at most 16 px and mode decision at rate-distortion level 1
+by default (`EncodingOptions.depth_ctu`, `depth_rd`), the preset's own on request; LeRobot's keyframe interval
+by default, another on request (`depth_gop`); bad values refused in one line; the video stays lossless (it
+decodes to exactly the 12-bit codes LeRobot's quantization gives each frame) and has its keyframes where asked."""
 
 from __future__ import annotations
 
@@ -35,11 +35,13 @@ def test_rate_distortion_level_1_by_default_and_the_presets_on_request():
 
 
 def test_the_command_line_passes_the_choice_and_refuses_others():
-    from gfvla_conversion.commands import options_from_args
     from gfvla_cli.main import build_parser
+    from gfvla_conversion.commands import options_from_args
 
     def encoding(*extra):
-        return options_from_args(build_parser().parse_args(["convert", "demos", "d", "--out", "o", *extra])).encoding
+        return options_from_args(
+            build_parser().parse_args(["convert", "demos", "d", "--out", "o", *extra])
+        ).encoding
 
     assert encoding().depth_ctu == 16
     assert encoding("--depth-ctu", "32").depth_ctu == 32
@@ -76,7 +78,9 @@ def test_options_of_an_earlier_run_spec_get_the_defaults():
     assert EncodingOptions.from_dict(EncodingOptions(depth_ctu=None).to_dict()).depth_ctu is None
 
 
-@pytest.mark.parametrize(("ctu", "rd", "gop"), [(16, 1, None), (None, None, 5)], ids=["ctu16-rd1", "preset-gop5"])
+@pytest.mark.parametrize(
+    ("ctu", "rd", "gop"), [(16, 1, None), (None, None, 5)], ids=["ctu16-rd1", "preset-gop5"]
+)
 def test_the_depth_video_is_lossless_and_encoded_as_asked(tmp_path, ctu, rd, gop):
     import av
 
@@ -84,8 +88,12 @@ def test_the_depth_video_is_lossless_and_encoded_as_asked(tmp_path, ctu, rd, gop
     from gfvla_conversion.write.writer import EnrichedDatasetWriter
 
     ep = make_episode(0, depth=True)
-    with EnrichedDatasetWriter(tmp_path / "ds", spec(depth=True), engine_config=CONFIG,
-                               encoding=EncodingOptions(depth_ctu=ctu, depth_rd=rd, depth_gop=gop)) as w:
+    with EnrichedDatasetWriter(
+        tmp_path / "ds",
+        spec(depth=True),
+        engine_config=CONFIG,
+        encoding=EncodingOptions(depth_ctu=ctu, depth_rd=rd, depth_gop=gop),
+    ) as w:
         w.add_episode(ep, analyze(ep.tracks))
     video, decoded = depth_video_frames(tmp_path / "ds")
     quantize = depth_quantize.lerobot_quantize_depth()

@@ -1,6 +1,6 @@
-"""LeRobot's per-episode `embed_images` skipped where it changes nothing (`embed_noop`): the same parquet rows,
-schema and HF features as LeRobot's own map writes (the map's cache fingerprint is the one difference), the map
-still run whenever a feature holds images, and gfvla's writer using it."""
+"""LeRobot's per-episode `embed_images` skipped where it changes nothing (`embed_noop`): the same parquet
+rows, schema and HF features as LeRobot's own map writes (the map's cache fingerprint is the one difference),
+the map still run whenever a feature holds images, and gfvla's writer using it."""
 
 from __future__ import annotations
 
@@ -22,16 +22,25 @@ pytestmark = pytest.mark.timeout(240)
 def _write(root, images: bool) -> list:
     from lerobot.datasets import LeRobotDataset
 
-    feats = {"observation.state": {"dtype": "float32", "shape": (3,), "names": None},
-             "action": {"dtype": "float32", "shape": (2,), "names": None}}
+    feats = {
+        "observation.state": {"dtype": "float32", "shape": (3,), "names": None},
+        "action": {"dtype": "float32", "shape": (2,), "names": None},
+    }
     if images:
-        feats["observation.images.top"] = {"dtype": "image", "shape": (8, 10, 3), "names": ["height", "width", "channels"]}
+        feats["observation.images.top"] = {
+            "dtype": "image",
+            "shape": (8, 10, 3),
+            "names": ["height", "width", "channels"],
+        }
     ds = LeRobotDataset.create("local/embed", fps=10, features=feats, root=root, use_videos=False)
     rng = np.random.default_rng(0)
     for _ in range(2):
         for _ in range(7):
-            row = {"observation.state": rng.normal(size=3).astype(np.float32),
-                   "action": rng.normal(size=2).astype(np.float32), "task": "stack"}
+            row = {
+                "observation.state": rng.normal(size=3).astype(np.float32),
+                "action": rng.normal(size=2).astype(np.float32),
+                "task": "stack",
+            }
             if images:
                 row["observation.images.top"] = rng.integers(0, 255, (8, 10, 3), dtype=np.uint8)
             ds.add_frame(row)
@@ -77,8 +86,9 @@ def test_same_parquet_files_as_lerobots_map(tmp_path, images):
 
 def test_needs_embed_finds_nested_image_features():
     f = datasets.Features
-    assert not embed_noop.needs_embed(f({"a": datasets.Value("float32"),
-                                          "b": datasets.Sequence(datasets.Value("int64"))}))
+    assert not embed_noop.needs_embed(
+        f({"a": datasets.Value("float32"), "b": datasets.Sequence(datasets.Value("int64"))})
+    )
     assert embed_noop.needs_embed(f({"a": datasets.Image()}))
     assert embed_noop.needs_embed(f({"s": {"inner": datasets.Image()}}))
     assert embed_noop.needs_embed(f({"l": datasets.Sequence(datasets.Image())}))
@@ -94,7 +104,10 @@ def test_a_conversions_writer_skips_the_map_for_videos_only(tmp_path):
     try:
         for name, use_videos in (("videos", True), ("images", False)):
             s = dataclasses.replace(spec(depth=False), use_videos=use_videos)
-            with lerobot_changes.installed(), EnrichedDatasetWriter(tmp_path / name, s, engine_config=CONFIG) as w:
+            with (
+                lerobot_changes.installed(),
+                EnrichedDatasetWriter(tmp_path / name, s, engine_config=CONFIG) as w,
+            ):
                 ep = make_episode(0)
                 w.add_episode(ep, analyze(ep.tracks))
             assert len(calls) == (0 if use_videos else 1), (name, calls)

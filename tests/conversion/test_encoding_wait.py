@@ -1,6 +1,6 @@
-"""The writer's wait for room in LeRobot's streaming encoder queues: it returns once a frame was taken (woken by
-the queue, not by polling), ends at once when the encoder thread died, and behind it LeRobot's feed_frame drops no
-frame of an encoder slower than its 0.1 s put timeout."""
+"""The writer's wait for room in LeRobot's streaming encoder queues: it returns once a frame was taken (woken
+by the queue, not by polling), ends at once when the encoder thread died, and behind it LeRobot's feed_frame
+drops no frame of an encoder slower than its 0.1 s put timeout."""
 
 from __future__ import annotations
 
@@ -15,7 +15,9 @@ from gfvla_conversion.lerobot_changes.streaming_encoder import check_no_drops, w
 
 
 def _dataset(q: queue.Queue, thread: threading.Thread | None) -> SimpleNamespace:
-    enc = SimpleNamespace(_frame_queues={"cam": q}, _threads={"cam": thread} if thread else {}, _dropped_frames={})
+    enc = SimpleNamespace(
+        _frame_queues={"cam": q}, _threads={"cam": thread} if thread else {}, _dropped_frames={}
+    )
     return SimpleNamespace(writer=SimpleNamespace(_streaming_encoder=enc))
 
 
@@ -56,8 +58,8 @@ def test_no_encoder_is_a_no_op():
 
 
 def test_a_slow_encoder_drops_no_frame():
-    """LeRobot's own feed_frame (which drops a frame that finds the queue full for 0.1 s) behind the wait, with an
-    encoder slower than that per frame and a one-frame queue."""
+    """LeRobot's own feed_frame (which drops a frame that finds the queue full for 0.1 s) behind the wait,
+    with an encoder slower than that per frame and a one-frame queue."""
     from lerobot.datasets.video_utils import StreamingVideoEncoder
 
     n = 6
@@ -74,8 +76,13 @@ def test_a_slow_encoder_drops_no_frame():
 
     t = threading.Thread(target=encoder, daemon=True)
     t.start()
-    enc = SimpleNamespace(_episode_active=True, _threads={"cam": t}, _frame_queues={"cam": q},
-                          _result_queues={"cam": queue.Queue()}, _dropped_frames={})
+    enc = SimpleNamespace(
+        _episode_active=True,
+        _threads={"cam": t},
+        _frame_queues={"cam": q},
+        _result_queues={"cam": queue.Queue()},
+        _dropped_frames={},
+    )
     ds = SimpleNamespace(writer=SimpleNamespace(_streaming_encoder=enc))
     for i in range(n):
         wait_for_encoders(ds)

@@ -1,5 +1,5 @@
-"""The Hub dataset card of a converted dataset: every column documented, and every figure the one the dataset holds
-(recomputed here from the parquet files by another path than the card's)."""
+"""The Hub dataset card of a converted dataset: every column documented, and every figure the one the dataset
+holds (recomputed here from the parquet files by another path than the card's)."""
 
 from __future__ import annotations
 
@@ -11,10 +11,10 @@ import pytest
 import yaml
 
 from fixtures.datasets import CONFIG, FPS, T
+from fixtures.hub import DETECTION, MASKED_RED_CUBE_FRAMES, write_demo_dataset
 from gfvla_conversion.common import schema as S
 from gfvla_conversion.hub.dataset_card import build_card, card_description, read_card_facts
 from gfvla_data.scene_graph import SceneGraph
-from fixtures.hub import DETECTION, MASKED_RED_CUBE_FRAMES, write_demo_dataset
 
 pytestmark = pytest.mark.timeout(240)
 REPO = "me/letter_demos"
@@ -54,13 +54,21 @@ def test_every_column_is_documented_with_units_and_meaning(dataset, card):
         dtype, shape, units, meaning, policy = row[1:6]
         assert dtype == features[key]["dtype"] and shape == str(tuple(features[key]["shape"]))
         assert units and meaning and "not written by gfvla" not in meaning, key
-        expected = ("no" if key.startswith(("gf.", "language_")) else "yes" if key.startswith("observation.")
-                    or key == "action" else "bookkeeping")
+        expected = (
+            "no"
+            if key.startswith(("gf.", "language_"))
+            else "yes"
+            if key.startswith("observation.") or key == "action"
+            else "bookkeeping"
+        )
         assert policy == expected, key
     assert table_row(card, f"`{S.GF_MI}`")[3] == "nats" and table_row(card, f"`{S.GF_HO_DISTANCE}`")[3] == "m"
     assert table_row(card, f"`{S.GRAPH_ENCODING}`")[5] == "yes"
     # the vector layouts are this roster's names
-    assert "`left_hand.red_cube`, `left_hand.blue_cube`, `right_hand.red_cube`" in table_row(card, f"`{S.GF_MI}`")[6]
+    assert (
+        "`left_hand.red_cube`, `left_hand.blue_cube`, `right_hand.red_cube`"
+        in table_row(card, f"`{S.GF_MI}`")[6]
+    )
 
 
 def test_graph_encoding_layout_is_this_rosters(card):
@@ -83,8 +91,13 @@ def test_figures_are_the_datasets(dataset, card):
     assert prov["engine_config"]["window_s"] == CONFIG.window_s == 0.5
     for option, value in prov["engine_config"].items():
         shown = table_row(card, f"`{option}`")[1]
-        assert shown == (str(value).lower() if isinstance(value, bool) else f"{value:g}" if isinstance(value, float)
-                         else str(value)), option
+        assert shown == (
+            str(value).lower()
+            if isinstance(value, bool)
+            else f"{value:g}"
+            if isinstance(value, float)
+            else str(value)
+        ), option
     assert table_row(card, "`mi_threshold`")[2] == "nats" and table_row(card, "`ho_distance_m`")[2] == "m"
     # detection: reported by perception (episode 0 only) and the valid poses of the stored graphs
     for name, rate in DETECTION.items():
@@ -110,7 +123,10 @@ def test_figures_are_the_datasets(dataset, card):
     assert ep0[5] == "aruco" and ep0[6] == "87.5%" and ep0[7] == "yes"
     assert ep0[8:10] == [str(len(seg0["subtasks"])), str(len(seg0["primitives"]))]
     assert ep1[7] == "no" and ep1[10] == "stack the red cube on the blue cube"
-    assert "| put the red cube by the blue cube | 1 |" in card and "| stack the red cube on the blue cube | 1 |" in card
+    assert (
+        "| put the red cube by the blue cube | 1 |" in card
+        and "| stack the red cube on the blue cube | 1 |" in card
+    )
 
 
 def test_card_is_lerobots_with_gfvla_tags_usage_and_citation(card):
@@ -141,8 +157,9 @@ def test_a_dataset_without_gfvla_columns_says_so(dataset, tmp_path):
     plain = tmp_path / "plain"
     shutil.copytree(dataset, plain)
     info = json.loads((plain / "meta" / "info.json").read_text())
-    info["features"] = {k: v for k, v in info["features"].items()
-                        if not k.startswith("gf.") and k != S.GRAPH_ENCODING}
+    info["features"] = {
+        k: v for k, v in info["features"].items() if not k.startswith("gf.") and k != S.GRAPH_ENCODING
+    }
     (plain / "meta" / "info.json").write_text(json.dumps(info))
     text = card_description(read_card_facts(plain), REPO)
     assert "It has no gfvla columns" in text and "| `observation.state` |" in text

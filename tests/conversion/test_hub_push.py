@@ -1,6 +1,7 @@
-"""`gfvla push`: LeRobot's own push_to_hub runs with the right arguments and gfvla's card, against a local stand-in
-for the Hub at the huggingface_hub boundary (hub_fixtures.FakeHub); every refusal is one line, and nothing is sent
-before the checks pass. Not logged in and the network down use the real huggingface_hub (no token; a closed port)."""
+"""`gfvla push`: LeRobot's own push_to_hub runs with the right arguments and gfvla's card, against a local
+stand-in for the Hub at the huggingface_hub boundary (hub_fixtures.FakeHub); every refusal is one line, and
+nothing is sent before the checks pass. Not logged in and the network down use the real huggingface_hub (no
+token; a closed port)."""
 
 from __future__ import annotations
 
@@ -9,11 +10,11 @@ import shutil
 import socket
 
 import pytest
-
 from conftest import one_line_error
+
+from fixtures.hub import FakeHub, folder_files, write_demo_dataset
 from gfvla_conversion.hub.hub import PushRefused, PushRequest, push_dataset
 from gfvla_data.errors import GfvlaError
-from fixtures.hub import FakeHub, folder_files, write_demo_dataset
 
 pytestmark = pytest.mark.timeout(300)
 REPO = "me/letter_demos"
@@ -35,9 +36,23 @@ def test_push_runs_lerobots_push_to_hub_with_the_gfvla_card(dataset, hub, capsys
 
     assert main(["push", str(dataset), "--repo-id", REPO, "--private", "--tags", "letters"]) == 0
     # the checks first, then LeRobot's sequence: create_repo, upload_folder, the card, the version tag
-    assert hub.names() == ["whoami", "repo_info", "create_repo", "upload_folder", "validate_card", "upload_file",
-                           "delete_tag", "create_tag", "repo_info"]
-    assert hub.call("create_repo") == {"repo_id": REPO, "private": True, "repo_type": "dataset", "exist_ok": True}
+    assert hub.names() == [
+        "whoami",
+        "repo_info",
+        "create_repo",
+        "upload_folder",
+        "validate_card",
+        "upload_file",
+        "delete_tag",
+        "create_tag",
+        "repo_info",
+    ]
+    assert hub.call("create_repo") == {
+        "repo_id": REPO,
+        "private": True,
+        "repo_type": "dataset",
+        "exist_ok": True,
+    }
     up = hub.call("upload_folder")
     assert up["folder_path"] == dataset and up["repo_type"] == "dataset" and up["revision"] is None
     assert up["ignore_patterns"] == ["images/"]  # videos included
@@ -90,22 +105,33 @@ def test_an_invalid_dataset_is_refused_with_the_findings_and_nothing_is_sent(dat
     assert hub.calls == []
 
 
-@pytest.mark.parametrize("setup, repo_id, needles", [
-    (dict(role="read"), REPO, ["no write access", "read-only"]),
-    (dict(), "someone/demos", ["no write access", "not a member of someone", "me/demos"]),
-    (dict(), "friends/demos", ["no write access", "read role in friends"]),
-    (dict(role="fineGrained", refuse_writes=True), REPO, ["no write access", "HTTP 403"]),
-])
+@pytest.mark.parametrize(
+    "setup, repo_id, needles",
+    [
+        (dict(role="read"), REPO, ["no write access", "read-only"]),
+        (dict(), "someone/demos", ["no write access", "not a member of someone", "me/demos"]),
+        (dict(), "friends/demos", ["no write access", "read role in friends"]),
+        (dict(role="fineGrained", refuse_writes=True), REPO, ["no write access", "HTTP 403"]),
+    ],
+)
 def test_no_write_access_is_one_line(dataset, monkeypatch, tmp_path, setup, repo_id, needles):
     hub = FakeHub(user="me", orgs={"friends": "read"}, **setup).install(monkeypatch, tmp_path)
-    one_line_error(GfvlaError, lambda: push_dataset(PushRequest(root=dataset, repo_id=repo_id)), repo_id, *needles)
+    one_line_error(
+        GfvlaError, lambda: push_dataset(PushRequest(root=dataset, repo_id=repo_id)), repo_id, *needles
+    )
     assert "upload_folder" not in hub.names() or not hub.repos[repo_id].branches["main"]
 
 
-@pytest.mark.parametrize("files, needles", [
-    ({"train.csv": b"a,b\n"}, ["another format", "no meta/info.json", "train.csv"]),
-    ({"meta/info.json": json.dumps({"codebase_version": "v2.1"}).encode()}, ["LeRobot v2.1 dataset", "new repo id"]),
-])
+@pytest.mark.parametrize(
+    "files, needles",
+    [
+        ({"train.csv": b"a,b\n"}, ["another format", "no meta/info.json", "train.csv"]),
+        (
+            {"meta/info.json": json.dumps({"codebase_version": "v2.1"}).encode()},
+            ["LeRobot v2.1 dataset", "new repo id"],
+        ),
+    ],
+)
 def test_a_repo_in_another_format_is_refused(dataset, hub, files, needles):
     hub.add_repo(REPO, {".gitattributes": b"", **files})
     one_line_error(GfvlaError, lambda: push_dataset(PushRequest(root=dataset, repo_id=REPO)), REPO, *needles)
@@ -116,8 +142,13 @@ def test_a_repo_holding_data_files_this_dataset_lacks_is_refused(dataset, hub):
     files = folder_files(dataset)
     files["data/chunk-000/file-001.parquet"] = b"old episodes"
     hub.add_repo(REPO, files, tags=("v3.0",))
-    one_line_error(GfvlaError, lambda: push_dataset(PushRequest(root=dataset, repo_id=REPO)), REPO,
-                   "data/chunk-000/file-001.parquet", "LeRobot would load them")
+    one_line_error(
+        GfvlaError,
+        lambda: push_dataset(PushRequest(root=dataset, repo_id=REPO)),
+        REPO,
+        "data/chunk-000/file-001.parquet",
+        "LeRobot would load them",
+    )
     assert "upload_folder" not in hub.names()
 
 
@@ -127,14 +158,25 @@ def test_not_logged_in_is_one_line(dataset, monkeypatch, tmp_path):
     monkeypatch.delenv("HF_TOKEN", raising=False)
     monkeypatch.setattr(constants, "HF_TOKEN_PATH", str(tmp_path / "no_token"))
     monkeypatch.setattr(constants, "HF_HUB_OFFLINE", False)
-    one_line_error(GfvlaError, lambda: push_dataset(PushRequest(root=dataset, repo_id=REPO)), REPO,
-                   "not logged in", "hf auth login", "HF_TOKEN")
+    one_line_error(
+        GfvlaError,
+        lambda: push_dataset(PushRequest(root=dataset, repo_id=REPO)),
+        REPO,
+        "not logged in",
+        "hf auth login",
+        "HF_TOKEN",
+    )
 
 
 def test_an_invalid_token_is_one_line(dataset, monkeypatch, tmp_path):
     hub = FakeHub(token_valid=False).install(monkeypatch, tmp_path)
-    one_line_error(GfvlaError, lambda: push_dataset(PushRequest(root=dataset, repo_id=REPO)), REPO, "HTTP 401",
-                   "hf auth login --force")
+    one_line_error(
+        GfvlaError,
+        lambda: push_dataset(PushRequest(root=dataset, repo_id=REPO)),
+        REPO,
+        "HTTP 401",
+        "hf auth login --force",
+    )
     assert hub.names() == ["whoami"]
 
 
@@ -150,12 +192,23 @@ def test_network_down_is_one_line(dataset, monkeypatch):
     monkeypatch.setenv("HF_TOKEN", "hf_not_a_real_token")
     monkeypatch.setattr(constants, "ENDPOINT", f"http://127.0.0.1:{_closed_port()}")
     monkeypatch.setattr(constants, "HF_HUB_OFFLINE", False)
-    one_line_error(GfvlaError, lambda: push_dataset(PushRequest(root=dataset, repo_id=REPO)), REPO,
-                   "cannot reach the Hugging Face Hub", "network down")
+    one_line_error(
+        GfvlaError,
+        lambda: push_dataset(PushRequest(root=dataset, repo_id=REPO)),
+        REPO,
+        "cannot reach the Hugging Face Hub",
+        "network down",
+    )
 
 
 def test_offline_mode_and_a_bad_repo_id_are_one_line(dataset):
     # the tests run with HF_HUB_OFFLINE=1 (conftest)
-    one_line_error(GfvlaError, lambda: push_dataset(PushRequest(root=dataset, repo_id=REPO)), "HF_HUB_OFFLINE=1")
-    one_line_error(GfvlaError, lambda: push_dataset(PushRequest(root=dataset, repo_id="no_slash")),
-                   "--repo-id no_slash", "<user or org>/<name>")
+    one_line_error(
+        GfvlaError, lambda: push_dataset(PushRequest(root=dataset, repo_id=REPO)), "HF_HUB_OFFLINE=1"
+    )
+    one_line_error(
+        GfvlaError,
+        lambda: push_dataset(PushRequest(root=dataset, repo_id="no_slash")),
+        "--repo-id no_slash",
+        "<user or org>/<name>",
+    )

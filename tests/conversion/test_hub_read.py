@@ -1,7 +1,8 @@
-"""Reading a dataset by its Hub repo id: `gfvla validate | view | plot | score | enrich` resolve `user/name[@rev]`
-through huggingface_hub's real `snapshot_download` into LeRobot's cache, here a cache laid out as snapshot_download
-leaves it (hub_fixtures.write_snapshot_cache). Offline (the tests' HF_HUB_OFFLINE=1) they read the cache or say in one
-line that the dataset is not cached; with the network down (a closed port) likewise."""
+"""Reading a dataset by its Hub repo id: `gfvla validate | view | plot | score | enrich` resolve
+`user/name[@rev]` through huggingface_hub's real `snapshot_download` into LeRobot's cache, here a cache laid
+out as snapshot_download leaves it (hub_fixtures.write_snapshot_cache). Offline (the tests' HF_HUB_OFFLINE=1)
+they read the cache or say in one line that the dataset is not cached; with the network down (a closed port)
+likewise."""
 
 from __future__ import annotations
 
@@ -9,12 +10,12 @@ import json
 import socket
 
 import pytest
-
 from conftest import one_line_error
+
+from fixtures.hub import folder_files, write_demo_dataset, write_snapshot_cache
 from gfvla_cli.main import main
 from gfvla_conversion.hub.dataset_source import DEFAULT_REVISION, lerobot_hub_cache, resolve_dataset
 from gfvla_data.errors import GfvlaError
-from fixtures.hub import folder_files, write_demo_dataset, write_snapshot_cache
 
 pytestmark = pytest.mark.timeout(300)
 REPO = "me/demos"
@@ -31,7 +32,9 @@ def cached(dataset, tmp_path, monkeypatch):
     """The dataset in LeRobot's Hub cache under $HF_LEROBOT_HOME (a fresh one per test) at tag v3.0 and main."""
     monkeypatch.setenv("HF_LEROBOT_HOME", str(tmp_path / "lerobot_home"))
     assert lerobot_hub_cache() == tmp_path / "lerobot_home" / "hub"
-    return write_snapshot_cache(lerobot_hub_cache(), REPO, folder_files(dataset), COMMIT, refs=("v3.0", "main"))
+    return write_snapshot_cache(
+        lerobot_hub_cache(), REPO, folder_files(dataset), COMMIT, refs=("v3.0", "main")
+    )
 
 
 def last_line(text: str) -> str:
@@ -77,17 +80,32 @@ def test_enrich_takes_a_repo_id_and_records_the_revision(tmp_path, monkeypatch):
     from gfvla_conversion.common import schema as S
     from gfvla_data.tracks import write_tracks
 
-    ds = LeRobotDataset.create("local/rec", fps=FPS, root=tmp_path / "rec", use_videos=True,
-                               rgb_encoder=RGBEncoderConfig(vcodec="h264", preset="ultrafast"),
-                               features={"observation.state": {"dtype": "float32", "shape": (2,), "names": ["a", "b"]},
-                                         "action": {"dtype": "float32", "shape": (2,), "names": ["a", "b"]},
-                                         "observation.images.front": {"dtype": "video", "shape": (H, W, 3),
-                                                                      "names": ["height", "width", "channels"]}})
+    ds = LeRobotDataset.create(
+        "local/rec",
+        fps=FPS,
+        root=tmp_path / "rec",
+        use_videos=True,
+        rgb_encoder=RGBEncoderConfig(vcodec="h264", preset="ultrafast"),
+        features={
+            "observation.state": {"dtype": "float32", "shape": (2,), "names": ["a", "b"]},
+            "action": {"dtype": "float32", "shape": (2,), "names": ["a", "b"]},
+            "observation.images.front": {
+                "dtype": "video",
+                "shape": (H, W, 3),
+                "names": ["height", "width", "channels"],
+            },
+        },
+    )
     rng = np.random.default_rng(0)
     for _ in range(T):
-        ds.add_frame({"observation.state": rng.random(2, dtype=np.float32),
-                      "action": rng.random(2, dtype=np.float32),
-                      "observation.images.front": rng.integers(0, 255, (H, W, 3), dtype=np.uint8), "task": "carry"})
+        ds.add_frame(
+            {
+                "observation.state": rng.random(2, dtype=np.float32),
+                "action": rng.random(2, dtype=np.float32),
+                "observation.images.front": rng.integers(0, 255, (H, W, 3), dtype=np.uint8),
+                "task": "carry",
+            }
+        )
     ds.save_episode()
     ds.finalize()
     (tmp_path / "tracks").mkdir()
@@ -96,21 +114,29 @@ def test_enrich_takes_a_repo_id_and_records_the_revision(tmp_path, monkeypatch):
     write_snapshot_cache(lerobot_hub_cache(), "lab/rec", folder_files(tmp_path / "rec"), COMMIT)
     out = tmp_path / "enriched"
     assert main(["enrich", "lab/rec", "--tracks", str(tmp_path / "tracks"), "--out", str(out)]) == 0
-    row = pq.read_table(sorted((out / "data").rglob("*.parquet"))[0], columns=[S.GF_PROVENANCE]).to_pylist()[0]
+    row = pq.read_table(sorted((out / "data").rglob("*.parquet"))[0], columns=[S.GF_PROVENANCE]).to_pylist()[
+        0
+    ]
     source = json.loads(row[S.GF_PROVENANCE])["metadata"]["dataset_source"]
     assert source["repo_id"] == "lab/rec" and source["revision"] == "v3.0" and source["commit"] == COMMIT
 
 
 def test_offline_and_not_cached_is_one_line(cached, capsys):
-    one_line_error(GfvlaError, lambda: resolve_dataset("me/other"), "me/other@v3.0", "not in the cache",
-                   "HF_HUB_OFFLINE=1")
+    one_line_error(
+        GfvlaError,
+        lambda: resolve_dataset("me/other"),
+        "me/other@v3.0",
+        "not in the cache",
+        "HF_HUB_OFFLINE=1",
+    )
     one_line_error(GfvlaError, lambda: resolve_dataset(f"{REPO}@v9"), f"{REPO}@v9", "not in the cache")
     assert main(["validate", "me/other"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and err.startswith("gfvla validate: error: me/other@v3.0")
     # a path-shaped argument that is no folder here says both
-    one_line_error(GfvlaError, lambda: resolve_dataset("data/nothing"), "no folder data/nothing here",
-                   "not in the cache")
+    one_line_error(
+        GfvlaError, lambda: resolve_dataset("data/nothing"), "no folder data/nothing here", "not in the cache"
+    )
 
 
 def test_a_partly_cached_dataset_is_one_line(cached):
@@ -120,8 +146,9 @@ def test_a_partly_cached_dataset_is_one_line(cached):
     sizes = {p.relative_to(cached).as_posix(): p.stat().st_size for p in cached.rglob("*") if p.is_file()}
     sizes["videos/observation.images.top/chunk-000/file-001.mp4"] = 10
     write_tree_listing(cached.parent.parent, COMMIT, sizes)
-    one_line_error(GfvlaError, lambda: resolve_dataset(REPO), REPO, "only part of the dataset is in the cache",
-                   "online")
+    one_line_error(
+        GfvlaError, lambda: resolve_dataset(REPO), REPO, "only part of the dataset is in the cache", "online"
+    )
 
 
 def _closed_port() -> int:
@@ -136,8 +163,13 @@ def test_network_down_reads_the_cache_or_says_so(cached, monkeypatch):
     monkeypatch.setattr(constants, "HF_HUB_OFFLINE", False)
     monkeypatch.setattr(constants, "ENDPOINT", f"http://127.0.0.1:{_closed_port()}")
     assert resolve_dataset(REPO, announce=False).commit == COMMIT  # the cached revision serves
-    one_line_error(GfvlaError, lambda: resolve_dataset("me/other"), "me/other@v3.0", "the Hub cannot be reached",
-                   "network down")
+    one_line_error(
+        GfvlaError,
+        lambda: resolve_dataset("me/other"),
+        "me/other@v3.0",
+        "the Hub cannot be reached",
+        "network down",
+    )
 
 
 def test_an_existing_folder_wins_over_a_repo_id(dataset, tmp_path, monkeypatch):

@@ -1,7 +1,7 @@
 """The compiled per-frame image statistics give exactly LeRobot's numbers (every statistic, bit for bit, over
-sequences of frames whose range grows and stays), fall back to LeRobot's code where NumPy sums in another order,
-and are what LeRobot's streaming encoder threads use inside `lerobot_changes.installed()` (LeRobot's own class
-again outside it)."""
+sequences of frames whose range grows and stays), fall back to LeRobot's code where NumPy sums in another
+order, and are what LeRobot's streaming encoder threads use inside `lerobot_changes.installed()` (LeRobot's
+own class again outside it)."""
 
 from __future__ import annotations
 
@@ -74,9 +74,11 @@ def test_one_channel_and_float_frames_use_lerobots_code(monkeypatch):
     calls = []
     monkeypatch.setattr(image_stats, "_frame_moments", lambda *a: calls.append(a) or None)
     rng = np.random.default_rng(5)
-    for frames in ([rng.integers(0, 4000, (300, 1)).astype(np.uint16) for _ in range(3)],
-                   [rng.random((300, 3)).astype(np.float32) for _ in range(3)],
-                   [np.asfortranarray(rng.integers(0, 256, (300, 3)).astype(np.uint8)) for _ in range(3)]):
+    for frames in (
+        [rng.integers(0, 4000, (300, 1)).astype(np.uint16) for _ in range(3)],
+        [rng.random((300, 3)).astype(np.float32) for _ in range(3)],
+        [np.asfortranarray(rng.integers(0, 256, (300, 3)).astype(np.uint8)) for _ in range(3)],
+    ):
         _assert_same(_run(cls, frames), _run(image_stats.lerobot_class(), frames))
     assert not calls
 
@@ -91,7 +93,9 @@ def test_installed_where_lerobots_encoder_thread_looks_it_up(tmp_path, monkeypat
     assert cls.__mro__[1] is image_stats.lerobot_class()
     used = []
     real_update = cls.update
-    monkeypatch.setattr(cls, "update", lambda self, batch: used.append(batch.shape) or real_update(self, batch))
+    monkeypatch.setattr(
+        cls, "update", lambda self, batch: used.append(batch.shape) or real_update(self, batch)
+    )
     with lerobot_changes.installed(only=("image_stats",)):
         assert compute_stats.RunningQuantileStats is cls
         enc = StreamingVideoEncoder(fps=10, rgb_encoder=RGBEncoderConfig(vcodec="h264", preset="ultrafast"))
@@ -108,8 +112,8 @@ def test_installed_where_lerobots_encoder_thread_looks_it_up(tmp_path, monkeypat
 
 
 def test_a_converted_dataset_has_the_statistics_lerobots_code_writes(tmp_path, monkeypatch):
-    """`gfvla convert trials` of one bag twice, with the compiled statistics and with LeRobot's: the same stats.json,
-    and the compiled class did the work of the first run."""
+    """`gfvla convert trials` of one bag twice, with the compiled statistics and with LeRobot's: the same
+    stats.json, and the compiled class did the work of the first run."""
     from fixtures.cli import cli
     from fixtures.sources import TOPIC_MAP, make_bags
 
@@ -118,7 +122,9 @@ def test_a_converted_dataset_has_the_statistics_lerobots_code_writes(tmp_path, m
     calls = []
     real_update = cls.update
     monkeypatch.setattr(cls, "update", lambda self, batch: calls.append(1) or real_update(self, batch))
-    _, rc = cli("convert", "trials", bags, "--out", tmp_path / "compiled", "--map", TOPIC_MAP, "--no-progress")
+    _, rc = cli(
+        "convert", "trials", bags, "--out", tmp_path / "compiled", "--map", TOPIC_MAP, "--no-progress"
+    )
     assert rc == 0 and calls
     monkeypatch.setattr(image_stats, "replace", lambda: None)  # the run keeps LeRobot's own class
     first_run = len(calls)

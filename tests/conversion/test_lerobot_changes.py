@@ -33,7 +33,9 @@ TOPIC_MAP = ROOT / "recipes" / "gfvla_sim_trials.yaml"
 pytestmark = pytest.mark.timeout(400)
 
 
-# --- (a) nothing outside the room changes them ------------------------------------------------------------------
+# --- (a) nothing outside the room changes them
+# ------------------------------------------------------------------------------------------------------------
+
 
 def _watched(module: str) -> bool:
     return module.split(".")[0] in WATCHED
@@ -47,9 +49,9 @@ def _is_module(name: str) -> bool:
 
 
 class _ChangeFinder(ast.NodeVisitor):
-    """Statements that change a watched module: `m.x = ...`, `del m.x`, `setattr(m, ...)` (also monkeypatch's and
-    `mock.patch.object`'s), `monkeypatch.setattr("lerobot....", ...)`, and edits of `sys.modules` for a watched
-    name (item assignment, del, pop/update/setdefault, monkeypatch's setitem/delitem, `mock.patch.dict`)."""
+    """Statements that change a watched module: `m.x = ...`, `del m.x`, `setattr(m, ...)` (also monkeypatch's
+    and `mock.patch.object`'s), `monkeypatch.setattr("lerobot....", ...)`, and edits of `sys.modules` for a
+    watched name (item assignment, del, pop/update/setdefault, monkeypatch's setitem/delitem, `mock.patch.dict`)."""
 
     def __init__(self) -> None:
         self.modules: dict[str, str] = {}  # local name -> the watched module it is bound to
@@ -81,8 +83,12 @@ class _ChangeFinder(ast.NodeVisitor):
         return None
 
     def _sys_modules(self, expr: ast.expr) -> bool:
-        return isinstance(expr, ast.Attribute) and expr.attr == "modules" and isinstance(expr.value, ast.Name) \
+        return (
+            isinstance(expr, ast.Attribute)
+            and expr.attr == "modules"
+            and isinstance(expr.value, ast.Name)
             and expr.value.id == "sys"
+        )
 
     def _watched_key(self, key: ast.expr | None) -> bool:
         # a key that is not a constant string may be anything: counted as a change
@@ -121,14 +127,25 @@ class _ChangeFinder(ast.NodeVisitor):
         if name in ("setattr", "delattr", "object") and args:
             if m := self._module_of(args[0]):
                 self.found.append((node.lineno, f"{name}({m}, ...)"))
-            elif isinstance(args[0], ast.Constant) and isinstance(args[0].value, str) and _watched(args[0].value):
+            elif (
+                isinstance(args[0], ast.Constant)
+                and isinstance(args[0].value, str)
+                and _watched(args[0].value)
+            ):
                 self.found.append((node.lineno, f"{name}({args[0].value!r}, ...)"))
-        if name in ("setitem", "delitem", "dict") and args and self._sys_modules(args[0]) \
-                and self._watched_key(args[1] if len(args) > 1 else None):
+        if (
+            name in ("setitem", "delitem", "dict")
+            and args
+            and self._sys_modules(args[0])
+            and self._watched_key(args[1] if len(args) > 1 else None)
+        ):
             self.found.append((node.lineno, f"{name}(sys.modules, ...)"))
-        if isinstance(f, ast.Attribute) and self._sys_modules(f.value) \
-                and f.attr in ("pop", "update", "setdefault", "clear", "popitem", "__setitem__", "__delitem__") \
-                and self._watched_key(args[0] if args and f.attr != "update" else None):
+        if (
+            isinstance(f, ast.Attribute)
+            and self._sys_modules(f.value)
+            and f.attr in ("pop", "update", "setdefault", "clear", "popitem", "__setitem__", "__delitem__")
+            and self._watched_key(args[0] if args and f.attr != "update" else None)
+        ):
             self.found.append((node.lineno, f"sys.modules.{f.attr}(...)"))
         self.generic_visit(node)
 
@@ -164,7 +181,8 @@ def test_nothing_outside_the_room_changes_lerobot_pil_torchvision_or_transformer
 
 def test_the_scan_sees_every_kind_of_change(tmp_path):
     bad = tmp_path / "bad.py"
-    bad.write_text(textwrap.dedent("""\
+    bad.write_text(
+        textwrap.dedent("""\
         import sys
         import PIL.Image
         import lerobot.datasets.video_utils as vu
@@ -186,20 +204,30 @@ def test_the_scan_sees_every_kind_of_change(tmp_path):
             mock.patch.object(vu, "Image")
             LeRobotDataset.x = 1  # a class's attribute, not a module's: not counted
             sys.modules["gfvla_conversion.x"] = None  # not a watched module
-        """))
+        """)
+    )
     found = changes_in(bad)
     assert [f.split(": ", 1)[1] for f in found] == [
-        "assigns lerobot.datasets.compute_stats.RunningQuantileStats", "assigns lerobot.datasets.video_utils.Image",
-        "assigns PIL.Image.open", "setattr(lerobot.datasets.compute_stats, ...)",
-        "setattr(lerobot.datasets.video_utils, ...)", "setattr('lerobot.datasets.dataset_writer.embed_images', ...)",
-        "edits sys.modules", "edits sys.modules", "sys.modules.pop(...)", "setitem(sys.modules, ...)",
-        "object(lerobot.datasets.video_utils, ...)"]
+        "assigns lerobot.datasets.compute_stats.RunningQuantileStats",
+        "assigns lerobot.datasets.video_utils.Image",
+        "assigns PIL.Image.open",
+        "setattr(lerobot.datasets.compute_stats, ...)",
+        "setattr(lerobot.datasets.video_utils, ...)",
+        "setattr('lerobot.datasets.dataset_writer.embed_images', ...)",
+        "edits sys.modules",
+        "edits sys.modules",
+        "sys.modules.pop(...)",
+        "setitem(sys.modules, ...)",
+        "object(lerobot.datasets.video_utils, ...)",
+    ]
 
 
-# --- (b) the changes exist only while a conversion runs -----------------------------------------------------------
+# --- (b) the changes exist only while a conversion runs
+# ------------------------------------------------------------------------------------------------------------
 
-# Run in a fresh interpreter: prints, as JSON, which of LeRobot's parts are not LeRobot's (or PIL's) own and which
-# stand-ins `sys.modules` holds. Judged independently of the room's own bookkeeping: by where each object comes from.
+# Run in a fresh interpreter: prints, as JSON, which of LeRobot's parts are not LeRobot's (or PIL's) own and
+# which stand-ins `sys.modules` holds. Judged independently of the room's own bookkeeping: by where each
+# object comes from.
 PROBE = textwrap.dedent("""\
     import json, sys
 
@@ -243,8 +271,9 @@ PROBE = textwrap.dedent("""\
 
 def _probe(body: str) -> dict:
     code = PROBE + textwrap.dedent(body)
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
-                       cwd=str(ROOT / "tests"))
+    r = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=str(ROOT / "tests")
+    )
     assert r.returncode == 0, r.stderr[-3000:]
     return json.loads(r.stdout.strip().splitlines()[-1])
 
@@ -280,17 +309,21 @@ def _bags(folder: Path, n: int = 1) -> Path:
 @pytest.mark.parametrize("cli", [False, True], ids=["convert()", "the command"])
 def test_the_changes_exist_only_while_a_conversion_runs(tmp_path, cli):
     bags = _bags(tmp_path / "bags")
-    run = (f"""
+    run = (
+        f"""
         from gfvla_cli.main import main
         rc = main(["convert", "trials", {str(bags)!r}, "--map", {str(TOPIC_MAP)!r}, "--out", {str(tmp_path / "out")!r},
                    "--no-progress"], own_process=True)
         assert rc == 0, rc
-    """ if cli else f"""
+    """
+        if cli
+        else f"""
         from pathlib import Path
         from gfvla_conversion.run.convert import ConvertOptions, convert
         convert(ConvertOptions("trials", [Path({str(bags)!r})], Path({str(tmp_path / "out")!r}),
                                topic_map=Path({str(TOPIC_MAP)!r}), progress=False))
-    """)
+    """
+    )
     got = _probe(f"""
         from gfvla_conversion import lerobot_changes
         from gfvla_conversion.write import writer
@@ -308,14 +341,17 @@ def test_the_changes_exist_only_while_a_conversion_runs(tmp_path, cli):
                           "real_when_used": deferred_names_are_the_real_objects()}}))
     """)
     assert got["before"] == []
-    if cli:  # a process that ends with its conversion keeps the names LeRobot took from stand-ins (it exits next)
+    if (
+        cli
+    ):  # a process that ends with its conversion keeps the names LeRobot took from stand-ins (it exits next)
         assert [c for c in got["after"] if not c.startswith(("deferred ", "stood-in module "))] == []
     else:
         assert got["after"] == []
     assert got["real_when_used"]
     assert sorted(got["while"]["active"]) == ["depth_quantize", "embed_noop", "image_stats", "rgb_handover"]
     assert {"RunningQuantileStats", "video_utils.Image", "quantize_depth", "embed_images"} <= set(
-        got["while"]["not_own"])
+        got["while"]["not_own"]
+    )
 
 
 def test_a_failed_conversion_leaves_lerobots_own_parts_too(tmp_path):
@@ -368,18 +404,26 @@ def test_an_untested_lerobot_runs_its_own_code_with_one_warning_line():
     """)
     assert got["active"] == [] and got["deferred"] == {} and got["not_own"] == []
     (line,) = got["warnings"]
-    assert "\n" not in line and "LeRobot 9.9.9" in line and "0.6.1" in line and "LeRobot's own code runs" in line
+    assert (
+        "\n" not in line and "LeRobot 9.9.9" in line and "0.6.1" in line and "LeRobot's own code runs" in line
+    )
 
 
-# --- (c) a streaming encoder without an attribute the no-drop wait reads ------------------------------------------
+# --- (c) a streaming encoder without an attribute the no-drop wait reads
+# ------------------------------------------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("missing", ["_frame_queues", "_threads", "_dropped_frames", "_streaming_encoder"])
 def test_a_lerobot_encoder_without_an_expected_attribute_stops_the_conversion_in_one_line(tmp_path, missing):
-    """A real LeRobotDataset (LeRobot's own writer and streaming encoder) with one attribute under another name, as
-    a LeRobot release might call it, converted by the `gfvla convert` command in its own process."""
+    """A real LeRobotDataset (LeRobot's own writer and streaming encoder) with one attribute under another
+    name, as a LeRobot release might call it, converted by the `gfvla convert` command in its own process."""
     bags = _bags(tmp_path / "bags")
     out = tmp_path / "out"
-    owner = "dataset_writer.DatasetWriter" if missing == "_streaming_encoder" else "video_utils.StreamingVideoEncoder"
+    owner = (
+        "dataset_writer.DatasetWriter"
+        if missing == "_streaming_encoder"
+        else "video_utils.StreamingVideoEncoder"
+    )
     code = textwrap.dedent(f"""
         import sys
         from lerobot.datasets import dataset_writer, video_utils
@@ -394,8 +438,9 @@ def test_a_lerobot_encoder_without_an_expected_attribute_stops_the_conversion_in
         sys.exit(main(["convert", "trials", {str(bags)!r}, "--map", {str(TOPIC_MAP)!r}, "--out", {str(out)!r},
                        "--no-progress"], own_process=True))
     """)
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
-                       cwd=str(ROOT / "tests"))
+    r = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=str(ROOT / "tests")
+    )
     assert r.returncode != 0
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1, r.stderr
@@ -412,7 +457,10 @@ def test_with_every_attribute_in_place_a_real_conversion_drops_nothing(tmp_path)
     from gfvla_conversion.lerobot_changes.streaming_encoder import check_no_drops, streaming_encoder
     from gfvla_conversion.write.writer import EnrichedDatasetWriter
 
-    with lerobot_changes.installed(), EnrichedDatasetWriter(tmp_path / "d", spec(), engine_config=CONFIG) as w:
+    with (
+        lerobot_changes.installed(),
+        EnrichedDatasetWriter(tmp_path / "d", spec(), engine_config=CONFIG) as w,
+    ):
         ep = make_episode(0)
         w.add_episode(ep, analyze(ep.tracks))
         assert isinstance(w._ds, LeRobotDataset)

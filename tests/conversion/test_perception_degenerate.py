@@ -1,6 +1,6 @@
 """Numerical corner cases of marker poses never cost an episode: degenerate marker views, near-singular depth
-planes, rotations near +-pi, and NaN reprojection errors (which once made fuse_poses raise LinAlgError and drop a
-whole letter_R demo)."""
+planes, rotations near +-pi, and NaN reprojection errors (which once made fuse_poses raise LinAlgError and
+drop a whole letter_R demo)."""
 
 from __future__ import annotations
 
@@ -19,8 +19,11 @@ OBJ = np.array([[-S, S, 0], [S, S, 0], [S, -S, 0], [-S, -S, 0]], dtype=np.float6
 
 def _rigid(T: np.ndarray) -> bool:
     R = T[:3, :3]
-    return bool(np.all(np.isfinite(T)) and np.allclose(R @ R.T, np.eye(3), atol=1e-6)
-                and abs(np.linalg.det(R) - 1) < 1e-6)
+    return bool(
+        np.all(np.isfinite(T))
+        and np.allclose(R @ R.T, np.eye(3), atol=1e-6)
+        and abs(np.linalg.det(R) - 1) < 1e-6
+    )
 
 
 def _corner_family(rng: np.random.Generator):
@@ -34,7 +37,11 @@ def _corner_family(rng: np.random.Generator):
     for _ in range(200):
         c = np.array([[300, 200], [340, 200], [340, 240], [300, 240.0]])
         scale = rng.choice([1e-3, 0.1, 1.0, 5.0])
-        yield c + rng.normal(0, 1, c.shape) * scale + rng.normal(0, 1) * np.array([[1, 0], [1, 0], [1, 0], [1, 0]]) * 20
+        yield (
+            c
+            + rng.normal(0, 1, c.shape) * scale
+            + rng.normal(0, 1) * np.array([[1, 0], [1, 0], [1, 0], [1, 0]]) * 20
+        )
 
 
 def test_marker_solutions_are_finite_for_every_corner_set():
@@ -116,7 +123,9 @@ def test_depth_pose_on_near_singular_planes_is_rigid_or_none():
     cases = [np.full((h, w), 0.5)]  # a flat plane facing the camera
     ramp = np.tile(np.linspace(0.2, 0.8, w), (h, 1))
     cases.append(ramp)  # steep in x
-    cases.append(np.where(np.arange(w)[None, :] < 320, 0.5, 0.55) * np.ones((h, 1)))  # a step under the marker
+    cases.append(
+        np.where(np.arange(w)[None, :] < 320, 0.5, 0.55) * np.ones((h, 1))
+    )  # a step under the marker
     cases.append(0.5 + rng.normal(0, 1e-6, (h, w)))  # numerically flat
     spike = np.full((h, w), 0.5)
     spike[205:235, 305:335] = 0.5 + 1e-12  # points almost identical in depth

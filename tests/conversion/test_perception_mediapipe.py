@@ -2,18 +2,16 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import pytest
+from conftest import shared_dir
 from scipy.spatial.transform import Rotation
 
-from gfvla_conversion.readers.demo_frames import VideoFrames
 from gfvla_conversion.common.episode import CameraCalibration
 from gfvla_conversion.perception import PerceptionInput, create_backend
 from gfvla_conversion.perception.mediapipe_hands import MediaPipeHandsBackend, default_bundle
+from gfvla_conversion.readers.demo_frames import VideoFrames
 from gfvla_data.errors import GfvlaError
-from conftest import shared_dir
 
 REAL_VIDEO = shared_dir() / "fixtures" / "real" / "human_hand_video.mp4"
 
@@ -62,7 +60,9 @@ def test_openness_separates_fist_from_open_hand():
 
 
 def test_missing_bundle_is_a_clear_error(tmp_path):
-    be = create_backend("mediapipe", {"mediapipe": {"model_path": str(tmp_path / "none.task"), "default_fov_deg": 60}})
+    be = create_backend(
+        "mediapipe", {"mediapipe": {"model_path": str(tmp_path / "none.task"), "default_fov_deg": 60}}
+    )
     frames = [np.zeros((48, 64, 3), np.uint8)]
 
     class Frames(list):
@@ -74,8 +74,10 @@ def test_missing_bundle_is_a_clear_error(tmp_path):
         create_backend("mediapipe").detect(PerceptionInput(tmp_path, 30.0, 1, {"cam": Frames(frames)}))
 
 
-@pytest.mark.skipif(not default_bundle().is_file(),
-                    reason="hand landmarker bundle not assembled: run scripts/setup_mediapipe.sh (set-up does)")
+@pytest.mark.skipif(
+    not default_bundle().is_file(),
+    reason="hand landmarker bundle not assembled: run scripts/setup_mediapipe.sh (set-up does)",
+)
 @pytest.mark.skipif(not REAL_VIDEO.exists(), reason="shared/fixtures/real/human_hand_video.mp4 not present")
 def test_real_hand_video_detects_the_hand_on_most_frames():
     video = VideoFrames.open(REAL_VIDEO)

@@ -10,7 +10,9 @@ from gfvla_conversion.perception.perception_quality import detection_scores
 def _case():
     # 4 frames x 2 entities; entity 1 is in the truth on 2 frames only
     counted = np.array([[1, 1], [1, 1], [1, 0], [1, 0]], bool)
-    detected = np.array([[1, 1], [0, 0], [1, 1], [1, 1]], bool)  # a detection where the truth lacks it never counts
+    detected = np.array(
+        [[1, 1], [0, 0], [1, 1], [1, 1]], bool
+    )  # a detection where the truth lacks it never counts
     truth = np.zeros((4, 2, 3))
     position = np.zeros((4, 2, 3))
     position[:, 0, 0] = [0.001, 9.0, 0.003, 0.002]  # 9.0 where entity 0 was not detected: ignored

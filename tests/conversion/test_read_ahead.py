@@ -1,5 +1,5 @@
-"""Camera frames decoded ahead in a background thread come in order, raise where the stream failed, and stop (closing
-the stream) when the consumer stops early."""
+"""Camera frames decoded ahead in a background thread come in order, raise where the stream failed, and stop
+(closing the stream) when the consumer stops early."""
 
 from __future__ import annotations
 
@@ -85,7 +85,7 @@ def test_closing_the_source_prefetch_waits_for_the_read_in_progress():
         return i
 
     with closing(prefetched(range(5), read)) as ahead:
-        for i, take in ahead:
+        for _i, take in ahead:
             assert take() == 0
             assert started.wait(5)
             break
@@ -97,8 +97,8 @@ def test_a_run_stopped_by_an_error_leaves_no_reader_running(tmp_path, monkeypatc
     reaches the caller no source is still being read in the background."""
     from fixtures.sources import TOPIC_MAP, make_bags
     from gfvla_conversion.run import convert_chunk
-    from gfvla_conversion.write.background_import import WriterUnavailable
     from gfvla_conversion.run.convert import ConvertOptions, convert
+    from gfvla_conversion.write.background_import import WriterUnavailable
 
     def unavailable():
         raise WriterUnavailable("LeRobot's dataset writer cannot be imported (test)")
@@ -106,7 +106,9 @@ def test_a_run_stopped_by_an_error_leaves_no_reader_running(tmp_path, monkeypatc
     monkeypatch.setattr(convert_chunk, "writer_class", unavailable)
     bags = make_bags(tmp_path / "bags", n=4, duration=1.0)
     with pytest.raises(WriterUnavailable):
-        convert(ConvertOptions("trials", [bags], tmp_path / "ds", topic_map=TOPIC_MAP, workers=1, progress=False))
+        convert(
+            ConvertOptions("trials", [bags], tmp_path / "ds", topic_map=TOPIC_MAP, workers=1, progress=False)
+        )
     assert not _alive("gfvla-read-ahead")
 
 

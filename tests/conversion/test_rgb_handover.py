@@ -1,7 +1,7 @@
 """RGB frames reach PyAV from LeRobot's encoder threads without PIL (`rgb_handover`): the same frame bytes as
-`VideoFrame.from_image(PIL.Image.fromarray(a))` for every RGB uint8 array (views and odd sizes included), PIL's own
-image for every other array and PIL's own module for every other name; a converted dataset's RGB video holds the
-same frames as with LeRobot's own hand-over."""
+`VideoFrame.from_image(PIL.Image.fromarray(a))` for every RGB uint8 array (views and odd sizes included),
+PIL's own image for every other array and PIL's own module for every other name; a converted dataset's RGB
+video holds the same frames as with LeRobot's own hand-over."""
 
 from __future__ import annotations
 
@@ -32,17 +32,28 @@ def test_the_same_frame_as_through_pil(name, array):
     ours = module.fromarray(array)
     assert isinstance(ours, rgb_handover.RGBArrayImage)
     a, b = av.VideoFrame.from_image(ours), av.VideoFrame.from_image(Image.fromarray(array))
-    assert (a.width, a.height, a.format.name) == (b.width, b.height, b.format.name) == (array.shape[1],
-                                                                                       array.shape[0], "rgb24")
-    assert np.array_equal(a.to_ndarray(), b.to_ndarray())  # the pixels (a plane's row padding is not initialized)
+    assert (
+        (a.width, a.height, a.format.name)
+        == (b.width, b.height, b.format.name)
+        == (array.shape[1], array.shape[0], "rgb24")
+    )
+    assert np.array_equal(
+        a.to_ndarray(), b.to_ndarray()
+    )  # the pixels (a plane's row padding is not initialized)
     assert np.array_equal(a.to_ndarray(), array)
 
 
 def test_other_arrays_and_names_are_pils():
     module = rgb_handover._ImageModule(Image)
-    for other in (np.zeros((8, 8), np.uint8), np.zeros((8, 8, 4), np.uint8), np.zeros((8, 8, 1), np.uint8)[..., 0]):
+    for other in (
+        np.zeros((8, 8), np.uint8),
+        np.zeros((8, 8, 4), np.uint8),
+        np.zeros((8, 8, 1), np.uint8)[..., 0],
+    ):
         assert isinstance(module.fromarray(other), Image.Image)
-    assert isinstance(module.fromarray(np.zeros((8, 8, 3), np.uint8), mode="RGB"), Image.Image)  # PIL's arguments
+    assert isinstance(
+        module.fromarray(np.zeros((8, 8, 3), np.uint8), mode="RGB"), Image.Image
+    )  # PIL's arguments
     with pytest.raises(TypeError):  # as PIL refuses it
         module.fromarray(np.zeros((8, 8, 3), np.float64))
     assert module.open is Image.open and module.Image is Image.Image

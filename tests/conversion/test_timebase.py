@@ -1,5 +1,5 @@
-"""Datasets at the control rate (`gfvla convert trials --fps 5`): frames at the command instants, each frame's action
-the command issued then, images and state sampled there, and the engine's features from the 30 Hz source grid."""
+"""Datasets at the control rate (`gfvla convert trials --fps 5`): frames at the command instants, each frame's
+action the command issued then, images and state sampled there, and the engine's features from the 30 Hz source grid."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import one_line_error
 
 import fixtures.bagmaker as bm
-from conftest import one_line_error
 from gfvla_conversion.common.episode import DUAL_ARM_NAMES
 from gfvla_conversion.common.errors import ConversionError
 from gfvla_conversion.readers.timebase import stride_for, to_dataset_frames
@@ -37,8 +37,8 @@ def test_frames_are_the_command_instants(episode):
     assert np.array_equal(episode.timestamps, np.arange(n) / 5.0)
     k = np.arange(n)
     t = CMD_T0 + 0.2 * k  # sensor time of frame k = command k's stamp
-    # action = the command issued at that instant (left target = the pose 0.2 s ahead, gripper command = k % 2),
-    # for every command stream, although the streams' stamps differ by a few ms
+    # action = the command issued at that instant (left target = the pose 0.2 s ahead, gripper command = k %
+    # 2), for every command stream, although the streams' stamps differ by a few ms
     np.testing.assert_allclose(episode.action[:, COL["left_gripper"]], k % 2, atol=0)
     np.testing.assert_allclose(episode.action[:, COL["left_x"]], 0.1 + 0.2 * (t + 0.2), atol=2e-6)
     np.testing.assert_allclose(episode.action[:, COL["right_x"]], -0.1 - 0.1 * (t + 0.2), atol=2e-6)
@@ -68,7 +68,9 @@ def test_the_engine_sees_the_source_rate(episode):
     seg = out.segmentation
     assert seg.fps == 5.0 and seg.num_frames == episode.num_frames
     for a, b in zip(seg.primitives, analysis.segmentation.primitives):
-        assert a.start_frame == -(-b.start_frame // 6) and a.end_frame == min(-(-b.end_frame // 6), seg.num_frames)
+        assert a.start_frame == -(-b.start_frame // 6) and a.end_frame == min(
+            -(-b.end_frame // 6), seg.num_frames
+        )
 
 
 def test_same_rate_keeps_the_grid(bag):
@@ -84,8 +86,8 @@ def test_a_rate_that_does_not_divide_is_one_line(bag):
 
 
 def test_demo_at_a_lower_rate_writes_a_dataset(tmp_path):
-    """A demonstration converted with --fps: frames every stride-th video frame, action = the next dataset frame's
-    hand pose, the engine still on the video rate, and the writer takes the result."""
+    """A demonstration converted with --fps: frames every stride-th video frame, action = the next dataset
+    frame's hand pose, the engine still on the video rate, and the writer takes the result."""
     import dataclasses
     import json
 
@@ -101,14 +103,18 @@ def test_demo_at_a_lower_rate_writes_a_dataset(tmp_path):
     assert low.tracks.num_frames == ep.num_frames and low.metadata["time_base"]["analysis_fps"] == 10.0
     out_ep, analysis = to_dataset_frames(low, dfx.analyze(low.tracks))
     assert analysis.features.window == dfx.CONFIG.window_samples(10.0)
-    with EnrichedDatasetWriter(tmp_path / "ds", dataclasses.replace(dfx.spec(), fps=5), engine_config=dfx.CONFIG) as w:
+    with EnrichedDatasetWriter(
+        tmp_path / "ds", dataclasses.replace(dfx.spec(), fps=5), engine_config=dfx.CONFIG
+    ) as w:
         w.add_episode(out_ep, analysis)
     info = json.loads((tmp_path / "ds" / "meta" / "info.json").read_text())
     assert info["fps"] == 5 and info["total_frames"] == 20
     one_line_error(ConversionError, lambda: demo_at_rate(ep, 3), "--fps 3", "10")
 
 
-# --- the run's one time base ----------------------------------------------------------------------------------------
+# --- the run's one time base
+# ------------------------------------------------------------------------------------------------------------
+
 
 def test_a_run_has_one_typed_time_base_worked_out_from_fps_the_map_and_its_grid():
     import dataclasses
@@ -136,11 +142,17 @@ def test_the_run_spec_carries_the_time_base_and_typed_reader_options(bag, tmp_pa
     from gfvla_conversion.run.convert import build_run_spec
     from gfvla_conversion.run.run_spec import ConvertOptions, ReaderOptions, RunSpec
 
-    spec = build_run_spec(ConvertOptions("trials", [bag], tmp_path / "out", topic_map=RECIPE, fps=5, progress=False))
+    spec = build_run_spec(
+        ConvertOptions("trials", [bag], tmp_path / "out", topic_map=RECIPE, fps=5, progress=False)
+    )
     assert spec.time_base == RunTimeBase(5, 30.0) and spec.dataset_spec().fps == 5
     assert spec.reader == ReaderOptions(topic_map=str(RECIPE.resolve()))
     again = RunSpec.from_dict(spec.to_dict())
-    assert again.time_base == spec.time_base and again.reader == spec.reader and again.identity() == spec.identity()
+    assert (
+        again.time_base == spec.time_base
+        and again.reader == spec.reader
+        and again.identity() == spec.identity()
+    )
 
 
 def test_the_fps_default_and_the_whole_number_check_are_written_once():

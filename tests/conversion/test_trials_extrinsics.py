@@ -8,19 +8,27 @@ import yaml
 from scipy.spatial.transform import Rotation
 
 import fixtures.bagmaker as bm
+from fixtures.sources import TOPIC_MAP as RECIPE
 from gfvla_conversion.readers import extrinsics
 from gfvla_conversion.readers.trials import read_trial
-from fixtures.sources import TOPIC_MAP as RECIPE
 
 # world -> table (a translation) -> camera_top (optical frame looking down); the oblique camera is not in the tree.
 T_WORLD_TABLE = extrinsics.transform_of((0.5, -0.2, 0.0), Rotation.from_euler("z", 0.3).as_quat())
-T_TABLE_TOP = extrinsics.transform_of((0.0, 0.1, 0.9), Rotation.from_euler("xyz", (np.pi, 0.0, 0.1)).as_quat())
+T_TABLE_TOP = extrinsics.transform_of(
+    (0.0, 0.1, 0.9), Rotation.from_euler("xyz", (np.pi, 0.0, 0.1)).as_quat()
+)
 
 
 def _tf(parent: str, child: str, T: np.ndarray) -> dict:
     q = Rotation.from_matrix(T[:3, :3]).as_quat()
-    return {"header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": parent}, "child_frame_id": child,
-            "transform": {"translation": dict(zip("xyz", T[:3, 3].tolist())), "rotation": dict(zip("xyzw", q.tolist()))}}
+    return {
+        "header": {"stamp": {"sec": 0, "nanosec": 0}, "frame_id": parent},
+        "child_frame_id": child,
+        "transform": {
+            "translation": dict(zip("xyz", T[:3, 3].tolist())),
+            "rotation": dict(zip("xyzw", q.tolist())),
+        },
+    }
 
 
 def _bag_with_tf_static(path, transforms):
@@ -41,8 +49,9 @@ def test_without_extrinsics_the_cameras_pose_is_unknown_not_identity(tmp_path):
 def test_extrinsics_from_tf_static_through_the_tree(tmp_path):
     # the chain is stored parent->child once and child->parent once: lookups must invert edges as needed
     T_top_table = np.linalg.inv(T_TABLE_TOP)
-    bag = _bag_with_tf_static(tmp_path / "t.mcap", [_tf("world", "table", T_WORLD_TABLE),
-                                                    _tf("camera_top", "table", T_top_table)])
+    bag = _bag_with_tf_static(
+        tmp_path / "t.mcap", [_tf("world", "table", T_WORLD_TABLE), _tf("camera_top", "table", T_top_table)]
+    )
     ep = read_trial(bag, RECIPE)
     top = ep.calibration["top"]
     assert top.extrinsics == "/tf_static"

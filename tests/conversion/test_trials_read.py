@@ -30,8 +30,13 @@ def stamps(topic: str, mutate=None) -> np.ndarray:
 
 def episode_start(shift: dict[str, float] | None = None) -> float:
     """The overlap start of the required non-command streams, as `span: common` defines it."""
-    topics = ["/camera/top/image_raw/compressed", "/camera/oblique/image_raw/compressed", "/left_arm/ee_pose",
-              "/right_arm/ee_pose", "/grippers/joint_states"]
+    topics = [
+        "/camera/top/image_raw/compressed",
+        "/camera/oblique/image_raw/compressed",
+        "/left_arm/ee_pose",
+        "/right_arm/ee_pose",
+        "/grippers/joint_states",
+    ]
     return max(stamps(t)[0] + (shift or {}).get(t, 0.0) for t in topics)
 
 
@@ -48,8 +53,12 @@ def test_episode_shapes_and_dtypes(episode):
     assert len(episode.source_sha256) == 64
     tr = episode.tracks
     assert tr.num_frames == n and tr.fps == 30.0 and np.array_equal(tr.timestamp, episode.timestamps)
-    assert [(e.name, e.kind) for e in tr.entities] == [("left_gripper", "hand"), ("right_gripper", "hand"),
-                                                        ("block_a", "object"), ("block_b", "object")]
+    assert [(e.name, e.kind) for e in tr.entities] == [
+        ("left_gripper", "hand"),
+        ("right_gripper", "hand"),
+        ("block_a", "object"),
+        ("block_b", "object"),
+    ]
     assert tr.position.shape == (n, 4, 3) and tr.valid.shape == (n, 4)
 
 
@@ -95,7 +104,9 @@ def test_alignment_report(episode):
     assert top.method == "nearest" and top.offset_s == 0.0 and top.worst_dt_s < 1 / 60 + 0.004
     ee = by_topic["/left_arm/ee_pose"]
     assert ee.method == "linear+slerp" and ee.samples == len(stamps("/left_arm/ee_pose"))
-    assert ee.offset_s == pytest.approx(stamps("/left_arm/ee_pose")[0] - stamps("/camera/top/image_raw/compressed")[0])
+    assert ee.offset_s == pytest.approx(
+        stamps("/left_arm/ee_pose")[0] - stamps("/camera/top/image_raw/compressed")[0]
+    )
     assert 0.03 < ee.offset_s < 0.045 and ee.worst_dt_s <= 0.0061
     cmd = by_topic["/grippers/command"]
     assert cmd.method == "hold" and cmd.offset_s < 0 and cmd.worst_dt_s <= 0.2 + 1e-9
@@ -106,7 +117,9 @@ def test_objects_are_masked_over_a_lost_track(episode):
     tr = episode.tracks
     a, b = tr.entity_index("block_a"), tr.entity_index("block_b")
     assert tr.valid[:, a].all()
-    np.testing.assert_allclose(tr.position[:, a, 2], 0.02 + 0.01 * t, atol=1e-4)  # linear over jittered samples
+    np.testing.assert_allclose(
+        tr.position[:, a, 2], 0.02 + 0.01 * t, atol=1e-4
+    )  # linear over jittered samples
     lost = (t > 0.84) & (t < 1.16)
     assert not tr.valid[lost, b].any() and np.isnan(tr.position[lost, b]).all()
     assert tr.valid[(t < 0.75) | (t > 1.25), b].all()
@@ -184,10 +197,22 @@ def test_raw_image_topic_is_rgb(tmp_path):
     bgr = np.zeros((bm.H, bm.W, 3), np.uint8)
     bgr[..., 0], bgr[..., 2] = 200, 10  # blue-ish in BGR order
     msgs = [m for m in bm.trial_messages() if m[0] != "/camera/oblique/image_raw/compressed"]
-    for tp, ty, t, m in [m for m in msgs if m[0] == "/camera/top/image_raw/compressed"]:
-        msgs.append(("/camera/raw/image_raw", "sensor_msgs/msg/Image", t + 1000,
-                     {"header": {"stamp": {"sec": (t + 1000) // 10**9, "nanosec": (t + 1000) % 10**9}},
-                      "height": bm.H, "width": bm.W, "encoding": "bgr8", "step": bm.W * 3, "data": bgr.tobytes()}))
+    for _tp, _ty, t, _m in [m for m in msgs if m[0] == "/camera/top/image_raw/compressed"]:
+        msgs.append(
+            (
+                "/camera/raw/image_raw",
+                "sensor_msgs/msg/Image",
+                t + 1000,
+                {
+                    "header": {"stamp": {"sec": (t + 1000) // 10**9, "nanosec": (t + 1000) % 10**9}},
+                    "height": bm.H,
+                    "width": bm.W,
+                    "encoding": "bgr8",
+                    "step": bm.W * 3,
+                    "data": bgr.tobytes(),
+                },
+            )
+        )
     bag = bm.write_mcap(tmp_path / "raw.mcap", sorted(msgs, key=lambda m: m[2]))
     data = yaml.safe_load(RECIPE.read_text())
     data["cameras"] = {"top": data["cameras"]["top"], "raw": {"topic": "/camera/raw/image_raw"}}
@@ -203,7 +228,9 @@ def test_listed_object_absent_from_the_bag_is_masked(bag):
     from gfvla_conversion.readers.topic_map import topic_map_from_dict
 
     data = yaml.safe_load(RECIPE.read_text())
-    data["entities"]["objects"] = [{"id": "block_z", "label": "green block", "topic": "/objects/block_z/pose"}]
+    data["entities"]["objects"] = [
+        {"id": "block_z", "label": "green block", "topic": "/objects/block_z/pose"}
+    ]
     ep = read_trial(bag, topic_map_from_dict(data, "z.yaml"))
     assert ep.tracks.names == ["left_gripper", "right_gripper", "block_z", "block_a", "block_b"]
     z = ep.tracks.entity_index("block_z")
@@ -213,10 +240,9 @@ def test_listed_object_absent_from_the_bag_is_masked(bag):
 
 def test_read_source_decodes_the_cameras_ahead_with_the_same_frames(bag, episode, monkeypatch):
     from gfvla_conversion.readers import demo_frames
-    from gfvla_conversion.run.sources import read_source
-
     from gfvla_conversion.readers.timebase import RunTimeBase
     from gfvla_conversion.run.run_spec import ReaderOptions
+    from gfvla_conversion.run.sources import read_source
 
     reader, time_base = ReaderOptions(topic_map=str(RECIPE)), RunTimeBase(30, 30.0)
     lazy = {name: [f.copy() for f in cam] for name, cam in episode.cameras.items()}
@@ -225,7 +251,9 @@ def test_read_source_decodes_the_cameras_ahead_with_the_same_frames(bag, episode
     for name, cam in ahead.cameras.items():
         assert isinstance(cam, demo_frames.KeptFrames) and cam.kept  # decoded in the reading thread
         frames = list(cam)
-        assert len(frames) == len(lazy[name]) and all(np.array_equal(a, b) for a, b in zip(frames, lazy[name]))
+        assert len(frames) == len(lazy[name]) and all(
+            np.array_equal(a, b) for a, b in zip(frames, lazy[name])
+        )
     assert demo_frames.FRAME_BUDGET.used == 0  # handed over and released
     monkeypatch.setattr(demo_frames.FRAME_BUDGET, "limit", 0)  # no room: the writer decodes from the bag
     lazy_again = read_source("trials", bag, reader, time_base)

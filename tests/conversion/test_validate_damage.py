@@ -1,6 +1,6 @@
-"""`gfvla validate` catches what breaks a dataset: a truncated video whose header still counts every frame, a codec
-that is not the one info.json declares, NaN in observation.state, negative gf.mi; it caps repeated findings, says
-where misplaced videos are, and names LeRobot's converter for a v2.1 dataset."""
+"""`gfvla validate` catches what breaks a dataset: a truncated video whose header still counts every frame, a
+codec that is not the one info.json declares, NaN in observation.state, negative gf.mi; it caps repeated
+findings, says where misplaced videos are, and names LeRobot's converter for a v2.1 dataset."""
 
 from __future__ import annotations
 
@@ -93,14 +93,18 @@ def _rewrite(root, column, fn):
     width = len(flat) // t.num_rows
     x = flat.reshape(t.num_rows, width)
     fn(x)
-    arr = pa.FixedSizeListArray.from_arrays(pa.array(x.reshape(-1), typ.value_type), width) \
-        if pa.types.is_fixed_size_list(typ) else pa.array(list(x), typ)
+    arr = (
+        pa.FixedSizeListArray.from_arrays(pa.array(x.reshape(-1), typ.value_type), width)
+        if pa.types.is_fixed_size_list(typ)
+        else pa.array(list(x), typ)
+    )
     pq.write_table(t.set_column(i, t.schema.field(i), arr), f)
 
 
 def test_nan_in_observation_state_is_an_error(copy):
     def poison(x):
         x[45, 2] = np.nan
+
     _rewrite(copy, "observation.state", poison)
     [f] = _errors(validated(copy, check_videos=False), "observation.state is NaN")
     assert "episode 1 frame 5" in f.message and "left_z" in f.message
@@ -110,6 +114,7 @@ def test_negative_mi_is_an_error_but_the_sentinel_is_not(copy):
     def negative(x):
         assert (x == -1).any() or (x >= 0).all()  # the dataset itself holds only the sentinel or values >= 0
         x[3, 0] = -0.25
+
     _rewrite(copy, "gf.mi", negative)
     [f] = _errors(validated(copy, check_videos=False), "gf.mi holds")
     assert "-0.25" in f.message and "episode 0 frame 3" in f.message
@@ -131,15 +136,23 @@ def test_many_missing_videos_are_capped_with_the_likely_cause(tmp_path):
 
     n = 50
     template = "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4"
-    info = {"fps": 10, "video_path": template,
-            "features": {"observation.images.top": {"dtype": "video", "shape": [48, 64, 3]}}}
+    info = {
+        "fps": 10,
+        "video_path": template,
+        "features": {"observation.images.top": {"dtype": "video", "shape": [48, 64, 3]}},
+    }
     eps = {"episode_index": np.arange(n), "length": np.full(n, 10)}
-    for c, v in (("chunk_index", np.zeros(n, int)), ("file_index", np.arange(n)),
-                 ("from_timestamp", np.zeros(n)), ("to_timestamp", np.ones(n))):
+    for c, v in (
+        ("chunk_index", np.zeros(n, int)),
+        ("file_index", np.arange(n)),
+        ("from_timestamp", np.zeros(n)),
+        ("to_timestamp", np.ones(n)),
+    ):
         eps[f"videos/observation.images.top/{c}"] = v
     for i in range(n):  # the files exist, one folder off
         f = tmp_path / template.replace("videos/", "video/", 1).format(
-            video_key="observation.images.top", chunk_index=0, file_index=i)
+            video_key="observation.images.top", chunk_index=0, file_index=i
+        )
         f.parent.mkdir(parents=True, exist_ok=True)
         f.write_bytes(b"")
     (tmp_path / "meta").mkdir()
@@ -148,7 +161,9 @@ def test_many_missing_videos_are_capped_with_the_likely_cause(tmp_path):
     _check_videos(tmp_path, info, eps, rep)
     assert 2 <= len(rep.findings) <= 6
     summary = rep.findings[-1].message
-    assert "50 video files" in summary and "video/observation.images.top" in summary and "video_path" in summary
+    assert (
+        "50 video files" in summary and "video/observation.images.top" in summary and "video_path" in summary
+    )
 
 
 def test_a_v21_dataset_names_lerobots_converter(copy):

@@ -12,8 +12,10 @@ from gfvla_conversion.common.schema import GF_PRIMITIVE_INDEX, DatasetSpec, Rost
 
 pytestmark = pytest.mark.timeout(120)
 
-ONE_HAND = Roster(hands=(RosterEntity("left_hand", "hand", "hand"),),
-                  objects=(RosterEntity("red_cube", "object", "cube"), RosterEntity("blue_cube", "object", "cube")))
+ONE_HAND = Roster(
+    hands=(RosterEntity("left_hand", "hand", "hand"),),
+    objects=(RosterEntity("red_cube", "object", "cube"), RosterEntity("blue_cube", "object", "cube")),
+)
 
 
 @pytest.fixture(scope="module")
@@ -32,9 +34,12 @@ def one_hand(tmp_path_factory):
 
 
 def test_single_hand_dataset_validates(one_hand):
-    
-    [f] = [f for f in pq.ParquetFile(next((one_hand / "data").rglob("*.parquet"))).schema_arrow
-           if f.name == GF_PRIMITIVE_INDEX]
+
+    [f] = [
+        f
+        for f in pq.ParquetFile(next((one_hand / "data").rglob("*.parquet"))).schema_arrow
+        if f.name == GF_PRIMITIVE_INDEX
+    ]
     assert not pa.types.is_list(f.type) and not pa.types.is_fixed_size_list(f.type)  # the case being tested
     assert validated(one_hand) == []
     assert validated(one_hand, check_videos=False, level="quick") == []  # what gfvla convert runs

@@ -13,9 +13,14 @@ FEATURES = {"observation.state": {"names": ["x", "roll", "gripper"]}}
 
 def stats(std=(0.2, 1.3e-4, 0.0)):
     return {
-        "observation.state": {"mean": np.array([0.1, 0.0, 0.5]), "std": np.array(std),
-                              "min": np.array([-0.3, -2e-4, 0.5]), "max": np.array([0.4, 3e-4, 0.5]),
-                              "q01": np.array([-0.2, -1e-4, 0.5]), "q99": np.array([0.3, 1e-4, 0.5])},
+        "observation.state": {
+            "mean": np.array([0.1, 0.0, 0.5]),
+            "std": np.array(std),
+            "min": np.array([-0.3, -2e-4, 0.5]),
+            "max": np.array([0.4, 3e-4, 0.5]),
+            "q01": np.array([-0.2, -1e-4, 0.5]),
+            "q99": np.array([0.3, 1e-4, 0.5]),
+        },
         "action": {"mean": np.zeros(3), "std": np.array([1e-5, 1e-5, 1e-5])},
     }
 
@@ -33,8 +38,10 @@ def test_tiny_scales_are_raised_to_the_floor_and_every_other_value_is_kept():
     assert s["q99"][2] - s["q01"][2] == pytest.approx(2 * DEFAULT_FLOOR)
     # features outside the guarded keys (here the action) stay LeRobot's
     np.testing.assert_array_equal(after["action"]["std"], before["action"]["std"])
-    assert [(c.feature, c.index, c.name) for c in raised] == [("observation.state", 1, "roll"),
-                                                             ("observation.state", 2, "gripper")]
+    assert [(c.feature, c.index, c.name) for c in raised] == [
+        ("observation.state", 1, "roll"),
+        ("observation.state", 2, "gripper"),
+    ]
     # the input is not modified in place
     assert before["observation.state"]["std"][1] == 1.3e-4
 

@@ -11,17 +11,24 @@ INFO = {"video_path": "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_ind
 
 
 def _episodes() -> dict:
-    return {"episode_index": np.array([0, 1, 2]), "length": np.array([10, 12, 8]),
-            f"videos/{KEY}/chunk_index": np.array([0, 0, 1]), f"videos/{KEY}/file_index": np.array([0, 0, 3]),
-            f"videos/{KEY}/from_timestamp": np.array([0.0, 1.0, 0.0]),
-            f"videos/{KEY}/to_timestamp": np.array([1.0, 2.2, 0.8])}
+    return {
+        "episode_index": np.array([0, 1, 2]),
+        "length": np.array([10, 12, 8]),
+        f"videos/{KEY}/chunk_index": np.array([0, 0, 1]),
+        f"videos/{KEY}/file_index": np.array([0, 0, 3]),
+        f"videos/{KEY}/from_timestamp": np.array([0.0, 1.0, 0.0]),
+        f"videos/{KEY}/to_timestamp": np.array([1.0, 2.2, 0.8]),
+    }
 
 
 def test_spans_in_row_order_with_their_files():
     spans = video_spans(INFO, _episodes(), KEY)
     first = f"videos/{KEY}/chunk-000/file-000.mp4"
-    assert spans == [EpisodeVideoSpan(first, 0, 0.0, 1.0, 10), EpisodeVideoSpan(first, 1, 1.0, 2.2, 12),
-                     EpisodeVideoSpan(f"videos/{KEY}/chunk-001/file-003.mp4", 2, 0.0, 0.8, 8)]
+    assert spans == [
+        EpisodeVideoSpan(first, 0, 0.0, 1.0, 10),
+        EpisodeVideoSpan(first, 1, 1.0, 2.2, 12),
+        EpisodeVideoSpan(f"videos/{KEY}/chunk-001/file-003.mp4", 2, 0.0, 0.8, 8),
+    ]
     grouped = spans_by_file(spans)
     assert list(grouped) == [first, f"videos/{KEY}/chunk-001/file-003.mp4"]
     assert [sp.episode for sp in grouped[first]] == [0, 1]

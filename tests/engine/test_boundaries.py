@@ -7,7 +7,6 @@ import dataclasses
 import numpy as np
 import pytest
 
-from gfvla_reproduce.ablation import PAPER_RULES
 from gfvla_data.boundaries import motion_onset, motion_stop
 from gfvla_data.config import EngineConfig
 from gfvla_data.evaluation import boundary_shifts, evaluate, format_shift_table, merge_shifts
@@ -17,16 +16,21 @@ from gfvla_data.interactions import COUPLED_MOTION, DOCKED, E_OO, NONE, T_OO, la
 from gfvla_data.pipeline import analyze
 from gfvla_data.plan import step_keys_for
 from gfvla_data.segmentation import Subtask
-from gfvla_reproduce.synthetic import SCENARIOS, make_demo, min_jerk
 from gfvla_data.tracks import Entity, make_tracks
+from gfvla_reproduce.ablation import PAPER_RULES
+from gfvla_reproduce.synthetic import SCENARIOS, make_demo, min_jerk
 
-ENTITIES = [Entity("left_hand", "hand", "hand"), Entity("right_hand", "hand", "hand"),
-            Entity("red_cube", "object", "cube"), Entity("blue_cube", "object", "cube")]
+ENTITIES = [
+    Entity("left_hand", "hand", "hand"),
+    Entity("right_hand", "hand", "hand"),
+    Entity("red_cube", "object", "cube"),
+    Entity("blue_cube", "object", "cube"),
+]
 
 
 def _carried(block_path: np.ndarray, fps: float = 30.0, noise: float = 0.0, seed: int = 0):
-    """The right hand carries red_cube along `block_path` (T, 3) from above; the left hand and blue_cube rest far
-    away."""
+    """The right hand carries red_cube along `block_path` (T, 3) from above; the left hand and blue_cube rest
+    far away."""
     t_count = len(block_path)
     pos = np.zeros((t_count, 4, 3))
     pos[:, 0] = (-0.35, -0.25, 0.15)
@@ -46,7 +50,7 @@ def _right_runs(tracks, config=None) -> list[tuple[int, int, int]]:
     return runs_of(analyze(tracks, config).labels.ho_relation[:, 1])
 
 
-# ---------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # Boundary refinement
 
 
@@ -72,8 +76,8 @@ def test_motion_onset_is_none_where_nothing_moves():
 
 
 def test_refinement_puts_boundaries_on_the_frame_and_frame_exact_gra_meets_the_target():
-    """The make-example setting (2 mm noise, 1 % dropped entity-frames), every scenario: frame-exact GRA >= 0.97,
-    the lenient GRA and TSA stay at 1; without refinement frame-exact GRA is clearly lower."""
+    """The make-example setting (2 mm noise, 1 % dropped entity-frames), every scenario: frame-exact GRA >=
+    0.97, the lenient GRA and TSA stay at 1; without refinement frame-exact GRA is clearly lower."""
     scores = {True: [], False: []}
     for scenario in SCENARIOS:
         for seed in range(2):
@@ -95,7 +99,9 @@ def test_causal_labels_are_never_refined():
     causal = EngineConfig(window_mode="causal")
     a = analyze(demo.tracks, causal)
     plain = label_interactions(compute_features(demo.tracks, causal), causal)
-    assert (a.labels.ho_relation == plain.ho_relation).all() and (a.labels.oo_relation == plain.oo_relation).all()
+    assert (a.labels.ho_relation == plain.ho_relation).all() and (
+        a.labels.oo_relation == plain.oo_relation
+    ).all()
 
 
 def test_boundary_shift_table_counts_late_and_early_transitions():
@@ -114,7 +120,7 @@ def test_boundary_shift_table_counts_late_and_early_transitions():
     assert "ho:coupled_motion->docked" in table and "p90" in table
 
 
-# ---------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # Rigid coupling and handovers
 
 
@@ -138,8 +144,8 @@ def test_handover_is_two_sequential_subtasks_and_an_executable_plan(scenario):
 
 @pytest.mark.parametrize("scenario", ["handover_place", "handover_direct"])
 def test_rigid_coupling_check_removes_false_coupled_motion_in_handovers(scenario):
-    """A hand moving near a block that another hand moves (reaching in just after it stops, retreating while the
-    other carries it) shares high plug-in MI with it; only the rigid check tells them apart."""
+    """A hand moving near a block that another hand moves (reaching in just after it stops, retreating while
+    the other carries it) shares high plug-in MI with it; only the rigid check tells them apart."""
     tsa = {True: [], False: []}
     for seed in range(3):
         demo = make_demo(scenario, seed=seed, noise_m=0.002, drop_rate=0.01)
@@ -160,30 +166,43 @@ def test_docked_ends_when_the_other_hand_moves_the_block():
 
 
 def test_planner_never_pairs_two_subtasks_of_one_object():
-    subs = [Subtask(0, 20, "right_hand", "a", None), Subtask(15, 40, "left_hand", "a", "b"),
-            Subtask(18, 30, "left_hand", "c", None)]
+    subs = [
+        Subtask(0, 20, "right_hand", "a", None),
+        Subtask(15, 40, "left_hand", "a", "b"),
+        Subtask(18, 30, "left_hand", "c", None),
+    ]
     assert step_keys_for(subs) == [
-        ("PickObjDual", "left", "c"), ("PickObjDual", "right", "a"),
-        ("PlaceObjDual", "left", "c"), ("PlaceObjDual", "right", "a"),
-        ("PickObjDual", "left", "a"), ("PlaceObjDual", "left", "a")]
+        ("PickObjDual", "left", "c"),
+        ("PickObjDual", "right", "a"),
+        ("PlaceObjDual", "left", "c"),
+        ("PlaceObjDual", "right", "a"),
+        ("PickObjDual", "left", "a"),
+        ("PlaceObjDual", "left", "a"),
+    ]
 
 
 def test_paper_literal_recipe_is_the_defaults_with_every_departure_undone():
     from pathlib import Path
 
-    recipe = EngineConfig.from_file(Path(__file__).resolve().parents[2] / "recipes" / "engine_paper_literal.yaml")
+    recipe = EngineConfig.from_file(
+        Path(__file__).resolve().parents[2] / "recipes" / "engine_paper_literal.yaml"
+    )
     assert recipe == dataclasses.replace(EngineConfig(), **PAPER_RULES)
 
 
-# ---------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # Resolution limits (docs/engine.md, "Resolution limits")
 
 
-@pytest.mark.parametrize("factor,refine,expect", [
-    (1.25, False, "continuous"), (0.75, False, "broken"),  # the windowed detector: v_min = quantum / window
-    (0.75, True, "continuous"),  # refinement bridges the gaps where the fits see the block still moving
-    (0.2, True, "none"),  # 8 mm in all: less than quantum + dead band, no symbol ever changes
-])
+@pytest.mark.parametrize(
+    "factor,refine,expect",
+    [
+        (1.25, False, "continuous"),
+        (0.75, False, "broken"),  # the windowed detector: v_min = quantum / window
+        (0.75, True, "continuous"),  # refinement bridges the gaps where the fits see the block still moving
+        (0.2, True, "none"),  # 8 mm in all: less than quantum + dead band, no symbol ever changes
+    ],
+)
 def test_slowest_detectable_motion(factor, refine, expect):
     """A block carried at constant speed factor * v_min for 4 s, v_min = quantum_m / window_s (1 cm/s at the
     defaults): below v_min a window can hold no symbol change, so the windowed detector's Coupled-Motion breaks up."""
@@ -206,20 +225,34 @@ def test_slowest_detectable_motion(factor, refine, expect):
 def _move_rest_move(rest_s: float, noise: float, fps: float = 30.0):
     n = int(fps)
     stroke = 0.1 * min_jerk(np.arange(n) / (n - 1))
-    x = np.concatenate([np.full(30, 0.1), 0.1 + stroke, np.full(int(round(rest_s * fps)), 0.2), 0.2 + stroke,
-                        np.full(40, 0.3)])
+    x = np.concatenate(
+        [
+            np.full(30, 0.1),
+            0.1 + stroke,
+            np.full(int(round(rest_s * fps)), 0.2),
+            0.2 + stroke,
+            np.full(40, 0.3),
+        ]
+    )
     return _carried(_line(x), fps, noise=noise)
 
 
 def _rest_resolved(tracks, config) -> bool:
     codes = [r[2] for r in _right_runs(tracks, config)]
-    return any(codes[i - 1:i + 2] == [COUPLED_MOTION, DOCKED, COUPLED_MOTION] for i in range(1, len(codes) - 1))
+    return any(
+        codes[i - 1 : i + 2] == [COUPLED_MOTION, DOCKED, COUPLED_MOTION] for i in range(1, len(codes) - 1)
+    )
 
 
-@pytest.mark.parametrize("rest_s,refine,resolved", [
-    (0.7, False, True), (0.5, False, False),  # windowed MI alone: about the window minus the motions' slow ends
-    (0.6, True, True), (0.3, True, False),  # with refinement: about a third of a window plus the slow ends
-])
+@pytest.mark.parametrize(
+    "rest_s,refine,resolved",
+    [
+        (0.7, False, True),
+        (0.5, False, False),  # windowed MI alone: about the window minus the motions' slow ends
+        (0.6, True, True),
+        (0.3, True, False),  # with refinement: about a third of a window plus the slow ends
+    ],
+)
 def test_shortest_resolvable_rest(rest_s, refine, resolved):
     """Two 10 cm strokes of 1 s with a rest between, 2 mm noise: the rest appears as Docked only if long enough."""
     cfg = EngineConfig(refine_boundaries=refine)
@@ -227,9 +260,10 @@ def test_shortest_resolvable_rest(rest_s, refine, resolved):
 
 
 def test_placement_that_skirts_the_edge_of_d_oo_starts_its_e_oo_at_the_last_entry():
-    """The carried block comes within d_oo of blue_cube, swings out again for a few frames and then comes in to be
-    set down next to it. The window-mean distance bridges the gap; refined, the E-OO starts where the block enters
-    range for the last time, the earlier stretch in range is a pass (T-OO) and the gap has no OO relation."""
+    """The carried block comes within d_oo of blue_cube, swings out again for a few frames and then comes in
+    to be set down next to it. The window-mean distance bridges the gap; refined, the E-OO starts where the
+    block enters range for the last time, the earlier stretch in range is a pass (T-OO) and the gap has no OO
+    relation."""
     t = np.arange(190)
     s = min_jerk((t - 30) / 100)
     x = 0.10 - 0.31 * s
@@ -242,19 +276,22 @@ def test_placement_that_skirts_the_edge_of_d_oo_starts_its_e_oo_at_the_last_entr
     oo = analyze(tracks).labels.oo_relation[:, 1]
     e_oo = [(s0, e0) for s0, e0, k in runs_of(oo) if k == E_OO]
     assert len(e_oo) == 1 and abs(e_oo[0][0] - entries[1]) <= 2 and e_oo[0][1] == len(t)
-    assert (oo[entries[0] + 1:exits[0] - 1] == T_OO).all()
-    assert (oo[exits[0] + 1:entries[1] - 1] == NONE).all()
+    assert (oo[entries[0] + 1 : exits[0] - 1] == T_OO).all()
+    assert (oo[exits[0] + 1 : entries[1] - 1] == NONE).all()
     literal = analyze(tracks, EngineConfig(refine_boundaries=False)).labels.oo_relation[:, 1]
-    assert (literal[exits[0]:entries[1]] == E_OO).all()  # what the windows alone give
+    assert (literal[exits[0] : entries[1]] == E_OO).all()  # what the windows alone give
 
 
 def test_placement_that_follows_a_pass_near_another_block_starts_where_its_partner_comes_into_range():
-    """letter_chain's third stroke starts within d_oo of the first (T-OO) and is placed next to the second: its E-OO
-    starts where the second comes within d_oo, not where the windows hand over from the T-OO (13 frames later)."""
+    """letter_chain's third stroke starts within d_oo of the first (T-OO) and is placed next to the second:
+    its E-OO starts where the second comes within d_oo, not where the windows hand over from the T-OO (13
+    frames later)."""
     shifts = []
     for seed in range(2):
         demo = make_demo("letter_chain", seed=seed, noise_m=0.002, drop_rate=0.01)
-        found = boundary_shifts(list(analyze(demo.tracks).graphs), build_graphs(demo.truth_tracks, demo.truth_labels), 30)
+        found = boundary_shifts(
+            list(analyze(demo.tracks).graphs), build_graphs(demo.truth_tracks, demo.truth_labels), 30
+        )
         shifts += found["oo:t_oo->e_oo"].shifts
         assert found["oo:t_oo->e_oo"].missed == 0
     assert len(shifts) == 2 and max(abs(v) for v in shifts) <= 2, shifts

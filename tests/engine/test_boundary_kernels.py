@@ -47,8 +47,8 @@ def test_rests_inside_a_motion_are_the_quiet_stretches_between_moves():
     t = np.arange(120, dtype=np.float64)
     x = np.where(t < 40, t, np.where(t < 70, 40.0, t - 30.0)) * 0.01  # moves, rests 30 frames, moves on
     seg = np.stack([x, np.zeros_like(x), np.zeros_like(x)], axis=1)
-    # Quiet centres (all 11 frames of their window at rest, frames 40..70): 45..65. Their windows cover 40..70;
-    # the rest is that span less one frame at each end (the frames next to the motion are left to the fits).
+    # Quiet centres (all 11 frames of their window at rest, frames 40..70): 45..65. Their windows cover
+    # 40..70; the rest is that span less one frame at each end (the frames next to the motion are left to the fits).
     rests = _rests_inside(seg, 5, 0.005)
     assert rests.tolist() == [[41, 70]]
     assert _rests_inside(seg[:60], 5, 0.005).tolist() == []  # the rest reaches the end: no motion after it

@@ -47,10 +47,18 @@ def test_to_dict_from_dict_round_trip():
 
 def test_from_yaml_file(tmp_path):
     p = tmp_path / "engine.yaml"
-    p.write_text("# tuned for a 60 fps camera\nwindow_s: 0.5\nmi_threshold: 0.1\nwindow_mode: causal\nplanar: true\n"
-                 "trend_samples: 10\n")
+    p.write_text(
+        "# tuned for a 60 fps camera\nwindow_s: 0.5\nmi_threshold: 0.1\nwindow_mode: causal\nplanar: true\n"
+        "trend_samples: 10\n"
+    )
     c = EngineConfig.from_file(p)
-    assert (c.window_s, c.mi_threshold, c.window_mode, c.planar, c.trend_samples) == (0.5, 0.1, "causal", True, 10)
+    assert (c.window_s, c.mi_threshold, c.window_mode, c.planar, c.trend_samples) == (
+        0.5,
+        0.1,
+        "causal",
+        True,
+        10,
+    )
     assert c.quantum_m == 0.01  # the rest stays at the defaults
 
 
@@ -70,45 +78,81 @@ def test_empty_yaml_file_is_the_defaults(tmp_path):
 def test_unknown_option_named_with_the_known_ones(tmp_path):
     p = tmp_path / "engine.yaml"
     p.write_text("window_s: 1.0\nmi_treshold: 0.1\n")
-    msg = refuses(lambda: EngineConfig.from_file(p), str(p), "unknown option(s) ['mi_treshold']", "known options are")
+    msg = refuses(
+        lambda: EngineConfig.from_file(p), str(p), "unknown option(s) ['mi_treshold']", "known options are"
+    )
     for f in dataclasses.fields(EngineConfig):
         assert f.name in msg
     refuses(lambda: EngineConfig.from_dict({"fps": 30}, source="cli"), "cli:", "'fps'")
 
 
-@pytest.mark.parametrize("name,value", [
-    ("window_s", 0.0), ("window_s", -1.0), ("quantum_m", 0.0), ("mi_threshold", -0.01), ("ho_distance_m", 0.0),
-    ("oo_distance_m", -0.2), ("trend_samples", 1), ("smoothing_samples", 0), ("deadband_m", -0.001),
-    ("min_segment_s", -0.1), ("window_s", float("nan")), ("rigid_ratio", -0.1),
-])
+@pytest.mark.parametrize(
+    "name,value",
+    [
+        ("window_s", 0.0),
+        ("window_s", -1.0),
+        ("quantum_m", 0.0),
+        ("mi_threshold", -0.01),
+        ("ho_distance_m", 0.0),
+        ("oo_distance_m", -0.2),
+        ("trend_samples", 1),
+        ("smoothing_samples", 0),
+        ("deadband_m", -0.001),
+        ("min_segment_s", -0.1),
+        ("window_s", float("nan")),
+        ("rigid_ratio", -0.1),
+    ],
+)
 def test_out_of_range(name, value):
     refuses(lambda: EngineConfig.from_dict({name: value}), name, "out of range")
 
 
 def test_boundary_values_accepted():
-    c = EngineConfig.from_dict({"mi_threshold": 0.0, "trend_samples": 2, "smoothing_samples": 1, "deadband_m": 0.0})
+    c = EngineConfig.from_dict(
+        {"mi_threshold": 0.0, "trend_samples": 2, "smoothing_samples": 1, "deadband_m": 0.0}
+    )
     assert (c.mi_threshold, c.trend_samples, c.smoothing_samples, c.deadband_m) == (0.0, 2, 1, 0.0)
 
 
-@pytest.mark.parametrize("name,value", [
-    ("trend_rule", "mean"), ("window_mode", "online"), ("estimator", "ksg"), ("window_mode", "Centered"),
-    ("eoo_partner", "previous"),
-])
+@pytest.mark.parametrize(
+    "name,value",
+    [
+        ("trend_rule", "mean"),
+        ("window_mode", "online"),
+        ("estimator", "ksg"),
+        ("window_mode", "Centered"),
+        ("eoo_partner", "previous"),
+    ],
+)
 def test_bad_enum_values(name, value):
     msg = refuses(lambda: EngineConfig.from_dict({name: value}), name, repr(value), "is not one of")
-    allowed = {"trend_rule": "majority", "window_mode": "causal", "estimator": "miller_madow",
-               "eoo_partner": "nearest"}[name]
+    allowed = {
+        "trend_rule": "majority",
+        "window_mode": "causal",
+        "estimator": "miller_madow",
+        "eoo_partner": "nearest",
+    }[name]
     assert allowed in msg
 
 
-@pytest.mark.parametrize("name,value", [
-    ("window_s", "1s"), ("quantum_m", "1e-2"), ("trend_samples", 20.5), ("trend_samples", "20"), ("planar", "no"),
-    ("confirm_eoo_by_release", 0), ("window_s", True), ("window_s", float("inf")), ("mi_threshold", None),
-    ("estimator", ["plugin"]),
-])
+@pytest.mark.parametrize(
+    "name,value",
+    [
+        ("window_s", "1s"),
+        ("quantum_m", "1e-2"),
+        ("trend_samples", 20.5),
+        ("trend_samples", "20"),
+        ("planar", "no"),
+        ("confirm_eoo_by_release", 0),
+        ("window_s", True),
+        ("window_s", float("inf")),
+        ("mi_threshold", None),
+        ("estimator", ["plugin"]),
+    ],
+)
 def test_wrong_types_are_config_errors(name, value):
-    """A YAML value of the wrong type is a one-line ConfigError, never a TypeError deep in the engine; note that
-    YAML reads `1e-2` (no dot) as a string and `no` as false, but JSON's "no" stays a string."""
+    """A YAML value of the wrong type is a one-line ConfigError, never a TypeError deep in the engine; note
+    that YAML reads `1e-2` (no dot) as a string and `no` as false, but JSON's "no" stays a string."""
     refuses(lambda: EngineConfig.from_dict({name: value}), name)
 
 
@@ -138,7 +182,9 @@ def test_not_a_mapping_and_missing_file(tmp_path):
 def test_numpy_scalars_accepted():
     import numpy as np
 
-    c = EngineConfig.from_dict({"window_s": np.float64(0.5), "trend_samples": np.int64(8), "planar": np.bool_(True)})
+    c = EngineConfig.from_dict(
+        {"window_s": np.float64(0.5), "trend_samples": np.int64(8), "planar": np.bool_(True)}
+    )
     assert c.window_samples(30.0) == 15 and c.trend_samples == 8 and c.planar
 
 

@@ -100,7 +100,8 @@ def test_features_match_naive_references(mode):
     np.testing.assert_array_equal(f.oo_distance, f.oo_distance.transpose(0, 2, 1))
     np.testing.assert_array_equal(f.oo_entropy_decreasing, f.oo_entropy_decreasing.transpose(0, 2, 1))
     np.testing.assert_array_equal(
-        f.ho_mi_decreasing.reshape(T, 6), it.is_decreasing(f.ho_mi.reshape(T, 6), cfg.trend_samples, cfg.trend_rule)
+        f.ho_mi_decreasing.reshape(T, 6),
+        it.is_decreasing(f.ho_mi.reshape(T, 6), cfg.trend_samples, cfg.trend_rule),
     )
 
 
@@ -115,7 +116,11 @@ def test_masked_windows_are_nan():
     valid = np.ones((T, 5), dtype=bool)
     valid[20:100, 0] = False  # left hand gone far longer than a window
     f = compute_features(scene(valid=valid), literal_config())
-    assert np.all(np.isnan(f.entropy[60, 0])) and np.all(np.isnan(f.ho_mi[60, 0])) and np.isnan(f.ho_distance[60, 0, 0])
+    assert (
+        np.all(np.isnan(f.entropy[60, 0]))
+        and np.all(np.isnan(f.ho_mi[60, 0]))
+        and np.isnan(f.ho_distance[60, 0, 0])
+    )
     assert not f.ho_mi_decreasing[60, 0].any()
     assert np.all(np.isfinite(f.ho_mi[60, 1])) and np.all(np.isfinite(f.entropy[60, 1]))
 
@@ -143,7 +148,7 @@ def test_causal_is_the_centred_window_shifted():
     w = cen.window
     shift = w - 1 - w // 2  # causal(t) covers the same samples as centred(t - shift), away from the ends
     for name in ("entropy", "ho_mi", "ho_distance", "oo_distance_entropy"):
-        a, b = getattr(cau, name)[w:], getattr(cen, name)[w - shift:T - shift]
+        a, b = getattr(cau, name)[w:], getattr(cen, name)[w - shift : T - shift]
         np.testing.assert_allclose(a, b, atol=1e-12, err_msg=name)
     assert not np.allclose(cau.ho_mi, cen.ho_mi)
 
@@ -165,8 +170,8 @@ def test_smoothing_averages_positions_before_quantization():
 
 
 def test_plugin_bias_on_independent_noise_vs_miller_madow():
-    """Independent hand and object noise (3-4 occupied 1 cm bins per axis): the plug-in MI from a 1 s window (30
-    samples) sits far above the paper's 0.05 threshold on every frame. The Miller-Madow estimator
+    """Independent hand and object noise (3-4 occupied 1 cm bins per axis): the plug-in MI from a 1 s window
+    (30 samples) sits far above the paper's 0.05 threshold on every frame. The Miller-Madow estimator
     (EngineConfig.estimator) lowers it, and a longer window (EngineConfig.window_s) lowers it further."""
     rng = np.random.default_rng(7)
     n = 600
@@ -193,10 +198,18 @@ def test_as_columns_names_and_types():
     assert list(cols)[:4] == ["entropy/left/x", "entropy/left/y", "entropy/left/z", "entropy/right/x"]
     np.testing.assert_allclose(cols["mi/right/cup"], f.ho_mi[:, 1, 0].astype(np.float32))
     np.testing.assert_allclose(cols["distance/left/box"], f.ho_distance[:, 0, 2].astype(np.float32))
-    np.testing.assert_array_equal(cols["mi_decreasing/right/cup"], f.ho_mi_decreasing[:, 1, 0].astype(np.float32))
+    np.testing.assert_array_equal(
+        cols["mi_decreasing/right/cup"], f.ho_mi_decreasing[:, 1, 0].astype(np.float32)
+    )
     np.testing.assert_allclose(cols["oo_distance/plate/box"], f.oo_distance[:, 1, 2].astype(np.float32))
-    np.testing.assert_allclose(cols["oo_distance_entropy/cup/box"], f.oo_distance_entropy[:, 0, 2].astype(np.float32))
-    assert "oo_distance/box/plate" not in cols and "entropy_total/cup" in cols and "oo_entropy_decreasing/cup/plate" in cols
+    np.testing.assert_allclose(
+        cols["oo_distance_entropy/cup/box"], f.oo_distance_entropy[:, 0, 2].astype(np.float32)
+    )
+    assert (
+        "oo_distance/box/plate" not in cols
+        and "entropy_total/cup" in cols
+        and "oo_entropy_decreasing/cup/plate" in cols
+    )
 
 
 def test_scenes_without_hands_or_objects():

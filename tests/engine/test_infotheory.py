@@ -71,7 +71,7 @@ def ref_mi(x, y, window, mode, valid=None, estimator="plugin"):
         else:
             n = len(a)
 
-            def h(v):
+            def h(v, n=n):
                 _, c = np.unique(v, axis=0, return_counts=True)
                 return scipy.stats.entropy(c) + (len(c) - 1) / (2 * n)
 
@@ -95,8 +95,8 @@ def ref_decreasing(x, samples, rule):
     for t in range(len(x)):
         lo = max(0, t - samples + 1)
         idx = np.arange(lo, t + 1)
-        keep = np.isfinite(x[lo:t + 1])
-        idx, v = idx[keep], x[lo:t + 1][keep]
+        keep = np.isfinite(x[lo : t + 1])
+        idx, v = idx[keep], x[lo : t + 1][keep]
         if len(v) < 2:
             continue
         if rule == "majority":
@@ -198,7 +198,7 @@ def test_all_masked_window_is_nan_and_single_sample():
 
 def test_sparse_symbol_range_uses_sorting_path():
     # Symbols spread over ~1e12 values: the dense-table shortcut does not apply.
-    x = rng.integers(-10**12, 10**12, size=200).astype(np.float64)
+    x = rng.integers(-(10**12), 10**12, size=200).astype(np.float64)
     x[::3] = x[1::3][: len(x[::3])]  # repeated symbols, so counts are not all 1
     y = np.round(x / 1e11)
     got_h = it.windowed_entropy(x, 25, 1.0)
@@ -311,7 +311,9 @@ def test_numba_cache_is_used_by_a_new_process():
     )
     env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
     for _ in range(2):  # the first run may compile and save; the second must load
-        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120)
+        out = subprocess.run(
+            [sys.executable, "-c", code], capture_output=True, text=True, env=env, timeout=120
+        )
         assert out.returncode == 0, out.stderr
     hits, misses = json.loads(out.stdout.strip().splitlines()[-1])
     assert hits >= 1 and misses == 0

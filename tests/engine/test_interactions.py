@@ -20,11 +20,17 @@ def feats(t_count: int, h_count: int = 1, o_count: int = 2) -> InfoFeatures:
     for i in range(o_count):
         oo[:, i, i] = 0.0
     return InfoFeatures(
-        fps=30.0, window=30, axes=("x", "y", "z"), hands=list(range(h_count)),
+        fps=30.0,
+        window=30,
+        axes=("x", "y", "z"),
+        hands=list(range(h_count)),
         objects=list(range(h_count, h_count + o_count)),
-        entropy=np.zeros((t_count, h_count + o_count, 3)), entropy_total=np.zeros((t_count, h_count + o_count)),
-        ho_mi=np.zeros((t_count, h_count, o_count)), ho_distance=np.full((t_count, h_count, o_count), 1.0),
-        ho_mi_decreasing=np.zeros((t_count, h_count, o_count), bool), oo_distance=oo,
+        entropy=np.zeros((t_count, h_count + o_count, 3)),
+        entropy_total=np.zeros((t_count, h_count + o_count)),
+        ho_mi=np.zeros((t_count, h_count, o_count)),
+        ho_distance=np.full((t_count, h_count, o_count), 1.0),
+        ho_mi_decreasing=np.zeros((t_count, h_count, o_count), bool),
+        oo_distance=oo,
         oo_distance_entropy=np.zeros((t_count, o_count, o_count)),
         oo_entropy_decreasing=np.zeros((t_count, o_count, o_count), bool),
     )
@@ -91,7 +97,14 @@ def test_t_oo_while_entropy_rises_then_e_oo_sticky_until_separation():
     f.ho_distance[:, 0, 0] = 0.05
     f.ho_mi[:, 0, 0] = 1.0
     f.oo_distance[:, 0, 1] = f.oo_distance[:, 1, 0] = [0.3, 0.19, 0.15, 0.1, 0.19, 0.21]
-    f.oo_entropy_decreasing[:, 0, 1] = f.oo_entropy_decreasing[:, 1, 0] = [False, False, True, False, False, False]
+    f.oo_entropy_decreasing[:, 0, 1] = f.oo_entropy_decreasing[:, 1, 0] = [
+        False,
+        False,
+        True,
+        False,
+        False,
+        False,
+    ]
     lab = label_interactions(f, CFG)
     assert lab.oo_relation[:, 0].tolist() == [NONE, T_OO, E_OO, E_OO, E_OO, NONE]
     assert lab.oo_object[2, 0] == 1
@@ -133,7 +146,9 @@ def test_pass_by_e_oo_is_demoted_offline_but_kept_online():
 def test_placement_confirmed_by_release_and_its_approach_promoted():
     f = feats(10)
     _carry_past(f, 10, released=True)
-    f.oo_entropy_decreasing[3, 0, 1] = f.oo_entropy_decreasing[3, 1, 0] = False  # approach still at speed: T-OO
+    f.oo_entropy_decreasing[3, 0, 1] = f.oo_entropy_decreasing[3, 1, 0] = (
+        False  # approach still at speed: T-OO
+    )
     lab = label_interactions(f, EngineConfig())
     assert lab.ho_relation[5, 0] == COUPLED_MOTION and lab.ho_relation[6, 0] == NONE
     assert (lab.oo_relation[3:6, 0] == E_OO).all()
@@ -185,7 +200,10 @@ def test_state_machine_never_crashes_on_random_tracks(t_count, o_count, seed, dr
     pos = rng.uniform(-0.3, 0.3, (t_count, len(ents), 3)).cumsum(axis=0) * 0.05
     valid = rng.random((t_count, len(ents))) > drop
     tracks = make_tracks(ents, pos, 30.0, valid=valid)
-    for cfg in (EngineConfig(), EngineConfig(window_mode="causal", trend_rule="slope", estimator="miller_madow")):
+    for cfg in (
+        EngineConfig(),
+        EngineConfig(window_mode="causal", trend_rule="slope", estimator="miller_madow"),
+    ):
         lab = label_interactions(compute_features(tracks, cfg), cfg)
         assert lab.ho_relation.shape == (t_count, 2)
         assert set(np.unique(lab.ho_relation)) <= {NONE, COUPLED_MOTION, DOCKED}

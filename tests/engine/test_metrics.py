@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 import pytest
@@ -23,8 +23,8 @@ from gfvla_data.metrics import (
     f1_scores,
     f1_scores_over_videos,
     frame_accuracy,
-    grasp_success_rate,
     graph_accuracy,
+    grasp_success_rate,
     labels_to_time_segments,
     levenshtein,
     ordering_accuracy,
@@ -49,21 +49,25 @@ def L(s: str) -> list[str]:
     return ["bg" if c == "_" else c for c in s]
 
 
-# ----------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # GRA and edge accuracy
 
 
 def _graph(i: int, dx: float = 0.0, edges=(("left_hand", "cube", "coupled_motion"),)) -> SceneGraph:
-    nodes = [Node("left_hand", "hand", "hand", (0.1 + dx, 0.0, 0.0, 0.0, 0.0, 0.0)),
-             Node("cube", "object", "cube", (0.3, 0.0, 0.0, 0.0, 0.0, 0.0))]
+    nodes = [
+        Node("left_hand", "hand", "hand", (0.1 + dx, 0.0, 0.0, 0.0, 0.0, 0.0)),
+        Node("cube", "object", "cube", (0.3, 0.0, 0.0, 0.0, 0.0, 0.0)),
+    ]
     return SceneGraph(i, i / 30, nodes, [Edge(*e) for e in edges])
 
 
 def test_graph_accuracy_counts_missing_frames_and_ignores_extra():
     truth = [_graph(0), _graph(1), _graph(2)]
-    pred = [_graph(0, dx=0.01),  # 1 cm off: within 2 cm -> equal
-            _graph(1, dx=0.03),  # 3 cm off -> not equal
-            _graph(5)]           # frame 2 missing -> wrong; frame 5 not in truth -> ignored
+    pred = [
+        _graph(0, dx=0.01),  # 1 cm off: within 2 cm -> equal
+        _graph(1, dx=0.03),  # 3 cm off -> not equal
+        _graph(5),
+    ]  # frame 2 missing -> wrong; frame 5 not in truth -> ignored
     assert graph_accuracy(pred, truth) == pytest.approx(1 / 3)
     assert graph_accuracy(pred, truth, position_tol_m=0.05) == pytest.approx(2 / 3)
 
@@ -83,16 +87,18 @@ def test_graph_accuracy_errors():
         graph_accuracy([_graph(0), _graph(0)], [_graph(0)])
 
 
-# ----------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # TSA
 
 
 def test_tsa_hand_case_with_boundary_and_over_segmentation():
     truth = [(0.0, 1.0, "a"), (1.0, 2.5, "b"), (2.5, 4.0, "c")]
-    pred = [(0.2, 1.4, "a"),   # |0.2|, |0.4| -> match a
-            (1.4, 2.0, "b"),   # |0.4|, |0.5| (on the tolerance) -> match b
-            (2.0, 3.0, "c"),   # end off by 1.0 -> no
-            (3.0, 4.0, "c")]   # |0.5|, |0.0| -> match c
+    pred = [
+        (0.2, 1.4, "a"),  # |0.2|, |0.4| -> match a
+        (1.4, 2.0, "b"),  # |0.4|, |0.5| (on the tolerance) -> match b
+        (2.0, 3.0, "c"),  # end off by 1.0 -> no
+        (3.0, 4.0, "c"),
+    ]  # |0.5|, |0.0| -> match c
     r = temporal_segmentation_accuracy(pred, truth)
     # 3 matched / max(3 truth, 4 pred) = 0.75
     assert (r.matched, r.n_truth, r.n_pred, r.tsa) == (3, 3, 4, 0.75)
@@ -121,7 +127,7 @@ def test_tsa_rejects_bad_segments():
         temporal_segmentation_accuracy([(0.0, 1.0)], [])
 
 
-# ----------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # Frame labels: segments, accuracy
 
 
@@ -153,11 +159,11 @@ def test_frame_accuracy():
         frame_accuracy([], [])
 
 
-# ----------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # F1@k (MS-TCN rules, re-derived by hand)
 
 TRUTH = L("AAAA_BBBBB")  # A [0,4), B [5,10)
-PRED = L("AAA_BBAABB")   # A [0,3), B [4,6), A [6,8), B [8,10)
+PRED = L("AAA_BBAABB")  # A [0,3), B [4,6), A [6,8), B [8,10)
 # IoU = (min(ends) - max(starts)) / (max(ends) - min(starts)), times 0 where labels differ:
 #   P1 A[0,3) vs A[0,4): 3/4 = 0.75                               -> best A, 0.75
 #   P2 B[4,6) vs B[5,10): (6-5)/(10-4) = 1/6 = 0.167              -> best B, 0.167
@@ -179,7 +185,7 @@ def test_f1_hand_case_each_threshold():
 
 def test_f1_best_iou_already_hit_is_false_positive_with_first_index_on_ties():
     truth = L("AAAAAA_AAAAAA")  # T1 A[0,6), T2 A[7,13)
-    pred = L("AAAA_AAA_____")   # P1 A[0,4), P2 A[5,8)
+    pred = L("AAAA_AAA_____")  # P1 A[0,4), P2 A[5,8)
     # P1 vs T1: 4/6 -> TP, hits T1.
     # P2 vs T1: (6-5)/(8-0) = 1/8; vs T2: (8-7)/(13-5) = 1/8. Tie -> first (T1), already hit -> FP,
     # although T2 would qualify at 0.10 (MS-TCN's greedy rule, not an optimal assignment).
@@ -212,7 +218,7 @@ def test_f1_degenerate_cases():
         f1_scores_over_videos([])
 
 
-# ----------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # Edit score
 
 
@@ -235,19 +241,22 @@ def test_edit_score_hand_cases():
     assert edit_score(L("A_"), L("__"), BG) == 0.0  # 1 insertion / max(1, 0)
 
 
-# ----------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # Properties of the segmentation metrics
 
 labels_pair = st.integers(1, 25).flatmap(
-    lambda n: st.tuples(*(st.lists(st.sampled_from(["bg", "a", "b", "c"]), min_size=n, max_size=n),) * 2))
+    lambda n: st.tuples(*(st.lists(st.sampled_from(["bg", "a", "b", "c"]), min_size=n, max_size=n),) * 2)
+)
 
 
-@lru_cache(maxsize=None)
+@cache
 def _lev_oracle(a: tuple, b: tuple) -> int:
     # independent recursive definition
     if not a or not b:
         return len(a) + len(b)
-    return min(_lev_oracle(a[1:], b) + 1, _lev_oracle(a, b[1:]) + 1, _lev_oracle(a[1:], b[1:]) + (a[0] != b[0]))
+    return min(
+        _lev_oracle(a[1:], b) + 1, _lev_oracle(a, b[1:]) + 1, _lev_oracle(a[1:], b[1:]) + (a[0] != b[0])
+    )
 
 
 @settings(max_examples=150, deadline=None)
@@ -278,7 +287,7 @@ def test_identical_inputs_score_perfectly(pair):
     assert temporal_segmentation_accuracy(segs, segs).tsa == 1.0
 
 
-# ----------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # Plans: PC, OA, VC
 
 PICK_L = ("PickObjDual", "left", "red_cube")
@@ -298,11 +307,12 @@ def test_plan_coverage_multiset():
 
 def test_ordering_accuracy_hand_cases():
     # truth A B C D, pred B A C D: 6 pairs, 1 discordant (A, B) -> tau = (5 - 1) / 6 = 2/3 -> (2/3 + 1) / 2 = 5/6
-    assert ordering_accuracy([PICK_R, PICK_L, PLACE_L, PLACE_R], [PICK_L, PICK_R, PLACE_L, PLACE_R]) == \
-        pytest.approx(5 / 6)
+    assert ordering_accuracy(
+        [PICK_R, PICK_L, PLACE_L, PLACE_R], [PICK_L, PICK_R, PLACE_L, PLACE_R]
+    ) == pytest.approx(5 / 6)
     assert ordering_accuracy(list("DCBA"), list("ABCD")) == pytest.approx(0.0)  # tau = -1
-    # repeats match k-th to k-th: truth A B A -> (A,0)@0 (B,0)@1 (A,1)@2; pred A A B -> (A,0)@0 (A,1)@1 (B,0)@2
-    # pairs (truth, pred) = (0,0) (1,2) (2,1): 2 concordant, 1 discordant -> tau = 1/3 -> OA = 2/3
+    # repeats match k-th to k-th: truth A B A -> (A,0)@0 (B,0)@1 (A,1)@2; pred A A B -> (A,0)@0 (A,1)@1
+    # (B,0)@2 pairs (truth, pred) = (0,0) (1,2) (2,1): 2 concordant, 1 discordant -> tau = 1/3 -> OA = 2/3
     assert ordering_accuracy(list("AAB"), list("ABA")) == pytest.approx(2 / 3)
     # unmatched steps are left out: matched A C D in order -> 1
     assert ordering_accuracy(list("AXCD"), list("ABCD")) == pytest.approx(1.0)
@@ -334,7 +344,7 @@ def test_verification_correctness():
         verification_correctness([], [])
 
 
-# ----------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # GSR, PSR, TSR, PTR
 
 
@@ -345,11 +355,16 @@ class _Event:
 
 
 def test_grasp_and_place_success_rates():
-    events = [{"kind": "grasp", "success": True}, _Event("grasp", False), {"kind": "grasp", "success": True},
-              _Event("place", True), {"kind": "place", "success": False}]
+    events = [
+        {"kind": "grasp", "success": True},
+        _Event("grasp", False),
+        {"kind": "grasp", "success": True},
+        _Event("place", True),
+        {"kind": "place", "success": False},
+    ]
     assert grasp_success_rate(events) == pytest.approx(2 / 3)  # 2 of 3 grasps
-    assert place_success_rate(events) == 0.5                    # 1 of 2 places
-    assert place_success_rate(events[:3]) is None               # no place attempt
+    assert place_success_rate(events) == 0.5  # 1 of 2 places
+    assert place_success_rate(events[:3]) is None  # no place attempt
     assert grasp_success_rate([]) is None
     with pytest.raises(GfvlaError, match=r"events\[0\]: kind 'push'"):
         grasp_success_rate([{"kind": "push", "success": True}])
@@ -371,7 +386,7 @@ def test_task_success_and_transferability():
         plan_transferability([True], source_tsr=80)
 
 
-# ----------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # 6DPE
 
 
@@ -380,8 +395,9 @@ def test_pose_error_hand_case():
     e = pose_error_6d((0.03, 0.04, 0.0, 0.0, 0.0, 0.2), (0, 0, 0, 0, 0, 0))
     assert (e.position_m, e.rotation_rad, e.total) == pytest.approx((0.05, 0.2, 0.07))
     # yaw 3.1 vs -3.1 wraps: 2*pi - 6.2 = 0.0832 rad
-    assert pose_error_6d((0, 0, 0, 0, 0, 3.1), (0, 0, 0, 0, 0, -3.1)).rotation_rad == \
-        pytest.approx(2 * math.pi - 6.2)
+    assert pose_error_6d((0, 0, 0, 0, 0, 3.1), (0, 0, 0, 0, 0, -3.1)).rotation_rad == pytest.approx(
+        2 * math.pi - 6.2
+    )
     # lam weighs the angle: 0 + 0.5 * 0.2
     assert pose_error_6d((0, 0, 0, 0.2, 0, 0), (0, 0, 0, 0, 0, 0), lam=0.5).total == pytest.approx(0.1)
 
@@ -389,10 +405,14 @@ def test_pose_error_hand_case():
 def test_pose_error_symmetry():
     pred, true = (0, 0, 0, 0, 0, math.pi / 2 + 0.1), (0, 0, 0, 0, 0, 0)
     assert pose_error_6d(pred, true).rotation_rad == pytest.approx(math.pi / 2 + 0.1)
-    assert pose_error_6d(pred, true, symmetry="cube").rotation_rad == pytest.approx(0.1)  # 90-degree turn is free
-    assert pose_error_6d(pred, true, symmetry="box").rotation_rad == pytest.approx(math.pi / 2 - 0.1)  # |. - pi|
-    # The symmetry is about the object's own z axis: a tilted block (roll 60 degrees) turned 90 degrees about its
-    # body z is the same pose; turned 90 degrees about the world z it is not (about 1.45 rad even at the best k).
+    assert pose_error_6d(pred, true, symmetry="cube").rotation_rad == pytest.approx(
+        0.1
+    )  # 90-degree turn is free
+    assert pose_error_6d(pred, true, symmetry="box").rotation_rad == pytest.approx(
+        math.pi / 2 - 0.1
+    )  # |. - pi|
+    # The symmetry is about the object's own z axis: a tilted block (roll 60 degrees) turned 90 degrees about
+    # its body z is the same pose; turned 90 degrees about the world z it is not (about 1.45 rad even at the best k).
     r_true = Rotation.from_euler("xyz", [math.pi / 3, 0, 0])
     body = (r_true * Rotation.from_euler("z", math.pi / 2)).as_euler("xyz")
     world = (Rotation.from_euler("z", math.pi / 2) * r_true).as_euler("xyz")
@@ -418,8 +438,10 @@ def test_pose_error_batch_and_errors():
 
 
 @settings(max_examples=60, deadline=None)
-@given(st.lists(st.floats(-math.pi, math.pi), min_size=6, max_size=6),
-       st.lists(st.floats(-math.pi, math.pi), min_size=6, max_size=6))
+@given(
+    st.lists(st.floats(-math.pi, math.pi), min_size=6, max_size=6),
+    st.lists(st.floats(-math.pi, math.pi), min_size=6, max_size=6),
+)
 def test_pose_error_properties(a, b):
     none = pose_error_6d(a, b)
     cube = pose_error_6d(a, b, symmetry="cube")

@@ -12,7 +12,6 @@ from gfvla_data.errors import GfvlaError
 from gfvla_data.pipeline import analyze
 from gfvla_data.scene_graph import (
     HO_RELATIONS,
-    OO_RELATIONS,
     RELATIONS,
     SCHEMA_PATH,
     SCHEMA_VERSION,
@@ -38,13 +37,18 @@ def real_graphs() -> dict[str, list[SceneGraph]]:
 
 def small_graph() -> SceneGraph:
     return SceneGraph(
-        frame_index=12, timestamp=0.4,
-        nodes=[Node("left_hand", "hand", "hand", (0.1, -0.2, 0.15, 0.0, 0.0, 0.5)),
-               Node("right_hand", "hand", "hand", None),
-               Node("red_cube", "object", "cube", (0.12, -0.19, 0.025, 0.0, 0.0, -1.25)),
-               Node("blue_cuboid", "object", "cuboid", (-0.1, 0.14, 0.025, 0.0, 0.0, 0.0))],
-        edges=[Edge("left_hand", "red_cube", "coupled_motion", 1.234567),
-               Edge("red_cube", "blue_cuboid", "e_oo", None)],
+        frame_index=12,
+        timestamp=0.4,
+        nodes=[
+            Node("left_hand", "hand", "hand", (0.1, -0.2, 0.15, 0.0, 0.0, 0.5)),
+            Node("right_hand", "hand", "hand", None),
+            Node("red_cube", "object", "cube", (0.12, -0.19, 0.025, 0.0, 0.0, -1.25)),
+            Node("blue_cuboid", "object", "cuboid", (-0.1, 0.14, 0.025, 0.0, 0.0, 0.0)),
+        ],
+        edges=[
+            Edge("left_hand", "red_cube", "coupled_motion", 1.234567),
+            Edge("red_cube", "blue_cuboid", "e_oo", None),
+        ],
     )
 
 
@@ -58,7 +62,7 @@ def fails_validation(d, *needles) -> str:
     return msg
 
 
-# ---------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # JSON form
 
 
@@ -66,7 +70,13 @@ def test_json_round_trip_exact_on_six_decimals():
     g = small_graph()
     d = json.loads(g.to_json())
     assert d["schema"] == SCHEMA_VERSION
-    assert d["nodes"][1] == {"id": "right_hand", "kind": "hand", "label": "hand", "pose": None, "valid": False}
+    assert d["nodes"][1] == {
+        "id": "right_hand",
+        "kind": "hand",
+        "label": "hand",
+        "pose": None,
+        "valid": False,
+    }
     assert d["edges"][1]["mi"] is None
     back = SceneGraph.from_json(g.to_json())
     assert back == g
@@ -149,7 +159,12 @@ def test_wrong_pose_length_and_types():
         d = json.loads(small_graph().to_json())
         d["nodes"][0]["pose"] = pose
         fails_validation(d, "nodes/0/pose")
-    for change in ({"schema": "gfvla.scene_graph/2"}, {"frame_index": -1}, {"frame_index": 1.5}, {"extra": 1}):
+    for change in (
+        {"schema": "gfvla.scene_graph/2"},
+        {"frame_index": -1},
+        {"frame_index": 1.5},
+        {"extra": 1},
+    ):
         d = json.loads(small_graph().to_json())
         d.update(change)
         fails_validation(d)
@@ -158,7 +173,7 @@ def test_wrong_pose_length_and_types():
     fails_validation(d, "nodes/3/kind")
 
 
-# ---------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # Compact encoding
 
 
@@ -173,10 +188,12 @@ def test_encoding_layout():
     # Entity slots: x, y, z, sin(yaw), cos(yaw), valid, is_hand, is_object.
     np.testing.assert_allclose(v[0:8], [0.1, -0.2, 0.15, np.sin(0.5), np.cos(0.5), 1, 1, 0], rtol=1e-6)
     np.testing.assert_array_equal(v[8:16], [0, 0, 0, 0, 0, 0, 1, 0])  # masked hand: only its kind
-    np.testing.assert_allclose(v[16:24], [0.12, -0.19, 0.025, np.sin(-1.25), np.cos(-1.25), 1, 0, 1], rtol=1e-6)
+    np.testing.assert_allclose(
+        v[16:24], [0.12, -0.19, 0.025, np.sin(-1.25), np.cos(-1.25), 1, 0, 1], rtol=1e-6
+    )
     np.testing.assert_array_equal(v[32:48], 0)  # padding slots
     # Adjacency: relation-major N x N blocks, row = source, column = target.
-    adj = v[8 * n:]
+    adj = v[8 * n :]
     cm, eoo = RELATIONS.index("coupled_motion"), RELATIONS.index("e_oo")
     ones = np.flatnonzero(adj)
     assert sorted(ones) == sorted([cm * n * n + 0 * n + 2, eoo * n * n + 2 * n + 3])
@@ -205,7 +222,7 @@ def test_encoding_refuses_unknown_nodes_and_too_many_entities():
         make_encoding([n.id for n in g.nodes], max_entities=3)
 
 
-# ---------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # Graph equality (GRA)
 
 
@@ -235,15 +252,23 @@ def test_different_edges_are_different_graphs():
     g = small_graph()
     for edges in (
         [Edge("left_hand", "red_cube", "docked", 1.0), Edge("red_cube", "blue_cuboid", "e_oo")],  # relation
-        [Edge("left_hand", "red_cube", "coupled_motion"), Edge("blue_cuboid", "red_cube", "e_oo")],  # direction
+        [
+            Edge("left_hand", "red_cube", "coupled_motion"),
+            Edge("blue_cuboid", "red_cube", "e_oo"),
+        ],  # direction
         [Edge("left_hand", "red_cube", "coupled_motion")],  # one missing
-        [Edge("left_hand", "blue_cuboid", "coupled_motion"), Edge("red_cube", "blue_cuboid", "e_oo")],  # target
+        [
+            Edge("left_hand", "blue_cuboid", "coupled_motion"),
+            Edge("red_cube", "blue_cuboid", "e_oo"),
+        ],  # target
     ):
         h = copy.deepcopy(g)
         h.edges = edges
         assert not graphs_equal(g, h) and not graphs_equal(h, g)
     h = copy.deepcopy(g)
-    h.edges = [Edge(e.source, e.target, e.relation, 99.0) for e in reversed(g.edges)]  # order and MI don't matter
+    h.edges = [
+        Edge(e.source, e.target, e.relation, 99.0) for e in reversed(g.edges)
+    ]  # order and MI don't matter
     assert graphs_equal(g, h)
 
 
@@ -264,7 +289,7 @@ def test_masked_nodes_not_compared_but_identities_are():
     assert not graphs_equal(g2, h)  # same edges and poses, different entity
 
 
-# ---------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # JSON lines
 
 
@@ -280,8 +305,9 @@ def test_jsonl_round_trip(tmp_path, real_graphs):
     assert not (tmp_path / "graphs.jsonl.partial").exists()
 
 
-@pytest.mark.parametrize("bad", ['{"frame_index": 2, "timestamp": 0.1', '[1, 2]', '{"timestamp": 0.1, "nodes": []}',
-                                 "null"])
+@pytest.mark.parametrize(
+    "bad", ['{"frame_index": 2, "timestamp": 0.1', "[1, 2]", '{"timestamp": 0.1, "nodes": []}', "null"]
+)
 def test_corrupt_line_names_its_number(tmp_path, bad):
     good = small_graph().to_json()
     p = tmp_path / "graphs.jsonl"

@@ -14,8 +14,8 @@ from gfvla_data.interactions import COUPLED_MOTION, DOCKED, E_OO, NONE, T_OO, Fr
 from gfvla_data.pipeline import analyze
 from gfvla_data.plan import PLAN_SCHEMA, Plan, step_keys_for
 from gfvla_data.segmentation import Subtask, segment
-from gfvla_reproduce.synthetic import SCENARIOS, make_demo
 from gfvla_data.tracks import Entity, make_tracks
+from gfvla_reproduce.synthetic import SCENARIOS, make_demo
 
 
 def _tracks(t_count=12, objects=("a", "b", "c")):
@@ -27,9 +27,14 @@ def _tracks(t_count=12, objects=("a", "b", "c")):
 def _labels(t_count, ho, oo=None, hands=(0, 1), objects=(2, 3, 4)):
     """ho / oo: per hand a list of (start, end, code, object slot[, other slot])."""
     h = len(hands)
-    lab = FrameLabels(hands=list(hands), objects=list(objects),
-                      ho_relation=np.zeros((t_count, h), np.int8), ho_object=np.full((t_count, h), -1, np.int16),
-                      oo_relation=np.zeros((t_count, h), np.int8), oo_object=np.full((t_count, h), -1, np.int16))
+    lab = FrameLabels(
+        hands=list(hands),
+        objects=list(objects),
+        ho_relation=np.zeros((t_count, h), np.int8),
+        ho_object=np.full((t_count, h), -1, np.int16),
+        oo_relation=np.zeros((t_count, h), np.int8),
+        oo_object=np.full((t_count, h), -1, np.int16),
+    )
     for k, spans in ho.items():
         for s, e, code, m in spans:
             lab.ho_relation[s:e, k] = code
@@ -42,11 +47,15 @@ def _labels(t_count, ho, oo=None, hands=(0, 1), objects=(2, 3, 4)):
 
 
 def test_subtask_spans_first_cm_to_release_after_e_oo_and_t_oo_is_dropped():
-    lab = _labels(12, {1: [(2, 6, COUPLED_MOTION, 0), (6, 9, DOCKED, 0)]},
-                  {1: [(3, 4, T_OO, 2), (5, 9, E_OO, 1)]})
+    lab = _labels(
+        12, {1: [(2, 6, COUPLED_MOTION, 0), (6, 9, DOCKED, 0)]}, {1: [(3, 4, T_OO, 2), (5, 9, E_OO, 1)]}
+    )
     seg = segment(lab, _tracks(), EngineConfig())
     assert [(p.relation, p.start_frame, p.end_frame) for p in seg.primitives] == [
-        ("coupled_motion", 2, 6), ("e_oo", 5, 9), ("docked", 6, 9)]
+        ("coupled_motion", 2, 6),
+        ("e_oo", 5, 9),
+        ("docked", 6, 9),
+    ]
     assert len(seg.subtasks) == 1
     s = seg.subtasks[0]
     assert (s.start_frame, s.end_frame, s.hand, s.object, s.target) == (2, 9, "right_hand", "a", "b")
@@ -58,8 +67,11 @@ def test_subtask_spans_first_cm_to_release_after_e_oo_and_t_oo_is_dropped():
 
 def test_regrasp_without_e_oo_stays_one_subtask():
     # put down (no E-OO), regrasp the same block, then place it next to c
-    lab = _labels(12, {0: [(1, 3, COUPLED_MOTION, 0), (5, 8, COUPLED_MOTION, 0), (8, 10, DOCKED, 0)]},
-                  {0: [(7, 10, E_OO, 2)]})
+    lab = _labels(
+        12,
+        {0: [(1, 3, COUPLED_MOTION, 0), (5, 8, COUPLED_MOTION, 0), (8, 10, DOCKED, 0)]},
+        {0: [(7, 10, E_OO, 2)]},
+    )
     seg = segment(lab, _tracks(), EngineConfig())
     assert [(s.start_frame, s.end_frame, s.target) for s in seg.subtasks] == [(1, 10, "c")]
 
@@ -68,7 +80,9 @@ def test_block_moved_to_free_spot_then_another_block_gives_two_subtasks():
     lab = _labels(12, {0: [(1, 4, COUPLED_MOTION, 0), (6, 9, COUPLED_MOTION, 1)]})
     seg = segment(lab, _tracks(), EngineConfig())
     assert [(s.object, s.target, s.start_frame, s.end_frame) for s in seg.subtasks] == [
-        ("a", None, 1, 4), ("b", None, 6, 9)]
+        ("a", None, 1, 4),
+        ("b", None, 6, 9),
+    ]
 
 
 def test_min_segment_drops_short_primitives():
@@ -79,12 +93,19 @@ def test_min_segment_drops_short_primitives():
 
 
 def test_simultaneous_subtasks_form_dual_steps():
-    subs = [Subtask(0, 10, "right_hand", "a", "b"), Subtask(3, 12, "left_hand", "c", None),
-            Subtask(20, 30, "right_hand", "b", None)]
+    subs = [
+        Subtask(0, 10, "right_hand", "a", "b"),
+        Subtask(3, 12, "left_hand", "c", None),
+        Subtask(20, 30, "right_hand", "b", None),
+    ]
     assert step_keys_for(subs) == [
-        ("PickObjDual", "left", "c"), ("PickObjDual", "right", "a"),
-        ("PlaceObjDual", "left", "c"), ("PlaceObjDual", "right", "a"),
-        ("PickObjDual", "right", "b"), ("PlaceObjDual", "right", "b")]
+        ("PickObjDual", "left", "c"),
+        ("PickObjDual", "right", "a"),
+        ("PlaceObjDual", "left", "c"),
+        ("PlaceObjDual", "right", "a"),
+        ("PickObjDual", "right", "b"),
+        ("PlaceObjDual", "right", "b"),
+    ]
 
 
 def test_plan_shape_and_round_trip():
@@ -104,13 +125,17 @@ def test_plan_shape_and_round_trip():
     with pytest.raises(GfvlaError, match="lacks"):
         Plan.from_dict({"schema": PLAN_SCHEMA, "steps": [{"node": "PickObjDual"}]})
     with pytest.raises(GfvlaError, match="param"):
-        Plan.from_dict({"schema": PLAN_SCHEMA, "steps": [
-            {"node": "PickObjDual", "param": {"middle": "a"}, "reason": "", "verify": ""}]})
+        Plan.from_dict(
+            {
+                "schema": PLAN_SCHEMA,
+                "steps": [{"node": "PickObjDual", "param": {"middle": "a"}, "reason": "", "verify": ""}],
+            }
+        )
 
 
 def test_cross_hand_rule_and_reward():
-    # A block on the left, nearer the left hand, to be placed on the right (nearer the right hand): the right hand
-    # fetches it, reaching across, and places it in its own half.
+    # A block on the left, nearer the left hand, to be placed on the right (nearer the right hand): the right
+    # hand fetches it, reaching across, and places it in its own half.
     chosen, d = choose_hand((-0.3, 0, 0), (0.3, 0, 0), (-0.1, 0.2, 0), (0.25, 0.1, 0))
     assert chosen == "right" and d[0] < d[1] and d[3] < d[2]
     assert choose_hand((-0.3, 0, 0), (0.3, 0, 0), (0.1, 0.2, 0), (-0.25, 0.1, 0))[0] == "left"
@@ -131,8 +156,12 @@ def test_noiseless_labels_match_truth_up_to_window_blur(scenario):
     s = evaluate(a, build_graphs(demo.truth_tracks, demo.truth_labels), demo.truth_subtasks, demo.truth_plan)
     assert s.gra == 1.0 and s.tsa == 1.0 and s.pc == 1.0 and s.oa == 1.0
     # the window really blurs transitions (the tolerance is doing work) where boundaries are not refined
-    plain = evaluate(analyze(demo.tracks, EngineConfig(refine_boundaries=False)),
-                     build_graphs(demo.truth_tracks, demo.truth_labels), demo.truth_subtasks, demo.truth_plan)
+    plain = evaluate(
+        analyze(demo.tracks, EngineConfig(refine_boundaries=False)),
+        build_graphs(demo.truth_tracks, demo.truth_labels),
+        demo.truth_subtasks,
+        demo.truth_plan,
+    )
     assert plain.gra_exact < 1.0 and s.gra_exact >= plain.gra_exact
 
 
@@ -142,8 +171,12 @@ def test_noisy_tracks_meet_the_accuracy_targets():
     for scenario in SCENARIOS:
         for seed in range(4):
             demo = make_demo(scenario, seed=seed, noise_m=0.002, drop_rate=0.01)
-            s = evaluate(analyze(demo.tracks), build_graphs(demo.truth_tracks, demo.truth_labels),
-                         demo.truth_subtasks, demo.truth_plan)
+            s = evaluate(
+                analyze(demo.tracks),
+                build_graphs(demo.truth_tracks, demo.truth_labels),
+                demo.truth_subtasks,
+                demo.truth_plan,
+            )
             gra.append(s.gra)
             tsa.append(s.tsa)
     assert np.mean(gra) >= 0.97, gra
@@ -187,9 +220,10 @@ def test_resting_hand_never_docks():
 
 
 def test_letter_stroke_relates_to_the_stroke_placed_before_it():
-    """The third stroke comes within d_oo of the first before the second and is set down next to the second. The
-    paper's rule takes the nearest block on entering range and keeps it (E-OO is sticky), so it relates the stroke to
-    the first; with `eoo_partner="last_placed"` (the default) it relates it to the block let go of last."""
+    """The third stroke comes within d_oo of the first before the second and is set down next to the second.
+    The paper's rule takes the nearest block on entering range and keeps it (E-OO is sticky), so it relates
+    the stroke to the first; with `eoo_partner="last_placed"` (the default) it relates it to the block let go
+    of last."""
     for seed in range(2):
         demo = make_demo("letter_chain", seed=seed, noise_m=0.002, drop_rate=0.01)
         want = [(s["object"], s["target"]) for s in demo.truth_subtasks]
@@ -201,9 +235,9 @@ def test_letter_stroke_relates_to_the_stroke_placed_before_it():
 
 
 def test_a_block_set_down_near_one_that_is_taken_up_later_has_no_placement_partner():
-    """The letter's first stroke goes to its spot within d_oo of the third stroke, still waiting at its start. Read
-    literally (Docked + nearest block in range = E-OO) the first stroke is placed "to" the waiting block; with
-    `eoo_partner_stays` (the default) a partner that a hand takes up later is no placement partner (T-OO)."""
+    """The letter's first stroke goes to its spot within d_oo of the third stroke, still waiting at its start.
+    Read literally (Docked + nearest block in range = E-OO) the first stroke is placed "to" the waiting block;
+    with `eoo_partner_stays` (the default) a partner that a hand takes up later is no placement partner (T-OO)."""
     demo = make_demo("letter_chain", seed=0, noise_m=0.002, drop_rate=0.01)
     assert demo.truth_subtasks[0]["object"] == "red_cube" and demo.truth_subtasks[0]["target"] is None
     first = analyze(demo.tracks).segmentation.subtasks[0]

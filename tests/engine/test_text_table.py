@@ -17,5 +17,9 @@ def test_fixed_widths_right_alignment_one_rule_and_trimmed_short_rows():
 
 
 def test_markdown():
-    assert render_table(["a", "b"], [["1", "`x`"]], style="markdown") == ["| a | b |", "|---|---|", "| 1 | `x` |"]
+    assert render_table(["a", "b"], [["1", "`x`"]], style="markdown") == [
+        "| a | b |",
+        "|---|---|",
+        "| 1 | `x` |",
+    ]
     assert render_table(["a"], [], style="markdown") == ["| a |", "|---|"]

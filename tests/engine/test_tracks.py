@@ -9,7 +9,14 @@ from conftest import one_line_error
 from scipy.spatial.transform import Rotation
 
 from gfvla_data.errors import TracksError
-from gfvla_data.tracks import Entity, make_tracks, read_tracks, resample_tracks, tracks_from_frame, write_tracks
+from gfvla_data.tracks import (
+    Entity,
+    make_tracks,
+    read_tracks,
+    resample_tracks,
+    tracks_from_frame,
+    write_tracks,
+)
 
 FPS = 10.0
 ENTS = [Entity("left_hand", "hand", "hand"), Entity("red_cube", "object", "cube")]
@@ -19,21 +26,51 @@ def table(frames: int = 12) -> pd.DataFrame:
     """A valid long-format table: a hand moving along x towards a resting cube, 10 fps."""
     rows = []
     for f in range(frames):
-        rows.append(dict(frame_index=f, timestamp=f / FPS, entity="left_hand", kind="hand", label="hand",
-                         x=-0.3 + 0.02 * f, y=0.1, z=0.15, roll=0.0, pitch=0.0, yaw=0.1 * f))
-        rows.append(dict(frame_index=f, timestamp=f / FPS, entity="red_cube", kind="object", label="cube",
-                         x=0.1, y=0.05, z=0.025, roll=0.0, pitch=0.0, yaw=0.3))
+        rows.append(
+            dict(
+                frame_index=f,
+                timestamp=f / FPS,
+                entity="left_hand",
+                kind="hand",
+                label="hand",
+                x=-0.3 + 0.02 * f,
+                y=0.1,
+                z=0.15,
+                roll=0.0,
+                pitch=0.0,
+                yaw=0.1 * f,
+            )
+        )
+        rows.append(
+            dict(
+                frame_index=f,
+                timestamp=f / FPS,
+                entity="red_cube",
+                kind="object",
+                label="cube",
+                x=0.1,
+                y=0.05,
+                z=0.025,
+                roll=0.0,
+                pitch=0.0,
+                yaw=0.3,
+            )
+        )
     return pd.DataFrame(rows)
 
 
 def row_of(df: pd.DataFrame, frame: int, entity: str) -> int:
-    return int(np.flatnonzero((df["frame_index"] == frame).to_numpy() & (df["entity"] == entity).to_numpy())[0])
+    return int(
+        np.flatnonzero((df["frame_index"] == frame).to_numpy() & (df["entity"] == entity).to_numpy())[0]
+    )
 
 
 def refuses(df_or_path, *needles) -> str:
     """The table (or file) is refused with a one-line TracksError containing every needle."""
     if isinstance(df_or_path, pd.DataFrame):
-        return one_line_error(TracksError, lambda: tracks_from_frame(df_or_path, source="demo.parquet"), *needles)
+        return one_line_error(
+            TracksError, lambda: tracks_from_frame(df_or_path, source="demo.parquet"), *needles
+        )
     return one_line_error(TracksError, lambda: read_tracks(df_or_path), *needles)
 
 
@@ -47,7 +84,7 @@ def sample_tracks(t0: float = 0.0) -> "Tracks":  # noqa: F821
     return make_tracks(ENTS, pos, 15.0, orientation=ori, valid=valid, t0=t0)
 
 
-# ---------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # Round trips
 
 
@@ -89,12 +126,14 @@ def test_csv_valid_column_as_text_and_numbers():
     refuses(df, "valid must be true/false", "'left_hand'", "frame 0")
 
 
-# ---------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # Refusals
 
 
 def test_missing_columns():
-    msg = refuses(table().drop(columns=["yaw", "kind"]), "demo.parquet", "missing column(s)", "'kind'", "'yaw'")
+    msg = refuses(
+        table().drop(columns=["yaw", "kind"]), "demo.parquet", "missing column(s)", "'kind'", "'yaw'"
+    )
     assert "frame_index" in msg  # lists what a tracks file needs
 
 
@@ -168,7 +207,11 @@ def test_millimetres_as_metres():
 def test_one_static_entity_far_away_in_millimetres():
     df = table()
     cube = df["entity"] == "red_cube"
-    df.loc[cube, ["x", "y", "z"]] = [1000.0, 500.0, 25.0]  # does not move, so only its magnitude gives it away
+    df.loc[cube, ["x", "y", "z"]] = [
+        1000.0,
+        500.0,
+        25.0,
+    ]  # does not move, so only its magnitude gives it away
     refuses(df, "'red_cube'", "frame 0", "divide by 1000")
 
 
@@ -233,7 +276,7 @@ def test_non_numeric_frame_index_and_nan_timestamp():
     refuses(df, "whole numbers")
 
 
-# ---------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # Masking
 
 
@@ -293,7 +336,7 @@ def test_rows_in_any_order():
         t.entity_index("blue")
 
 
-# ---------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # Resampling
 
 
@@ -409,7 +452,7 @@ def test_resample_refuses_nonpositive_fps():
         resample_tracks(sample_tracks(), 0.0)
 
 
-# ---------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # Atomic writes
 
 

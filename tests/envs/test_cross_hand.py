@@ -1,5 +1,5 @@
-"""The cross-hand rule in the block world: the demonstrator's cross-hand steps and the executor's `--arm-choice
-cross-hand` pick the arm through the one engine function, `gfvla_data.crosshand.choose_hand`."""
+"""The cross-hand rule in the block world: the demonstrator's cross-hand steps and the executor's
+`--arm-choice cross-hand` pick the arm through the one engine function, `gfvla_data.crosshand.choose_hand`."""
 
 from __future__ import annotations
 
@@ -20,7 +20,9 @@ def test_plan_cross_arm_is_the_hand_nearer_the_destination():
     # letter_R seed 0 has blocks whose start and slot lie on opposite sides of the table.
     layout = make_layout("letter_R", 0)
     steps = make_plan(layout)
-    crossing = [s for s in steps if (_start(layout, s.block)[0] < 0) != (s.slot.pos[0] < 0) and s.slot.pos[0] != 0]
+    crossing = [
+        s for s in steps if (_start(layout, s.block)[0] < 0) != (s.slot.pos[0] < 0) and s.slot.pos[0] != 0
+    ]
     assert crossing, "the layout should have a block to carry across the table"
     for s in crossing:
         assert s.cross_arm == ("left" if s.slot.pos[0] < 0 else "right")
@@ -28,8 +30,8 @@ def test_plan_cross_arm_is_the_hand_nearer_the_destination():
 
 
 def test_demonstrator_and_executor_choose_through_the_same_function(monkeypatch):
-    """Replace the engine's rule by one that always answers "left": both the demonstrator's plan and the executor
-    follow it, so neither restates the rule."""
+    """Replace the engine's rule by one that always answers "left": both the demonstrator's plan and the
+    executor follow it, so neither restates the rule."""
     from lerobot_env_gfvla.behavior import Execution, build_tree
     from lerobot_env_gfvla.env import GfvlaBlocksEnv
     from lerobot_env_gfvla.plan import make_plan, plan_json

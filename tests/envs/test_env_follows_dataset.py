@@ -1,7 +1,7 @@
-"""The env and a dataset converted the documented way (`gfvla convert trials ... --fps 5`) share one time base and
-one observation layout: the env's step lasts one dataset frame, the dataset's actions replayed open-loop through the
-env reach the expert's success, `--env.dataset_root` gives the env the dataset's features (scene graph included,
-computed causally), and a dataset the env cannot serve is a one-line error naming both sides."""
+"""The env and a dataset converted the documented way (`gfvla convert trials ... --fps 5`) share one time base
+and one observation layout: the env's step lasts one dataset frame, the dataset's actions replayed open-loop
+through the env reach the expert's success, `--env.dataset_root` gives the env the dataset's features (scene
+graph included, computed causally), and a dataset the env cannot serve is a one-line error naming both sides."""
 
 from __future__ import annotations
 
@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from conftest import REPO, one_line_error
+
 from gfvla_data.errors import GfvlaError
 
 pytestmark = [pytest.mark.timeout(900), pytest.mark.slow]
@@ -43,8 +43,12 @@ def convert_as_documented(trials: Path, out: Path, topic_map: str = "gfvla_sim_t
 
     (line,) = readme_block("$G convert trials")
     args = line.split()[1:]  # drop "$G"
-    args = [a.replace("trials/", str(trials)).replace("data/letter_L_trials", str(out))
-            .replace("recipes/gfvla_sim_trials.yaml", str(REPO / "recipes" / topic_map)) for a in args]
+    args = [
+        a.replace("trials/", str(trials))
+        .replace("data/letter_L_trials", str(out))
+        .replace("recipes/gfvla_sim_trials.yaml", str(REPO / "recipes" / topic_map))
+        for a in args
+    ]
     assert "--fps" in args and args[args.index("--fps") + 1] == "5"  # the documented training path
     assert main(args + ["--no-progress"]) == 0
     return out
@@ -71,6 +75,7 @@ def dataset_frames(root: Path):
 
 def env_for(root: Path, task: str = TASK):
     import lerobot  # noqa: F401  (the EnvConfig registers with LeRobot loaded)
+
     from lerobot_env_gfvla.configuration import GfvlaBlocksEnvConfig
     from lerobot_env_gfvla.env import GfvlaBlocksEnv
 
@@ -132,14 +137,15 @@ def test_env_observations_follow_the_dataset(trial_dataset):
     g0 = np.stack(f["observation.scene_graph"].to_numpy())[0]
     assert obs["scene_graph"].shape == g0.shape
     np.testing.assert_allclose(obs["scene_graph"], g0, atol=1e-3)  # the first frame: same poses, no edges yet
-    np.testing.assert_allclose(obs["environment_state"], np.stack(f["observation.environment_state"].to_numpy())[0],
-                               atol=1e-5)
+    np.testing.assert_allclose(
+        obs["environment_state"], np.stack(f["observation.environment_state"].to_numpy())[0], atol=1e-5
+    )
     env.close()
 
 
 def replay_graphs(dataset: Path):
-    """Replay a converted trial's actions in the env that follows the dataset: (env, N, the dataset's scene graphs,
-    the env's scene graph after reset and after each step)."""
+    """Replay a converted trial's actions in the env that follows the dataset: (env, N, the dataset's scene
+    graphs, the env's scene graph after reset and after each step)."""
     f = dataset_frames(dataset)
     seed = json.loads(f["gf.provenance"].iloc[0])["metadata"]["seed"]
     actions = np.stack(f["action"].to_numpy())
@@ -156,11 +162,11 @@ def replay_graphs(dataset: Path):
 
 
 def test_env_scene_graph_is_causal_and_gains_the_grasp_edge(trial_dataset):
-    """Replaying the trial, the env's graph gets the gripper->block edge the dataset has, a little later (causal
-    window), and a graph once emitted never changes with what happens after it."""
+    """Replaying the trial, the env's graph gets the gripper->block edge the dataset has, a little later
+    (causal window), and a graph once emitted never changes with what happens after it."""
     env, n, ds_graph, env_graph = replay_graphs(trial_dataset)
-    env_edges = np.array([g[8 * n:].sum() for g in env_graph])
-    ds_edges = ds_graph[: len(env_edges), 8 * n:].sum(axis=1)
+    env_edges = np.array([g[8 * n :].sum() for g in env_graph])
+    ds_edges = ds_graph[: len(env_edges), 8 * n :].sum(axis=1)
     first_env, first_ds = int(np.argmax(env_edges > 0)), int(np.argmax(ds_edges > 0))
     assert env_edges.any() and ds_edges.any()
     assert first_ds <= first_env <= first_ds + 6  # within ~1 s (5 Hz frames) of the offline graph
@@ -177,22 +183,38 @@ def test_env_scene_graph_is_causal_and_gains_the_grasp_edge(trial_dataset):
 def test_dataset_the_env_cannot_serve_is_one_line(trial_dataset, tmp_path):
     from lerobot_env_gfvla.configuration import GfvlaBlocksEnvConfig
 
-    one_line_error(GfvlaError, lambda: GfvlaBlocksEnvConfig(task="letter_L", dataset_root=str(trial_dataset)),
-                   "lack the env's blocks", "letter_L", str(trial_dataset))
-    one_line_error(GfvlaError, lambda: GfvlaBlocksEnvConfig(task=TASK, dataset_root=str(tmp_path)),
-                   "meta/info.json", "--env.dataset_root")
+    one_line_error(
+        GfvlaError,
+        lambda: GfvlaBlocksEnvConfig(task="letter_L", dataset_root=str(trial_dataset)),
+        "lack the env's blocks",
+        "letter_L",
+        str(trial_dataset),
+    )
+    one_line_error(
+        GfvlaError,
+        lambda: GfvlaBlocksEnvConfig(task=TASK, dataset_root=str(tmp_path)),
+        "meta/info.json",
+        "--env.dataset_root",
+    )
     fake = tmp_path / "depth"
     (fake / "meta").mkdir(parents=True)
     info = json.loads((trial_dataset / "meta" / "info.json").read_text())
-    info["features"]["observation.images.top_depth"] = dict(info["features"]["observation.images.top"],
-                                                            shape=[48, 64, 1])
+    info["features"]["observation.images.top_depth"] = dict(
+        info["features"]["observation.images.top"], shape=[48, 64, 1]
+    )
     del info["features"]["observation.scene_graph"]  # no data files here to read the roster from
     (fake / "meta" / "info.json").write_text(json.dumps(info))
-    one_line_error(GfvlaError, lambda: GfvlaBlocksEnvConfig(task=TASK, dataset_root=str(fake)),
-                   "observation.images.top_depth", "env gfvla_blocks")
+    one_line_error(
+        GfvlaError,
+        lambda: GfvlaBlocksEnvConfig(task=TASK, dataset_root=str(fake)),
+        "observation.images.top_depth",
+        "env gfvla_blocks",
+    )
 
 
-# ---- a policy trained on the dataset, evaluated the documented ways --------------------------------------------
+# ---- a policy trained on the dataset, evaluated the documented ways
+# ------------------------------------------------------------------------------------------------------------
+
 
 def _exe(name: str) -> str:
     import sys
@@ -225,10 +247,23 @@ def tiny_act(state_dataset, tmp_path_factory) -> Path:
     assert "--policy.pretrained_backbone_weights=null" in line  # offline: no ImageNet download
     out = tmp_path_factory.mktemp("act") / "run"
     cmd = _substitute(line, state_dataset, out)
-    cmd = [_exe(cmd[0])] + [a for a in cmd[1:] if not a.startswith("--steps=")] + [
-        "--steps=2", "--batch_size=2", "--num_workers=0", "--save_freq=2", "--policy.dim_model=32",
-        "--policy.dim_feedforward=64", "--policy.n_encoder_layers=1", "--policy.n_decoder_layers=1",
-        "--policy.n_vae_encoder_layers=1", "--policy.chunk_size=5", "--policy.n_action_steps=5"]
+    cmd = (
+        [_exe(cmd[0])]
+        + [a for a in cmd[1:] if not a.startswith("--steps=")]
+        + [
+            "--steps=2",
+            "--batch_size=2",
+            "--num_workers=0",
+            "--save_freq=2",
+            "--policy.dim_model=32",
+            "--policy.dim_feedforward=64",
+            "--policy.n_encoder_layers=1",
+            "--policy.n_decoder_layers=1",
+            "--policy.n_vae_encoder_layers=1",
+            "--policy.chunk_size=5",
+            "--policy.n_action_steps=5",
+        ]
+    )
     _run(cmd, cwd=out.parent)
     ckpt = out / "checkpoints" / "last" / "pretrained_model"
     assert (ckpt / "model.safetensors").exists()
@@ -240,7 +275,9 @@ def test_readme_lerobot_eval_runs_as_written(state_dataset, tiny_act, tmp_path):
     """Exactly the README's lerobot-eval flags (values pointed at this test's files, one episode)."""
     (line,) = readme_block("lerobot-eval --env.type=gfvla_blocks")
     cmd = _substitute(line, state_dataset, tiny_act.parents[2])
-    cmd = [_exe(cmd[0])] + [a if not a.startswith("--eval.n_episodes=") else "--eval.n_episodes=1" for a in cmd[1:]]
+    cmd = [_exe(cmd[0])] + [
+        a if not a.startswith("--eval.n_episodes=") else "--eval.n_episodes=1" for a in cmd[1:]
+    ]
     assert {a.split("=")[0] for a in cmd[1:]} == {a.split("=")[0] for a in line.split()[1:]}  # no extra flag
     _run(cmd, cwd=tmp_path)
     (info_file,) = (tmp_path / "outputs" / "eval").rglob("eval_info.json")
@@ -253,9 +290,22 @@ def test_eval_recording_writes_a_dataset(state_dataset, tiny_act, tmp_path):
     from lerobot.datasets import LeRobotDataset
 
     out = tmp_path / "eval"
-    _run([_exe("lerobot-eval"), f"--policy.path={tiny_act}", "--env.type=gfvla_blocks", f"--env.task={TASK}",
-          f"--env.dataset_root={state_dataset}", "--env.episode_length=4", "--policy.device=cpu",
-          "--eval.n_episodes=1", "--eval.batch_size=1", "--eval.recording=true", f"--output_dir={out}"], cwd=tmp_path)
+    _run(
+        [
+            _exe("lerobot-eval"),
+            f"--policy.path={tiny_act}",
+            "--env.type=gfvla_blocks",
+            f"--env.task={TASK}",
+            f"--env.dataset_root={state_dataset}",
+            "--env.episode_length=4",
+            "--policy.device=cpu",
+            "--eval.n_episodes=1",
+            "--eval.batch_size=1",
+            "--eval.recording=true",
+            f"--output_dir={out}",
+        ],
+        cwd=tmp_path,
+    )
     ds = LeRobotDataset("local/rec", root=out / "recordings" / "gfvla_blocks_0", video_backend="pyav")
     assert ds.meta.total_episodes == 1 and ds.meta.total_frames == 4 and ds.fps == 5
     assert {"agent_pos", "environment_state", "scene_graph", "action"} <= set(ds.features)
@@ -264,15 +314,33 @@ def test_eval_recording_writes_a_dataset(state_dataset, tiny_act, tmp_path):
 @pytest.mark.slow
 def test_eval_policy_reports_the_papers_metrics(state_dataset, tiny_act, tmp_path):
     out = tmp_path / "metrics.json"
-    r = _run([_exe("gfvla"), "sim", "eval-policy", f"--policy.path={tiny_act}", "--task", TASK, "--episodes", "2",
-              "--dataset-root", str(state_dataset), "--episode-length", "3", "--out", str(out)], cwd=tmp_path)
+    r = _run(
+        [
+            _exe("gfvla"),
+            "sim",
+            "eval-policy",
+            f"--policy.path={tiny_act}",
+            "--task",
+            TASK,
+            "--episodes",
+            "2",
+            "--dataset-root",
+            str(state_dataset),
+            "--episode-length",
+            "3",
+            "--out",
+            str(out),
+        ],
+        cwd=tmp_path,
+    )
     for label in ("TSR (task success)", "GSR (grasp success)", "PSR (place success)", "6DPE position"):
         assert label in r.stdout
     res = json.loads(out.read_text())
     assert res["episodes"] == 2 and [x["seed"] for x in res["runs"]] == [1000, 1001]
     assert all(x["steps"] == 3 for x in res["runs"]) and res["policy_type"] == "act"
     assert res["success_rate"] == 0.0 and res["grasps"] == sum(
-        e["kind"] == "grasp" for x in res["runs"] for e in x["events"])
+        e["kind"] == "grasp" for x in res["runs"] for e in x["events"]
+    )
     assert len(res["runs"][0]["pose_error_6d"]) == 1  # one goal block: its error at the end of the episode
 
 
@@ -280,8 +348,12 @@ def test_eval_policy_refuses_a_policy_the_env_cannot_feed(tiny_act, tmp_path):
     from lerobot_env_gfvla.evaluate_policy import PolicyEvalOptions, eval_policy
 
     # without the dataset the env gives no environment_state and no scene graph: the policy wants them
-    one_line_error(GfvlaError, lambda: eval_policy(PolicyEvalOptions(tiny_act, TASK, 1)), "policy input",
-                   "--dataset-root")
+    one_line_error(
+        GfvlaError,
+        lambda: eval_policy(PolicyEvalOptions(tiny_act, TASK, 1)),
+        "policy input",
+        "--dataset-root",
+    )
     one_line_error(GfvlaError, lambda: eval_policy(PolicyEvalOptions(tmp_path, TASK, 1)), "config.json")
 
 
@@ -289,6 +361,7 @@ def test_scene_graph_without_a_dataset():
     """--env.scene_graph=true: the graph over the two grippers and the task's blocks."""
     import lerobot  # noqa: F401
     from lerobot.envs.utils import env_to_policy_features
+
     from lerobot_env_gfvla.configuration import GfvlaBlocksEnvConfig
     from lerobot_env_gfvla.env import GfvlaBlocksEnv
 
@@ -298,8 +371,12 @@ def test_scene_graph_without_a_dataset():
     env = GfvlaBlocksEnv(**{k: v for k, v in cfg.gym_kwargs.items() if k != "max_episode_steps"})
     obs, _ = env.reset(seed=0)
     g = obs["scene_graph"]
-    assert g.shape == (8 * n + 4 * n * n,) and g[8 * n:].sum() == 0  # no relation at rest
-    assert list(g[5:8]) == [1.0, 1.0, 0.0] and list(g[16 + 5:16 + 8]) == [1.0, 0.0, 1.0]  # valid hand / object
+    assert g.shape == (8 * n + 4 * n * n,) and g[8 * n :].sum() == 0  # no relation at rest
+    assert list(g[5:8]) == [1.0, 1.0, 0.0] and list(g[16 + 5 : 16 + 8]) == [
+        1.0,
+        0.0,
+        1.0,
+    ]  # valid hand / object
     env.close()
 
 
@@ -308,13 +385,29 @@ def test_online_engine_config_gives_the_envs_graph(trials):
     from gfvla_cli.main import main
 
     out = trials.parent / "data_online"
-    assert main(["convert", "trials", str(trials), "--out", str(out), "--map",
-                 str(REPO / "recipes" / "gfvla_sim_trials_no_cameras.yaml"), "--fps", "5", "--config",
-                 str(REPO / "recipes" / "engine_online.yaml"), "--no-progress"]) == 0
+    assert (
+        main(
+            [
+                "convert",
+                "trials",
+                str(trials),
+                "--out",
+                str(out),
+                "--map",
+                str(REPO / "recipes" / "gfvla_sim_trials_no_cameras.yaml"),
+                "--fps",
+                "5",
+                "--config",
+                str(REPO / "recipes" / "engine_online.yaml"),
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
     env, n, ds_graph, env_graph = replay_graphs(out)
     env.close()
-    env_edges = np.array([g[8 * n:] for g in env_graph])
-    ds_edges = ds_graph[: len(env_edges), 8 * n:]
+    env_edges = np.array([g[8 * n :] for g in env_graph])
+    ds_edges = ds_graph[: len(env_edges), 8 * n :]
     differ = np.flatnonzero(np.abs(env_edges - ds_edges).sum(axis=1) > 0)
     assert env_edges.sum() > 0
     assert len(differ) <= 2, f"edges differ at frames {differ.tolist()} of {len(env_edges)}"  # sampling phase

@@ -1,22 +1,26 @@
-"""Plans executed as behaviour trees in the block world: hand-written plans succeed, a wrong target fails with the
-node and the reason, relative placements transfer to a layout where the reference stands elsewhere, dual steps
-move both arms at once, and plan errors are one line."""
+"""Plans executed as behaviour trees in the block world: hand-written plans succeed, a wrong target fails with
+the node and the reason, relative placements transfer to a layout where the reference stands elsewhere, dual
+steps move both arms at once, and plan errors are one line."""
 
 from __future__ import annotations
 
 import json
 
 import pytest
-
 from conftest import one_line_error
+
 from gfvla_data.errors import GfvlaError
 from gfvla_data.plan import Plan
 
 
 def _pick(side: str, obj: str) -> dict:
     other = "right" if side == "left" else "left"
-    return {"node": "PickObjDual", "param": {side: obj, other: None}, "reason": "hand-written",
-            "verify": f"{obj} is held"}
+    return {
+        "node": "PickObjDual",
+        "param": {side: obj, other: None},
+        "reason": "hand-written",
+        "verify": f"{obj} is held",
+    }
 
 
 def _place(side: str, obj: str, pose=None, relative=None) -> dict:
@@ -24,8 +28,12 @@ def _place(side: str, obj: str, pose=None, relative=None) -> dict:
     value = {"object": obj, "target": None if relative is None else relative["to"], "pose": pose}
     if relative is not None:
         value["relative"] = relative
-    return {"node": "PlaceObjDual", "param": {side: value, other: None}, "reason": "hand-written",
-            "verify": f"{obj} rests at its goal"}
+    return {
+        "node": "PlaceObjDual",
+        "param": {side: value, other: None},
+        "reason": "hand-written",
+        "verify": f"{obj} rests at its goal",
+    }
 
 
 def _plan(steps: list[dict], task: str = "") -> Plan:
@@ -42,7 +50,8 @@ def _ground_truth_plan(task: str, seed: int) -> Plan:
 
 # A tower written by hand: the first cube at a table pose, each next one 5 cm above the one below it.
 TOWER = [
-    _pick("right", "red_cube"), _place("right", "red_cube", pose=[0.0, 0.12, 0.025, 0, 0, 0]),
+    _pick("right", "red_cube"),
+    _place("right", "red_cube", pose=[0.0, 0.12, 0.025, 0, 0, 0]),
     _pick("left", "blue_cube"),
     _place("left", "blue_cube", relative={"to": "red_cube", "offset": [0, 0, 0.05, 0], "ref_yaw": 0.0}),
     _pick("right", "green_cube"),
@@ -69,7 +78,10 @@ def test_wrong_target_fails_with_the_node_and_the_reason():
 
     # The long block is sent to where the cube stands: it ends on top of the cube, 5 cm above its goal, twice.
     cube = next(p for p in make_layout("spatial_next_to", 0).placements if p.block.id == "red_cube")
-    steps = [_pick("left", "blue_cuboid"), _place("left", "blue_cuboid", pose=[*cube.pos[:2], 0.025, 0, 0, 0])]
+    steps = [
+        _pick("left", "blue_cuboid"),
+        _place("left", "blue_cuboid", pose=[*cube.pos[:2], 0.025, 0, 0, 0]),
+    ]
     run = execute_plan(_plan(steps), "spatial_next_to", seed=0)
     assert not run.success and run.tree_status == "failure"
     f = run.failed
@@ -81,15 +93,17 @@ def test_wrong_target_fails_with_the_node_and_the_reason():
 @pytest.mark.slow
 @pytest.mark.parametrize("task,source,target", [("spatial_next_to", 0, 1), ("relative_above", 150, 1002)])
 def test_relative_placements_transfer_to_a_shifted_layout(task, source, target):
-    """The reference cube stands elsewhere in every seed (in relative_above 150 -> 1002 it is also turned by more
-    than 45 deg, past the cube's own symmetry): the plan recorded in one seed succeeds in the other through its
-    relative placement and fails there with the absolute pose only."""
+    """The reference cube stands elsewhere in every seed (in relative_above 150 -> 1002 it is also turned by
+    more than 45 deg, past the cube's own symmetry): the plan recorded in one seed succeeds in the other
+    through its relative placement and fails there with the absolute pose only."""
     import numpy as np
 
     from lerobot_env_gfvla.execution import ExecutionOptions, execute_plan
     from lerobot_env_gfvla.tasks import make_layout
 
-    a, b = (next(p for p in make_layout(task, s).placements if p.block.id == "red_cube") for s in (source, target))
+    a, b = (
+        next(p for p in make_layout(task, s).placements if p.block.id == "red_cube") for s in (source, target)
+    )
     assert abs(a.pos[0] - b.pos[0]) + abs(a.pos[1] - b.pos[1]) > 0.05  # the layouts really differ
     if task == "relative_above":
         assert abs(np.degrees(a.rpy[2] - b.rpy[2])) > 45
@@ -106,36 +120,78 @@ def test_dual_steps_move_both_arms_at_once():
     from lerobot_env_gfvla.execution import ExecutionOptions, execute_plan
 
     gt = _ground_truth_plan("letter_M", 0)
-    place = {s.param[side]["object"]: s.param[side] for s in gt.steps if s.node == "PlaceObjDual"
-             for side in ("left", "right") if s.param[side]}
+    place = {
+        s.param[side]["object"]: s.param[side]
+        for s in gt.steps
+        if s.node == "PlaceObjDual"
+        for side in ("left", "right")
+        if s.param[side]
+    }
     outer_left, inner_left, inner_right, outer_right = list(place)  # slot order: x = -0.13, -0.05, 0.05, 0.13
     for k in place:
         place[k] = {**place[k], "target": None}
         place[k].pop("relative", None)
-    dual = [{"node": "PickObjDual", "param": {"left": outer_left, "right": outer_right}, "reason": "", "verify": ""},
-            {"node": "PlaceObjDual", "param": {"left": place[outer_left], "right": place[outer_right]},
-             "reason": "", "verify": ""}]
-    singles = [_pick("left", inner_left), {**_place("left", inner_left), "param": {"left": place[inner_left], "right": None}},
-               _pick("right", inner_right), {**_place("right", inner_right), "param": {"left": None, "right": place[inner_right]}}]
+    dual = [
+        {
+            "node": "PickObjDual",
+            "param": {"left": outer_left, "right": outer_right},
+            "reason": "",
+            "verify": "",
+        },
+        {
+            "node": "PlaceObjDual",
+            "param": {"left": place[outer_left], "right": place[outer_right]},
+            "reason": "",
+            "verify": "",
+        },
+    ]
+    singles = [
+        _pick("left", inner_left),
+        {**_place("left", inner_left), "param": {"left": place[inner_left], "right": None}},
+        _pick("right", inner_right),
+        {**_place("right", inner_right), "param": {"left": None, "right": place[inner_right]}},
+    ]
     run = execute_plan(_plan(dual + singles), "letter_M", seed=0, options=ExecutionOptions(arm_choice="plan"))
     assert run.success, run.failed
     assert [n["arm"] for n in run.nodes[:4]] == ["left", "right", "left", "right"]
     assert run.both_arms_moving_steps >= 20  # the dual pick and place: both arms' commands change together
     # The sequential part never moves both arms in one step, so all of that came from the dual steps.
-    seq = execute_plan(_plan([_pick("left", inner_left)]), "letter_M", seed=0, options=ExecutionOptions(arm_choice="plan"))
+    seq = execute_plan(
+        _plan([_pick("left", inner_left)]), "letter_M", seed=0, options=ExecutionOptions(arm_choice="plan")
+    )
     assert seq.both_arms_moving_steps == 0
 
 
 def test_plan_errors_are_one_line():
     from lerobot_env_gfvla.execution import execute_plan
 
-    one_line_error(GfvlaError, lambda: execute_plan(_plan([_pick("left", "purple_cube")]), "tower_square", 0),
-                   "plan step 0", "purple_cube", "not in this scene")
-    one_line_error(GfvlaError, lambda: execute_plan(_plan([_place("left", "red_cube", pose=[0, 0.1, 0.025, 0, 0, 0])]),
-                                                    "tower_square", 0), "no earlier PickObjDual")
-    both = [{"node": "PickObjDual", "param": {"left": "red_cube", "right": "red_cube"}, "reason": "", "verify": ""}]
+    one_line_error(
+        GfvlaError,
+        lambda: execute_plan(_plan([_pick("left", "purple_cube")]), "tower_square", 0),
+        "plan step 0",
+        "purple_cube",
+        "not in this scene",
+    )
+    one_line_error(
+        GfvlaError,
+        lambda: execute_plan(
+            _plan([_place("left", "red_cube", pose=[0, 0.1, 0.025, 0, 0, 0])]), "tower_square", 0
+        ),
+        "no earlier PickObjDual",
+    )
+    both = [
+        {
+            "node": "PickObjDual",
+            "param": {"left": "red_cube", "right": "red_cube"},
+            "reason": "",
+            "verify": "",
+        }
+    ]
     one_line_error(GfvlaError, lambda: execute_plan(_plan(both), "tower_square", 0), "both arms hold")
-    bad_rel = [_pick("left", "red_cube"), _place("left", "red_cube", relative={"to": "red_cube", "offset": [0, 0]})]
+    bad_rel = [
+        _pick("left", "red_cube"),
+        _place("left", "red_cube", relative={"to": "red_cube", "offset": [0, 0]}),
+    ]
     one_line_error(GfvlaError, lambda: execute_plan(_plan(bad_rel), "tower_square", 0), "offset")
 
 
@@ -143,9 +199,30 @@ def test_execute_plan_cli_one_json_line_and_user_errors(tmp_path, capsys):
     from gfvla_cli.main import main as gfvla
 
     plan = tmp_path / "plan.json"
-    plan.write_text(json.dumps(_plan([_pick("right", "red_cube"), _place("right", "red_cube", pose=[0.08, 0.1, 0.025, 0, 0, 0])]).to_dict()))
+    plan.write_text(
+        json.dumps(
+            _plan(
+                [_pick("right", "red_cube"), _place("right", "red_cube", pose=[0.08, 0.1, 0.025, 0, 0, 0])]
+            ).to_dict()
+        )
+    )
     video = tmp_path / "run.mp4"
-    assert gfvla(["sim", "execute-plan", str(plan), "--task", "single_hand_move", "--seed", "2", "--video", str(video)]) == 0
+    assert (
+        gfvla(
+            [
+                "sim",
+                "execute-plan",
+                str(plan),
+                "--task",
+                "single_hand_move",
+                "--seed",
+                "2",
+                "--video",
+                str(video),
+            ]
+        )
+        == 0
+    )
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert out["success"] is True and out["gsr"] == 1.0 and out["psr"] == 1.0 and len(out["nodes"]) == 2
     assert {"time_s", "pose_error_6d", "failed", "cross_hand"} <= set(out)

@@ -1,6 +1,6 @@
-"""From one converted human demo to robot execution: a simulated tower demo converted into an enriched dataset (exact
-perception: its recorded tracks through the tracks back-end) has a plan with relative placements, which the robot
-executes to success in the demo's own layout and in a new one; the reproduce stages score and tabulate it."""
+"""From one converted human demo to robot execution: a simulated tower demo converted into an enriched dataset
+(exact perception: its recorded tracks through the tracks back-end) has a plan with relative placements, which
+the robot executes to success in the demo's own layout and in a new one; the reproduce stages score and tabulate it."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import json
 from pathlib import Path
 
 import pytest
-
 from conftest import one_line_error
+
 from fixtures.demos import converted_demo
 from gfvla_data.errors import GfvlaError
 
@@ -39,10 +39,18 @@ def test_converted_demo_is_re_executed_in_its_own_and_a_new_layout(dataset, caps
 
     demo = read_demo_plan(dataset, 0)
     assert (demo.task, demo.seed) == (TASK, SEED)
-    places = [s.param[side] for s in demo.plan.steps if s.node == "PlaceObjDual" for side in ("left", "right")
-              if s.param[side]]
+    places = [
+        s.param[side]
+        for s in demo.plan.steps
+        if s.node == "PlaceObjDual"
+        for side in ("left", "right")
+        if s.param[side]
+    ]
     assert [p["object"] for p in places] == ["red_cube", "blue_cube", "green_cube"]
-    assert "relative" not in places[0] and [p["relative"]["to"] for p in places[1:]] == ["red_cube", "blue_cube"]
+    assert "relative" not in places[0] and [p["relative"]["to"] for p in places[1:]] == [
+        "red_cube",
+        "blue_cube",
+    ]
     assert gfvla(["sim", "imitate", str(dataset), "--episode", "0", "--task", TASK, "--seeds", "11"]) == 0
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert out["own_layout_success"] is True, out["failures"]
@@ -54,8 +62,12 @@ def test_imitate_user_errors_are_one_line(dataset, tmp_path):
 
     one_line_error(GfvlaError, lambda: read_demo_plan(dataset, 5), "no episode 5", "[0]")
     one_line_error(GfvlaError, lambda: read_demo_plan(tmp_path, 0), "not a LeRobot dataset root")
-    one_line_error(GfvlaError, lambda: imitate(read_demo_plan(dataset, 0), "letter_L", []), "recorded in task",
-                   "--task tower_square")
+    one_line_error(
+        GfvlaError,
+        lambda: imitate(read_demo_plan(dataset, 0), "letter_L", []),
+        "recorded in task",
+        "--task tower_square",
+    )
 
 
 @pytest.mark.slow
@@ -73,14 +85,25 @@ def test_reproduce_stages_score_execute_and_tabulate(dataset, tmp_path):
     assert 0.9 < rows[0]["gra"] <= 1.0 and 0.0 <= rows[0]["tsa"] <= 1.0 and rows[0]["detection_rate"] == 1.0
     # No graph: alphabetical order (blue, green, red) builds the tower upside down, without relations.
     nog = object_list_plan(read_demo_plan(dataset, 0).plan)
-    assert [s.param["left"] or s.param["right"] for s in nog.steps if s.node == "PickObjDual"] == \
-        ["blue_cube", "green_cube", "red_cube"]
-    assert all("relative" not in (s.param["left"] or s.param["right"]) for s in nog.steps if s.node == "PlaceObjDual")
+    assert [s.param["left"] or s.param["right"] for s in nog.steps if s.node == "PickObjDual"] == [
+        "blue_cube",
+        "green_cube",
+        "red_cube",
+    ]
+    assert all(
+        "relative" not in (s.param["left"] or s.param["right"]) for s in nog.steps if s.node == "PlaceObjDual"
+    )
     study = replace(QUICK, tasks=(TASK,), new_layouts=1, ablations=False)
     ex = execute_demos(dataset, study)
     assert ex[TASK]["own"]["tsr"] == 1.0 and len(ex[TASK]["runs"]) == 2
-    results = {"schema": "gfvla.reproduce/1", "study": study.to_dict(), "scores": rows, "executions": ex,
-               "literal": None, "timings": {"total_s": 1.0}}
+    results = {
+        "schema": "gfvla.reproduce/1",
+        "study": study.to_dict(),
+        "scores": rows,
+        "executions": ex,
+        "literal": None,
+        "timings": {"total_s": 1.0},
+    }
     text = report(results)
     assert "| `tower_square` | success |" in text and "0.88-0.92" in text and "| **all** | 1 |" in text
     exp1_figure(results, tmp_path / "a.png")
@@ -93,8 +116,11 @@ def test_reproduce_user_errors_are_one_line(tmp_path, capsys):
 
     assert gfvla(["reproduce", "--out", str(tmp_path), "--quick"]) == 2
     assert "already exists" in capsys.readouterr().err
-    for bad, needle in ((["--tasks", "letter_Q"], "unknown task"), (["--tasks", "single_hand_move"], "not in the paper"),
-                        (["--new-layouts", "-1"], "--new-layouts -1")):
+    for bad, needle in (
+        (["--tasks", "letter_Q"], "unknown task"),
+        (["--tasks", "single_hand_move"], "not in the paper"),
+        (["--new-layouts", "-1"], "--new-layouts -1"),
+    ):
         assert gfvla(["reproduce", "--out", str(tmp_path / "new"), "--quick", *bad]) == 2
         err = capsys.readouterr().err.strip()
         assert needle in err and len(err.splitlines()) == 1, err

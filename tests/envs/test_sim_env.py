@@ -1,5 +1,5 @@
-"""The LeRobot environment: gymnasium's checker, the observation/action contract, plugin discovery, and a short
-`lerobot-eval` run with an untrained tiny ACT checkpoint built here."""
+"""The LeRobot environment: gymnasium's checker, the observation/action contract, plugin discovery, and a
+short `lerobot-eval` run with an untrained tiny ACT checkpoint built here."""
 
 from __future__ import annotations
 
@@ -26,13 +26,22 @@ def test_gymnasium_env_checker():
 
 
 def test_observation_action_contract_and_info():
-    env = gym.make("lerobot_env_gfvla/GfvlaBlocks-v0", task="relative_above", obs_type="pixels_agent_pos_env_state",
-                   cameras=("top", "oblique"), observation_width=64, observation_height=48, max_episode_steps=3)
+    env = gym.make(
+        "lerobot_env_gfvla/GfvlaBlocks-v0",
+        task="relative_above",
+        obs_type="pixels_agent_pos_env_state",
+        cameras=("top", "oblique"),
+        observation_width=64,
+        observation_height=48,
+        max_episode_steps=3,
+    )
     obs, info = env.reset(seed=0)
     assert set(obs["pixels"]) == {"top", "oblique"} and obs["pixels"]["top"].shape == (48, 64, 3)
     assert obs["pixels"]["top"].dtype == np.uint8 and obs["pixels"]["top"].std() > 1
     assert obs["agent_pos"].shape == (14,) and obs["environment_state"].shape == (12,)
-    assert obs["agent_pos"][6] == pytest.approx(1.0, abs=0.05) and obs["agent_pos"][13] == pytest.approx(1.0, abs=0.05)
+    assert obs["agent_pos"][6] == pytest.approx(1.0, abs=0.05) and obs["agent_pos"][13] == pytest.approx(
+        1.0, abs=0.05
+    )
     assert obs["agent_pos"][0] < 0 < obs["agent_pos"][7]  # left arm first
     u = env.unwrapped
     assert u.task == "relative_above" and "triangle block" in u.task_description
@@ -51,15 +60,17 @@ def test_observation_action_contract_and_info():
 
 
 def test_lerobot_discovers_the_env_config():
-    code = ("from lerobot.utils.import_utils import register_third_party_plugins; register_third_party_plugins();"
-            "from lerobot.envs.configs import EnvConfig; c = EnvConfig.get_choice_class('gfvla_blocks')(task='letter_L');"
-            "print(c.gym_id, c.gym_kwargs['max_episode_steps']); print(sorted(c.features))")
+    code = (
+        "from lerobot.utils.import_utils import register_third_party_plugins; register_third_party_plugins();"
+        "from lerobot.envs.configs import EnvConfig; c = "
+        "EnvConfig.get_choice_class('gfvla_blocks')(task='letter_L');"
+        "print(c.gym_id, c.gym_kwargs['max_episode_steps']); print(sorted(c.features))"
+    )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
     assert "lerobot_env_gfvla/GfvlaBlocks-v0" in r.stdout and "observation.images.top" in r.stdout
     # the keys become dataset features under --eval.recording=true, which cannot hold a '/'
     assert "/" not in r.stdout.strip().splitlines()[-1]
-
 
 
 def _tiny_act(path: Path) -> None:
@@ -70,16 +81,30 @@ def _tiny_act(path: Path) -> None:
     from lerobot.policies.act.processor_act import make_act_pre_post_processors
 
     cfg = ACTConfig(
-        input_features={"observation.images.top": PolicyFeature(FeatureType.VISUAL, (3, 96, 128)),
-                        "observation.state": PolicyFeature(FeatureType.STATE, (14,))},
+        input_features={
+            "observation.images.top": PolicyFeature(FeatureType.VISUAL, (3, 96, 128)),
+            "observation.state": PolicyFeature(FeatureType.STATE, (14,)),
+        },
         output_features={"action": PolicyFeature(FeatureType.ACTION, (14,))},
-        dim_model=32, n_heads=2, dim_feedforward=64, n_encoder_layers=1, n_decoder_layers=1, chunk_size=5,
-        n_action_steps=5, use_vae=False, pretrained_backbone_weights=None, device="cpu", push_to_hub=False)
+        dim_model=32,
+        n_heads=2,
+        dim_feedforward=64,
+        n_encoder_layers=1,
+        n_decoder_layers=1,
+        chunk_size=5,
+        n_action_steps=5,
+        use_vae=False,
+        pretrained_backbone_weights=None,
+        device="cpu",
+        push_to_hub=False,
+    )
     torch.manual_seed(0)
     policy = ACTPolicy(cfg)
-    stats = {"observation.state": {"mean": torch.zeros(14), "std": torch.ones(14)},
-             "action": {"mean": torch.zeros(14), "std": torch.ones(14)},
-             "observation.images.top": {"mean": torch.full((3, 1, 1), 0.5), "std": torch.full((3, 1, 1), 0.25)}}
+    stats = {
+        "observation.state": {"mean": torch.zeros(14), "std": torch.ones(14)},
+        "action": {"mean": torch.zeros(14), "std": torch.ones(14)},
+        "observation.images.top": {"mean": torch.full((3, 1, 1), 0.5), "std": torch.full((3, 1, 1), 0.25)},
+    }
     pre, post = make_act_pre_post_processors(cfg, dataset_stats=stats)
     for thing in (policy, pre, post):
         thing.save_pretrained(path)
@@ -91,10 +116,19 @@ def test_lerobot_eval_writes_eval_info(tmp_path):
     _tiny_act(ckpt)
     out = tmp_path / "eval"
     env = {**os.environ, "HF_HUB_OFFLINE": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")}
-    cmd = [str(Path(sys.executable).with_name("lerobot-eval")), f"--policy.path={ckpt}", "--env.type=gfvla_blocks",
-           "--env.task=single_hand_move", "--env.observation_height=96", "--env.observation_width=128",
-           "--env.episode_length=4", "--eval.n_episodes=1", "--eval.batch_size=1", "--policy.device=cpu",
-           f"--output_dir={out}"]
+    cmd = [
+        str(Path(sys.executable).with_name("lerobot-eval")),
+        f"--policy.path={ckpt}",
+        "--env.type=gfvla_blocks",
+        "--env.task=single_hand_move",
+        "--env.observation_height=96",
+        "--env.observation_width=128",
+        "--env.episode_length=4",
+        "--eval.n_episodes=1",
+        "--eval.batch_size=1",
+        "--policy.device=cpu",
+        f"--output_dir={out}",
+    ]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=400, env=env)
     assert r.returncode == 0, r.stderr[-3000:]
     info = json.loads((out / "eval_info.json").read_text())

@@ -19,14 +19,34 @@ SIZE = ["--width", "160", "--height", "120"]
 @pytest.fixture(scope="module")
 def demos(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("demos") / "out"
-    assert gfvla(["sim", "record-demos", "--task", "letter_V", "--episodes", "1", "--seed", "3", "--out", str(out), *SIZE]) == 0
+    assert (
+        gfvla(
+            [
+                "sim",
+                "record-demos",
+                "--task",
+                "letter_V",
+                "--episodes",
+                "1",
+                "--seed",
+                "3",
+                "--out",
+                str(out),
+                *SIZE,
+            ]
+        )
+        == 0
+    )
     return out
 
 
 @pytest.fixture(scope="module")
 def trials(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("trials") / "out"
-    assert gfvla(["sim", "record-trials", "--task", "shape_cube", "--episodes", "1", "--out", str(out), *SIZE]) == 0
+    assert (
+        gfvla(["sim", "record-trials", "--task", "shape_cube", "--episodes", "1", "--out", str(out), *SIZE])
+        == 0
+    )
     return out
 
 
@@ -38,7 +58,11 @@ def test_demo_folder_layout_and_media(demos):
     d = demos / "demo_000000"
     meta = json.loads((d / "meta.json").read_text())
     assert meta["format"] == "gfvla.demo/1" and meta["fps"] == 30.0 and meta["cameras"] == ["top", "oblique"]
-    assert (d / "instruction.txt").read_text().strip() == meta["instruction"] == "Build the letter V with the blocks."
+    assert (
+        (d / "instruction.txt").read_text().strip()
+        == meta["instruction"]
+        == "Build the letter V with the blocks."
+    )
     n = meta["num_frames"]
     assert n > 150
     for cam in meta["cameras"]:
@@ -49,7 +73,17 @@ def test_demo_folder_layout_and_media(demos):
             assert len(frames) == n and frames[0].width == 160 and frames[0].height == 120
             assert abs(float(s.average_rate) - 30.0) < 1e-6
         cal = json.loads((d / "cameras" / cam / "calibration.json").read_text())
-        assert {"width", "height", "fx", "fy", "cx", "cy", "distortion", "T_world_camera", "depth_scale_m"} <= set(cal)
+        assert {
+            "width",
+            "height",
+            "fx",
+            "fy",
+            "cx",
+            "cy",
+            "distortion",
+            "T_world_camera",
+            "depth_scale_m",
+        } <= set(cal)
         assert np.allclose(np.array(cal["T_world_camera"])[3], [0, 0, 0, 1])
     depth = sorted((d / "cameras" / "top" / "depth").glob("*.png"))
     assert len(depth) == n and depth[0].name == "000000.png"
@@ -58,7 +92,9 @@ def test_demo_folder_layout_and_media(demos):
     markers = yaml.safe_load((d / "markers.yaml").read_text())
     assert markers["dictionary"] == "DICT_4X4_100"
     ents = {m["entity"] for m in markers["markers"]}
-    assert {"left_hand", "right_hand"} <= ents and all(np.array(m["T_entity_marker"]).shape == (4, 4) for m in markers["markers"])
+    assert {"left_hand", "right_hand"} <= ents and all(
+        np.array(m["T_entity_marker"]).shape == (4, 4) for m in markers["markers"]
+    )
 
 
 def test_demo_ground_truth_is_consistent(demos):
@@ -84,21 +120,26 @@ def test_demo_ground_truth_is_consistent(demos):
     for s, h in zip(seg["subtasks"], hands["steps"]):
         assert s["hand"] == h["hand"] and s["object"] == h["object"]
         assert s["relation_sequence"][0] == "coupled_motion" and "docked" in s["relation_sequence"]
-        coupled = [g.frame_index for g in graphs if (s["hand"], s["object"], "coupled_motion") in g.edge_set()]
+        coupled = [
+            g.frame_index for g in graphs if (s["hand"], s["object"], "coupled_motion") in g.edge_set()
+        ]
         assert coupled and coupled[0] == s["start_frame"] and coupled[-1] < s["end_frame"]
         # While carried, the block moves with the hand (the relation follows the physics, not just the script).
         hi, bi = tracks.entity_index(s["hand"]), tracks.entity_index(s["object"])
         mid = coupled[len(coupled) // 2]
         rel0 = tracks.position[coupled[2], bi] - tracks.position[coupled[2], hi]
         rel1 = tracks.position[mid, bi] - tracks.position[mid, hi]
-        assert np.linalg.norm(rel1 - rel0) < 0.01 and np.linalg.norm(tracks.position[mid, bi] - tracks.position[coupled[0], bi]) > 0.02
+        assert (
+            np.linalg.norm(rel1 - rel0) < 0.01
+            and np.linalg.norm(tracks.position[mid, bi] - tracks.position[coupled[0], bi]) > 0.02
+        )
     # The later letter strokes are placed next to the earlier ones: E-OO appears; no hand edge outside segments.
     assert any(e.relation == "e_oo" for g in graphs for e in g.edges)
 
 
 def test_demo_truth_relates_a_block_to_one_other_block_per_frame(demos):
-    """As in the paper's graph (and the synthetic truth): per frame a manipulated block has at most one OO relation;
-    E-OO is with the block its slot relates to, T-OO with the nearest other block."""
+    """As in the paper's graph (and the synthetic truth): per frame a manipulated block has at most one OO
+    relation; E-OO is with the block its slot relates to, T-OO with the nearest other block."""
     from gfvla_data.scene_graph import read_graphs_jsonl
     from gfvla_data.tracks import read_tracks
 
@@ -118,8 +159,11 @@ def test_demo_truth_relates_a_block_to_one_other_block_per_frame(demos):
             else:
                 t_oo += 1
                 p = tracks.position[g.frame_index]
-                d = {b: np.linalg.norm(p[tracks.entity_index(b)] - p[tracks.entity_index(e.source)])
-                     for b in blocks if b != e.source}
+                d = {
+                    b: np.linalg.norm(p[tracks.entity_index(b)] - p[tracks.entity_index(e.source)])
+                    for b in blocks
+                    if b != e.source
+                }
                 assert e.target == min(d, key=d.get) and d[e.target] <= 0.2
     assert t_oo > 0
 
@@ -136,8 +180,14 @@ def test_trial_mcap_topics_rates_clocks_metadata(trials):
         counts = {c.topic: summary.statistics.channel_message_counts[c.id] for c in summary.channels.values()}
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
         stamps: dict[str, list[float]] = {}
-        for _, ch, _, msg in reader.iter_decoded_messages(topics=["/left_arm/ee_pose", "/camera/top/image_raw/compressed",
-                                                                   "/grippers/joint_states", "/instruction"]):
+        for _, ch, _, msg in reader.iter_decoded_messages(
+            topics=[
+                "/left_arm/ee_pose",
+                "/camera/top/image_raw/compressed",
+                "/grippers/joint_states",
+                "/instruction",
+            ]
+        ):
             if ch.topic == "/instruction":
                 instruction = msg.data
                 continue
@@ -151,10 +201,14 @@ def test_trial_mcap_topics_rates_clocks_metadata(trials):
         "/camera/top/image_raw/compressed": "sensor_msgs/msg/CompressedImage",
         "/camera/oblique/image_raw/compressed": "sensor_msgs/msg/CompressedImage",
         "/camera/top/camera_info": "sensor_msgs/msg/CameraInfo",
-        "/left_arm/ee_pose": "geometry_msgs/msg/PoseStamped", "/right_arm/ee_pose": "geometry_msgs/msg/PoseStamped",
-        "/left_arm/target_pose": "geometry_msgs/msg/PoseStamped", "/right_arm/target_pose": "geometry_msgs/msg/PoseStamped",
-        "/grippers/joint_states": "sensor_msgs/msg/JointState", "/grippers/command": "sensor_msgs/msg/JointState",
-        "/objects/red_cube/pose": "geometry_msgs/msg/PoseStamped", "/instruction": "std_msgs/msg/String",
+        "/left_arm/ee_pose": "geometry_msgs/msg/PoseStamped",
+        "/right_arm/ee_pose": "geometry_msgs/msg/PoseStamped",
+        "/left_arm/target_pose": "geometry_msgs/msg/PoseStamped",
+        "/right_arm/target_pose": "geometry_msgs/msg/PoseStamped",
+        "/grippers/joint_states": "sensor_msgs/msg/JointState",
+        "/grippers/command": "sensor_msgs/msg/JointState",
+        "/objects/red_cube/pose": "geometry_msgs/msg/PoseStamped",
+        "/instruction": "std_msgs/msg/String",
         "/tf_static": "tf2_msgs/msg/TFMessage",
     }
     for topic, typ in expected.items():
@@ -171,7 +225,9 @@ def test_trial_mcap_topics_rates_clocks_metadata(trials):
     m = meta["gfvla_trial"]
     assert m["task"] == "shape_cube" and m["seed"] == "0" and m["success"] == "true"
     events = json.loads(m["events"])
-    assert {e["kind"] for e in events} == {"grasp", "place"} and all({"t", "arm", "object", "success"} <= set(e) for e in events)
+    assert {e["kind"] for e in events} == {"grasp", "place"} and all(
+        {"t", "arm", "object", "success"} <= set(e) for e in events
+    )
     assert json.loads(m["pose_error_6d"])[0]["object"] == "red_cube"
 
 
@@ -182,7 +238,9 @@ def test_output_dir_exists_and_bad_inputs_are_one_line_errors(tmp_path, capsys):
     assert gfvla(["sim", "record-trials", "--task", "letter_Z", "--out", str(tmp_path / "y"), *SIZE]) == 2
     assert gfvla(["sim", "eval-expert", "--task", "letter_L", "--episodes", "0"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 3 and "already exists" in err[0] and "unknown task" in err[1] and "--episodes 0" in err[2]
+    assert (
+        len(err) == 3 and "already exists" in err[0] and "unknown task" in err[1] and "--episodes 0" in err[2]
+    )
     assert sorted(p.name for p in tmp_path.iterdir()) == ["x"]  # nothing half-written
 
 
@@ -199,8 +257,23 @@ def test_missing_render_backend_is_one_line_error(tmp_path):
     import sys
 
     env = {**os.environ, "MUJOCO_GL": "nonexistent_backend"}
-    r = subprocess.run([sys.executable, "-m", "gfvla_cli", "sim", "record-demos", "--task", "single_hand_move",
-                        "--out", str(tmp_path / "d")], capture_output=True, text=True, env=env, timeout=120)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "gfvla_cli",
+            "sim",
+            "record-demos",
+            "--task",
+            "single_hand_move",
+            "--out",
+            str(tmp_path / "d"),
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+    )
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "MUJOCO_GL" in r.stderr
     assert not any(tmp_path.iterdir())
 
@@ -210,8 +283,26 @@ def test_same_seed_same_demo(tmp_path):
     import pandas as pd
 
     for name in ("a", "b"):
-        assert gfvla(["sim", "record-demos", "--task", "single_hand_move", "--seed", "11", "--no-depth",
-                      "--width", "32", "--height", "24", "--out", str(tmp_path / name)]) == 0
+        assert (
+            gfvla(
+                [
+                    "sim",
+                    "record-demos",
+                    "--task",
+                    "single_hand_move",
+                    "--seed",
+                    "11",
+                    "--no-depth",
+                    "--width",
+                    "32",
+                    "--height",
+                    "24",
+                    "--out",
+                    str(tmp_path / name),
+                ]
+            )
+            == 0
+        )
     ta = pd.read_parquet(tmp_path / "a" / "demo_000000" / "ground_truth" / "tracks.parquet")
     tb = pd.read_parquet(tmp_path / "b" / "demo_000000" / "ground_truth" / "tracks.parquet")
     pd.testing.assert_frame_equal(ta, tb)

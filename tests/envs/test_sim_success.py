@@ -12,8 +12,15 @@ from lerobot_env_gfvla.geometry import quat_from_rpy
 from lerobot_env_gfvla.success import goal_reached
 
 # One task per family (envs/README.md's 20-seed table covers all tasks); seeds differ to vary layouts.
-CASES = [("shape_prism", 0), ("spatial_next_to", 1), ("pose_6d", 2), ("relative_above", 3),
-         ("single_hand_move", 4), ("letter_L", 5), ("tower_square", 6)]
+CASES = [
+    ("shape_prism", 0),
+    ("spatial_next_to", 1),
+    ("pose_6d", 2),
+    ("relative_above", 3),
+    ("single_hand_move", 4),
+    ("letter_L", 5),
+    ("tower_square", 6),
+]
 
 
 def _perturb(env: GfvlaBlocksEnv, how: str) -> None:
@@ -21,12 +28,12 @@ def _perturb(env: GfvlaBlocksEnv, how: str) -> None:
     block = env.layout.slots[-1].block
     a = w._qadr[block]
     if how == "shift":
-        w.data.qpos[a:a + 2] += [0.035, -0.03]  # 4.6 cm off, still on the table
+        w.data.qpos[a : a + 2] += [0.035, -0.03]  # 4.6 cm off, still on the table
         w.data.qpos[a + 2] = max(w.data.qpos[a + 2], 0.026)
     else:  # turn it by 25 deg about z (beyond 10 deg), or tip it over for yaw-free checks
         yaw = w.block_pose(block).rpy[2] + np.radians(25)
         tilt = np.radians(30) if env.layout.task.yaw_tol >= np.pi else 0.0
-        w.data.qpos[a + 3:a + 7] = quat_from_rpy([tilt, 0.0, yaw])
+        w.data.qpos[a + 3 : a + 7] = quat_from_rpy([tilt, 0.0, yaw])
     w.data.qvel[:] = 0
     import mujoco
 
@@ -71,12 +78,12 @@ def test_holding_a_block_is_not_success():
     w = env.world
     slot = env.layout.slots[0]
     a = w._qadr[slot.block]
-    w.data.qpos[a:a + 3] = slot.pos  # the block is in place ...
+    w.data.qpos[a : a + 3] = slot.pos  # the block is in place ...
     import mujoco
 
     mujoco.mj_forward(w.model, w.data)
     assert goal_reached(w, env.layout)[0]
-    w.data.qpos[a:a + 3] = [0.4, 0.3, 0.025]  # ... and elsewhere it is not
+    w.data.qpos[a : a + 3] = [0.4, 0.3, 0.025]  # ... and elsewhere it is not
     mujoco.mj_forward(w.model, w.data)
     assert not goal_reached(w, env.layout)[0]
     env.close()

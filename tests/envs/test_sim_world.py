@@ -1,5 +1,5 @@
-"""The simulated block world: every task builds, markers project where the model says, depth and calibration agree,
-per-seed determinism on this MuJoCo version, one-line errors."""
+"""The simulated block world: every task builds, markers project where the model says, depth and calibration
+agree, per-seed determinism on this MuJoCo version, one-line errors."""
 
 from __future__ import annotations
 
@@ -21,11 +21,26 @@ def test_every_task_and_variation_builds():
             assert {s.block for s in layout.slots} <= set(ids)
             if v == "+distractor":
                 assert layout.distractor in ids and layout.distractor not in {s.block for s in layout.slots}
-    expected = {"shape_generalization", "spatial_relation", "absolute_pose", "relative_pose", "single_hand",
-                "letters", "towers"}
+    expected = {
+        "shape_generalization",
+        "spatial_relation",
+        "absolute_pose",
+        "relative_pose",
+        "single_hand",
+        "letters",
+        "towers",
+    }
     assert set(FAMILIES) == expected
-    assert {"letter_R", "letter_V", "letter_L", "letter_M", "letters_VLM", "tower_square", "tower_asymmetric",
-            "tower_triangular_base"} <= set(TASKS)
+    assert {
+        "letter_R",
+        "letter_V",
+        "letter_L",
+        "letter_M",
+        "letters_VLM",
+        "tower_square",
+        "tower_asymmetric",
+        "tower_triangular_base",
+    } <= set(TASKS)
 
 
 def test_letter_slots_do_not_overlap():
@@ -38,7 +53,11 @@ def test_letter_slots_do_not_overlap():
         fp = [footprint(s.pos, quat_from_rpy([0, 0, s.yaw]), shapes[s.block]) for s in layout.slots]
         for i in range(len(fp)):
             for j in range(i + 1, len(fp)):
-                assert polygon_gap(fp[i], fp[j]) >= 0.009, (name, layout.slots[i].block, layout.slots[j].block)
+                assert polygon_gap(fp[i], fp[j]) >= 0.009, (
+                    name,
+                    layout.slots[i].block,
+                    layout.slots[j].block,
+                )
 
 
 def test_polygon_gap():
@@ -58,8 +77,8 @@ def test_unknown_task_is_one_line_error(bad):
 
 
 def test_markers_project_onto_their_corners_and_depth_matches_calibration():
-    """ArUco detection on a 640x480 render finds the plates where T_world_camera, intrinsics, the entity pose and
-    T_entity_marker put them (within 2 px), and depth equals the camera-frame z of a block's top face."""
+    """ArUco detection on a 640x480 render finds the plates where T_world_camera, intrinsics, the entity pose
+    and T_entity_marker put them (within 2 px), and depth equals the camera-frame z of a block's top face."""
     import cv2
 
     from lerobot_env_gfvla.rendering import SceneRenderer
@@ -88,7 +107,9 @@ def test_markers_project_onto_their_corners_and_depth_matches_calibration():
             else:
                 p = w.block_pose(m.entity)
             s = m.size_m / 2
-            obj = np.array([[-s, s, 0, 1], [s, s, 0, 1], [s, -s, 0, 1], [-s, -s, 0, 1]]).T  # ArUco corner order
+            obj = np.array(
+                [[-s, s, 0, 1], [s, s, 0, 1], [s, -s, 0, 1], [-s, -s, 0, 1]]
+            ).T  # ArUco corner order
             pc = (t_cw @ matrix(p.pos, p.quat) @ m.T_entity_marker @ obj)[:3]
             uv = (km @ pc)[:2] / (km @ pc)[2]
             assert np.abs(uv.T - c[0]).max() < 2.0, (cam.name, m.entity, uv.T, c[0])

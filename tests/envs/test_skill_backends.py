@@ -1,8 +1,8 @@
 """The skill back-end switch of plan execution: a policy drives the tree's nodes (`--skills policy`).
 
 Success through this path is shown by a stand-in policy that replays the scripted pick and place through
-`select_action`; a real (untrained, tiny) GF-VLA checkpoint loaded as eval-policy loads it fails at the node's step
-budget with the node and reason; the user's errors are one line."""
+`select_action`; a real (untrained, tiny) GF-VLA checkpoint loaded as eval-policy loads it fails at the node's
+step budget with the node and reason; the user's errors are one line."""
 
 from __future__ import annotations
 
@@ -11,16 +11,20 @@ import json
 import numpy as np
 import pytest
 import torch
-
 from conftest import one_line_error
+
 from gfvla_data.errors import GfvlaError
 from gfvla_data.plan import Plan
 
 TASK, SEED = "single_hand_move", 2
 GOAL = [0.08, 0.1, 0.025, 0, 0, 0]
 PICK = {"node": "PickObjDual", "param": {"right": "red_cube", "left": None}, "reason": "", "verify": "held"}
-PLACE = {"node": "PlaceObjDual", "param": {"right": {"object": "red_cube", "target": None, "pose": GOAL}, "left": None},
-         "reason": "", "verify": "at its goal"}
+PLACE = {
+    "node": "PlaceObjDual",
+    "param": {"right": {"object": "red_cube", "target": None, "pose": GOAL}, "left": None},
+    "reason": "",
+    "verify": "at its goal",
+}
 
 
 def _plan(*steps: dict) -> Plan:
@@ -28,8 +32,8 @@ def _plan(*steps: dict) -> Plan:
 
 
 class ScriptedReplay(torch.nn.Module):
-    """A stand-in policy: `select_action` returns the scripted right-arm pick and place of red_cube, one command per
-    call, computed on the env's world (what a perfect learned policy would output)."""
+    """A stand-in policy: `select_action` returns the scripted right-arm pick and place of red_cube, one
+    command per call, computed on the env's world (what a perfect learned policy would output)."""
 
     def __init__(self, env):
         super().__init__()
@@ -45,6 +49,7 @@ class ScriptedReplay(torch.nn.Module):
         def both():
             yield from pick(w, self.cmds, "right", "red_cube", goal, (), self.env.control_dt)
             yield from place(w, self.cmds, "right", "red_cube", lambda: goal, (), self.env.control_dt)
+
         self.motion = both()
 
     def select_action(self, batch: dict) -> torch.Tensor:
@@ -61,8 +66,12 @@ def _replay_skills(node_steps: int = 60):
     env = GfvlaBlocksEnv(TASK, obs_type="agent_pos")
     same = lambda x: x  # noqa: E731  (the stand-in needs no normalization)
     policy = ScriptedReplay(env)
-    skills = PolicySkills(PolicyDriver(policy, same, same, same, same, ""), {"obs_type": "agent_pos"}, node_steps,
-                          label="replay")
+    skills = PolicySkills(
+        PolicyDriver(policy, same, same, same, same, ""),
+        {"obs_type": "agent_pos"},
+        node_steps,
+        label="replay",
+    )
     return env, policy, skills
 
 
@@ -76,7 +85,9 @@ def test_a_policy_that_replays_the_scripted_skills_succeeds_through_the_policy_p
         env.close()
     assert run.success and run.tree_status == "success" and run.failed is None, run.nodes
     assert [(n["status"], n["attempts"]) for n in run.nodes] == [("success", 1), ("success", 1)]
-    assert "held by the right gripper" in run.nodes[0]["reason"] and "mm from its goal" in run.nodes[1]["reason"]
+    assert (
+        "held by the right gripper" in run.nodes[0]["reason"] and "mm from its goal" in run.nodes[1]["reason"]
+    )
     assert run.gsr == 1.0 and run.psr == 1.0
     assert run.skills == {"backend": "policy", "node_steps": 60}
     assert 10 < policy.calls < 120  # the policy drove the nodes, one call per env step while they ran
@@ -92,7 +103,13 @@ def test_a_policy_that_never_reaches_the_condition_fails_at_the_node_budget():
         env.close()
     assert not run.success and run.tree_status == "failure"
     f = run.failed
-    assert (f["step"], f["node"], f["object"], f["arm"], f["attempts"]) == (0, "PickObjDual", "red_cube", "right", 2)
+    assert (f["step"], f["node"], f["object"], f["arm"], f["attempts"]) == (
+        0,
+        "PickObjDual",
+        "red_cube",
+        "right",
+        2,
+    )
     assert f["reason"].startswith("replay did not reach the node's verify condition within 4 env steps")
     assert "red_cube is not in the right gripper" in f["reason"]
     assert run.nodes[1]["status"] == "not_run" and policy.calls == 8  # two attempts (retry once) of 4 steps
@@ -107,9 +124,19 @@ def _tiny_gfvla_checkpoint(path, inputs: dict, action_dim: int = 14):
     from lerobot_policy_gfvla import GfvlaConfig
     from lerobot_policy_gfvla.modeling_gfvla import GfvlaPolicy
 
-    cfg = GfvlaConfig(device="cpu", push_to_hub=False, hidden_size=32, num_hidden_layers=2, num_attention_heads=2,
-                      intermediate_size=64, chunk_size=4, n_action_steps=2, max_plan_len=64, use_graph=False,
-                      use_cot=False)
+    cfg = GfvlaConfig(
+        device="cpu",
+        push_to_hub=False,
+        hidden_size=32,
+        num_hidden_layers=2,
+        num_attention_heads=2,
+        intermediate_size=64,
+        chunk_size=4,
+        n_action_steps=2,
+        max_plan_len=64,
+        use_graph=False,
+        use_cot=False,
+    )
     cfg.input_features = {k: PolicyFeature(type=FeatureType[t], shape=s) for k, (t, s) in inputs.items()}
     cfg.output_features = {ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(action_dim,))}
     torch.manual_seed(0)
@@ -129,16 +156,40 @@ def test_cli_runs_a_gfvla_checkpoint_and_reports_the_failing_node(checkpoint, tm
 
     plan = tmp_path / "plan.json"
     plan.write_text(json.dumps(_plan(PICK, PLACE).to_dict()))
-    rc = gfvla(["sim", "execute-plan", str(plan), "--task", TASK, "--seed", str(SEED), "--skills", "policy",
-                "--policy-path", str(checkpoint), "--node-steps", "3"])
+    rc = gfvla(
+        [
+            "sim",
+            "execute-plan",
+            str(plan),
+            "--task",
+            TASK,
+            "--seed",
+            str(SEED),
+            "--skills",
+            "policy",
+            "--policy-path",
+            str(checkpoint),
+            "--node-steps",
+            "3",
+        ]
+    )
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     # An untrained policy does not grasp in 3 steps: the pick node fails with its reason after its retry.
     assert rc == 1 and out["success"] is False and out["tree_status"] == "failure"
-    assert out["skills"] == {"backend": "policy", "policy": str(checkpoint), "policy_type": "gfvla",
-                             "dataset_root": None, "node_steps": 3}
+    assert out["skills"] == {
+        "backend": "policy",
+        "policy": str(checkpoint),
+        "policy_type": "gfvla",
+        "dataset_root": None,
+        "node_steps": 3,
+    }
     assert (out["failed"]["node"], out["failed"]["attempts"]) == ("PickObjDual", 2)
-    assert out["failed"]["reason"].startswith("policy gfvla did not reach the node's verify condition within 3")
-    assert out["steps"] <= 7  # 2 attempts x 3 steps (+ the step that ends the tree), no homing before a policy
+    assert out["failed"]["reason"].startswith(
+        "policy gfvla did not reach the node's verify condition within 3"
+    )
+    assert (
+        out["steps"] <= 7
+    )  # 2 attempts x 3 steps (+ the step that ends the tree), no homing before a policy
     rc = gfvla(["sim", "execute-plan", str(plan), "--task", TASK, "--seed", str(SEED)])
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert rc == 0 and out["skills"] == {"backend": "scripted"}
@@ -162,16 +213,29 @@ def test_policy_back_end_errors_are_one_line(checkpoint, tmp_path, capsys):
     assert "applies to --skills policy only" in err(["--policy-path", str(checkpoint)])
     assert "not a folder" in err(["--skills", "policy", "--policy-path", str(tmp_path / "nowhere")])
     assert "no config.json" in err(["--skills", "policy", "--policy-path", str(tmp_path)])
-    assert "--node-steps 0" in err(["--skills", "policy", "--policy-path", str(checkpoint), "--node-steps", "0"])
+    assert "--node-steps 0" in err(
+        ["--skills", "policy", "--policy-path", str(checkpoint), "--node-steps", "0"]
+    )
     bad = tmp_path / "bad"
     bad.mkdir()
     for f in ("config.json", "model.safetensors", "policy_preprocessor.json", "policy_postprocessor.json"):
         (bad / f).write_text("{}")
     assert "not a LeRobot policy config" in err(["--skills", "policy", "--policy-path", str(bad)])
     # A policy trained with an observation the env (without --dataset-root) does not give.
-    env_state = _tiny_gfvla_checkpoint(tmp_path / "env_state", {"observation.state": ("STATE", (14,)),
-                                                                 "observation.environment_state": ("ENV", (6,))})
-    one_line_error(GfvlaError, lambda: load_policy_skills(env_state, TASK), "observation.environment_state",
-                   "is not among env gfvla_blocks' observations", "--dataset-root")
-    one_arm = _tiny_gfvla_checkpoint(tmp_path / "one_arm", {"observation.state": ("STATE", (14,))}, action_dim=7)
-    one_line_error(GfvlaError, lambda: load_policy_skills(one_arm, TASK), "action has shape (7,)", "takes 14 values")
+    env_state = _tiny_gfvla_checkpoint(
+        tmp_path / "env_state",
+        {"observation.state": ("STATE", (14,)), "observation.environment_state": ("ENV", (6,))},
+    )
+    one_line_error(
+        GfvlaError,
+        lambda: load_policy_skills(env_state, TASK),
+        "observation.environment_state",
+        "is not among env gfvla_blocks' observations",
+        "--dataset-root",
+    )
+    one_arm = _tiny_gfvla_checkpoint(
+        tmp_path / "one_arm", {"observation.state": ("STATE", (14,))}, action_dim=7
+    )
+    one_line_error(
+        GfvlaError, lambda: load_policy_skills(one_arm, TASK), "action has shape (7,)", "takes 14 values"
+    )

@@ -1,6 +1,6 @@
-"""The layout `gfvla view` writes, read back from the .rrd's blueprint store: its containers and views, the panel
-states, that every view has data, legends, the segmentation lanes against the dataset, fixed colours shared with
-`gfvla plot`, the depth colour range and the graph layout."""
+"""The layout `gfvla view` writes, read back from the .rrd's blueprint store: its containers and views, the
+panel states, that every view has data, legends, the segmentation lanes against the dataset, fixed colours
+shared with `gfvla plot`, the depth colour range and the graph layout."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import pyarrow.parquet as pq
 import pytest
 from rerun.experimental import RrdReader
 
-from fixtures.datasets import T, make_episode, spec, CONFIG, analyze
+from fixtures.datasets import CONFIG, T, analyze, make_episode, spec
 from gfvla_cli.main import main
 
 pytestmark = pytest.mark.timeout(180)
@@ -56,11 +56,17 @@ def tree(rows: dict, key: str) -> dict:
     """A container or view as {kind, name, ...children}; views carry their class and origin."""
     r = rows[key]
     if key.startswith("view/"):
-        return {"kind": r["ViewBlueprint:class_identifier"][0], "name": r.get("ViewBlueprint:display_name", [""])[0],
-                "origin": r["ViewBlueprint:space_origin"][0], "key": key}
-    node = {"kind": KINDS[r["ContainerBlueprint:container_kind"][0]],
-            "name": r.get("ContainerBlueprint:display_name", [""])[0],
-            "children": [tree(rows, c) for c in r["ContainerBlueprint:contents"]]}
+        return {
+            "kind": r["ViewBlueprint:class_identifier"][0],
+            "name": r.get("ViewBlueprint:display_name", [""])[0],
+            "origin": r["ViewBlueprint:space_origin"][0],
+            "key": key,
+        }
+    node = {
+        "kind": KINDS[r["ContainerBlueprint:container_kind"][0]],
+        "name": r.get("ContainerBlueprint:display_name", [""])[0],
+        "children": [tree(rows, c) for c in r["ContainerBlueprint:contents"]],
+    }
     if "ContainerBlueprint:active_tab" in r:
         node["active"] = r["ContainerBlueprint:active_tab"][0]
     return node
@@ -91,15 +97,38 @@ def test_enriched_layout_columns_and_views(rrd):
     rows = blueprint_rows(rrd)
     top = root(rows)
     assert [c["name"] for c in top["children"]] == ["cameras", "curves", "side"]
-    assert shape(top) == ("Horizontal", [
-        ("Vertical", [("Tabs", ["2D:cameras/top", "2D:cameras/top_depth"])]),
-        ("Vertical", ["TimeSeries:curves/ho_mi", "TimeSeries:curves/ho_distance",
-                      ("Tabs", ["TimeSeries:curves/oo_distance_entropy", "TimeSeries:curves/entropy"]),
-                      "TimeSeries:curves/oo_distance", "StateTimeline:segmentation"]),
-        ("Vertical", [("Tabs", ["Graph:graph", "3D:world"]),
-                      ("Tabs", ["TextDocument:plan", "TextLog:language", "TimeSeries:action",
-                                "TimeSeries:observation/environment_state", "TimeSeries:observation/state"])]),
-    ])
+    assert shape(top) == (
+        "Horizontal",
+        [
+            ("Vertical", [("Tabs", ["2D:cameras/top", "2D:cameras/top_depth"])]),
+            (
+                "Vertical",
+                [
+                    "TimeSeries:curves/ho_mi",
+                    "TimeSeries:curves/ho_distance",
+                    ("Tabs", ["TimeSeries:curves/oo_distance_entropy", "TimeSeries:curves/entropy"]),
+                    "TimeSeries:curves/oo_distance",
+                    "StateTimeline:segmentation",
+                ],
+            ),
+            (
+                "Vertical",
+                [
+                    ("Tabs", ["Graph:graph", "3D:world"]),
+                    (
+                        "Tabs",
+                        [
+                            "TextDocument:plan",
+                            "TextLog:language",
+                            "TimeSeries:action",
+                            "TimeSeries:observation/environment_state",
+                            "TimeSeries:observation/state",
+                        ],
+                    ),
+                ],
+            ),
+        ],
+    )
     side_text = top["children"][2]["children"][1]
     assert side_text["active"] == side_text["children"][0]["key"]  # the plan is the tab that opens
     # Every view the blueprint promises has data in the recording.
@@ -141,27 +170,41 @@ def test_plain_dataset_layout(tmp_path):
     from lerobot.datasets import LeRobotDataset
 
     root_dir = tmp_path / "plain"
-    features = {"observation.images.front": {"dtype": "video", "shape": (32, 48, 3),
-                                             "names": ["height", "width", "channels"]},
-                "observation.state": {"dtype": "float32", "shape": (2,), "names": ["a", "b"]},
-                "action": {"dtype": "float32", "shape": (2,), "names": ["a", "b"]}}
-    ds = LeRobotDataset.create("local/plain", fps=10, features=features, root=root_dir, use_videos=True,
-                               video_backend="pyav")
+    features = {
+        "observation.images.front": {
+            "dtype": "video",
+            "shape": (32, 48, 3),
+            "names": ["height", "width", "channels"],
+        },
+        "observation.state": {"dtype": "float32", "shape": (2,), "names": ["a", "b"]},
+        "action": {"dtype": "float32", "shape": (2,), "names": ["a", "b"]},
+    }
+    ds = LeRobotDataset.create(
+        "local/plain", fps=10, features=features, root=root_dir, use_videos=True, video_backend="pyav"
+    )
     rng = np.random.default_rng(0)
     for t in range(6):
-        ds.add_frame({"observation.images.front": rng.integers(0, 255, (32, 48, 3), dtype=np.uint8),
-                      "observation.state": np.full(2, t, np.float32), "action": np.full(2, t, np.float32),
-                      "task": "wave"})
+        ds.add_frame(
+            {
+                "observation.images.front": rng.integers(0, 255, (32, 48, 3), dtype=np.uint8),
+                "observation.state": np.full(2, t, np.float32),
+                "action": np.full(2, t, np.float32),
+                "task": "wave",
+            }
+        )
     ds.save_episode(parallel_encoding=False)
     ds.finalize()
     out = tmp_path / "plain.rrd"
     assert main(["view", str(root_dir), "--save", str(out), "--no-progress"]) == 0
     # The same three columns; what a plain dataset lacks is absent, its state and action are the curves.
-    assert shape(root(blueprint_rows(out))) == ("Horizontal", [
-        ("Vertical", ["2D:cameras/front"]),
-        ("Vertical", ["TimeSeries:action", "TimeSeries:observation/state"]),
-        ("Vertical", ["TextDocument:task"]),
-    ])
+    assert shape(root(blueprint_rows(out))) == (
+        "Horizontal",
+        [
+            ("Vertical", ["2D:cameras/front"]),
+            ("Vertical", ["TimeSeries:action", "TimeSeries:observation/state"]),
+            ("Vertical", ["TextDocument:task"]),
+        ],
+    )
 
 
 def latest_states(rrd, path: str) -> list[str]:
@@ -184,7 +227,9 @@ def test_segmentation_lanes_follow_the_relation_column(enriched, rrd):
     from gfvla_data.interactions import NONE
     from gfvla_data.palette import RELATION_LABELS
 
-    table = pq.read_table(next((enriched / "data").rglob("*.parquet")), columns=["frame_index", "gf.relation"])
+    table = pq.read_table(
+        next((enriched / "data").rglob("*.parquet")), columns=["frame_index", "gf.relation"]
+    )
     rel = np.array(table.sort_by("frame_index")["gf.relation"].to_pylist())
     ho, oo = latest_states(rrd, "segmentation/left_hand_HO"), latest_states(rrd, "segmentation/left_hand_OO")
     want_ho = [RELATION_LABELS.get(int(c), "none") if c != NONE else "none" for c in rel[:, 0]]
@@ -204,7 +249,9 @@ def test_viewer_and_plot_share_the_colours(enriched, rrd):
     for ch in reader.stream(store=reader.recordings()[0]):
         d = ch.to_record_batch().to_pydict()
         if "SeriesLines:names" in d and "SeriesLines:colors" in d:
-            lines[ch.entity_path.lstrip("/")] = dict(zip(d["SeriesLines:names"][0], d["SeriesLines:colors"][0]))
+            lines[ch.entity_path.lstrip("/")] = dict(
+                zip(d["SeriesLines:names"][0], d["SeriesLines:colors"][0])
+            )
     fig = curves_from_episode(read_episode(open_dataset(enriched), 0))
     assert fig.ho and len(fig.ho_colors) == len(fig.ho)
     for (label, _, _), color in zip(fig.ho, fig.ho_colors):

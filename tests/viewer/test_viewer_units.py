@@ -1,5 +1,5 @@
-"""Viewer pieces without a dataset on disk: the depth dequantizer against LeRobot's, row-by-row logging equal to
-the columns (what the benchmark compares), the blueprint of a plain dataset."""
+"""Viewer pieces without a dataset on disk: the depth dequantizer against LeRobot's, row-by-row logging equal
+to the columns (what the benchmark compares), the blueprint of a plain dataset."""
 
 from __future__ import annotations
 
@@ -17,7 +17,9 @@ def test_depth_dequantizer_matches_lerobot():
 
     codes = np.arange(0, 4096, dtype=np.uint16).reshape(64, 64)
     for args in (DEPTH_DEFAULTS, {**DEPTH_DEFAULTS, "use_log": False, "depth_max": 3.0}):
-        want = dequantize_depth(codes, **args, output_unit="mm", output_tensor=False, output_channel_last=True)
+        want = dequantize_depth(
+            codes, **args, output_unit="mm", output_tensor=False, output_channel_last=True
+        )
         np.testing.assert_array_equal(_dequantize(codes, args), np.asarray(want).reshape(codes.shape))
 
 
@@ -26,7 +28,9 @@ def _chunk_values(series: Series, columnar: bool, tmp) -> dict:
     mem = rec.memory_recording()
     rows = series.rows
     if columnar:
-        rec.send_columns(series.path, indexes=[rr.TimeColumn("frame_index", sequence=rows)], columns=series.columns())
+        rec.send_columns(
+            series.path, indexes=[rr.TimeColumn("frame_index", sequence=rows)], columns=series.columns()
+        )
     else:
         for i, r in enumerate(rows):
             rec.set_time("frame_index", sequence=int(r))
@@ -47,8 +51,9 @@ def _chunk_values(series: Series, columnar: bool, tmp) -> dict:
 
 def test_rows_log_the_same_data_as_columns(tmp_path):
     scalars = scalar_series("s", np.arange(12.0).reshape(4, 3), ["a", "b", "c"])
-    ragged = Series("g", rr.GraphEdges, np.arange(3), {"edges": [("a", "b"), ("a", "b"), ("b", "c")]},
-                    np.array([1, 0, 2]))
+    ragged = Series(
+        "g", rr.GraphEdges, np.arange(3), {"edges": [("a", "b"), ("a", "b"), ("b", "c")]}, np.array([1, 0, 2])
+    )
     for s in (scalars, ragged):
         cols = _chunk_values(s, True, tmp_path)
         assert cols and cols == _chunk_values(s, False, tmp_path)
@@ -70,19 +75,53 @@ def test_plain_blueprint_has_cameras_series_and_language_only():
         assert kind in text, kind
 
 
-PLAN = {"task": "build an L", "steps": [
-    {"node": "PickObjDual", "param": {"left": None, "right": "red_cuboid"}, "reason": "r"},
-    {"node": "PlaceObjDual", "param": {"left": None, "right": {"object": "red_cuboid", "target": None,
-                                                                "pose": [-0.0498, 0.1152, 0.0242, 0.0, 0.0, 1.5769]}}},
-    {"node": "PickObjDual", "param": {"left": "red_cube", "right": None}},
-    {"node": "PlaceObjDual", "param": {"left": {"object": "red_cube", "target": "red_cuboid", "pose": [0] * 6,
-                                                "relative": {"to": "red_cuboid", "offset": [-0.0852, -0.0006, 0, 0]}},
-                                       "right": None}},
-]}
-SEGMENTS = {"fps": 10.0, "subtasks": [
-    {"start_frame": 10, "end_frame": 30, "object": "red_cuboid", "description": "move red cuboid with the right hand"},
-    {"start_frame": 40, "end_frame": 60, "object": "red_cube", "description": "move red cube to red cuboid"},
-]}
+PLAN = {
+    "task": "build an L",
+    "steps": [
+        {"node": "PickObjDual", "param": {"left": None, "right": "red_cuboid"}, "reason": "r"},
+        {
+            "node": "PlaceObjDual",
+            "param": {
+                "left": None,
+                "right": {
+                    "object": "red_cuboid",
+                    "target": None,
+                    "pose": [-0.0498, 0.1152, 0.0242, 0.0, 0.0, 1.5769],
+                },
+            },
+        },
+        {"node": "PickObjDual", "param": {"left": "red_cube", "right": None}},
+        {
+            "node": "PlaceObjDual",
+            "param": {
+                "left": {
+                    "object": "red_cube",
+                    "target": "red_cuboid",
+                    "pose": [0] * 6,
+                    "relative": {"to": "red_cuboid", "offset": [-0.0852, -0.0006, 0, 0]},
+                },
+                "right": None,
+            },
+        },
+    ],
+}
+SEGMENTS = {
+    "fps": 10.0,
+    "subtasks": [
+        {
+            "start_frame": 10,
+            "end_frame": 30,
+            "object": "red_cuboid",
+            "description": "move red cuboid with the right hand",
+        },
+        {
+            "start_frame": 40,
+            "end_frame": 60,
+            "object": "red_cube",
+            "description": "move red cube to red cuboid",
+        },
+    ],
+}
 
 
 def test_plan_text_is_short_and_puts_the_current_step_first():
@@ -90,7 +129,10 @@ def test_plan_text_is_short_and_puts_the_current_step_first():
 
     assert step_text(PLAN["steps"][1]) == "right hand: place **red_cuboid** at (-0.05, 0.12) m, yaw 90°"
     assert step_text(PLAN["steps"][3]) == "left hand: place **red_cube** next to red_cuboid (8.5 cm apart)"
-    flat = {"node": "PlaceObjDual", "param": {"left": {"object": "c", "target": None, "pose": [0.08, 0.1, 0, 0, 0, -0.003]}}}
+    flat = {
+        "node": "PlaceObjDual",
+        "param": {"left": {"object": "c", "target": None, "pose": [0.08, 0.1, 0, 0, 0, -0.003]}},
+    }
     assert step_text(flat) == "left hand: place **c** at (0.08, 0.10) m, yaw 0°"
     now = plan_markdown(PLAN, SEGMENTS, {1}, 45)
     head = now.split("#### Plan")[0]
@@ -108,7 +150,9 @@ def test_object_looks_from_roster_names_and_labels():
     from gfvla_viewer.shapes import object_look
 
     prism = object_look("green_prism")
-    assert prism.shape == "prism" and prism.mesh[0].shape == (6, 3) and prism.color == rgb(NAMED_COLORS["green"])
+    assert (
+        prism.shape == "prism" and prism.mesh[0].shape == (6, 3) and prism.color == rgb(NAMED_COLORS["green"])
+    )
     assert object_look("red_cuboid").half_size == (0.05, 0.025, 0.025)
     assert object_look("block_3", "cuboid").shape == "cuboid"  # the label names the shape
     odd = object_look("thing")

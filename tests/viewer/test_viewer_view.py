@@ -13,7 +13,6 @@ import pytest
 
 from fixtures.datasets import CONFIG, T, analyze, make_episode, spec
 from gfvla_cli.main import main
-from gfvla_data.errors import GfvlaError
 
 pytestmark = pytest.mark.timeout(180)  # video encoding once hung in a multi-encoder process (see notes)
 
@@ -42,22 +41,38 @@ def plain(tmp_path_factory):
     root = tmp_path_factory.mktemp("plain") / "plain"
     names = ["j0", "j1", "gripper"]
     features = {
-        "observation.images.front": {"dtype": "video", "shape": (32, 48, 3), "names": ["height", "width", "channels"]},
+        "observation.images.front": {
+            "dtype": "video",
+            "shape": (32, 48, 3),
+            "names": ["height", "width", "channels"],
+        },
         "observation.state": {"dtype": "float32", "shape": (3,), "names": names},
         "action": {"dtype": "float32", "shape": (3,), "names": names},
     }
-    ds = LeRobotDataset.create("local/plain", fps=10, features=features, root=root, use_videos=True,
-                               video_backend="pyav")
+    ds = LeRobotDataset.create(
+        "local/plain", fps=10, features=features, root=root, use_videos=True, video_backend="pyav"
+    )
     rng = np.random.default_rng(0)
     for _ in range(PLAIN_EPISODES):
         for t in range(PLAIN_T):
-            ds.add_frame({"observation.images.front": rng.integers(0, 255, (32, 48, 3), dtype=np.uint8),
-                          "observation.state": np.full(3, t, np.float32), "action": np.full(3, -t, np.float32),
-                          "task": "wave"})
+            ds.add_frame(
+                {
+                    "observation.images.front": rng.integers(0, 255, (32, 48, 3), dtype=np.uint8),
+                    "observation.state": np.full(3, t, np.float32),
+                    "action": np.full(3, -t, np.float32),
+                    "task": "wave",
+                }
+            )
         ds.save_episode(parallel_encoding=False)
     ds.finalize()
-    row = {"role": "assistant", "content": "wave the arm", "style": "subtask", "timestamp": 0.0, "camera": None,
-           "tool_calls": None}
+    row = {
+        "role": "assistant",
+        "content": "wave the arm",
+        "style": "subtask",
+        "timestamp": 0.0,
+        "camera": None,
+        "tool_calls": None,
+    }
     write_language_columns(root, {e: [row] for e in range(PLAIN_EPISODES)})
     return root
 
@@ -98,15 +113,38 @@ def enriched_rrd(enriched, tmp_path_factory):
 
 def test_enriched_entities_and_rows(enriched_rrd):
     c = chunks_by_path(enriched_rrd)
-    want = {"/cameras/top", "/cameras/top_depth", "/observation/state", "/action", "/curves/entropy",
-            "/curves/ho_mi", "/curves/ho_distance", "/curves/oo_distance", "/curves/oo_distance_entropy",
-            "/segmentation/left_hand_HO", "/segmentation/left_hand_OO", "/plan", "/graph", "/world/hands/left_hand", "/world/objects/red_cube",
-            "/world/objects/blue_cube", "/world/relations", "/language/plan", "/language/subtask", "/language/motion"}
+    want = {
+        "/cameras/top",
+        "/cameras/top_depth",
+        "/observation/state",
+        "/action",
+        "/curves/entropy",
+        "/curves/ho_mi",
+        "/curves/ho_distance",
+        "/curves/oo_distance",
+        "/curves/oo_distance_entropy",
+        "/segmentation/left_hand_HO",
+        "/segmentation/left_hand_OO",
+        "/plan",
+        "/graph",
+        "/world/hands/left_hand",
+        "/world/objects/red_cube",
+        "/world/objects/blue_cube",
+        "/world/relations",
+        "/language/plan",
+        "/language/subtask",
+        "/language/motion",
+    }
     assert want <= set(c), want - set(c)
-    for path, name in [("/curves/ho_mi", "Scalars:scalars"), ("/observation/state", "Scalars:scalars"),
-                       ("/graph", "GraphEdges:edges"), ("/graph", "GraphNodes:node_ids"),
-                       ("/cameras/top", "VideoFrameReference:timestamp"), ("/cameras/top_depth", "EncodedDepthImage:blob"),
-                       ("/world/objects/red_cube", "Boxes3D:centers")]:
+    for path, name in [
+        ("/curves/ho_mi", "Scalars:scalars"),
+        ("/observation/state", "Scalars:scalars"),
+        ("/graph", "GraphEdges:edges"),
+        ("/graph", "GraphNodes:node_ids"),
+        ("/cameras/top", "VideoFrameReference:timestamp"),
+        ("/cameras/top_depth", "EncodedDepthImage:blob"),
+        ("/world/objects/red_cube", "Boxes3D:centers"),
+    ]:
         frames, _ = column(c, path, name)
         assert frames == list(range(T)), (path, name)
     # The camera frustum, from the calibration in gf.provenance, sits where the camera is.
@@ -127,8 +165,9 @@ def test_enriched_entities_and_rows(enriched_rrd):
 def dataset_edges(root, episode: int) -> list[set]:
     from gfvla_data.scene_graph import SceneGraph
 
-    t = pq.read_table(next((root / "data").rglob("*.parquet")), columns=["episode_index", "frame_index",
-                                                                         "gf.scene_graph"])
+    t = pq.read_table(
+        next((root / "data").rglob("*.parquet")), columns=["episode_index", "frame_index", "gf.scene_graph"]
+    )
     t = t.filter(pc.equal(t["episode_index"], episode)).sort_by("frame_index")
     return [SceneGraph.from_json(s).edge_set() for s in t["gf.scene_graph"].to_pylist()]
 
@@ -220,8 +259,8 @@ def test_output_modes_are_exclusive(enriched, tmp_path):
 
 
 def test_plot_from_dataset_matches_the_analysis(enriched, tmp_path):
-    from gfvla_viewer.plotting import curves_from_analysis
     from gfvla_viewer.curves import curves_from_episode
+    from gfvla_viewer.plotting import curves_from_analysis
     from gfvla_viewer.reader import open_dataset, read_episode
 
     out = tmp_path / "fig.png"
@@ -231,7 +270,9 @@ def test_plot_from_dataset_matches_the_analysis(enriched, tmp_path):
     ep = make_episode(1, depth=True)
     want = curves_from_analysis(analyze(ep.tracks))
     got = curves_from_episode(read_episode(open_dataset(enriched), 1))
-    assert [h[0] for h in got.ho] == [h[0] for h in want.ho] and [o[0] for o in got.oo] == [o[0] for o in want.oo]
+    assert [h[0] for h in got.ho] == [h[0] for h in want.ho] and [o[0] for o in got.oo] == [
+        o[0] for o in want.oo
+    ]
     for (_, a_mi, a_d), (_, b_mi, b_d) in zip(got.ho, want.ho):
         np.testing.assert_allclose(a_mi, b_mi, atol=1e-5)
         np.testing.assert_allclose(a_d, b_d, atol=1e-5)

@@ -1,10 +1,10 @@
 """Score a converted demo dataset against the ground truth its sources carry (`<demo>/ground_truth/`).
 
-Per episode: the detection rate and median position error of the perceived tracks (the poses in the stored scene
-graphs against `ground_truth/tracks.parquet`), GRA of the stored graphs against `ground_truth/graphs.jsonl`, TSA of
-the stored subtasks against `ground_truth/segments.json`, and PC/OA of the stored plan against
-`ground_truth/plan.json`. Reads only the dataset's gf columns and the sources' ground-truth files, so it scores what
-a user actually has on disk. `gfvla score DATASET` prints the table.
+Per episode: the detection rate and median position error of the perceived tracks (the poses in the stored
+scene graphs against `ground_truth/tracks.parquet`), GRA of the stored graphs against
+`ground_truth/graphs.jsonl`, TSA of the stored subtasks against `ground_truth/segments.json`, and PC/OA of the
+stored plan against `ground_truth/plan.json`. Reads only the dataset's gf columns and the sources'
+ground-truth files, so it scores what a user actually has on disk. `gfvla score DATASET` prints the table.
 """
 
 from __future__ import annotations
@@ -58,11 +58,15 @@ def _episode_columns(root: Path) -> dict[int, dict]:
         try:
             t = pq.read_table(f, columns=cols)
         except (KeyError, ValueError) as exc:
-            raise GfvlaError(f"{f}: lacks gfvla columns ({exc}); score a dataset written by 'gfvla convert demos'") from None
+            raise GfvlaError(
+                f"{f}: lacks gfvla columns ({exc}); score a dataset written by 'gfvla convert demos'"
+            ) from None
         ep, fr = t["episode_index"].to_pylist(), t["frame_index"].to_pylist()
         graphs, segs, plans, provs = (t[c].to_pylist() for c in cols[2:])
         for i in range(len(ep)):
-            d = out.setdefault(ep[i], {"graphs": {}, "segments": segs[i], "plan": plans[i], "provenance": provs[i]})
+            d = out.setdefault(
+                ep[i], {"graphs": {}, "segments": segs[i], "plan": plans[i], "provenance": provs[i]}
+            )
             d["graphs"][fr[i]] = graphs[i]
     return out
 
@@ -77,16 +81,20 @@ def score_dataset(root: str | Path, fps: float | None = None) -> list[EpisodeQua
     need = [S.GF_SCENE_GRAPH, S.GF_SEGMENTS, S.GF_PLAN, S.GF_PROVENANCE]
     missing = [k for k in need if k not in meta.get("features", {})]
     if missing:
-        raise GfvlaError(f"{root}: has no {', '.join(missing)} column(s): not a gfvla dataset; score a dataset "
-                         "written by 'gfvla convert' (or add the columns with 'gfvla enrich')")
+        raise GfvlaError(
+            f"{root}: has no {', '.join(missing)} column(s): not a gfvla dataset; score a dataset "
+            "written by 'gfvla convert' (or add the columns with 'gfvla enrich')"
+        )
     results = []
     for index, cols in sorted(_episode_columns(root).items()):
         prov = json.loads(cols["provenance"])
         source = Path(prov["source"])
         truth_dir = source / "ground_truth"
         if not truth_dir.is_dir():
-            raise GfvlaError(f"episode {index}: its source {source} has no ground_truth/ folder; scoring needs "
-                             "recordings with ground truth (e.g. from 'gfvla sim record-demos')")
+            raise GfvlaError(
+                f"episode {index}: its source {source} has no ground_truth/ folder; scoring needs "
+                "recordings with ground truth (e.g. from 'gfvla sim record-demos')"
+            )
         frames = [cols["graphs"][f] for f in sorted(cols["graphs"])]
         pred = [SceneGraph.from_json(g) for g in frames]
         truth = read_graphs_jsonl(truth_dir / "graphs.jsonl")
@@ -95,21 +103,35 @@ def score_dataset(root: str | Path, fps: float | None = None) -> list[EpisodeQua
         seg = json.loads(cols["segments"])
         truth_seg = read_document(truth_dir / "segments.json", "json")
         plan_file = truth_dir / "plan.json"
-        truth_plan = (Plan.from_dict(read_document(plan_file, "json"), where=str(plan_file)).step_keys()
-                      if plan_file.exists() else None)
+        truth_plan = (
+            Plan.from_dict(read_document(plan_file, "json"), where=str(plan_file)).step_keys()
+            if plan_file.exists()
+            else None
+        )
         hands = [n.id for n in pred[0].nodes if n.kind == "hand"] if pred else []
-        scores = compare(pred, seg["subtasks"], Plan.from_dict(json.loads(cols["plan"])).step_keys(), truth,
-                         truth_seg["subtasks"], truth_plan, fps, len(pred), hands,
-                         int(round(GRA_TOLERANCE_S * fps)))
+        scores = compare(
+            pred,
+            seg["subtasks"],
+            Plan.from_dict(json.loads(cols["plan"])).step_keys(),
+            truth,
+            truth_seg["subtasks"],
+            truth_plan,
+            fps,
+            len(pred),
+            hands,
+            int(round(GRA_TOLERANCE_S * fps)),
+        )
         gra, gra_exact, tsa, pc, oa = scores.gra, scores.gra_exact, scores.tsa, scores.pc, scores.oa
         shifts = boundary_shifts(pred, truth, 2 * int(round(GRA_TOLERANCE_S * fps)))
-        results.append(EpisodeQuality(index, str(source), len(pred), det, err, gra, gra_exact, tsa, pc, oa, shifts))
+        results.append(
+            EpisodeQuality(index, str(source), len(pred), det, err, gra, gra_exact, tsa, pc, oa, shifts)
+        )
     return results
 
 
 def _perception(pred: list[SceneGraph], gt) -> tuple[float, float]:
-    """Detection rate and median position error of the graph nodes against the truth tracks (same frames), pooled
-    over every entity-frame a graph holds a node for."""
+    """Detection rate and median position error of the graph nodes against the truth tracks (same frames),
+    pooled over every entity-frame a graph holds a node for."""
     names = gt.names
     graphs = [g for g in pred if 0 <= g.frame_index - int(gt.frame_index[0]) < gt.num_frames]
     counted = np.zeros((len(graphs), len(names)), bool)
@@ -129,22 +151,51 @@ def _perception(pred: list[SceneGraph], gt) -> tuple[float, float]:
     return score.detection_rate, score.median_position_error_m
 
 
-SCORE_COLUMNS = [Column("episode", ">", 7, gap=0), Column("frames", ">", 6, gap=1), Column("detect", ">", 7, gap=1),
-                 Column("pos err", ">", 8, gap=1), Column("GRA", ">", 6, gap=1), Column("GRA ex", ">", 6, gap=1),
-                 Column("TSA", ">", 5, gap=1), Column("PC", ">", 5, gap=1), Column("OA", ">", 5, gap=1),
-                 Column("source")]
+SCORE_COLUMNS = [
+    Column("episode", ">", 7, gap=0),
+    Column("frames", ">", 6, gap=1),
+    Column("detect", ">", 7, gap=1),
+    Column("pos err", ">", 8, gap=1),
+    Column("GRA", ">", 6, gap=1),
+    Column("GRA ex", ">", 6, gap=1),
+    Column("TSA", ">", 5, gap=1),
+    Column("PC", ">", 5, gap=1),
+    Column("OA", ">", 5, gap=1),
+    Column("source"),
+]
 
 
 def print_table(rows: list[EpisodeQuality]) -> None:
-    fmt = lambda v: "n/a" if v is None else f"{v:.2f}"
-    cells = [[str(r.episode_index), str(r.frames), f"{r.detection_rate:.1%}",
-              f"{r.median_position_error_m * 1000:.1f}mm", f"{r.gra:.3f}", f"{r.gra_exact:.3f}", f"{r.tsa:.2f}",
-              fmt(r.pc), fmt(r.oa), Path(r.source).name] for r in rows]
+    def fmt(v):
+        return "n/a" if v is None else f"{v:.2f}"
+
+    cells = [
+        [
+            str(r.episode_index),
+            str(r.frames),
+            f"{r.detection_rate:.1%}",
+            f"{r.median_position_error_m * 1000:.1f}mm",
+            f"{r.gra:.3f}",
+            f"{r.gra_exact:.3f}",
+            f"{r.tsa:.2f}",
+            fmt(r.pc),
+            fmt(r.oa),
+            Path(r.source).name,
+        ]
+        for r in rows
+    ]
     if rows:
-        cells.append(["mean", str(sum(r.frames for r in rows)), f"{np.mean([r.detection_rate for r in rows]):.1%}",
-                      f"{np.nanmedian([r.median_position_error_m for r in rows]) * 1000:.1f}mm",
-                      f"{np.mean([r.gra for r in rows]):.3f}", f"{np.mean([r.gra_exact for r in rows]):.3f}",
-                      f"{np.mean([r.tsa for r in rows]):.2f}"])
+        cells.append(
+            [
+                "mean",
+                str(sum(r.frames for r in rows)),
+                f"{np.mean([r.detection_rate for r in rows]):.1%}",
+                f"{np.nanmedian([r.median_position_error_m for r in rows]) * 1000:.1f}mm",
+                f"{np.mean([r.gra for r in rows]):.3f}",
+                f"{np.mean([r.gra_exact for r in rows]):.3f}",
+                f"{np.mean([r.tsa for r in rows]):.2f}",
+            ]
+        )
     print("\n".join(render_table(SCORE_COLUMNS, cells, rule="line", trim=True)))
     if rows:
         print("\nwhere frame-exact errors are: boundary shifts against the ground truth, all episodes")

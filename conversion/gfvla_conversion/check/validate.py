@@ -1,17 +1,17 @@
-"""`gfvla validate DATASET`: everything LeRobot's loader assumes of a v3.0 dataset (here), plus the gfvla columns
-(`validate_gfvla.py`).
+"""`gfvla validate DATASET`: everything LeRobot's loader assumes of a v3.0 dataset (here), plus the gfvla
+columns (`validate_gfvla.py`).
 
 Returns a list of `Finding`s (file relative to the dataset root, message, severity); the CLI prints them and
-exits non-zero when any is an error. Checks degrade gracefully: a file that cannot be read is one finding, and the
-checks that need it are skipped rather than crashing.
+exits non-zero when any is an error. Checks degrade gracefully: a file that cannot be read is one finding, and
+the checks that need it are skipped rather than crashing.
 
 LeRobot side: info.json fields and totals, tasks, meta/episodes (contiguous indices, lengths summing to
-total_frames, referenced files present), every data parquet readable with the declared columns and vector widths,
-frame_index / index / timestamp = frame_index / fps per episode, video files present and decodable with enough
-frames at the declared size for every episode's span, stats.json readable, language row invariants.
-gfvla side: feature shapes against the roster in gf.provenance, every gf.scene_graph against its JSON Schema,
-per-episode constants (plan, segments, provenance) present and constant, indices and relation codes in range,
-and the meta/episodes gf.* columns in step with the frames.
+total_frames, referenced files present), every data parquet readable with the declared columns and vector
+widths, frame_index / index / timestamp = frame_index / fps per episode, video files present and decodable
+with enough frames at the declared size for every episode's span, stats.json readable, language row
+invariants. gfvla side: feature shapes against the roster in gf.provenance, every gf.scene_graph against its
+JSON Schema, per-episode constants (plan, segments, provenance) present and constant, indices and relation
+codes in range, and the meta/episodes gf.* columns in step with the frames.
 """
 
 from __future__ import annotations
@@ -25,9 +25,15 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
-from gfvla_conversion.common import schema as S
-from gfvla_conversion.check.validate_findings import MAX_FINDINGS_PER_CHECK, Finding, FindingLog, rel_path, short_error
+from gfvla_conversion.check.validate_findings import (
+    MAX_FINDINGS_PER_CHECK,
+    Finding,
+    FindingLog,
+    rel_path,
+    short_error,
+)
 from gfvla_conversion.check.validate_gfvla import check_gfvla
+from gfvla_conversion.common import schema as S
 from gfvla_data.errors import GfvlaError
 from gfvla_dataset import DatasetFiles, spans_by_file, video_features, video_spans
 
@@ -36,7 +42,7 @@ TIMESTAMP_TOLERANCE_S = 1e-4  # LeRobotDataset's default tolerance_s
 SPAN_TOLERANCE_FRAMES = 0.5
 
 
-# ----------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 
 
 def _check_info(root: Path, rep: FindingLog) -> dict | None:
@@ -47,13 +53,22 @@ def _check_info(root: Path, rep: FindingLog) -> dict | None:
     try:
         info = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as exc:
-        rep.error("meta/info.json", f"cannot be read ({short_error(exc)}); restore it from a backup or reconvert")
+        rep.error(
+            "meta/info.json", f"cannot be read ({short_error(exc)}); restore it from a backup or reconvert"
+        )
         return None
     where = "meta/info.json"
     if info.get("codebase_version") != "v3.0":
         version = info.get("codebase_version")
-        hint = (f"; convert it with LeRobot's converter: python -m lerobot.scripts.convert_dataset_v21_to_v30 "
-                f"--repo-id=<name> --root={root} --push-to-hub=false") if str(version).startswith("v2") else ""
+        hint = (
+            (
+                "; convert it with LeRobot's converter: python -m "
+                "lerobot.scripts.convert_dataset_v21_to_v30 "
+                f"--repo-id=<name> --root={root} --push-to-hub=false"
+            )
+            if str(version).startswith("v2")
+            else ""
+        )
         rep.error(where, f"codebase_version is {version!r}, LeRobot 0.6.1 reads 'v3.0'{hint}")
         if str(version).startswith("v2"):
             return None  # a v2.x layout (jsonl metadata) fails every v3 check below: the converter is the fix
@@ -82,8 +97,11 @@ def _check_info(root: Path, rep: FindingLog) -> dict | None:
         if "/" in key:
             rep.error(where, f"feature name {key!r} contains '/', which LeRobot refuses")
         if key.startswith("observation.") and ft.get("dtype") == "string":
-            rep.error(where, f"string feature {key!r} under observation.: it would reach policies and break "
-                      "delta_timestamps; move it outside observation.")
+            rep.error(
+                where,
+                f"string feature {key!r} under observation.: it would reach policies and break "
+                "delta_timestamps; move it outside observation.",
+            )
     return info
 
 
@@ -98,7 +116,9 @@ def _check_tasks(root: Path, info: dict, rep: FindingLog) -> None:
         rep.error("meta/tasks.parquet", f"cannot be read ({short_error(exc)})")
         return
     if t.num_rows != info["total_tasks"]:
-        rep.error("meta/info.json", f"total_tasks is {info['total_tasks']} but meta/tasks.parquet has {t.num_rows}")
+        rep.error(
+            "meta/info.json", f"total_tasks is {info['total_tasks']} but meta/tasks.parquet has {t.num_rows}"
+        )
 
 
 def _load_episodes(root: Path, info: dict, rep: FindingLog) -> dict[str, np.ndarray] | None:
@@ -111,7 +131,10 @@ def _load_episodes(root: Path, info: dict, rep: FindingLog) -> dict[str, np.ndar
         try:
             tables.append(pq.read_table(f))
         except Exception as exc:
-            rep.error(rel_path(root, f), f"cannot be read ({short_error(exc)}); the file is damaged, reconvert the dataset")
+            rep.error(
+                rel_path(root, f),
+                f"cannot be read ({short_error(exc)}); the file is damaged, reconvert the dataset",
+            )
     if len(tables) != len(files):
         return None
     try:
@@ -119,15 +142,24 @@ def _load_episodes(root: Path, info: dict, rep: FindingLog) -> dict[str, np.ndar
     except Exception as exc:
         rep.error("meta/episodes", f"files have incompatible schemas ({short_error(exc)})")
         return None
-    need = ["episode_index", "length", "dataset_from_index", "dataset_to_index", "data/chunk_index",
-            "data/file_index"]
+    need = [
+        "episode_index",
+        "length",
+        "dataset_from_index",
+        "dataset_to_index",
+        "data/chunk_index",
+        "data/file_index",
+    ]
     missing = [c for c in need if c not in table.column_names]
     if missing:
         rep.error("meta/episodes", f"columns {missing} are missing")
         return None
     table = table.sort_by("episode_index")
-    eps = {c: table.column(c).to_numpy(zero_copy_only=False) for c in table.column_names
-           if not c.startswith("stats/")}
+    eps = {
+        c: table.column(c).to_numpy(zero_copy_only=False)
+        for c in table.column_names
+        if not c.startswith("stats/")
+    }
     n = len(eps["episode_index"])
     if n != info["total_episodes"]:
         rep.error("meta/info.json", f"total_episodes is {info['total_episodes']} but meta/episodes lists {n}")
@@ -135,18 +167,29 @@ def _load_episodes(root: Path, info: dict, rep: FindingLog) -> dict[str, np.ndar
         rep.error("meta/episodes", "episode_index is not 0..N-1 without gaps or repeats")
     total = int(eps["length"].sum())
     if total != info["total_frames"]:
-        rep.error("meta/info.json", f"total_frames is {info['total_frames']} but the episodes' lengths sum to {total}")
+        rep.error(
+            "meta/info.json",
+            f"total_frames is {info['total_frames']} but the episodes' lengths sum to {total}",
+        )
     span = eps["dataset_to_index"] - eps["dataset_from_index"]
     bad = np.flatnonzero(span != eps["length"])
     for i in bad[:MAX_FINDINGS_PER_CHECK]:
-        rep.error("meta/episodes", f"episode {eps['episode_index'][i]}: dataset_to_index - dataset_from_index = "
-                  f"{span[i]} but length is {eps['length'][i]}")
-    if n and (eps["dataset_from_index"][0] != 0 or np.any(eps["dataset_from_index"][1:] != eps["dataset_to_index"][:-1])):
+        rep.error(
+            "meta/episodes",
+            f"episode {eps['episode_index'][i]}: dataset_to_index - dataset_from_index = "
+            f"{span[i]} but length is {eps['length'][i]}",
+        )
+    if n and (
+        eps["dataset_from_index"][0] != 0
+        or np.any(eps["dataset_from_index"][1:] != eps["dataset_to_index"][:-1])
+    ):
         rep.error("meta/episodes", "dataset_from_index / dataset_to_index are not contiguous from 0")
     return eps
 
 
-def _check_data(root: Path, info: dict, eps: dict, rep: FindingLog, quick: bool = False) -> dict[str, pa.Table]:
+def _check_data(
+    root: Path, info: dict, eps: dict, rep: FindingLog, quick: bool = False
+) -> dict[str, pa.Table]:
     """Read every data file; check columns, widths and per-episode frame bookkeeping. Returns the readable tables.
 
     `quick` reads only what the checks need: not gf.scene_graph, and not the fixed-size vector columns whose
@@ -166,20 +209,27 @@ def _check_data(root: Path, info: dict, eps: dict, rep: FindingLog, quick: bool 
     for rel, rows in sorted(by_file.items()):
         path = root / rel
         if not path.exists():
-            rep.error(rel, f"missing (episodes {[int(eps['episode_index'][i]) for i in rows][:5]} point to it)")
+            rep.error(
+                rel, f"missing (episodes {[int(eps['episode_index'][i]) for i in rows][:5]} point to it)"
+            )
             continue
         try:
             schema = pq.read_schema(path)
             names = list(schema.names)
             if quick:
                 keep = {S.GF_RELATION, S.GF_PRIMITIVE_INDEX, S.GF_SUBTASK_INDEX}  # range-checked per frame
-                skip = {S.GF_SCENE_GRAPH} | {n for n in names if n not in keep
-                                             and pa.types.is_fixed_size_list(schema.field(n).type)}
+                skip = {S.GF_SCENE_GRAPH} | {
+                    n for n in names if n not in keep and pa.types.is_fixed_size_list(schema.field(n).type)
+                }
                 table = pq.read_table(path, columns=[n for n in names if n not in skip])
             else:
                 table = pq.read_table(path)
         except Exception as exc:
-            rep.error(rel, f"cannot be read ({short_error(exc)}); the file is truncated or damaged, reconvert the dataset")
+            rep.error(
+                rel,
+                f"cannot be read ({short_error(exc)}); the file is truncated or damaged, reconvert the "
+                "dataset",
+            )
             continue
         tables[rel] = table
         missing = [k for k in stored if k not in names]
@@ -193,7 +243,11 @@ def _check_data(root: Path, info: dict, eps: dict, rep: FindingLog, quick: bool 
                 continue
             shape = tuple(feats[key].get("shape") or ())
             typ = schema.field(key).type
-            if len(shape) == 1 and shape[0] > 1 and feats[key].get("dtype") not in ("string", "language", "image"):
+            if (
+                len(shape) == 1
+                and shape[0] > 1
+                and feats[key].get("dtype") not in ("string", "language", "image")
+            ):
                 if pa.types.is_fixed_size_list(typ):
                     ok = typ.list_size == shape[0]
                 elif (pa.types.is_list(typ) or pa.types.is_large_list(typ)) and key in table.column_names:
@@ -203,7 +257,9 @@ def _check_data(root: Path, info: dict, eps: dict, rep: FindingLog, quick: bool 
                 else:
                     ok = False
                 if not ok:
-                    rep.error(rel, f"column {key!r} ({typ}) does not hold {shape[0]} values per frame as declared")
+                    rep.error(
+                        rel, f"column {key!r} ({typ}) does not hold {shape[0]} values per frame as declared"
+                    )
         want_rows = int(sum(eps["length"][i] for i in rows))
         if table.num_rows != want_rows:
             rep.error(rel, f"holds {table.num_rows} frames but its episodes' lengths sum to {want_rows}")
@@ -215,8 +271,12 @@ def _check_data(root: Path, info: dict, eps: dict, rep: FindingLog, quick: bool 
         ts = table.column("timestamp").to_numpy().astype(np.float64)
         bad_ts = np.flatnonzero(np.abs(ts - fi / fps) > TIMESTAMP_TOLERANCE_S)
         for j in bad_ts[:MAX_FINDINGS_PER_CHECK]:
-            rep.error(rel, f"episode {ep_col[j]} frame {fi[j]}: timestamp {ts[j]:.6f} != frame_index / fps "
-                      f"= {fi[j] / fps:.6f}", key="timestamp")
+            rep.error(
+                rel,
+                f"episode {ep_col[j]} frame {fi[j]}: timestamp {ts[j]:.6f} != frame_index / fps "
+                f"= {fi[j] / fps:.6f}",
+                key="timestamp",
+            )
         task_ix = table.column("task_index").to_numpy()
         if len(task_ix) and (task_ix.min() < 0 or task_ix.max() >= info["total_tasks"]):
             rep.error(rel, f"task_index outside 0..{info['total_tasks'] - 1}")
@@ -255,8 +315,12 @@ def _check_videos(root: Path, info: dict, eps: dict, rep: FindingLog) -> None:
         for sp in spans:
             got = (sp.end_s - sp.start_s) * fps
             if abs(got - sp.length) > SPAN_TOLERANCE_FRAMES:
-                rep.error("meta/episodes", f"episode {sp.episode}: {key} span {sp.start_s:.3f}-{sp.end_s:.3f} s "
-                          f"is {got:.1f} frames, the episode has {sp.length}", key="span")
+                rep.error(
+                    "meta/episodes",
+                    f"episode {sp.episode}: {key} span {sp.start_s:.3f}-{sp.end_s:.3f} s "
+                    f"is {got:.1f} frames, the episode has {sp.length}",
+                    key="span",
+                )
         h, w = (ft.get("shape") or [None, None])[:2]
         missing: list[str] = []
         for rel, file_spans in sorted(spans_by_file(spans).items()):
@@ -264,13 +328,19 @@ def _check_videos(root: Path, info: dict, eps: dict, rep: FindingLog) -> None:
             if not path.exists():
                 missing.append(rel)
                 if len(missing) <= MAX_FINDINGS_PER_CHECK:
-                    rep.error(rel, f"missing; episodes {[sp.episode for sp in file_spans][:5]} need it "
-                              "(restore the file or reconvert)")
+                    rep.error(
+                        rel,
+                        f"missing; episodes {[sp.episode for sp in file_spans][:5]} need it "
+                        "(restore the file or reconvert)",
+                    )
                 continue
             try:
                 frames, vh, vw = _video_frames(path)
             except Exception as exc:
-                rep.error(rel, f"cannot be decoded ({short_error(exc)}); the video is damaged, reconvert the dataset")
+                rep.error(
+                    rel,
+                    f"cannot be decoded ({short_error(exc)}); the video is damaged, reconvert the dataset",
+                )
                 continue
             if (vh, vw) != (h, w):
                 rep.error(rel, f"video is {vh}x{vw}, the feature {key!r} declares {h}x{w}")
@@ -278,8 +348,12 @@ def _check_videos(root: Path, info: dict, eps: dict, rep: FindingLog) -> None:
             if frames + SPAN_TOLERANCE_FRAMES < end:
                 rep.error(rel, f"has {frames} frames but its episodes' spans reach frame {end:.1f}")
         if len(missing) > MAX_FINDINGS_PER_CHECK:
-            rep.error(info["video_path"], f"{len(missing)} video files of {key!r} are missing in all "
-                      f"({len(missing) - MAX_FINDINGS_PER_CHECK} more not listed){missing_videos_hint(root, missing)}")
+            rep.error(
+                info["video_path"],
+                f"{len(missing)} video files of {key!r} are missing in all "
+                f"({len(missing) - MAX_FINDINGS_PER_CHECK} more not "
+                f"listed){missing_videos_hint(root, missing)}",
+            )
         elif missing:
             hint = missing_videos_hint(root, missing)
             if hint:
@@ -293,8 +367,10 @@ def missing_videos_hint(root: Path, missing: list[str]) -> str:
     for candidate in sorted(root.rglob(name))[:50]:
         rel = candidate.relative_to(root)
         if feature_dir in rel.parts or len(missing) == 1:
-            return (f"; a file of that name is at {rel.as_posix()}, but meta/info.json's video_path is "
-                    f"{_video_template(root)!r}: move the videos there or fix video_path")
+            return (
+                f"; a file of that name is at {rel.as_posix()}, but meta/info.json's video_path is "
+                f"{_video_template(root)!r}: move the videos there or fix video_path"
+            )
     return ""
 
 
@@ -308,14 +384,20 @@ def _video_template(root: Path) -> str:
 def _check_stats(root: Path, info: dict, rep: FindingLog) -> None:
     path = root / "meta" / "stats.json"
     if not path.exists():
-        rep.warning("meta/stats.json", "missing; policies need it for normalization "
-                    "(lerobot-edit-dataset --operation.type recompute_stats)")
+        rep.warning(
+            "meta/stats.json",
+            "missing; policies need it for normalization "
+            "(lerobot-edit-dataset --operation.type recompute_stats)",
+        )
         return
     try:
         stats = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as exc:
-        rep.error("meta/stats.json", f"cannot be read ({short_error(exc)}); recompute it with lerobot-edit-dataset "
-                  "--operation.type recompute_stats")
+        rep.error(
+            "meta/stats.json",
+            f"cannot be read ({short_error(exc)}); recompute it with lerobot-edit-dataset "
+            "--operation.type recompute_stats",
+        )
         return
     _check_input_spread(stats, info, rep)
 
@@ -328,15 +410,24 @@ def _check_input_spread(stats: dict, info: dict, rep: FindingLog) -> None:
     for c in tiny_spread(stats, info.get("features"), below=RESOLUTION):
         by_feature[c.feature].append(c.name)
     for feature, names in by_feature.items():
-        rep.warning("meta/stats.json", f"{feature}: {', '.join(names)} have a std below {RESOLUTION:g} (their "
-                    "resolution in m / rad), so a policy normalizing them by it sees a 1 mm or 1 mrad change as "
-                    "10 or more std; GF-VLA floors them itself (--policy.input_std_floor), for other policies "
-                    "train on the view 'gfvla guard-stats DATA --out VIEW' writes", key=f"spread:{feature}")
+        rep.warning(
+            "meta/stats.json",
+            f"{feature}: {', '.join(names)} have a std below {RESOLUTION:g} (their "
+            "resolution in m / rad), so a policy normalizing them by it sees a 1 mm or 1 mrad change as "
+            "10 or more std; GF-VLA floors them itself (--policy.input_std_floor), for other policies "
+            "train on the view 'gfvla guard-stats DATA --out VIEW' writes",
+            key=f"spread:{feature}",
+        )
 
 
 def _check_language(info: dict, tables: dict[str, pa.Table], rep: FindingLog) -> None:
-    from lerobot.datasets.language import (EVENT_ONLY_STYLES, LANGUAGE_EVENTS, LANGUAGE_PERSISTENT,
-                                           PERSISTENT_STYLES, validate_camera_field)
+    from lerobot.datasets.language import (
+        EVENT_ONLY_STYLES,
+        LANGUAGE_EVENTS,
+        LANGUAGE_PERSISTENT,
+        PERSISTENT_STYLES,
+        validate_camera_field,
+    )
 
     feats = info["features"]
     fps = info["fps"]
@@ -352,22 +443,31 @@ def _check_language(info: dict, tables: dict[str, pa.Table], rep: FindingLog) ->
                 if e not in first:
                     first[e] = r
                     for row in r or []:
-                        _check_language_row(rel, e, row, PERSISTENT_STYLES, (lengths[e] - 1) / fps, rep,
-                                            validate_camera_field)
+                        _check_language_row(
+                            rel, e, row, PERSISTENT_STYLES, (lengths[e] - 1) / fps, rep, validate_camera_field
+                        )
                 elif r != first[e]:
-                    rep.error(rel, f"episode {e}: language_persistent differs between frames; it must be the same "
-                              "list on every frame of an episode", key="lang_const")
+                    rep.error(
+                        rel,
+                        f"episode {e}: language_persistent differs between frames; it must be the same "
+                        "list on every frame of an episode",
+                        key="lang_const",
+                    )
         if LANGUAGE_EVENTS in feats and LANGUAGE_EVENTS in table.column_names:
             ep = table.column("episode_index").to_pylist()
             for e, r in zip(ep, table.column(LANGUAGE_EVENTS).to_pylist()):
                 for row in r or []:
-                    _check_language_row(rel, e, row, EVENT_ONLY_STYLES | {None}, None, rep, validate_camera_field)
+                    _check_language_row(
+                        rel, e, row, EVENT_ONLY_STYLES | {None}, None, rep, validate_camera_field
+                    )
 
 
 def _check_language_row(rel, e, row, styles, max_t, rep: FindingLog, validate_camera_field) -> None:
     style = row.get("style")
     if style not in styles:
-        rep.error(rel, f"episode {e}: language row style {style!r} does not belong in this column", key="lang")
+        rep.error(
+            rel, f"episode {e}: language row style {style!r} does not belong in this column", key="lang"
+        )
     if not row.get("role"):
         rep.error(rel, f"episode {e}: language row without a role", key="lang")
     if row.get("content") is None and not row.get("tool_calls"):
@@ -380,25 +480,29 @@ def _check_language_row(rel, e, row, styles, max_t, rep: FindingLog, validate_ca
     if max_t is not None:
         t = row.get("timestamp")
         if t is None or not (-TIMESTAMP_TOLERANCE_S <= t <= max_t + TIMESTAMP_TOLERANCE_S):
-            rep.error(rel, f"episode {e}: language row timestamp {t} is outside the episode (0..{max_t:.3f} s)",
-                      key="lang")
+            rep.error(
+                rel,
+                f"episode {e}: language row timestamp {t} is outside the episode (0..{max_t:.3f} s)",
+                key="lang",
+            )
 
 
-# ----------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 
 
 VALIDATION_LEVELS = ("full", "quick")
 
 
-def validate_dataset(root: str | Path, check_videos: bool = True, level: str = "full",
-                     deep: bool = False) -> list[Finding]:
+def validate_dataset(
+    root: str | Path, check_videos: bool = True, level: str = "full", deep: bool = False
+) -> list[Finding]:
     """All findings for the dataset at `root` (empty when it is sound).
 
     level "full" checks everything; "quick" (what `gfvla convert` runs on its output, whose frames the writer
-    built) skips reading gf.scene_graph against its JSON Schema and reading fixed-size vector columns (their width
-    is in the parquet schema); every metadata, bookkeeping, constant, index and episode-column check remains.
-    Videos (`check_videos`): the codec of every file against info.json, and the first and last frame of every
-    episode's span decoded; `deep` decodes every frame instead."""
+    built) skips reading gf.scene_graph against its JSON Schema and reading fixed-size vector columns (their
+    width is in the parquet schema); every metadata, bookkeeping, constant, index and episode-column check
+    remains. Videos (`check_videos`): the codec of every file against info.json, and the first and last frame
+    of every episode's span decoded; `deep` decodes every frame instead."""
     if level not in VALIDATION_LEVELS:
         raise GfvlaError(f"validation level {level!r}: use one of {VALIDATION_LEVELS}")
     quick = level == "quick"

@@ -41,7 +41,9 @@ class FindingLog:
             if n > MAX_FINDINGS_PER_CHECK:
                 return
             if n == MAX_FINDINGS_PER_CHECK:
-                f = Finding(f.path, f.message + " (further findings of this kind in this file not shown)", f.severity)
+                f = Finding(
+                    f.path, f.message + " (further findings of this kind in this file not shown)", f.severity
+                )
         self.findings.append(f)
 
 

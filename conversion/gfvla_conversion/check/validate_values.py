@@ -27,7 +27,11 @@ class Reporter(Protocol):
 def column_matrix(column: pa.ChunkedArray) -> np.ndarray:
     """A numeric column (scalars, lists or fixed-size lists) as a float64 (rows, width) array."""
     arr = column.combine_chunks() if isinstance(column, pa.ChunkedArray) else column
-    if pa.types.is_list(arr.type) or pa.types.is_large_list(arr.type) or pa.types.is_fixed_size_list(arr.type):
+    if (
+        pa.types.is_list(arr.type)
+        or pa.types.is_large_list(arr.type)
+        or pa.types.is_fixed_size_list(arr.type)
+    ):
         flat = arr.flatten().to_numpy(zero_copy_only=False).astype(np.float64)
         return flat.reshape(len(arr), -1) if len(arr) else np.zeros((0, 1))
     return arr.to_numpy(zero_copy_only=False).astype(np.float64).reshape(-1, 1)
@@ -40,8 +44,13 @@ def check_values(rel: str, info: dict, table: pa.Table, rep: Reporter) -> None:
         return
     ep = table.column("episode_index").to_numpy()
     fi = table.column("frame_index").to_numpy()
-    floats = [k for k, ft in feats.items() if k in table.column_names and str(ft.get("dtype", "")).startswith("float")
-              and (k in FINITE_COLUMNS or k.startswith("observation."))]
+    floats = [
+        k
+        for k, ft in feats.items()
+        if k in table.column_names
+        and str(ft.get("dtype", "")).startswith("float")
+        and (k in FINITE_COLUMNS or k.startswith("observation."))
+    ]
     for key in floats:
         if key in INFORMATION_COLUMNS:
             continue
@@ -51,9 +60,13 @@ def check_values(rel: str, info: dict, table: pa.Table, rep: Reporter) -> None:
             j = int(bad[0])
             col = int(np.flatnonzero(~np.isfinite(x[j]))[0])
             name = _name(feats[key], col)
-            rep.error(rel, f"{key} is NaN/inf in {len(bad)} frame(s), first episode {ep[j]} frame {fi[j]} "
-                      f"({name}); policies normalize it, so the dataset would train on NaN: fix or drop those "
-                      "frames and reconvert", key=f"finite:{key}")
+            rep.error(
+                rel,
+                f"{key} is NaN/inf in {len(bad)} frame(s), first episode {ep[j]} frame {fi[j]} "
+                f"({name}); policies normalize it, so the dataset would train on NaN: fix or drop those "
+                "frames and reconvert",
+                key=f"finite:{key}",
+            )
     for key in INFORMATION_COLUMNS:
         if key not in table.column_names or key not in feats:
             continue
@@ -63,9 +76,13 @@ def check_values(rel: str, info: dict, table: pa.Table, rep: Reporter) -> None:
         if len(bad):
             j = int(bad[0])
             col = int(np.flatnonzero(~ok[j])[0])
-            rep.error(rel, f"{key} holds {x[j, col]!r} in {len(bad)} frame(s), first episode {ep[j]} frame {fi[j]} "
-                      f"({_name(feats[key], col)}); the schema allows only values >= 0 or the undefined "
-                      f"sentinel {S.UNDEFINED:g}", key=f"info:{key}")
+            rep.error(
+                rel,
+                f"{key} holds {x[j, col]!r} in {len(bad)} frame(s), first episode {ep[j]} frame {fi[j]} "
+                f"({_name(feats[key], col)}); the schema allows only values >= 0 or the undefined "
+                f"sentinel {S.UNDEFINED:g}",
+                key=f"info:{key}",
+            )
 
 
 def _name(feature: dict, col: int) -> str:

@@ -73,8 +73,16 @@ def all_frame_times(path: Path) -> np.ndarray:
     return np.asarray(times, dtype=np.float64)
 
 
-def check_file(rel: str, path: Path, key: str, declared_codec: str | None, spans: list[EpisodeVideoSpan],
-               fps: int, rep: Reporter, deep: bool) -> None:
+def check_file(
+    rel: str,
+    path: Path,
+    key: str,
+    declared_codec: str | None,
+    spans: list[EpisodeVideoSpan],
+    fps: int,
+    rep: Reporter,
+    deep: bool,
+) -> None:
     """Codec and decodable frames of one video file holding the given episode spans."""
     try:
         codec = file_codec(path)
@@ -82,16 +90,22 @@ def check_file(rel: str, path: Path, key: str, declared_codec: str | None, spans
         rep.error(rel, f"cannot be opened ({short_error(exc)}); the video is damaged, reconvert the dataset")
         return
     if declared_codec and codec != declared_codec:
-        rep.error(rel, f"holds {codec} video but meta/info.json declares video.codec {declared_codec!r} for {key!r}; "
-                  f"re-encode the file to {declared_codec} or set the feature's video.codec to {codec!r}")
+        rep.error(
+            rel,
+            f"holds {codec} video but meta/info.json declares video.codec {declared_codec!r} for {key!r}; "
+            f"re-encode the file to {declared_codec} or set the feature's video.codec to {codec!r}",
+        )
     if deep:
         times = all_frame_times(path)
         for sp in spans:
             n = int(np.count_nonzero((times >= sp.start_s - 0.5 / fps) & (times < sp.end_s - 0.5 / fps)))
             if n != sp.length:
-                rep.error(rel, f"episode {sp.episode}: {n} of its {sp.length} frames decode in {key}'s span "
-                          f"{sp.start_s:.3f}-{sp.end_s:.3f} s; the video is truncated or damaged, reconvert",
-                          key=f"deep:{key}")
+                rep.error(
+                    rel,
+                    f"episode {sp.episode}: {n} of its {sp.length} frames decode in {key}'s span "
+                    f"{sp.start_s:.3f}-{sp.end_s:.3f} s; the video is truncated or damaged, reconvert",
+                    key=f"deep:{key}",
+                )
         return
     targets: list[tuple[EpisodeVideoSpan, str, float]] = []
     for sp in spans:
@@ -104,9 +118,12 @@ def check_file(rel: str, path: Path, key: str, declared_codec: str | None, spans
         return
     for (sp, which, t), good in zip(targets, ok):
         if not good:
-            rep.error(rel, f"episode {sp.episode}: its {which} frame (t={t:.3f} s) of {key} does not decode; the "
-                      "video is truncated or damaged (gfvla validate --deep decodes every frame), reconvert",
-                      key=f"decode:{key}")
+            rep.error(
+                rel,
+                f"episode {sp.episode}: its {which} frame (t={t:.3f} s) of {key} does not decode; the "
+                "video is truncated or damaged (gfvla validate --deep decodes every frame), reconvert",
+                key=f"decode:{key}",
+            )
 
 
 def check_decoding(root: Path, info: dict, eps: dict, rep: Reporter, deep: bool = False) -> None:
@@ -117,7 +134,7 @@ def check_decoding(root: Path, info: dict, eps: dict, rep: Reporter, deep: bool 
         if spans is None:
             continue  # reported by the span checks
         declared = (ft.get("info") or {}).get("video.codec")
-        for rel, spans in sorted(spans_by_file(spans).items()):
+        for rel, file_spans in sorted(spans_by_file(spans).items()):
             path = root / rel
             if path.exists():
-                check_file(rel, path, key, declared, spans, fps, rep, deep)
+                check_file(rel, path, key, declared, file_spans, fps, rep, deep)

@@ -9,8 +9,8 @@ from typing import Any
 
 
 def atomic_write_json(path: Path, data: Any, sync: bool = True) -> None:
-    """Write `data` to a temporary file beside `path`, then rename it over `path`; `sync` flushes it to disk first
-    (off for files that only feed progress bars)."""
+    """Write `data` to a temporary file beside `path`, then rename it over `path`; `sync` flushes it to disk
+    first (off for files that only feed progress bars)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "w") as fh:

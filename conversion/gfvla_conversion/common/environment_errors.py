@@ -1,12 +1,13 @@
 """Failures of the machine rather than of a source: a full disk, a read-only or unwritable output.
 
-Such a failure must stop a conversion (every later source would fail the same way) and must never be reported as
-a bad source. Libraries do not always let the `OSError` through: LeRobot's image writer logs and swallows it (the
-truncated PNG then fails to decode as `UnidentifiedImageError`), its streaming encoder re-raises it as a
-`RuntimeError` carrying only the message, pyarrow raises `OSError` without an errno. So a failure is classified
-by (1) an `OSError` with one of `ERRNOS` anywhere in the exception's cause/context chain, (2) the operating
-system's message for one of them anywhere in that chain's text, and, where neither says so, (3) a probe: a small
-file written and synced in the output directory, which fails the same way when the disk is full or read-only.
+Such a failure must stop a conversion (every later source would fail the same way) and must never be reported
+as a bad source. Libraries do not always let the `OSError` through: LeRobot's image writer logs and swallows
+it (the truncated PNG then fails to decode as `UnidentifiedImageError`), its streaming encoder re-raises it as
+a `RuntimeError` carrying only the message, pyarrow raises `OSError` without an errno. So a failure is
+classified by (1) an `OSError` with one of `ERRNOS` anywhere in the exception's cause/context chain, (2) the
+operating system's message for one of them anywhere in that chain's text, and, where neither says so, (3) a
+probe: a small file written and synced in the output directory, which fails the same way when the disk is full
+or read-only.
 """
 
 from __future__ import annotations
@@ -77,7 +78,7 @@ def probe_writable(directory: Path, size: int = PROBE_BYTES) -> tuple[int, str] 
             block = b"\0" * (1 << 20)
             left = size
             while left > 0:
-                left -= os.write(fd, block[:min(left, len(block))])
+                left -= os.write(fd, block[: min(left, len(block))])
             os.fsync(fd)
         finally:
             os.close(fd)
@@ -96,8 +97,8 @@ def probe_writable(directory: Path, size: int = PROBE_BYTES) -> tuple[int, str] 
 def classify(exc: BaseException, output_dir: Path, probe: bool | None = None) -> EnvironmentFailure | None:
     """The `EnvironmentFailure` that `exc` really is (see the module docstring), or None for any other error.
 
-    `probe` (default: only for errors that are not a `GfvlaError`, i.e. not one of the readers' own verdicts on a
-    source) also writes the probe file when the exception itself names no machine failure."""
+    `probe` (default: only for errors that are not a `GfvlaError`, i.e. not one of the readers' own verdicts
+    on a source) also writes the probe file when the exception itself names no machine failure."""
     if isinstance(exc, EnvironmentFailure):
         return exc
     found = environment_errno(exc)
@@ -122,5 +123,7 @@ def describe(code: int, output_dir: Path, filename: str | None = None) -> str:
         fix = "write to a writable file system"
     else:
         fix = "fix the permissions"
-    return f"{output_dir}: {what}{at}; the run stopped and no source was marked bad: {fix} and rerun the same " \
-           "command with --resume"
+    return (
+        f"{output_dir}: {what}{at}; the run stopped and no source was marked bad: {fix} and rerun the same "
+        "command with --resume"
+    )

@@ -1,16 +1,17 @@
 """The converters' common intermediate: one source recording, aligned onto a constant-fps grid.
 
 Readers (`trials` for ROS 2 bags, `demos` for demonstration folders with a perception back-end) produce a
-`SourceEpisode`; the dataset writer enriches it with the engine (features, graphs, segments, plan) and writes it
-through `LeRobotDataset.add_frame`. Images stay lazy (`FrameSource`): an episode is held decoded in RAM only where a reader keeps its
-frames for the writer within a fixed budget (`demo_frames.KeptFrames`).
+`SourceEpisode`; the dataset writer enriches it with the engine (features, graphs, segments, plan) and writes
+it through `LeRobotDataset.add_frame`. Images stay lazy (`FrameSource`): an episode is held decoded in RAM
+only where a reader keeps its frames for the writer within a fixed budget (`demo_frames.KeptFrames`).
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterator, Protocol
+from typing import Protocol
 
 import numpy as np
 
@@ -45,7 +46,9 @@ class CameraCalibration:
     # Camera pose in the world (OpenCV camera frame); None = unknown (stored as null, never guessed as identity).
     T_world_camera: np.ndarray | None = None
     depth_scale_m: float = 0.001
-    extrinsics: str = "given"  # where T_world_camera came from: calibration.json, topic map, /tf_static, unknown
+    extrinsics: str = (
+        "given"  # where T_world_camera came from: calibration.json, topic map, /tf_static, unknown
+    )
 
     @property
     def K(self) -> np.ndarray:
@@ -54,8 +57,10 @@ class CameraCalibration:
     def world_from_camera(self, where: str) -> np.ndarray:
         """T_world_camera, or a one-line error naming `where` when the extrinsics are unknown."""
         if self.T_world_camera is None:
-            raise GfvlaError(f"{where}: the camera's pose in the world (T_world_camera) is unknown; add it to the "
-                             "calibration (calibration.json, the topic map's T_world_camera or /tf_static)")
+            raise GfvlaError(
+                f"{where}: the camera's pose in the world (T_world_camera) is unknown; add it to the "
+                "calibration (calibration.json, the topic map's T_world_camera or /tf_static)"
+            )
         return self.T_world_camera
 
 
@@ -84,12 +89,14 @@ class SourceEpisode:
     cameras: dict[str, FrameSource] = field(default_factory=dict)
     depth: dict[str, FrameSource] = field(default_factory=dict)  # HxW uint16 millimetres
     calibration: dict[str, CameraCalibration] = field(default_factory=dict)
-    perception: str = ""  # back-end name for demos ("aruco", "mediapipe+aruco", "tracks", ...); "poses" for trials
+    perception: str = (
+        ""  # back-end name for demos ("aruco", "mediapipe+aruco", "tracks", ...); "poses" for trials
+    )
     alignment: list[StreamAlignment] = field(default_factory=list)
     detection_rate: dict[str, float] = field(default_factory=dict)  # per entity, fraction of frames detected
     metadata: dict = field(default_factory=dict)  # success, events, task, seed ... as recorded
-    # When the dataset's rate is below the source rate (`gfvla_conversion.readers.timebase`): `tracks` stay on the source
-    # grid so the engine's windows keep their samples, and frame k of the dataset is tracks frame
+    # When the dataset's rate is below the source rate (`gfvla_conversion.readers.timebase`): `tracks` stay on
+    # the source grid so the engine's windows keep their samples, and frame k of the dataset is tracks frame
     # analysis_frames[k]. None: `tracks` are on the dataset's grid.
     analysis_frames: np.ndarray | None = None
 

@@ -45,8 +45,11 @@ class WriteFailure(GfvlaError):
     """Writing a good source's episode failed (not the source's fault): the run stops, --resume continues it."""
 
     def __init__(self, source: str, exc: BaseException | None = None, message: str | None = None):
-        super().__init__(message or f"{source}: writing its episode failed with {one_line(exc)}; the run "
-                                    "stopped and kept its state: rerun the same command with --resume")
+        super().__init__(
+            message
+            or f"{source}: writing its episode failed with {one_line(exc)}; the run "
+            "stopped and kept its state: rerun the same command with --resume"
+        )
 
     def __reduce__(self):  # crosses process boundaries (the ranks child hands its error to the parent)
         return type(self), ("", None, str(self))

@@ -1,16 +1,18 @@
 """Work ahead of the consumer in background threads: the next source while the current one is written
 (`prefetched`), and the next frames of a camera stream while the current one is processed (`read_ahead`).
 
-Reading a demo is mostly perception (video decoding, ArUco detection, PnP) and writing is mostly video encoding;
-both run in C code that releases the GIL, so on two cores they overlap. Results come back in order; an exception
-raised while reading an item is re-raised when that item is taken, so error handling is the caller's as before.
+Reading a demo is mostly perception (video decoding, ArUco detection, PnP) and writing is mostly video
+encoding; both run in C code that releases the GIL, so on two cores they overlap. Results come back in order;
+an exception raised while reading an item is re-raised when that item is taken, so error handling is the
+caller's as before.
 """
 
 from __future__ import annotations
 
 import queue
 import threading
-from typing import Callable, Iterable, Iterator, TypeVar
+from collections.abc import Callable, Iterable, Iterator
+from typing import TypeVar
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -21,12 +23,13 @@ class _Failed:
         self.exc = exc
 
 
-def prefetched(items: Iterable[T], read: Callable[[T], R]) -> Iterator[tuple[T, Callable[[], R]]]:
-    """Yield `(item, take)` in order, where `take()` returns `read(item)` or raises what it raised; `read` of the
-    next item runs in a background thread meanwhile. Closing the generator early (use `contextlib.closing`, so that
-    an exception closes it at once) waits for the read in progress to end: a thread still inside native code when
-    the interpreter exits is killed there, and in C++ code that catches everything (OpenCV, LLVM) that aborts the
-    process (`FATAL: exception not rethrown`) instead of letting it exit with its message."""
+def prefetched[T, R](items: Iterable[T], read: Callable[[T], R]) -> Iterator[tuple[T, Callable[[], R]]]:
+    """Yield `(item, take)` in order, where `take()` returns `read(item)` or raises what it raised; `read` of
+    the next item runs in a background thread meanwhile. Closing the generator early (use
+    `contextlib.closing`, so that an exception closes it at once) waits for the read in progress to end: a
+    thread still inside native code when the interpreter exits is killed there, and in C++ code that catches
+    everything (OpenCV, LLVM) that aborts the process (`FATAL: exception not rethrown`) instead of letting it
+    exit with its message."""
     items = list(items)
     results: queue.Queue = queue.Queue(maxsize=1)
     stop = threading.Event()
@@ -66,7 +69,7 @@ def prefetched(items: Iterable[T], read: Callable[[T], R]) -> Iterator[tuple[T, 
 _END = object()
 
 
-def read_ahead(frames: Iterable[T], depth: int = 8) -> Iterator[T]:
+def read_ahead[T](frames: Iterable[T], depth: int = 8) -> Iterator[T]:
     """Iterate `frames` with a background thread keeping up to `depth` items decoded ahead of the consumer.
 
     For camera streams: decoding (PyAV, OpenCV's imread/imdecode) releases the GIL, so it runs beside the

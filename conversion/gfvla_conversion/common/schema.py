@@ -6,8 +6,8 @@ One place decides every column name and shape, so the writer, the validator and 
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from dataclasses import dataclass, field
-from typing import Iterable
 
 from gfvla_conversion.common.episode import DUAL_ARM_NAMES
 from gfvla_data.errors import GfvlaError
@@ -44,16 +44,33 @@ GF_PROVENANCE = "gf.provenance"
 GF_STRING_COLUMNS = (GF_SCENE_GRAPH, GF_PLAN, GF_SEGMENTS, GF_PROVENANCE)
 # Written once per episode and repeated on every frame (the DROID pattern: every LeRobot tool keeps them).
 GF_EPISODE_CONSTANT = (GF_PLAN, GF_SEGMENTS, GF_PROVENANCE)
-# The engine's numeric columns (episode_rows.graph_columns), which the writer sets after LeRobot's finalize with
-# the statistics LeRobot's own functions compute for them.
-ENGINE_NUMERIC_COLUMNS = (ENV_STATE, GRAPH_ENCODING, GF_ENTROPY, GF_MI, GF_HO_DISTANCE, GF_OO_DISTANCE,
-                          GF_OO_DISTANCE_ENTROPY, GF_RELATION, GF_PRIMITIVE_INDEX, GF_SUBTASK_INDEX)
+# The engine's numeric columns (episode_rows.graph_columns), which the writer sets after LeRobot's finalize
+# with the statistics LeRobot's own functions compute for them.
+ENGINE_NUMERIC_COLUMNS = (
+    ENV_STATE,
+    GRAPH_ENCODING,
+    GF_ENTROPY,
+    GF_MI,
+    GF_HO_DISTANCE,
+    GF_OO_DISTANCE,
+    GF_OO_DISTANCE_ENTROPY,
+    GF_RELATION,
+    GF_PRIMITIVE_INDEX,
+    GF_SUBTASK_INDEX,
+)
 
-# Episode-level columns of meta/episodes, derived from the per-frame constants (re-applied by `gfvla restore-meta`
-# after `lerobot-edit-dataset delete_episodes / split`, which drop them).
+# Episode-level columns of meta/episodes, derived from the per-frame constants (re-applied by `gfvla
+# restore-meta` after `lerobot-edit-dataset delete_episodes / split`, which drop them).
 EP_COLUMNS = (
-    "gf.schema", "gf.kind", "gf.source", "gf.source_sha256", "gf.perception", "gf.success",
-    "gf.num_subtasks", "gf.num_primitives", "gf.plan",
+    "gf.schema",
+    "gf.kind",
+    "gf.source",
+    "gf.source_sha256",
+    "gf.perception",
+    "gf.success",
+    "gf.num_subtasks",
+    "gf.num_primitives",
+    "gf.plan",
 )
 
 # Undefined information values (a window without a valid sample) are stored as this sentinel instead of NaN:
@@ -90,13 +107,17 @@ class Roster:
     def __post_init__(self) -> None:
         names = [e.name for e in self.entities]
         if not self.hands or not self.objects:
-            raise GfvlaError(f"roster {names}: needs at least one hand and one object; list them under 'entities:'")
+            raise GfvlaError(
+                f"roster {names}: needs at least one hand and one object; list them under 'entities:'"
+            )
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
             raise GfvlaError(f"roster: entity name(s) {dup} appear twice; give every entity one unique name")
         bad = [n for n in names if "/" in n]
         if bad:
-            raise GfvlaError(f"roster: entity name(s) {bad} contain '/'; LeRobot feature names cannot hold it")
+            raise GfvlaError(
+                f"roster: entity name(s) {bad} contain '/'; LeRobot feature names cannot hold it"
+            )
 
     @property
     def entities(self) -> tuple[RosterEntity, ...]:
@@ -125,7 +146,7 @@ class Roster:
         }
 
     @classmethod
-    def from_dict(cls, d: dict) -> "Roster":
+    def from_dict(cls, d: dict) -> Roster:
         return cls(
             hands=tuple(RosterEntity(e["name"], "hand", e.get("label", "hand")) for e in d["hands"]),
             objects=tuple(RosterEntity(e["name"], "object", e.get("label", e["name"])) for e in d["objects"]),
@@ -133,7 +154,9 @@ class Roster:
         )
 
     @classmethod
-    def union(cls, sources: Iterable[tuple[str, Iterable[Entity]]], max_entities: int | None = None) -> "Roster":
+    def union(
+        cls, sources: Iterable[tuple[str, Iterable[Entity]]], max_entities: int | None = None
+    ) -> Roster:
         """The union of the entities of several sources (`(where, entities)` each), in first-seen order; an
         entity keeps the label it was first seen with. One name that is a hand in one source and an object in
         another is refused."""
@@ -142,15 +165,20 @@ class Roster:
             for e in entities:
                 prev = seen.get(e.name)
                 if prev is not None and prev[0].kind != e.kind:
-                    raise GfvlaError(f"{where}: entity {e.name!r} is a {e.kind} here but a {prev[0].kind} in "
-                                     f"{prev[1]}; rename one of them or pass --entities")
+                    raise GfvlaError(
+                        f"{where}: entity {e.name!r} is a {e.kind} here but a {prev[0].kind} in "
+                        f"{prev[1]}; rename one of them or pass --entities"
+                    )
                 seen.setdefault(e.name, (RosterEntity(e.name, e.kind, e.label), where))
         ents = [e for e, _ in seen.values()]
-        return cls(hands=tuple(e for e in ents if e.kind == "hand"),
-                   objects=tuple(e for e in ents if e.kind == "object"), max_entities=max_entities)
+        return cls(
+            hands=tuple(e for e in ents if e.kind == "hand"),
+            objects=tuple(e for e in ents if e.kind == "object"),
+            max_entities=max_entities,
+        )
 
     @classmethod
-    def from_tracks(cls, *tracks: Tracks, max_entities: int | None = None) -> "Roster":
+    def from_tracks(cls, *tracks: Tracks, max_entities: int | None = None) -> Roster:
         """The union of the entities of some tracks, in first-seen order."""
         return cls.union(((str(tr.source), tr.entities) for tr in tracks), max_entities=max_entities)
 
@@ -210,12 +238,21 @@ def build_features(spec: DatasetSpec) -> dict[str, dict]:
     visual = "video" if spec.use_videos else "image"
     for cam in spec.cameras:
         if "/" in cam.name or not cam.name:
-            raise GfvlaError(f"camera name {cam.name!r}: must be non-empty without '/'; rename it in the recipe")
-        feats[cam.key] = {"dtype": visual, "shape": (cam.height, cam.width, 3),
-                          "names": ["height", "width", "channels"]}
+            raise GfvlaError(
+                f"camera name {cam.name!r}: must be non-empty without '/'; rename it in the recipe"
+            )
+        feats[cam.key] = {
+            "dtype": visual,
+            "shape": (cam.height, cam.width, 3),
+            "names": ["height", "width", "channels"],
+        }
         if cam.depth:
-            feats[cam.depth_key] = {"dtype": visual, "shape": (cam.height, cam.width, 1),
-                                    "names": ["height", "width", "channels"], "info": {"is_depth_map": True}}
+            feats[cam.depth_key] = {
+                "dtype": visual,
+                "shape": (cam.height, cam.width, 1),
+                "names": ["height", "width", "channels"],
+                "info": {"is_depth_map": True},
+            }
     feats[STATE] = _vec("float32", list(DUAL_ARM_NAMES))
     feats[ACTION] = _vec("float32", list(DUAL_ARM_NAMES))
     feats[ENV_STATE] = _vec("float32", [f"{o}.{f}" for o in r.object_names for f in POSE_FIELDS])

@@ -1,10 +1,11 @@
 """The Hub dataset card of a gfvla dataset: what gfvla added, in words and in figures read from the dataset itself.
 
-`read_card_facts(root)` reads a finalized LeRobot v3.0 dataset (info.json, tasks, and the per-frame gf.* constants
-and codes of data/*.parquet, one file at a time); `card_description(facts)` renders the gfvla part of the card as
-Markdown. The card itself is LeRobot's (`create_lerobot_dataset_card`, the template `push_to_hub` uses): gfvla's
-text goes into its `dataset_description`, the paper and its BibTeX into `paper` / `citation_bibtex`, and `gfvla`
-joins LeRobot's tags. A dataset without gfvla columns gets LeRobot's card plus a line saying it has none.
+`read_card_facts(root)` reads a finalized LeRobot v3.0 dataset (info.json, tasks, and the per-frame gf.*
+constants and codes of data/*.parquet, one file at a time); `card_description(facts)` renders the gfvla part
+of the card as Markdown. The card itself is LeRobot's (`create_lerobot_dataset_card`, the template
+`push_to_hub` uses): gfvla's text goes into its `dataset_description`, the paper and its BibTeX into `paper` /
+`citation_bibtex`, and `gfvla` joins LeRobot's tags. A dataset without gfvla columns gets LeRobot's card plus
+a line saying it has none.
 """
 
 from __future__ import annotations
@@ -25,8 +26,10 @@ from gfvla_dataset import DatasetFiles
 
 GFVLA_TAGS = ("gfvla", "scene-graph", "information-theory", "behavior-tree")
 PAPER = "[arXiv:2508.05342](https://arxiv.org/abs/2508.05342)"
-PAPER_TITLE = ("Information-Theoretic Graph Fusion with Vision-Language-Action Model for Policy Reasoning and Dual "
-               "Robotic Control")
+PAPER_TITLE = (
+    "Information-Theoretic Graph Fusion with Vision-Language-Action Model for Policy Reasoning and Dual "
+    "Robotic Control"
+)
 CITATION_BIBTEX = """@misc{li2025gfvla,
   title         = {Information-Theoretic Graph Fusion with Vision-Language-Action Model for Policy Reasoning and Dual Robotic Control},
   author        = {Shunlei Li and Longsen Gao and Jin Wang and Chang Che and Xi Xiao and Jiuwen Cao and Yingbai Hu and Hamid Reza Karimi},
@@ -41,34 +44,78 @@ RELATION_LABELS = {0: "none", 1: "coupled_motion", 2: "docked", 3: "e_oo", 4: "t
 
 # (units, meaning) of every column gfvla writes or relies on; docs/dataset_schema.md says the same at length.
 COLUMN_DOCS: dict[str, tuple[str, str]] = {
-    S.STATE: ("m, rad, gripper 0..1", "per arm (left first) x, y, z, roll, pitch, yaw, gripper (1 = open); demos: "
-                                      "the hands' poses"),
-    S.ACTION: ("m, rad, gripper 0..1", "same layout as the state: the commanded target (trials) or the next "
-                                       "frame's state (demos)"),
-    S.ENV_STATE: ("m, rad", "per object x, y, z, roll, pitch, yaw (world/table frame); a masked object reads 0, "
-                            "its validity is in observation.scene_graph"),
-    S.GRAPH_ENCODING: ("mixed (see layout)", "the frame's scene graph as a fixed-size float vector: per entity "
-                                             "pose, validity and kind, then one adjacency matrix per relation"),
-    S.GF_SCENE_GRAPH: ("JSON", "the frame's scene graph (schema gfvla.scene_graph/1): nodes with poses, edges with "
-                               "relation and hand-object mutual information"),
-    S.GF_ENTROPY: ("nats", "per entity and axis: Shannon entropy of the quantized position over the sliding window"),
-    S.GF_MI: ("nats", "per hand-object pair: mutual information of their quantized positions, summed over axes"),
+    S.STATE: (
+        "m, rad, gripper 0..1",
+        "per arm (left first) x, y, z, roll, pitch, yaw, gripper (1 = open); demos: the hands' poses",
+    ),
+    S.ACTION: (
+        "m, rad, gripper 0..1",
+        "same layout as the state: the commanded target (trials) or the next frame's state (demos)",
+    ),
+    S.ENV_STATE: (
+        "m, rad",
+        "per object x, y, z, roll, pitch, yaw (world/table frame); a masked object reads 0, "
+        "its validity is in observation.scene_graph",
+    ),
+    S.GRAPH_ENCODING: (
+        "mixed (see layout)",
+        "the frame's scene graph as a fixed-size float vector: per entity "
+        "pose, validity and kind, then one adjacency matrix per relation",
+    ),
+    S.GF_SCENE_GRAPH: (
+        "JSON",
+        "the frame's scene graph (schema gfvla.scene_graph/1): nodes with poses, edges with "
+        "relation and hand-object mutual information",
+    ),
+    S.GF_ENTROPY: (
+        "nats",
+        "per entity and axis: Shannon entropy of the quantized position over the sliding window",
+    ),
+    S.GF_MI: (
+        "nats",
+        "per hand-object pair: mutual information of their quantized positions, summed over axes",
+    ),
     S.GF_HO_DISTANCE: ("m", "per hand-object pair: window-mean distance"),
-    S.GF_OO_DISTANCE: ("m", "per object pair (full matrix, row-major, symmetric, diagonal 0): window-mean distance"),
-    S.GF_OO_DISTANCE_ENTROPY: ("nats", "per object pair: entropy of the quantized object-object distance over the "
-                                       "window"),
-    S.GF_RELATION: ("codes", "per hand: ho_relation, ho_object, oo_relation, oo_object (codes and slots below)"),
-    S.GF_PRIMITIVE_INDEX: ("index", "per hand: the interaction primitive (into gf.segments.primitives) the frame "
-                                    "is in; -1 outside any"),
-    S.GF_SUBTASK_INDEX: ("index", "per hand: the subtask (into gf.segments.subtasks) the frame is in; -1 outside any"),
-    S.GF_PLAN: ("JSON", "the episode's behaviour-tree plan (gfvla.plan/1: PickObjDual / PlaceObjDual steps with "
-                        "param, reason, verify), repeated on every frame"),
-    S.GF_SEGMENTS: ("JSON", "the episode's segmentation (gfvla.segments/1: primitives and subtasks with "
-                            "descriptions), repeated on every frame"),
-    S.GF_PROVENANCE: ("JSON", "source file and hash, converter and LeRobot versions, perception back-end, engine "
-                              "config, roster, alignment, detection rates, calibration, recorded metadata; repeated"),
-    "language_persistent": ("rows", "LeRobot language rows: style plan (t = 0), subtask (at each subtask's start), "
-                                    "motion (at each primitive's start)"),
+    S.GF_OO_DISTANCE: (
+        "m",
+        "per object pair (full matrix, row-major, symmetric, diagonal 0): window-mean distance",
+    ),
+    S.GF_OO_DISTANCE_ENTROPY: (
+        "nats",
+        "per object pair: entropy of the quantized object-object distance over the window",
+    ),
+    S.GF_RELATION: (
+        "codes",
+        "per hand: ho_relation, ho_object, oo_relation, oo_object (codes and slots below)",
+    ),
+    S.GF_PRIMITIVE_INDEX: (
+        "index",
+        "per hand: the interaction primitive (into gf.segments.primitives) the frame is in; -1 outside any",
+    ),
+    S.GF_SUBTASK_INDEX: (
+        "index",
+        "per hand: the subtask (into gf.segments.subtasks) the frame is in; -1 outside any",
+    ),
+    S.GF_PLAN: (
+        "JSON",
+        "the episode's behaviour-tree plan (gfvla.plan/1: PickObjDual / PlaceObjDual steps with "
+        "param, reason, verify), repeated on every frame",
+    ),
+    S.GF_SEGMENTS: (
+        "JSON",
+        "the episode's segmentation (gfvla.segments/1: primitives and subtasks with "
+        "descriptions), repeated on every frame",
+    ),
+    S.GF_PROVENANCE: (
+        "JSON",
+        "source file and hash, converter and LeRobot versions, perception back-end, engine "
+        "config, roster, alignment, detection rates, calibration, recorded metadata; repeated",
+    ),
+    "language_persistent": (
+        "rows",
+        "LeRobot language rows: style plan (t = 0), subtask (at each subtask's start), "
+        "motion (at each primitive's start)",
+    ),
     "language_events": ("rows", "LeRobot language events (empty)"),
     "timestamp": ("s", "frame_index / fps"),
     "frame_index": ("index", "frame within the episode"),
@@ -79,9 +126,10 @@ COLUMN_DOCS: dict[str, tuple[str, str]] = {
 IMAGE_DOC = ("uint8 RGB", "camera stream")
 DEPTH_DOC = ("mm (uint16 in, float out)", "depth stream through LeRobot's depth encoder")
 
+
 def engine_option_docs() -> dict[str, tuple[str, str]]:
-    """Units and meaning of each EngineConfig option, from the config's own attribute docstrings (first sentence)
-    and the unit its name carries, so the card cannot drift from the engine."""
+    """Units and meaning of each EngineConfig option, from the config's own attribute docstrings (first
+    sentence) and the unit its name carries, so the card cannot drift from the engine."""
     import ast
     import inspect
 
@@ -90,8 +138,13 @@ def engine_option_docs() -> dict[str, tuple[str, str]]:
     out: dict[str, tuple[str, str]] = {}
     body = ast.parse(inspect.getsource(EngineConfig)).body[0].body
     for node, nxt in zip(body, body[1:]):
-        if isinstance(node, ast.AnnAssign) and isinstance(node.target, ast.Name) and isinstance(nxt, ast.Expr) \
-                and isinstance(nxt.value, ast.Constant) and isinstance(nxt.value.value, str):
+        if (
+            isinstance(node, ast.AnnAssign)
+            and isinstance(node.target, ast.Name)
+            and isinstance(nxt, ast.Expr)
+            and isinstance(nxt.value, ast.Constant)
+            and isinstance(nxt.value.value, str)
+        ):
             name = node.target.id
             text = " ".join(nxt.value.value.split())
             first = text.split(". ")[0].rstrip(".")
@@ -121,7 +174,9 @@ class EpisodeFacts:
     provenance: dict | None = None
     num_subtasks: int | None = None
     num_primitives: int | None = None
-    valid_fraction: dict[str, float] = field(default_factory=dict)  # entity -> frames with a pose in the graphs
+    valid_fraction: dict[str, float] = field(
+        default_factory=dict
+    )  # entity -> frames with a pose in the graphs
 
     @property
     def success(self) -> bool | None:
@@ -137,7 +192,9 @@ class CardFacts:
     info: dict
     tasks: dict[int, str]
     episodes: list[EpisodeFacts]
-    relation_frames: dict[str, Counter] = field(default_factory=dict)  # "<hand>.ho"/"<hand>.oo" -> code -> frames
+    relation_frames: dict[str, Counter] = field(
+        default_factory=dict
+    )  # "<hand>.ho"/"<hand>.oo" -> code -> frames
 
     @property
     def features(self) -> dict:
@@ -194,7 +251,10 @@ def read_card_facts(root: str | Path) -> CardFacts:
                 if gf:
                     ef.provenance = json.loads(table.column(S.GF_PROVENANCE)[int(s)].as_py())
                     seg = json.loads(table.column(S.GF_SEGMENTS)[int(s)].as_py())
-                    ef.num_subtasks, ef.num_primitives = len(seg.get("subtasks", [])), len(seg.get("primitives", []))
+                    ef.num_subtasks, ef.num_primitives = (
+                        len(seg.get("subtasks", [])),
+                        len(seg.get("primitives", [])),
+                    )
                     if not hands:
                         hands = [h["name"] for h in ef.provenance.get("roster", {}).get("hands", [])]
                 episodes[e] = ef
@@ -209,12 +269,17 @@ def read_card_facts(root: str | Path) -> CardFacts:
         if S.GRAPH_ENCODING in cols:
             enc = _matrix(table, S.GRAPH_ENCODING)
             n_slots = _slots(int(feats[S.GRAPH_ENCODING]["shape"][0]))
-            valid = enc[:, 5:8 * n_slots:8] > 0.5  # the `valid` field of each entity slot
+            valid = enc[:, 5 : 8 * n_slots : 8] > 0.5  # the `valid` field of each entity slot
             for e in np.unique(ep_col):
                 sel = ep_col == e
                 valid_counts[int(e)] = valid_counts.get(int(e), 0) + valid[sel].sum(axis=0)
-    facts = CardFacts(root=root, info=info, tasks=tasks, episodes=[episodes[k] for k in sorted(episodes)],
-                      relation_frames=dict(relation_frames))
+    facts = CardFacts(
+        root=root,
+        info=info,
+        tasks=tasks,
+        episodes=[episodes[k] for k in sorted(episodes)],
+        relation_frames=dict(relation_frames),
+    )
     roster = facts.roster
     if roster and valid_counts:
         names = [e["name"] for e in roster["hands"] + roster["objects"]]
@@ -241,12 +306,14 @@ def _slots(size: int) -> int:
     k = len(RELATIONS)
     n = int(round((-8 + (64 + 4 * k * size) ** 0.5) / (2 * k)))
     if 8 * n + k * n * n != size:
-        raise GfvlaError(f"observation.scene_graph has length {size}, not 8N + {k}N^2 for any N; the dataset's "
-                         "graph encoding is damaged (gfvla validate names the rows)")
+        raise GfvlaError(
+            f"observation.scene_graph has length {size}, not 8N + {k}N^2 for any N; the dataset's "
+            "graph encoding is damaged (gfvla validate names the rows)"
+        )
     return n
 
 
-# ---------------------------------------------------------------------------------------------------------------
+# ------------------------------------------------------------------------------------------------------------
 # Rendering.
 
 
@@ -306,15 +373,28 @@ def columns_table(facts: CardFacts) -> list[str]:
             layout = "height × width × channels"
         else:
             layout = _names(names)
-        rows.append([_code(key), str(feat.get("dtype")), str(tuple(feat.get("shape", ()))), _cell(units),
-                     _cell(meaning), _reaches_policy(key), layout])
-    return _markdown(["column", "dtype", "shape", "units", "meaning", "reaches a policy", "layout (names)"], rows)
+        rows.append(
+            [
+                _code(key),
+                str(feat.get("dtype")),
+                str(tuple(feat.get("shape", ()))),
+                _cell(units),
+                _cell(meaning),
+                _reaches_policy(key),
+                layout,
+            ]
+        )
+    return _markdown(
+        ["column", "dtype", "shape", "units", "meaning", "reaches a policy", "layout (names)"], rows
+    )
 
 
 def roster_section(roster: dict) -> list[str]:
     ents = [(e, "hand") for e in roster["hands"]] + [(e, "object") for e in roster["objects"]]
-    return _markdown(["slot", "entity", "kind", "label"],
-                     [[str(i), _code(e["name"]), k, str(e.get("label", ""))] for i, (e, k) in enumerate(ents)])
+    return _markdown(
+        ["slot", "entity", "kind", "label"],
+        [[str(i), _code(e["name"]), k, str(e.get("label", ""))] for i, (e, k) in enumerate(ents)],
+    )
 
 
 def encoding_section(facts: CardFacts) -> list[str]:
@@ -324,15 +404,29 @@ def encoding_section(facts: CardFacts) -> list[str]:
     size = int(feat["shape"][0])
     n = _slots(size)
     names = feat.get("names") or []
-    ids = [names[8 * i].rsplit(".", 1)[0] for i in range(n)] if len(names) == size else [f"slot{i}" for i in range(n)]
-    rows = [[f"[{8 * i}, {8 * i + 8})", f"{_code(e)}: x, y, z (m), sin yaw, cos yaw, valid, is_hand, is_object"]
-            for i, e in enumerate(ids)]
+    ids = (
+        [names[8 * i].rsplit(".", 1)[0] for i in range(n)]
+        if len(names) == size
+        else [f"slot{i}" for i in range(n)]
+    )
+    rows = [
+        [f"[{8 * i}, {8 * i + 8})", f"{_code(e)}: x, y, z (m), sin yaw, cos yaw, valid, is_hand, is_object"]
+        for i, e in enumerate(ids)
+    ]
     for r, rel in enumerate(RELATIONS):
         a = 8 * n + r * n * n
-        rows.append([f"[{a}, {a + n * n})", f"{_code(rel)} adjacency, {n}×{n} row-major (row = source slot, "
-                                             "column = target slot), 0/1"])
-    return [f"Length {size} = 8N + {len(RELATIONS)}N² with N = {n} entity slots (hands first, then objects; "
-            "unused slots are padding).", "", *_markdown(["range", "content"], rows)]
+        rows.append(
+            [
+                f"[{a}, {a + n * n})",
+                f"{_code(rel)} adjacency, {n}×{n} row-major (row = source slot, column = target slot), 0/1",
+            ]
+        )
+    return [
+        f"Length {size} = 8N + {len(RELATIONS)}N² with N = {n} entity slots (hands first, then objects; "
+        "unused slots are padding).",
+        "",
+        *_markdown(["range", "content"], rows),
+    ]
 
 
 def engine_section(facts: CardFacts) -> list[str]:
@@ -351,8 +445,11 @@ def engine_section(facts: CardFacts) -> list[str]:
         cfg = configs[key]
         if len(groups) > 1:
             lines += [f"Episodes {_ranges(eps)}:", ""]
-        rows = [[_code(opt), _fmt(value), units, _cell(meaning)]
-                for opt, value in cfg.items() for units, meaning in [docs.get(opt, ("", ""))]]
+        rows = [
+            [_code(opt), _fmt(value), units, _cell(meaning)]
+            for opt, value in cfg.items()
+            for units, meaning in [docs.get(opt, ("", ""))]
+        ]
         lines += [*_markdown(["option", "value", "units", "meaning"], rows), ""]
     return lines
 
@@ -376,19 +473,30 @@ def perception_section(facts: CardFacts) -> list[str]:
     by_backend: dict[str, list[EpisodeFacts]] = defaultdict(list)
     for ep in facts.episodes:
         by_backend[str((ep.provenance or {}).get("perception", "unknown"))].append(ep)
-    lines = _markdown(["perception back-end", "episodes", "frames"],
-                      [[_code(be), str(len(eps)), str(sum(e.frames for e in eps))]
-                       for be, eps in sorted(by_backend.items())])
-    lines += ["", "Detection rate per entity: *reported* is the perception back-end's own count (fraction of the "
-                  "source frames with a detection, mean over the episodes that report it); *valid in graphs* is the "
-                  "fraction of stored frames whose scene-graph node has a pose (mean over the episodes holding the "
-                  "entity).", ""]
+    lines = _markdown(
+        ["perception back-end", "episodes", "frames"],
+        [
+            [_code(be), str(len(eps)), str(sum(e.frames for e in eps))]
+            for be, eps in sorted(by_backend.items())
+        ],
+    )
+    lines += [
+        "",
+        "Detection rate per entity: *reported* is the perception back-end's own count (fraction of the "
+        "source frames with a detection, mean over the episodes that report it); *valid in graphs* is the "
+        "fraction of stored frames whose scene-graph node has a pose (mean over the episodes holding the "
+        "entity).",
+        "",
+    ]
     rows = []
     roster = facts.roster or {"hands": [], "objects": []}
     for ent in roster["hands"] + roster["objects"]:
         name = ent["name"]
-        reported = [float(r) for ep in facts.episodes
-                    if (r := ((ep.provenance or {}).get("detection_rate") or {}).get(name)) is not None]
+        reported = [
+            float(r)
+            for ep in facts.episodes
+            if (r := ((ep.provenance or {}).get("detection_rate") or {}).get(name)) is not None
+        ]
         valid = [ep.valid_fraction[name] for ep in facts.episodes if name in ep.valid_fraction]
         rep = f"{np.mean(reported):.1%} ({len(reported)} ep.)" if reported else "not reported"
         val = f"{np.mean(valid):.1%}" if valid else "n/a"
@@ -417,14 +525,42 @@ def episodes_section(facts: CardFacts) -> list[str]:
         min_det = f"{min(det.values()):.1%}" if det else "—"
         success = "—" if ep.success is None else ("yes" if ep.success else "no")
         source = Path(str(p.get("source", ""))).name
-        rows.append([str(ep.index), str(ep.frames), str(p.get("kind", "")), _cell(source),
-                     str(p.get("source_sha256", ""))[:12], str(p.get("perception", "")), min_det, success,
-                     str(ep.num_subtasks), str(ep.num_primitives), _cell(ep.task)])
-    lines = _markdown(["episode", "frames", "kind", "source", "sha256", "perception", "min. detection", "success",
-                       "subtasks", "primitives", "task"], rows)
+        rows.append(
+            [
+                str(ep.index),
+                str(ep.frames),
+                str(p.get("kind", "")),
+                _cell(source),
+                str(p.get("source_sha256", ""))[:12],
+                str(p.get("perception", "")),
+                min_det,
+                success,
+                str(ep.num_subtasks),
+                str(ep.num_primitives),
+                _cell(ep.task),
+            ]
+        )
+    lines = _markdown(
+        [
+            "episode",
+            "frames",
+            "kind",
+            "source",
+            "sha256",
+            "perception",
+            "min. detection",
+            "success",
+            "subtasks",
+            "primitives",
+            "task",
+        ],
+        rows,
+    )
     if len(facts.episodes) > MAX_EPISODE_ROWS:
-        lines.append(f"\n({len(facts.episodes) - MAX_EPISODE_ROWS} more episodes; every episode's full provenance "
-                     f"is its `{S.GF_PROVENANCE}` column and the `gf.*` columns of meta/episodes.)")
+        lines.append(
+            f"\n({len(facts.episodes) - MAX_EPISODE_ROWS} more episodes; every episode's full provenance "
+            f"is its `{S.GF_PROVENANCE}` column and the `gf.*` columns of meta/episodes.)"
+        )
     return lines
 
 
@@ -432,19 +568,24 @@ def overview_section(facts: CardFacts) -> list[str]:
     info, eps = facts.info, facts.episodes
     fps = info.get("fps")
     frames = sum(e.frames for e in eps)
-    cams = [k[len(S.IMAGE_PREFIX):] for k, f in facts.features.items()
-            if k.startswith(S.IMAGE_PREFIX) and f.get("dtype") in ("video", "image")]
+    cams = [
+        k[len(S.IMAGE_PREFIX) :]
+        for k, f in facts.features.items()
+        if k.startswith(S.IMAGE_PREFIX) and f.get("dtype") in ("video", "image")
+    ]
     kinds = Counter(str((e.provenance or {}).get("kind", "unknown")) for e in eps)
     succ = [e.success for e in eps if e.success is not None]
     versions = sorted({str(((e.provenance or {}).get("converter") or {}).get("version")) for e in eps})
     lerobot = sorted({str((e.provenance or {}).get("lerobot")) for e in eps})
-    lines = [f"- **Episodes:** {len(eps)} ({', '.join(f'{n} {k}' for k, n in sorted(kinds.items()))}); "
-             f"**frames:** {frames} at {fps} fps ({frames / fps / 60 if fps else 0:.1f} min)",
-             f"- **Robot type:** {_code(str(info.get('robot_type')))}; **format:** LeRobot "
-             f"{info.get('codebase_version')}",
-             f"- **Cameras:** {', '.join(_code(c) for c in cams) or 'none'}",
-             f"- **Tasks:** {len(facts.tasks)}",
-             f"- **Converter:** gfvla {', '.join(versions)} with LeRobot {', '.join(lerobot)}"]
+    lines = [
+        f"- **Episodes:** {len(eps)} ({', '.join(f'{n} {k}' for k, n in sorted(kinds.items()))}); "
+        f"**frames:** {frames} at {fps} fps ({frames / fps / 60 if fps else 0:.1f} min)",
+        f"- **Robot type:** {_code(str(info.get('robot_type')))}; **format:** LeRobot "
+        f"{info.get('codebase_version')}",
+        f"- **Cameras:** {', '.join(_code(c) for c in cams) or 'none'}",
+        f"- **Tasks:** {len(facts.tasks)}",
+        f"- **Converter:** gfvla {', '.join(versions)} with LeRobot {', '.join(lerobot)}",
+    ]
     if succ:
         lines.append(f"- **Recorded success:** {sum(succ)} of {len(succ)} episodes that record it")
     return lines
@@ -452,8 +593,10 @@ def overview_section(facts: CardFacts) -> list[str]:
 
 def tasks_section(facts: CardFacts) -> list[str]:
     per_task = Counter(e.task for e in facts.episodes)
-    return _markdown(["task_index", "task", "episodes"],
-                     [[str(i), _cell(t), str(per_task.get(t, 0))] for i, t in sorted(facts.tasks.items())])
+    return _markdown(
+        ["task_index", "task", "episodes"],
+        [[str(i), _cell(t), str(per_task.get(t, 0))] for i, t in sorted(facts.tasks.items())],
+    )
 
 
 def usage_section(repo_id: str) -> list[str]:
@@ -468,12 +611,14 @@ def usage_section(repo_id: str) -> list[str]:
         "```bash",
         f"lerobot-train --dataset.repo_id={repo_id} --dataset.video_backend=pyav --policy.type=act ...",
         f"gfvla validate {repo_id}                   # LeRobot's invariants + the gfvla columns",
-        f"gfvla view {repo_id} --episode 0           # rerun recording: cameras, 3D, scene graph, curves, plan",
+        f"gfvla view {repo_id} --episode 0           # rerun recording: cameras, 3D, scene graph, curves, "
+        "plan",
         f"gfvla plot {repo_id} --episode 0 --out fig.png",
         "```",
         "",
         "`gfvla` is the toolkit that wrote the gf.* columns; a repo id is read at its `v3.0` tag by default "
-        f"(`{repo_id}@<branch|tag|commit>` picks another revision), and `HF_HUB_OFFLINE=1` reads the cache only.",
+        f"(`{repo_id}@<branch|tag|commit>` picks another revision), and `HF_HUB_OFFLINE=1` reads the cache "
+        "only.",
     ]
 
 
@@ -482,49 +627,86 @@ def card_description(facts: CardFacts, repo_id: str) -> str:
     out = [f"A LeRobot {facts.info.get('codebase_version')} dataset."]
     if not facts.has_gfvla:
         out += ["", "It has no gfvla columns (`gf.*`, `observation.scene_graph`)."]
-        out += ["", "### Columns", "", *columns_table(facts), "", "### Using this dataset", "", *usage_section(repo_id)]
+        out += [
+            "",
+            "### Columns",
+            "",
+            *columns_table(facts),
+            "",
+            "### Using this dataset",
+            "",
+            *usage_section(repo_id),
+        ]
         return "\n".join(out)
     out = [
         "A LeRobot v3.0 dataset enriched by **gfvla** with information-theoretic scene graphs after GF-VLA "
-        f"(*{PAPER_TITLE}*, {PAPER}): from the 6D tracks of hands and objects gfvla computes windowed Shannon "
+        f"(*{PAPER_TITLE}*, {PAPER}): from the 6D tracks of hands and objects gfvla computes windowed "
+        "Shannon "
         "entropies and hand-object mutual information, labels every frame with the paper's interactions "
         "(Coupled-Motion, Docked, E-OO, T-OO), builds a scene graph per frame, segments each episode into "
         "subtasks and writes a behaviour-tree plan. Every figure below is read from this dataset's own files.",
-        "", "### At a glance", "", *overview_section(facts),
-        "", "### Columns", "",
+        "",
+        "### At a glance",
+        "",
+        *overview_section(facts),
+        "",
+        "### Columns",
+        "",
         "Columns outside `observation.*` / `action` are stored and loadable but never reach a policy "
         "(LeRobot routes only `observation.*` and `action`). Undefined information (no valid sample in the "
-        f"window, an entity absent from the episode) is `{S.UNDEFINED:g}`, never NaN.", "",
+        f"window, an entity absent from the episode) is `{S.UNDEFINED:g}`, never NaN.",
+        "",
         *columns_table(facts),
     ]
     roster = facts.roster
     if roster:
-        out += ["", "### Entity roster", "",
-                "Every fixed-size vector uses this order (hands first, then objects); an episode may hold a subset, "
-                "the others are padded.", "", *roster_section(roster)]
+        out += [
+            "",
+            "### Entity roster",
+            "",
+            "Every fixed-size vector uses this order (hands first, then objects); an episode may hold a "
+            "subset, "
+            "the others are padded.",
+            "",
+            *roster_section(roster),
+        ]
     out += ["", "### Graph encoding (`observation.scene_graph`)", "", *encoding_section(facts)]
-    out += ["", "### Relation codes (`gf.relation`)", "",
-            "Per hand four integers: `ho_relation` and `oo_relation` are "
-            + ", ".join(f"{c} {n}" for c, n in sorted(RELATION_LABELS.items()))
-            + "; `ho_object` is the roster object slot (0 = first object) of the hand's object, `oo_object` the "
-              "slot of the other object of its object-object relation; -1 = none.", "",
-            "Share of frames per relation:", "", *relation_section(facts)]
+    out += [
+        "",
+        "### Relation codes (`gf.relation`)",
+        "",
+        "Per hand four integers: `ho_relation` and `oo_relation` are "
+        + ", ".join(f"{c} {n}" for c, n in sorted(RELATION_LABELS.items()))
+        + "; `ho_object` is the roster object slot (0 = first object) of the hand's object, `oo_object` the "
+        "slot of the other object of its object-object relation; -1 = none.",
+        "",
+        "Share of frames per relation:",
+        "",
+        *relation_section(facts),
+    ]
     out += ["", "### Engine configuration and thresholds", "", *engine_section(facts)]
     out += ["### Perception and detection", "", *perception_section(facts)]
     out += ["", "### Episodes (provenance)", "", *episodes_section(facts)]
     out += ["", "### Tasks", "", *tasks_section(facts)]
-    out += ["", "### Language rows", "",
-            "`language_persistent` holds, per episode, a `plan` row (t = 0, one numbered line per plan step), a "
-            "`subtask` row at each subtask's start and a `motion` row at each primitive's start (role "
-            "`assistant`, camera `\"\"`). `lerobot-train` loads them but does not use them."]
+    out += [
+        "",
+        "### Language rows",
+        "",
+        "`language_persistent` holds, per episode, a `plan` row (t = 0, one numbered line per plan step), a "
+        "`subtask` row at each subtask's start and a `motion` row at each primitive's start (role "
+        '`assistant`, camera `""`). `lerobot-train` loads them but does not use them.',
+    ]
     out += ["", "### Using this dataset", "", *usage_section(repo_id)]
     return "\n".join(out)
 
 
 def card_kwargs(facts: CardFacts, repo_id: str) -> dict:
     """The keyword arguments of LeRobot's `create_lerobot_dataset_card` (and `push_to_hub(**card_kwargs)`)."""
-    return {"dataset_description": card_description(facts, repo_id), "paper": PAPER,
-            "citation_bibtex": CITATION_BIBTEX}
+    return {
+        "dataset_description": card_description(facts, repo_id),
+        "paper": PAPER,
+        "citation_bibtex": CITATION_BIBTEX,
+    }
 
 
 def card_tags(extra: list[str] | tuple[str, ...] = ()) -> list[str]:
@@ -532,12 +714,22 @@ def card_tags(extra: list[str] | tuple[str, ...] = ()) -> list[str]:
     return list(dict.fromkeys([*GFVLA_TAGS, *extra]))
 
 
-def build_card(root: str | Path, repo_id: str, *, tags: list[str] | tuple[str, ...] = (),
-               license: str | None = "apache-2.0"):
+def build_card(
+    root: str | Path,
+    repo_id: str,
+    *,
+    tags: list[str] | tuple[str, ...] = (),
+    license: str | None = "apache-2.0",
+):
     """The whole card exactly as `push_to_hub` builds it from the same arguments (for a dry run or a test)."""
     from lerobot.datasets.utils import DatasetInfo, create_lerobot_dataset_card
 
     facts = read_card_facts(root)
     info = DatasetInfo.from_dict(facts.info)
-    return create_lerobot_dataset_card(tags=card_tags(tags), dataset_info=info, license=license, repo_id=repo_id,
-                                       **card_kwargs(facts, repo_id))
+    return create_lerobot_dataset_card(
+        tags=card_tags(tags),
+        dataset_info=info,
+        license=license,
+        repo_id=repo_id,
+        **card_kwargs(facts, repo_id),
+    )

@@ -1,34 +1,36 @@
 """Import LeRobot's dataset modules without transformers, which they import only for code a conversion never runs.
 
 `import lerobot.datasets` (LeRobot 0.6.1) costs about 7 s of one core on a 2-core machine, and every
-`gfvla convert` process pays it before it can write. 2.9 s of it is one line: `lerobot.processor.tokenizer_processor`
-runs `from transformers import AutoProcessor, AutoTokenizer` (transformers' own import, its model registry,
-scikit-learn, scans of every installed distribution), and uses the two names only in
-`AutoTokenizer.from_pretrained(...)` / `AutoProcessor.from_pretrained(...)` when a tokenizer step is built.
+`gfvla convert` process pays it before it can write. 2.9 s of it is one line:
+`lerobot.processor.tokenizer_processor` runs `from transformers import AutoProcessor, AutoTokenizer`
+(transformers' own import, its model registry, scikit-learn, scans of every installed distribution), and uses
+the two names only in `AutoTokenizer.from_pretrained(...)` / `AutoProcessor.from_pretrained(...)` when a
+tokenizer step is built.
 
-The next largest part is torchvision (1.2-1.8 s, most of it `torch._dynamo`, which `torchvision.ops` imports), which
-LeRobot's dataset modules import for code a conversion never runs either: `lerobot.configs.default` takes
-`ImageTransformsConfig` from `lerobot.transforms` (torchvision's v2 transforms) as the type and default factory of
-`DatasetConfig.image_transforms`, `lerobot.datasets.factory` takes `ImageTransforms`, `io_utils` takes
-`torchvision.transforms` and `hil_processor` `torchvision.transforms.functional`, all used only in functions that
-build a training set. `IMAGE_TRANSFORMS` stands in for those, with one cost: `DatasetConfig`'s field then keeps the
-stand-in as its type for the rest of the process, which draccus cannot parse (`TrainPipelineConfig` from a command
-line). So it is only for processes that end with their conversion (`background_import.conversion_only_process`).
+The next largest part is torchvision (1.2-1.8 s, most of it `torch._dynamo`, which `torchvision.ops` imports),
+which LeRobot's dataset modules import for code a conversion never runs either: `lerobot.configs.default`
+takes `ImageTransformsConfig` from `lerobot.transforms` (torchvision's v2 transforms) as the type and default
+factory of `DatasetConfig.image_transforms`, `lerobot.datasets.factory` takes `ImageTransforms`, `io_utils`
+takes `torchvision.transforms` and `hil_processor` `torchvision.transforms.functional`, all used only in
+functions that build a training set. `IMAGE_TRANSFORMS` stands in for those, with one cost: `DatasetConfig`'s
+field then keeps the stand-in as its type for the rest of the process, which draccus cannot parse
+(`TrainPipelineConfig` from a command line). So it is only for processes that end with their conversion
+(`background_import.conversion_only_process`).
 
-`import_deferring(name)` imports a module while a stand-in is registered in `sys.modules` under each module name
-of `DEFERRED` (or the table it is given). A stand-in's listed names are `DeferredName`s: each stands for the real object and
-imports its module the first time anything is asked of it (an attribute, a call, an isinstance check), so
-`AutoTokenizer.from_pretrained(p)` through it returns what the real class returns. Anything else asked of a
-stand-in (another name, `__version__`, a submodule to import, from any thread) imports the real module at once and
-answers from it. The stand-ins leave `sys.modules` when the import ends, whether it succeeded or not; a later
-import of those modules is the real one.
+`import_deferring(name)` imports a module while a stand-in is registered in `sys.modules` under each module
+name of `DEFERRED` (or the table it is given). A stand-in's listed names are `DeferredName`s: each stands for
+the real object and imports its module the first time anything is asked of it (an attribute, a call, an
+isinstance check), so `AutoTokenizer.from_pretrained(p)` through it returns what the real class returns.
+Anything else asked of a stand-in (another name, `__version__`, a submodule to import, from any thread)
+imports the real module at once and answers from it. The stand-ins leave `sys.modules` when the import ends,
+whether it succeeded or not; a later import of those modules is the real one.
 
-A stand-in for a submodule (`torchvision.transforms.functional`) is what its stood-in parent gives for the name, so
-`import torchvision.transforms.functional as F` binds F to it; any later use of F imports the real module. Finding
-a submodule's spec imports no parent package.
+A stand-in for a submodule (`torchvision.transforms.functional`) is what its stood-in parent gives for the
+name, so `import torchvision.transforms.functional as F` binds F to it; any later use of F imports the real
+module. Finding a submodule's spec imports no parent package.
 
-A module that is already imported, not installed, or stood in for by another thread's import is left alone, and so
-is a submodule whose stood-in-for parent is already imported.
+A module that is already imported, not installed, or stood in for by another thread's import is left alone,
+and so is a submodule whose stood-in-for parent is already imported.
 """
 
 from __future__ import annotations
@@ -53,8 +55,8 @@ IMAGE_TRANSFORMS: dict[str, frozenset[str]] = {
     "torchvision.transforms.functional": frozenset(),
 }
 
-# Guards only the swaps of `sys.modules` entries, never an import: a thread that holds a module's import lock and
-# asks a stand-in for something must not wait for an import that may need that module.
+# Guards only the swaps of `sys.modules` entries, never an import: a thread that holds a module's import lock
+# and asks a stand-in for something must not wait for an import that may need that module.
 _swap_lock = threading.Lock()
 
 
@@ -67,8 +69,8 @@ def _real(module: str) -> types.ModuleType:
 
 
 class DeferredName:
-    """`<module>.<name>`, imported when first used: attribute access, calls and isinstance checks go to the real
-    object."""
+    """`<module>.<name>`, imported when first used: attribute access, calls and isinstance checks go to the
+    real object."""
 
     __slots__ = ("_module", "_name", "_target")
 
@@ -99,9 +101,9 @@ class DeferredName:
 
 
 class _RealPath:
-    """A package stand-in's `__path__`: there, so that `from transformers import AutoTokenizer` takes the name from
-    the stand-in instead of looking for a submodule of that name; read (a submodule is being imported), it is the
-    real package's search path, the real package imported first."""
+    """A package stand-in's `__path__`: there, so that `from transformers import AutoTokenizer` takes the name
+    from the stand-in instead of looking for a submodule of that name; read (a submodule is being imported),
+    it is the real package's search path, the real package imported first."""
 
     def __init__(self, module: str):
         self._module = module
@@ -130,8 +132,8 @@ class _StandIn(types.ModuleType):
 
     def __init__(self, spec: importlib.machinery.ModuleSpec, names: frozenset[str]):
         super().__init__(spec.name)
-        # What scans of `sys.modules` read (importlib.util.find_spec, inspect.getmodule), as the real module has
-        # them; a package's `__path__` imports the real package when a submodule is imported (`_RealPath`).
+        # What scans of `sys.modules` read (importlib.util.find_spec, inspect.getmodule), as the real module
+        # has them; a package's `__path__` imports the real package when a submodule is imported (`_RealPath`).
         self.__spec__ = spec
         self.__file__ = spec.origin
         self.__loader__ = spec.loader
@@ -153,8 +155,8 @@ class _StandIn(types.ModuleType):
 
 
 def _find_spec(module: str) -> importlib.machinery.ModuleSpec | None:
-    """`module`'s spec, found without importing it or, for a submodule, its parent package (where the parent is
-    not imported yet, the submodule is looked for in the parent's own search path)."""
+    """`module`'s spec, found without importing it or, for a submodule, its parent package (where the parent
+    is not imported yet, the submodule is looked for in the parent's own search path)."""
     try:
         parent, _, _ = module.rpartition(".")
         if not parent or parent in sys.modules:
@@ -195,11 +197,11 @@ def _imported(module: str) -> bool:
 
 
 def resolve_stand_ins() -> int:
-    """Put the real object wherever a LeRobot module holds a stand-in (a `DeferredName`, or a stood-in module bound
-    by `import`) whose module is imported by now; returns how many were replaced. One whose module is not imported
-    stays, to import it when first used (importing transformers here would cost its 3 s for nothing). What
-    `DatasetConfig` took as a field type during a conversion-only import is not reachable this way: `lerobot_changes`
-    calls this only in processes that go on after their conversion."""
+    """Put the real object wherever a LeRobot module holds a stand-in (a `DeferredName`, or a stood-in module
+    bound by `import`) whose module is imported by now; returns how many were replaced. One whose module is
+    not imported stays, to import it when first used (importing transformers here would cost its 3 s for
+    nothing). What `DatasetConfig` took as a field type during a conversion-only import is not reachable this
+    way: `lerobot_changes` calls this only in processes that go on after their conversion."""
     count = 0
     for name, module in list(sys.modules.items()):
         if module is None or not (name == "lerobot" or name.startswith("lerobot.")):

@@ -1,13 +1,14 @@
 """LeRobot's depth quantization for 16-bit frames, looked up in a table that LeRobot's own function fills.
 
 Before a depth frame reaches the lossless 12-bit encoder, LeRobot's encoder thread maps every pixel through
-`lerobot.datasets.depth_utils.quantize_depth`: a float32 copy of the frame, a logarithm, a rescale, a rounding and a
-clip, about 5 ms per 640x480 frame on a 2-core machine while perception and the other encoders run, paid for every
-frame of every depth camera. The mapping is elementwise: each pixel's 12-bit code depends only on its own value
-and on the encoder's parameters. So for integer (uint16, millimetre) frames, `quantize_depth_by_table` computes the
-codes of all 65,536 possible values once per parameter set, by calling LeRobot's `quantize_depth` on an array that
-holds each value once, and afterwards looks every pixel up in that table: the same codes by construction, in a
-fraction of the time. Anything else (float depth in metres, tensors, an explicit unit) goes to LeRobot's function.
+`lerobot.datasets.depth_utils.quantize_depth`: a float32 copy of the frame, a logarithm, a rescale, a rounding
+and a clip, about 5 ms per 640x480 frame on a 2-core machine while perception and the other encoders run, paid
+for every frame of every depth camera. The mapping is elementwise: each pixel's 12-bit code depends only on
+its own value and on the encoder's parameters. So for integer (uint16, millimetre) frames,
+`quantize_depth_by_table` computes the codes of all 65,536 possible values once per parameter set, by calling
+LeRobot's `quantize_depth` on an array that holds each value once, and afterwards looks every pixel up in that
+table: the same codes by construction, in a fraction of the time. Anything else (float depth in metres,
+tensors, an explicit unit) goes to LeRobot's function.
 
 `replace()` puts it where LeRobot's video encoders look it up (`lerobot.datasets.video_utils`) and `restore()`
 puts LeRobot's back (called only by this room's `install()` / `uninstall()`); `lerobot_quantize_depth()` is
@@ -37,8 +38,8 @@ def lerobot_quantize_depth() -> Any:
 
 
 def code_table(depth_min: float, depth_max: float, shift: float, use_log: bool) -> np.ndarray:
-    """The 12-bit code LeRobot's `quantize_depth` gives each uint16 depth value (65,536 entries), made once per
-    parameter set by LeRobot's function itself."""
+    """The 12-bit code LeRobot's `quantize_depth` gives each uint16 depth value (65,536 entries), made once
+    per parameter set by LeRobot's function itself."""
     key = (float(depth_min), float(depth_max), float(shift), bool(use_log))
     table = _tables.get(key)
     if table is None:
@@ -46,17 +47,32 @@ def code_table(depth_min: float, depth_max: float, shift: float, use_log: bool) 
             table = _tables.get(key)
             if table is None:
                 every_value = np.arange(1 << 16, dtype=np.uint16).reshape(256, 256)
-                table = np.asarray(lerobot_quantize_depth()(every_value, depth_min=depth_min, depth_max=depth_max,
-                                                              shift=shift, use_log=use_log, video_backend=None),
-                                   dtype=np.uint16).reshape(-1)
+                table = np.asarray(
+                    lerobot_quantize_depth()(
+                        every_value,
+                        depth_min=depth_min,
+                        depth_max=depth_max,
+                        shift=shift,
+                        use_log=use_log,
+                        video_backend=None,
+                    ),
+                    dtype=np.uint16,
+                ).reshape(-1)
                 table.flags.writeable = False
                 _tables[key] = table
     return table
 
 
-def quantize_depth_by_table(depth: Any, depth_min: float | None = None, depth_max: float | None = None,
-                            shift: float | None = None, use_log: bool | None = None, pix_fmt: str | None = None,
-                            video_backend: str | None = "pyav", input_unit: str = "auto") -> Any:
+def quantize_depth_by_table(
+    depth: Any,
+    depth_min: float | None = None,
+    depth_max: float | None = None,
+    shift: float | None = None,
+    use_log: bool | None = None,
+    pix_fmt: str | None = None,
+    video_backend: str | None = "pyav",
+    input_unit: str = "auto",
+) -> Any:
     """`quantize_depth` with LeRobot's signature and results; uint16 frames through `code_table`."""
     from lerobot.datasets import depth_utils as du
 
@@ -65,11 +81,22 @@ def quantize_depth_by_table(depth: Any, depth_min: float | None = None, depth_ma
     shift = du.DEFAULT_DEPTH_SHIFT if shift is None else shift
     use_log = du.DEFAULT_DEPTH_USE_LOG if use_log is None else use_log
     pix_fmt = du.DEFAULT_DEPTH_PIX_FMT if pix_fmt is None else pix_fmt
-    if not (isinstance(depth, np.ndarray) and depth.dtype == np.uint16 and input_unit == "auto"
-            and video_backend in ("pyav", None)):
-        return lerobot_quantize_depth()(depth, depth_min=depth_min, depth_max=depth_max, shift=shift,
-                                        use_log=use_log, pix_fmt=pix_fmt, video_backend=video_backend,
-                                        input_unit=input_unit)
+    if not (
+        isinstance(depth, np.ndarray)
+        and depth.dtype == np.uint16
+        and input_unit == "auto"
+        and video_backend in ("pyav", None)
+    ):
+        return lerobot_quantize_depth()(
+            depth,
+            depth_min=depth_min,
+            depth_max=depth_max,
+            shift=shift,
+            use_log=use_log,
+            pix_fmt=pix_fmt,
+            video_backend=video_backend,
+            input_unit=input_unit,
+        )
     d = du.squeeze_single_channel(depth)
     table = code_table(depth_min, depth_max, shift, use_log)
     quantized = np.take(table, d)

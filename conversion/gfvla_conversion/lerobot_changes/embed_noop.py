@@ -1,18 +1,18 @@
 """Skip LeRobot's per-episode `embed_images` where it changes nothing.
 
-LeRobot 0.6.1's `DatasetWriter._save_episode_data` runs `embed_images(ep_dataset)` on every episode: a row-by-row
-`datasets.Dataset.map(embed_table_storage)` that rebuilds the HF features from the Arrow schema once per row
-(about 0.8 ms a row for a trial's columns on a 2-core machine; `benchmarks/bench_embed_map.py`). It exists to put
-the bytes of Image (and Audio, ...) features into the table. When no feature holds anything to embed, nested ones
-included, which is every video dataset gfvla writes, the map returns every column as it was: the episode's parquet
-rows, column types and HF features (the `huggingface` schema metadata's `info`) are the same with or without it.
-One thing differs: the map leaves `datasets`' fingerprint of its transform in that metadata, which `datasets`
-uses only as a cache key for transforms of a loaded dataset; a skipped map leaves none (and `datasets` makes one
-when it loads the files).
+LeRobot 0.6.1's `DatasetWriter._save_episode_data` runs `embed_images(ep_dataset)` on every episode: a
+row-by-row `datasets.Dataset.map(embed_table_storage)` that rebuilds the HF features from the Arrow schema
+once per row (about 0.8 ms a row for a trial's columns on a 2-core machine; `benchmarks/bench_embed_map.py`).
+It exists to put the bytes of Image (and Audio, ...) features into the table. When no feature holds anything
+to embed, nested ones included, which is every video dataset gfvla writes, the map returns every column as it
+was: the episode's parquet rows, column types and HF features (the `huggingface` schema metadata's `info`) are
+the same with or without it. One thing differs: the map leaves `datasets`' fingerprint of its transform in
+that metadata, which `datasets` uses only as a cache key for transforms of a loaded dataset; a skipped map
+leaves none (and `datasets` makes one when it loads the files).
 
 `replace()` makes LeRobot's writer call `embed_images_if_needed`, which runs LeRobot's function whenever a
-feature needs embedding and otherwise returns the dataset unchanged; `restore()` puts LeRobot's function back (both
-called only by this room's `install()` / `uninstall()`; `lerobot_embed_images()` is LeRobot's own function).
+feature needs embedding and otherwise returns the dataset unchanged; `restore()` puts LeRobot's function back
+(both called only by this room's `install()` / `uninstall()`; `lerobot_embed_images()` is LeRobot's own function).
 """
 
 from __future__ import annotations
@@ -70,4 +70,3 @@ def replaced() -> bool:
     """Whether LeRobot looks this part up here now (never imports LeRobot)."""
     dataset_writer = sys.modules.get("lerobot.datasets.dataset_writer")  # not imported: nothing replaced
     return dataset_writer is not None and dataset_writer.embed_images is embed_images_if_needed
-

@@ -1,11 +1,11 @@
 """LeRobot's per-frame image statistics, computed in one compiled pass that gives the same numbers, bit for bit.
 
-LeRobot's streaming encoder threads update a `RunningQuantileStats` with every frame of every camera (downsampled
-to about 160x120): per-channel mean, mean of squares, min, max and a 5000-bin histogram for the quantiles. In
-NumPy that is a dozen passes over the frame with the interpreter lock held for much of them: 3 ms per RGB frame,
-about half the CPU of a trial conversion, and the lock the converting thread waits for. `CompiledQuantileStats`
-computes the same per-frame quantities in one numba pass that releases the lock, and leaves everything else to
-LeRobot's class (the running update below is LeRobot's, line for line).
+LeRobot's streaming encoder threads update a `RunningQuantileStats` with every frame of every camera
+(downsampled to about 160x120): per-channel mean, mean of squares, min, max and a 5000-bin histogram for the
+quantiles. In NumPy that is a dozen passes over the frame with the interpreter lock held for much of them: 3
+ms per RGB frame, about half the CPU of a trial conversion, and the lock the converting thread waits for.
+`CompiledQuantileStats` computes the same per-frame quantities in one numba pass that releases the lock, and
+leaves everything else to LeRobot's class (the running update below is LeRobot's, line for line).
 
 Why the numbers are the same (and `tests/conversion/test_image_stats.py` checks it against LeRobot's class):
 * integer pixels (uint8, uint16) are exact in float32, so min and max are exact, and each square is rounded once
@@ -18,8 +18,8 @@ Why the numbers are the same (and `tests/conversion/test_image_stats.py` checks 
 * rebinning after the range grows (LeRobot loops over 5000 bins in Python) does the same searches in one call.
 
 `replace()` puts the class where LeRobot's encoder thread looks it up (`lerobot.datasets.compute_stats`) and
-`restore()` puts LeRobot's back; both are called only by this room's `install()` / `uninstall()`. Since every input
-gives the same statistics, LeRobot's other users of the class see no difference while it is installed.
+`restore()` puts LeRobot's back; both are called only by this room's `install()` / `uninstall()`. Since every
+input gives the same statistics, LeRobot's other users of the class see no difference while it is installed.
 """
 
 from __future__ import annotations
@@ -34,8 +34,8 @@ INTEGER_PIXELS = (np.dtype(np.uint8), np.dtype(np.uint16))
 
 @njit(cache=True, nogil=True)
 def _frame_moments(batch, levels):  # pragma: no cover - compiled
-    """Per column of an (N, C) integer array: min, max, the float32 sums of values and of squares added row by row,
-    and the count of every value below `levels`."""
+    """Per column of an (N, C) integer array: min, max, the float32 sums of values and of squares added row by
+    row, and the count of every value below `levels`."""
     n, c = batch.shape
     lo = np.empty(c, np.float32)
     hi = np.empty(c, np.float32)
@@ -70,8 +70,12 @@ def _build_class(base: type) -> type:
 
         def update(self, batch: np.ndarray) -> None:
             batch = batch.reshape(-1, batch.shape[-1])
-            if (batch.dtype not in INTEGER_PIXELS or batch.shape[1] < 2 or batch.shape[0] == 0
-                    or not batch.flags.c_contiguous):  # NumPy sums other layouts in another order
+            if (
+                batch.dtype not in INTEGER_PIXELS
+                or batch.shape[1] < 2
+                or batch.shape[0] == 0
+                or not batch.flags.c_contiguous
+            ):  # NumPy sums other layouts in another order
                 return super().update(batch)
             num_elements, vector_length = batch.shape
             lo, hi, total, total_sq, counts = _frame_moments(batch, 256 if batch.dtype == np.uint8 else 65536)
@@ -88,7 +92,9 @@ def _build_class(base: type) -> type:
                 ]
             else:
                 if vector_length != self._mean.size:
-                    raise ValueError("The length of new vectors does not match the initialized vector length.")
+                    raise ValueError(
+                        "The length of new vectors does not match the initialized vector length."
+                    )
                 max_changed = np.any(hi > self._max)
                 min_changed = np.any(lo < self._min)
                 self._max = np.maximum(self._max, hi)
@@ -105,8 +111,9 @@ def _build_class(base: type) -> type:
             )
             for i in range(vector_length):
                 values = np.flatnonzero(counts[i])
-                hist, _ = np.histogram(values.astype(np.float32), bins=self._bin_edges[i],
-                                       weights=counts[i, values])
+                hist, _ = np.histogram(
+                    values.astype(np.float32), bins=self._bin_edges[i], weights=counts[i, values]
+                )
                 self._histograms[i] += hist
 
         def _adjust_histograms(self) -> None:
@@ -119,8 +126,9 @@ def _build_class(base: type) -> type:
                 )
                 old_centers = (old_edges[:-1] + old_edges[1:]) / 2
                 occupied = np.flatnonzero(old_hist > 0)
-                bin_idx = np.clip(np.searchsorted(new_edges, old_centers[occupied]) - 1, 0,
-                                  self._num_quantile_bins - 1)
+                bin_idx = np.clip(
+                    np.searchsorted(new_edges, old_centers[occupied]) - 1, 0, self._num_quantile_bins - 1
+                )
                 new_hist = np.zeros(self._num_quantile_bins)
                 np.add.at(new_hist, bin_idx, old_hist[occupied])  # in bin order, as LeRobot's loop adds
                 self._histograms[i] = new_hist
@@ -159,7 +167,11 @@ def restore() -> None:
 def replaced() -> bool:
     """Whether LeRobot looks this part up here now (never imports LeRobot)."""
     compute_stats = sys.modules.get("lerobot.datasets.compute_stats")  # not imported: nothing replaced
-    return compute_stats is not None and _compiled is not None and compute_stats.RunningQuantileStats is _compiled
+    return (
+        compute_stats is not None
+        and _compiled is not None
+        and compute_stats.RunningQuantileStats is _compiled
+    )
 
 
 def lerobot_class() -> type:

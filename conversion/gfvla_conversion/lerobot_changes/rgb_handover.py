@@ -1,17 +1,17 @@
 """RGB frames handed from LeRobot's streaming encoder threads to PyAV without a round trip through PIL.
 
-For every RGB frame, LeRobot's encoder thread runs `av.VideoFrame.from_image(Image.fromarray(frame))`: PIL unpacks
-the array's 3-byte pixels into its own 4-byte layout and `from_image` asks it to pack them back (`tobytes()`)
-before copying them into the frame: about 1.1 ms per 640x480 frame with the interpreter lock held, against
-0.23 ms for the copy alone (about 1 s of a two-camera demo conversion's 35 s of CPU).
+For every RGB frame, LeRobot's encoder thread runs `av.VideoFrame.from_image(Image.fromarray(frame))`: PIL
+unpacks the array's 3-byte pixels into its own 4-byte layout and `from_image` asks it to pack them back
+(`tobytes()`) before copying them into the frame: about 1.1 ms per 640x480 frame with the interpreter lock
+held, against 0.23 ms for the copy alone (about 1 s of a two-camera demo conversion's 35 s of CPU).
 
-`from_image` reads three things of the image: `mode`, `size` and `tobytes()`. `replace()` puts a stand-in for PIL's
-`Image` module into `lerobot.datasets.video_utils` whose `fromarray` gives, for an (H, W, 3) uint8 array, an
-`RGBArrayImage` that answers those three from the array itself: `tobytes()` is the array's C-order bytes, which is
-what PIL's RGB image packs to, so the encoder receives the same pixels byte for byte
+`from_image` reads three things of the image: `mode`, `size` and `tobytes()`. `replace()` puts a stand-in for
+PIL's `Image` module into `lerobot.datasets.video_utils` whose `fromarray` gives, for an (H, W, 3) uint8
+array, an `RGBArrayImage` that answers those three from the array itself: `tobytes()` is the array's C-order
+bytes, which is what PIL's RGB image packs to, so the encoder receives the same pixels byte for byte
 (`tests/conversion/test_rgb_handover.py`). Every other array, and every other name of the module (`open` for
-LeRobot's batch encoding from PNG files), is PIL's own. `restore()` puts PIL's module back; both are called only by
-this room's `install()` / `uninstall()`.
+LeRobot's batch encoding from PNG files), is PIL's own. `restore()` puts PIL's module back; both are called
+only by this room's `install()` / `uninstall()`.
 """
 
 from __future__ import annotations
@@ -48,8 +48,14 @@ class _ImageModule(types.ModuleType):
         self._pil = pil_image
 
     def fromarray(self, obj: Any, *args: Any, **kwargs: Any) -> Any:
-        if (not args and not kwargs and isinstance(obj, np.ndarray) and obj.dtype == np.uint8 and obj.ndim == 3
-                and obj.shape[2] == 3):
+        if (
+            not args
+            and not kwargs
+            and isinstance(obj, np.ndarray)
+            and obj.dtype == np.uint8
+            and obj.ndim == 3
+            and obj.shape[2] == 3
+        ):
             return RGBArrayImage(obj)
         return self._pil.fromarray(obj, *args, **kwargs)
 

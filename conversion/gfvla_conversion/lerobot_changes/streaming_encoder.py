@@ -1,14 +1,14 @@
-"""What gfvla reads of LeRobot's streaming encoder, which has no public API for it: its frame queues, its threads
-and its count of dropped frames.
+"""What gfvla reads of LeRobot's streaming encoder, which has no public API for it: its frame queues, its
+threads and its count of dropped frames.
 
-LeRobot built the streaming encoder for live recording: `feed_frame` drops a frame that finds its camera's queue
-full (after 0.1 s) and counts it in `_dropped_frames`. A conversion must never drop a frame, and LeRobot offers no
-wait, so the writer waits on each queue's own "not full" condition before every frame (`wait_for_encoders`) and
-refuses an episode whose count is not zero (`check_no_drops`). Both read private attributes of LeRobot's
-`DatasetWriter` (`_streaming_encoder`) and `StreamingVideoEncoder` (`_frame_queues`, `_threads`,
-`_dropped_frames`). A LeRobot that renamed one must not turn the wait and the check into silent no-ops, so
-`streaming_encoder` looks for every one and stops the conversion with one line naming the missing attribute
-(`tests/conversion/test_lerobot_changes.py` checks it against a real `LeRobotDataset`).
+LeRobot built the streaming encoder for live recording: `feed_frame` drops a frame that finds its camera's
+queue full (after 0.1 s) and counts it in `_dropped_frames`. A conversion must never drop a frame, and LeRobot
+offers no wait, so the writer waits on each queue's own "not full" condition before every frame
+(`wait_for_encoders`) and refuses an episode whose count is not zero (`check_no_drops`). Both read private
+attributes of LeRobot's `DatasetWriter` (`_streaming_encoder`) and `StreamingVideoEncoder` (`_frame_queues`,
+`_threads`, `_dropped_frames`). A LeRobot that renamed one must not turn the wait and the check into silent
+no-ops, so `streaming_encoder` looks for every one and stops the conversion with one line naming the missing
+attribute (`tests/conversion/test_lerobot_changes.py` checks it against a real `LeRobotDataset`).
 """
 
 from __future__ import annotations
@@ -29,9 +29,11 @@ def _missing(what: str, name: str) -> EncoderUnreadable:
     from gfvla_conversion.lerobot_changes.version import installed_version
 
     return EncoderUnreadable(
-        f"LeRobot {installed_version()}: its {what} has no `{name}`, which gfvla reads to feed the streaming video "
+        f"LeRobot {installed_version()}: its {what} has no `{name}`, which gfvla reads to feed the streaming "
+        "video "
         "encoder without dropping frames; install the LeRobot version gfvla is tested with (pip install "
-        "lerobot==0.6.1)")
+        "lerobot==0.6.1)"
+    )
 
 
 def streaming_encoder(dataset: Any) -> Any:
@@ -54,10 +56,11 @@ def streaming_encoder(dataset: Any) -> Any:
 def wait_for_encoders(dataset: Any, check_s: float = 0.1) -> None:
     """Block until every camera's frame queue of `dataset`'s streaming encoder has room (at once without one).
 
-    Waits on the queue's own "not full" condition, which the encoder thread signals as it takes a frame, so the
-    writer wakes the moment there is room instead of polling (polling woke the converting thread hundreds of
-    times a second, each time taking the GIL from the encoder threads). Every `check_s` it looks whether the
-    encoder thread still runs: a dead one ends the wait at once, and LeRobot's next `feed_frame` raises its error."""
+    Waits on the queue's own "not full" condition, which the encoder thread signals as it takes a frame, so
+    the writer wakes the moment there is room instead of polling (polling woke the converting thread hundreds
+    of times a second, each time taking the GIL from the encoder threads). Every `check_s` it looks whether
+    the encoder thread still runs: a dead one ends the wait at once, and LeRobot's next `feed_frame` raises
+    its error."""
     enc = streaming_encoder(dataset)
     if enc is None:
         return

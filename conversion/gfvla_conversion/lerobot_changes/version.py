@@ -1,8 +1,8 @@
 """The LeRobot versions this room's changes were tested with, and the one installed.
 
 Each change here replaces a part of LeRobot 0.6.1 with one that gives the same result, checked by tests that
-compare against LeRobot's own code of that version. Another LeRobot may have changed what a replaced part does,
-so under another version LeRobot's own code runs: `install()` changes nothing and says so in one warning line.
+compare against LeRobot's own code of that version. Another LeRobot may have changed what a replaced part
+does, so under another version LeRobot's own code runs: `install()` changes nothing and says so in one warning line.
 """
 
 from __future__ import annotations
@@ -30,6 +30,10 @@ def tested() -> bool:
     version = installed_version()
     if version in TESTED_LEROBOT:
         return True
-    log.warning("LeRobot %s: gfvla's speed-ups of LeRobot's writer are tested with %s only, so LeRobot's own code "
-                "runs (same datasets, slower conversion)", version, ", ".join(TESTED_LEROBOT))
+    log.warning(
+        "LeRobot %s: gfvla's speed-ups of LeRobot's writer are tested with %s only, so LeRobot's own code "
+        "runs (same datasets, slower conversion)",
+        version,
+        ", ".join(TESTED_LEROBOT),
+    )
     return False

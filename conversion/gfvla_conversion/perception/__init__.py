@@ -7,8 +7,8 @@
 | `sam2`      | object positions (mask centroids in 3D)                   | a local SAM2 checkpoint, depth, prompts |
 | `tracks`    | anything: imported tracks of another tracker              | a tracks .parquet/.csv                  |
 
-Names join with `+` (e.g. `mediapipe+aruco`: hands from MediaPipe, objects from markers); an entity found by two
-back-ends keeps the first one's track. Options go to each back-end's constructor by name:
+Names join with `+` (e.g. `mediapipe+aruco`: hands from MediaPipe, objects from markers); an entity found by
+two back-ends keeps the first one's track. Options go to each back-end's constructor by name:
 `create_backend("mediapipe+aruco", {"mediapipe": {"camera": "top"}})`.
 """
 
@@ -36,8 +36,10 @@ def create_backend(spec: str, options: dict[str, dict] | None = None) -> Backend
     names = [n.strip() for n in spec.split("+") if n.strip()]
     unknown = [n for n in names if n not in BACKENDS] + [n for n in options if n not in names]
     if not names or unknown:
-        raise GfvlaError(f"unknown perception back-end {unknown[0] if unknown else spec!r}; "
-                         f"choose from {sorted(BACKENDS)} (join several with '+')")
+        raise GfvlaError(
+            f"unknown perception back-end {unknown[0] if unknown else spec!r}; "
+            f"choose from {sorted(BACKENDS)} (join several with '+')"
+        )
     parts = []
     for n in names:
         module, cls = BACKENDS[n].split(":")

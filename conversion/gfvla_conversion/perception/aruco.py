@@ -1,17 +1,17 @@
 """ArUco back-end: 6D poses of hands and objects from the printed markers listed in `markers.yaml`.
 
-Per camera and frame: `cv2.aruco.ArucoDetector` (sub-pixel corners) finds the markers; each known marker's pose
-comes from `solvePnPGeneric(..., SOLVEPNP_IPPE_SQUARE)`, which returns both solutions of the planar ambiguity. A
-small or distant marker's two solutions reproject almost equally well (the "flip"), so among the solutions within
-`ambiguity_ratio` of the best reprojection error we keep the one closest in rotation to that marker's previous
-pose (temporal consistency). Where depth is present (registered to the RGB camera, z along the optical axis), the
-marker pose comes from depth itself: points just inside the four corners, back-projected with their depth, are
-aligned to the marker model (Kabsch), which has neither the flip nor PnP's range error (range errors grow with
-distance; a near-frontal small marker's two IPPE solutions both tilt by tens of degrees). When a corner has no
-depth, the depth at the marker centre still replaces the PnP range. When some camera with depth sees an entity,
-only its depth-aided estimates are fused. Each marker gives an entity pose `T_camera_marker @ inv(T_entity_marker)`, moved to the
-world with `T_world_camera`; the estimates of all markers of an entity in all cameras are fused (weighted by
-confidence, rotation outliers dropped).
+Per camera and frame: `cv2.aruco.ArucoDetector` (sub-pixel corners) finds the markers; each known marker's
+pose comes from `solvePnPGeneric(..., SOLVEPNP_IPPE_SQUARE)`, which returns both solutions of the planar
+ambiguity. A small or distant marker's two solutions reproject almost equally well (the "flip"), so among the
+solutions within `ambiguity_ratio` of the best reprojection error we keep the one closest in rotation to that
+marker's previous pose (temporal consistency). Where depth is present (registered to the RGB camera, z along
+the optical axis), the marker pose comes from depth itself: points just inside the four corners,
+back-projected with their depth, are aligned to the marker model (Kabsch), which has neither the flip nor
+PnP's range error (range errors grow with distance; a near-frontal small marker's two IPPE solutions both tilt
+by tens of degrees). When a corner has no depth, the depth at the marker centre still replaces the PnP range.
+When some camera with depth sees an entity, only its depth-aided estimates are fused. Each marker gives an
+entity pose `T_camera_marker @ inv(T_entity_marker)`, moved to the world with `T_world_camera`; the estimates
+of all markers of an entity in all cameras are fused (weighted by confidence, rotation outliers dropped).
 
 Confidence (heuristic, in [0, 1]): min(1, side_px / 40) / (1 + reprojection_error_px), halved when the flip
 could not be resolved (two near-equal solutions and no previous pose).
@@ -27,7 +27,12 @@ import numpy as np
 from gfvla_conversion.common.episode import CameraCalibration
 from gfvla_conversion.perception.base import Detections, PerceptionInput, detections_from_arrays
 from gfvla_conversion.perception.geometry import (
-    angle_between, from_rvec, fuse_pose_groups, invert, pose6_many, undistort_pixel,
+    angle_between,
+    from_rvec,
+    fuse_pose_groups,
+    invert,
+    pose6_many,
+    undistort_pixel,
 )
 from gfvla_conversion.perception.marker_depth import depth_marker_poses, marker_sides, median_depths
 from gfvla_conversion.perception.markers import MarkerMap
@@ -46,10 +51,14 @@ class MarkerObservation:
 @dataclass
 class ArucoBackend:
     name: str = "aruco"
-    ambiguity_ratio: float = 2.0  # solutions within this factor of the best reprojection error count as ambiguous
+    ambiguity_ratio: float = (
+        2.0  # solutions within this factor of the best reprojection error count as ambiguous
+    )
     memory_frames: int = 15  # how long a marker's last pose is trusted for resolving the flip
     use_depth: bool = True
-    depth_tolerance: float = 0.25  # depth farther than this fraction from the PnP range is an occluder: ignored
+    depth_tolerance: float = (
+        0.25  # depth farther than this fraction from the PnP range is an occluder: ignored
+    )
     threads: int = 2  # cameras processed at once
 
     def entities(self, source: Path) -> list[Entity]:
@@ -63,8 +72,10 @@ class ArucoBackend:
         per_frame: list[list[MarkerObservation]] = [[] for _ in range(inp.num_frames)]
         for cam in inp.cameras:
             if inp.calibration.get(cam) is None:
-                raise GfvlaError(f"{inp.source}/cameras/{cam}: no calibration.json; the aruco back-end needs the "
-                                 "camera's intrinsics and T_world_camera")
+                raise GfvlaError(
+                    f"{inp.source}/cameras/{cam}: no calibration.json; the aruco back-end needs the "
+                    "camera's intrinsics and T_world_camera"
+                )
 
         def one_camera(cam: str) -> list[list[MarkerObservation]]:
             depth = inp.depth.get(cam) if self.use_depth else None
@@ -74,10 +85,11 @@ class ArucoBackend:
         # each. Results are merged in camera order, so the output does not depend on the threads' timing.
         from concurrent.futures import ThreadPoolExecutor
 
-        with ThreadPoolExecutor(max_workers=max(1, min(self.threads, len(inp.cameras))),
-                                thread_name_prefix="aruco") as pool:
+        with ThreadPoolExecutor(
+            max_workers=max(1, min(self.threads, len(inp.cameras))), thread_name_prefix="aruco"
+        ) as pool:
             for per_camera in pool.map(one_camera, list(inp.cameras)):
-                for i, obs in enumerate(per_camera[:inp.num_frames]):
+                for i, obs in enumerate(per_camera[: inp.num_frames]):
                     per_frame[i].extend(obs)
         entities = [Entity(n, k, lab) for n, k, lab in inp.markers.entities()]
         return fuse_observations(entities, per_frame, inp.fps, str(inp.source), self.name)
@@ -113,8 +125,16 @@ class ArucoBackend:
             if d is not None:
                 # The marker plane seen by the depth camera: no flip, no range error (all markers at once).
                 ranges = np.array([sols[int(np.argmin(errs))][2, 3] for _, _, sols, errs in seen])
-                T_depths = depth_marker_poses(np.stack([models[mid] for mid, _, _, _ in seen]), quads, ranges, d,
-                                              calib.depth_scale_m, K, dist, self.depth_tolerance)
+                T_depths = depth_marker_poses(
+                    np.stack([models[mid] for mid, _, _, _ in seen]),
+                    quads,
+                    ranges,
+                    d,
+                    calib.depth_scale_m,
+                    K,
+                    dist,
+                    self.depth_tolerance,
+                )
             out: list[MarkerObservation] = []
             for (mid, c, sols, errs), side, T_depth in zip(seen, sides, T_depths):
                 aided = False
@@ -124,7 +144,9 @@ class ArucoBackend:
                 else:
                     T_cm, ambiguous = tracker.choose(mid, i, sols, errs)
                     if d is not None:
-                        T_cm, aided = self._refine_with_depth(T_cm, c, float(side), d, calib.depth_scale_m, K, dist)
+                        T_cm, aided = self._refine_with_depth(
+                            T_cm, c, float(side), d, calib.depth_scale_m, K, dist
+                        )
                         ambiguous = ambiguous and not aided
                 conf = marker_confidence(float(side), float(errs.min()), ambiguous)
                 T_we = T_world_camera @ T_cm @ T_marker_entity[mid]
@@ -133,8 +155,16 @@ class ArucoBackend:
                 out.append(MarkerObservation(markers.markers[mid].entity, T_we, conf, aided))
             yield out
 
-    def _refine_with_depth(self, T_cm: np.ndarray, corners: np.ndarray, side: float, depth: np.ndarray,
-                           scale: float, K: np.ndarray, dist: np.ndarray) -> tuple[np.ndarray, bool]:
+    def _refine_with_depth(
+        self,
+        T_cm: np.ndarray,
+        corners: np.ndarray,
+        side: float,
+        depth: np.ndarray,
+        scale: float,
+        K: np.ndarray,
+        dist: np.ndarray,
+    ) -> tuple[np.ndarray, bool]:
         """PnP's pose with its range replaced by the depth at the marker centre (when that depth is plausible)."""
         centre = _diagonal_intersection(corners)
         z = float(median_depths(depth, centre[None], np.array([max(1, int(side / 8))]), scale)[0])
@@ -148,9 +178,9 @@ class ArucoBackend:
 
 def aruco_detector(dictionary: str):
     """OpenCV's ArUco detector for `dictionary` with sub-pixel corner refinement (~2x better poses than the
-    contour corners). The adaptive-threshold passes stay at OpenCV's three (windows of 3, 13 and 23 px): two passes
-    made detection ~1.3x faster but lost 7 of 12,660 entity-frames on two letter_R demos (markers 12-32 px wide),
-    and one pass loses 7 % of the markers."""
+    contour corners). The adaptive-threshold passes stay at OpenCV's three (windows of 3, 13 and 23 px): two
+    passes made detection ~1.3x faster but lost 7 of 12,660 entity-frames on two letter_R demos (markers 12-32
+    px wide), and one pass loses 7 % of the markers."""
     import cv2
 
     params = cv2.aruco.DetectorParameters()
@@ -164,14 +194,15 @@ def _marker_model(size_m: float) -> np.ndarray:
     return np.array([[-s, s, 0], [s, s, 0], [s, -s, 0], [-s, -s, 0]], dtype=np.float64)
 
 
-def marker_solutions(obj: np.ndarray, corners: np.ndarray, K: np.ndarray,
-                     dist: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
+def marker_solutions(
+    obj: np.ndarray, corners: np.ndarray, K: np.ndarray, dist: np.ndarray
+) -> tuple[list[np.ndarray], np.ndarray]:
     """IPPE's (up to two) marker poses in the camera with their reprojection errors (px), finite ones only.
 
-    For near-degenerate corner sets (a marker nearly edge-on or a few pixels wide) `solvePnPGeneric` can return a
-    NaN pose with a NaN error, or a finite pose with a NaN error; neither may become a NaN confidence (it poisons
-    the weighted fusion) or cost the frame its other, good pose. A non-finite error of a finite pose is recomputed
-    with `projectPoints`."""
+    For near-degenerate corner sets (a marker nearly edge-on or a few pixels wide) `solvePnPGeneric` can
+    return a NaN pose with a NaN error, or a finite pose with a NaN error; neither may become a NaN confidence
+    (it poisons the weighted fusion) or cost the frame its other, good pose. A non-finite error of a finite
+    pose is recomputed with `projectPoints`."""
     import cv2
 
     try:
@@ -212,7 +243,9 @@ class FlipResolver:
         self.memory = memory_frames
         self.last: dict[int, tuple[int, np.ndarray]] = {}
 
-    def choose(self, marker: int, frame: int, sols: list[np.ndarray], errs: np.ndarray) -> tuple[np.ndarray, bool]:
+    def choose(
+        self, marker: int, frame: int, sols: list[np.ndarray], errs: np.ndarray
+    ) -> tuple[np.ndarray, bool]:
         best = int(np.argmin(errs))
         close = [k for k in range(len(sols)) if errs[k] <= max(self.ratio * errs[best], errs[best] + 0.05)]
         prev = self.last.get(marker)
@@ -230,11 +263,26 @@ class FlipResolver:
         self.last[marker] = (frame, T[:3, :3])
 
 
-def _pose_from_depth(obj: np.ndarray, corners: np.ndarray, depth_m: np.ndarray, K: np.ndarray, dist: np.ndarray,
-                     T_pnp: np.ndarray, tolerance: float) -> np.ndarray | None:
+def _pose_from_depth(
+    obj: np.ndarray,
+    corners: np.ndarray,
+    depth_m: np.ndarray,
+    K: np.ndarray,
+    dist: np.ndarray,
+    T_pnp: np.ndarray,
+    tolerance: float,
+) -> np.ndarray | None:
     """One marker's pose from depth in metres (`marker_depth.depth_marker_poses` for a single marker)."""
-    return depth_marker_poses(obj[None], np.asarray(corners, dtype=np.float64)[None], np.array([T_pnp[2, 3]]),
-                              depth_m, 1.0, K, dist, tolerance)[0]
+    return depth_marker_poses(
+        obj[None],
+        np.asarray(corners, dtype=np.float64)[None],
+        np.array([T_pnp[2, 3]]),
+        depth_m,
+        1.0,
+        K,
+        dist,
+        tolerance,
+    )[0]
 
 
 def _diagonal_intersection(c: np.ndarray) -> np.ndarray:
@@ -248,8 +296,9 @@ def _diagonal_intersection(c: np.ndarray) -> np.ndarray:
     return p + t * r
 
 
-def fuse_observations(entities: list[Entity], per_frame: list[list[MarkerObservation]], fps: float,
-                      source: str, name: str) -> Detections:
+def fuse_observations(
+    entities: list[Entity], per_frame: list[list[MarkerObservation]], fps: float, source: str, name: str
+) -> Detections:
     t_count, e_count = len(per_frame), len(entities)
     index = {e.name: j for j, e in enumerate(entities)}
     poses, weights, groups = [], [], []
@@ -275,5 +324,12 @@ def fuse_observations(entities: list[Entity], per_frame: list[list[MarkerObserva
         pos[seen], ori[seen] = pose6_many(fused[seen])
         np.maximum.at(conf, g, np.asarray(weights, dtype=float))
     shape = (t_count, e_count)
-    return detections_from_arrays(entities, fps, pos.reshape(*shape, 3), ori.reshape(*shape, 3), conf.reshape(shape),
-                                  source, notes={"perception": name})
+    return detections_from_arrays(
+        entities,
+        fps,
+        pos.reshape(*shape, 3),
+        ori.reshape(*shape, 3),
+        conf.reshape(shape),
+        source,
+        notes={"perception": name},
+    )

@@ -1,8 +1,8 @@
 """What every perception back-end takes and gives.
 
-A back-end turns the cameras of one demonstration into `Detections`: `Tracks` on the video's frame grid (one row
-per frame, frame i = video frame i), a per-frame confidence, and, for hands, an openness when it can see one.
-Frames where an entity was not seen are masked (`valid` False, pose NaN), never filled in.
+A back-end turns the cameras of one demonstration into `Detections`: `Tracks` on the video's frame grid (one
+row per frame, frame i = video frame i), a per-frame confidence, and, for hands, an openness when it can see
+one. Frames where an entity was not seen are masked (`valid` False, pose NaN), never filled in.
 """
 
 from __future__ import annotations
@@ -37,7 +37,9 @@ class PerceptionInput:
 @dataclass
 class Detections:
     tracks: Tracks  # world frame, on the video grid; tracks.confidence (T, E) is 0 where not detected
-    openness: dict[str, np.ndarray] = field(default_factory=dict)  # hand entity -> (T,) in [0, 1], NaN = unknown
+    openness: dict[str, np.ndarray] = field(
+        default_factory=dict
+    )  # hand entity -> (T,) in [0, 1], NaN = unknown
     notes: dict = field(default_factory=dict)  # the back-end's assumptions, stored in the episode's metadata
 
 
@@ -53,13 +55,25 @@ class Backend(Protocol):
 
 
 def detections_from_arrays(
-    entities: list[Entity], fps: float, position: np.ndarray, orientation: np.ndarray, confidence: np.ndarray,
-    source: str, openness: dict[str, np.ndarray] | None = None, notes: dict | None = None,
+    entities: list[Entity],
+    fps: float,
+    position: np.ndarray,
+    orientation: np.ndarray,
+    confidence: np.ndarray,
+    source: str,
+    openness: dict[str, np.ndarray] | None = None,
+    notes: dict | None = None,
 ) -> Detections:
     """Pack per-frame arrays (NaN where not detected) into `Detections`."""
     valid = np.all(np.isfinite(position), axis=2) & np.all(np.isfinite(orientation), axis=2)
-    tracks = make_tracks(entities, np.nan_to_num(position), fps, orientation=np.nan_to_num(orientation),
-                         valid=valid, source=source)
+    tracks = make_tracks(
+        entities,
+        np.nan_to_num(position),
+        fps,
+        orientation=np.nan_to_num(orientation),
+        valid=valid,
+        source=source,
+    )
     tracks.confidence = np.where(valid, np.nan_to_num(confidence), 0.0)
     return Detections(tracks=tracks, openness=openness or {}, notes=notes or {})
 
@@ -76,8 +90,15 @@ def merge_detections(parts: list[Detections], source: str) -> Detections:
     fps = parts[0].tracks.fps
     pos = np.stack([d.tracks.position[:, j] for d, j in cols], axis=1)
     ori = np.stack([d.tracks.orientation[:, j] for d, j in cols], axis=1)
-    conf = np.stack([d.tracks.confidence[:, j] if d.tracks.confidence is not None
-                     else d.tracks.valid[:, j].astype(float) for d, j in cols], axis=1)
+    conf = np.stack(
+        [
+            d.tracks.confidence[:, j]
+            if d.tracks.confidence is not None
+            else d.tracks.valid[:, j].astype(float)
+            for d, j in cols
+        ],
+        axis=1,
+    )
     openness: dict[str, np.ndarray] = {}
     notes: dict = {}
     for det in parts:

@@ -50,21 +50,33 @@ def angle_between(Ra: np.ndarray, Rb: np.ndarray) -> float:
     return float(np.arccos(np.clip(c, -1.0, 1.0)))
 
 
-def fuse_poses(poses: list[np.ndarray], weights: list[float], outlier_rad: float = np.deg2rad(45)) -> np.ndarray:
+def fuse_poses(
+    poses: list[np.ndarray], weights: list[float], outlier_rad: float = np.deg2rad(45)
+) -> np.ndarray:
     """Weighted fusion of pose estimates of one rigid entity (several markers and/or cameras).
 
-    Estimates whose rotation is more than `outlier_rad` from the most confident one are dropped first (a flipped
-    small marker must not drag the mean); positions are averaged with the weights, rotations by the weighted
-    quaternion mean. One group of `fuse_pose_groups`.
+    Estimates whose rotation is more than `outlier_rad` from the most confident one are dropped first (a
+    flipped small marker must not drag the mean); positions are averaged with the weights, rotations by the
+    weighted quaternion mean. One group of `fuse_pose_groups`.
     """
     if not any(np.all(np.isfinite(T)) for T in poses):
         raise ValueError("fuse_poses: no finite pose estimate")
-    return fuse_pose_groups(np.stack(poses), np.asarray(weights, dtype=float), np.zeros(len(poses), dtype=np.int64),
-                            1, outlier_rad)[0]
+    return fuse_pose_groups(
+        np.stack(poses),
+        np.asarray(weights, dtype=float),
+        np.zeros(len(poses), dtype=np.int64),
+        1,
+        outlier_rad,
+    )[0]
 
 
-def fuse_pose_groups(poses: np.ndarray, weights: np.ndarray, groups: np.ndarray, n_groups: int,
-                     outlier_rad: float = np.deg2rad(45)) -> np.ndarray:
+def fuse_pose_groups(
+    poses: np.ndarray,
+    weights: np.ndarray,
+    groups: np.ndarray,
+    n_groups: int,
+    outlier_rad: float = np.deg2rad(45),
+) -> np.ndarray:
     """`fuse_poses` for many entities at once: estimates `poses` (N, 4, 4) with `weights` (N,) belong to group
     `groups[i]` in [0, n_groups); returns one fused pose per group (n_groups, 4, 4), NaN for a group without a
     finite estimate. One rotation conversion and one batch of 4x4 eigen-decompositions for all groups (the
@@ -113,7 +125,7 @@ def median_depth(depth_m: np.ndarray, u: float, v: float, radius: int = 2) -> fl
     x, y = int(round(u)), int(round(v))
     if not (0 <= x < w and 0 <= y < h):
         return float("nan")
-    win = depth_m[max(0, y - radius): y + radius + 1, max(0, x - radius): x + radius + 1]
+    win = depth_m[max(0, y - radius) : y + radius + 1, max(0, x - radius) : x + radius + 1]
     good = win[win > 0]
     return float(np.median(good)) if good.size else float("nan")
 

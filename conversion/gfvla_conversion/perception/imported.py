@@ -9,8 +9,8 @@ The file (.parquet or .csv, `gfvla_data.tracks`) is validated by `read_tracks`, 
   than 0.25 s stay masked).
 
 Video frames without a row stay masked. Rows that fall outside the video are refused (a wrong file or offset),
-except for at most `slack_frames` at either end. The default path is `<demo>/tracks.parquet` (or `.csv`); it is
-never `ground_truth/`.
+except for at most `slack_frames` at either end. The default path is `<demo>/tracks.parquet` (or `.csv`); it
+is never `ground_truth/`.
 """
 
 from __future__ import annotations
@@ -41,8 +41,10 @@ class ImportedTracksBackend:
         for p in (folder / "tracks.parquet", folder / "tracks.csv"):
             if p.exists():
                 return p
-        raise GfvlaError(f"{folder}: no tracks.parquet/.csv for the tracks back-end; put your tracker's output "
-                         "there or pass the option path")
+        raise GfvlaError(
+            f"{folder}: no tracks.parquet/.csv for the tracks back-end; put your tracker's output "
+            "there or pass the option path"
+        )
 
     def entities(self, source: Path) -> list[Entity]:
         return list(read_tracks(self.tracks_file(source)).entities)  # the file's header
@@ -53,8 +55,10 @@ class ImportedTracksBackend:
         n, fps = inp.num_frames, inp.fps
         if self.align == "frame_index":
             if abs(tr.fps - fps) > 0.01 * fps:
-                raise GfvlaError(f"{path}: tracks run at {tr.fps:.3f} fps, the video at {fps:.3f}; pass "
-                                 "align='timestamp' to resample them onto the video's frames")
+                raise GfvlaError(
+                    f"{path}: tracks run at {tr.fps:.3f} fps, the video at {fps:.3f}; pass "
+                    "align='timestamp' to resample them onto the video's frames"
+                )
             frames = tr.frame_index - self.frame_offset
         elif self.align == "timestamp":
             if abs(tr.fps - fps) > 0.01 * fps:
@@ -65,8 +69,10 @@ class ImportedTracksBackend:
         inside = (frames >= 0) & (frames < n)
         before, after = int((frames < -self.slack_frames).sum()), int((frames >= n + self.slack_frames).sum())
         if before or after or not inside.any():
-            raise GfvlaError(f"{path}: frames {int(frames.min())}..{int(frames.max())} do not fit the video's "
-                             f"0..{n - 1} ({before} before, {after} after); check the file and the frame/time offset")
+            raise GfvlaError(
+                f"{path}: frames {int(frames.min())}..{int(frames.max())} do not fit the video's "
+                f"0..{n - 1} ({before} before, {after} after); check the file and the frame/time offset"
+            )
         e = len(tr.entities)
         pos = np.full((n, e, 3), np.nan)
         ori = np.full((n, e, 3), np.nan)
@@ -77,6 +83,8 @@ class ImportedTracksBackend:
         ori[k] = np.where(tr.valid[rows, :, None], tr.orientation[rows], np.nan)
         src_conf = tr.confidence if tr.confidence is not None else tr.valid.astype(float)
         conf[k] = np.where(tr.valid[rows], src_conf[rows], 0.0)
-        notes = {"perception": self.name, "tracks": {"path": str(path), "align": self.align,
-                                                     "source_fps": float(tr.fps)}}
+        notes = {
+            "perception": self.name,
+            "tracks": {"path": str(path), "align": self.align, "source_fps": float(tr.fps)},
+        }
         return detections_from_arrays(list(tr.entities), fps, pos, ori, conf, str(path), notes=notes)

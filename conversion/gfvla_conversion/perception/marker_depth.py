@@ -3,9 +3,9 @@
 Per marker: points just inside its four corners (edge pixels may see the background), each the median of the
 valid depth in a small window, back-projected and aligned to the marker model by least squares (Kabsch). The
 window medians, the back-projections and the 3x3 SVDs run as a few array operations over every marker of the
-frame instead of one small NumPy call per probe: a frame holds a dozen markers, and the per-call overhead was most
-of the perception time. Depth stays in the sensor's integer units until a window is read (`scale` turns it into
-metres), so a frame is never converted as a whole.
+frame instead of one small NumPy call per probe: a frame holds a dozen markers, and the per-call overhead was
+most of the perception time. Depth stays in the sensor's integer units until a window is read (`scale` turns
+it into metres), so a frame is never converted as a whole.
 """
 
 from __future__ import annotations
@@ -15,7 +15,9 @@ import numpy as np
 from gfvla_conversion.perception.geometry import undistort_pixels
 
 PROBE_INSET = 0.2  # probes sit this fraction of the way from each corner to the marker centre
-FIT_TOLERANCE = 0.25  # largest probe residual, as a fraction of the probe square's edge, of a plane seen whole
+FIT_TOLERANCE = (
+    0.25  # largest probe residual, as a fraction of the probe square's edge, of a plane seen whole
+)
 
 
 def median_depths(depth: np.ndarray, uv: np.ndarray, radii: np.ndarray, scale: float = 1.0) -> np.ndarray:
@@ -35,7 +37,10 @@ def median_depths(depth: np.ndarray, uv: np.ndarray, radii: np.ndarray, scale: f
         ys = y[sel].astype(np.int64)[:, None] + offsets  # (P, 2r+1)
         xs = x[sel].astype(np.int64)[:, None] + offsets
         on_image = ((ys >= 0) & (ys < h))[:, :, None] & ((xs >= 0) & (xs < w))[:, None, :]
-        win = depth[np.clip(ys, 0, h - 1)[:, :, None], np.clip(xs, 0, w - 1)[:, None, :]].astype(np.float64) * scale
+        win = (
+            depth[np.clip(ys, 0, h - 1)[:, :, None], np.clip(xs, 0, w - 1)[:, None, :]].astype(np.float64)
+            * scale
+        )
         good = on_image & (win > 0)
         # Invalid values sort first as -inf; the median of the n valid ones is then at the end of each row.
         vals = np.sort(np.where(good, win, -np.inf).reshape(len(sel), -1), axis=1)
@@ -55,14 +60,22 @@ def marker_sides(corners: np.ndarray) -> np.ndarray:
     return np.linalg.norm(corners - corners[:, [3, 0, 1, 2]], axis=2).mean(axis=1)
 
 
-def depth_marker_poses(models: np.ndarray, corners: np.ndarray, ranges: np.ndarray, depth: np.ndarray,
-                       scale: float, K: np.ndarray, dist: np.ndarray, tolerance: float) -> list[np.ndarray | None]:
+def depth_marker_poses(
+    models: np.ndarray,
+    corners: np.ndarray,
+    ranges: np.ndarray,
+    depth: np.ndarray,
+    scale: float,
+    K: np.ndarray,
+    dist: np.ndarray,
+    tolerance: float,
+) -> list[np.ndarray | None]:
     """Camera-frame poses (4x4) of M markers from depth, or None per marker.
 
     `models` (M, 4, 3): each marker's corners in its own frame; `corners` (M, 4, 2): their image positions;
-    `ranges` (M,): PnP's range of each marker. A marker gets None when a probe has no depth, the mean probe depth
-    disagrees with its PnP range by more than `tolerance` (an occluder), or the probes do not lie on the marker's
-    square (an occluder or the block's edge under a probe)."""
+    `ranges` (M,): PnP's range of each marker. A marker gets None when a probe has no depth, the mean probe
+    depth disagrees with its PnP range by more than `tolerance` (an occluder), or the probes do not lie on the
+    marker's square (an occluder or the block's edge under a probe)."""
     models = np.asarray(models, dtype=np.float64).reshape(-1, 4, 3)
     corners = np.asarray(corners, dtype=np.float64).reshape(-1, 4, 2)
     ranges = np.asarray(ranges, dtype=np.float64).reshape(-1)

@@ -50,13 +50,17 @@ def read_markers(path: str | Path) -> MarkerMap:
 
     path = Path(path)
     if not path.exists():
-        raise GfvlaError(f"{path}: no marker map; the aruco back-end needs markers.yaml (see docs/perception.md)")
+        raise GfvlaError(
+            f"{path}: no marker map; the aruco back-end needs markers.yaml (see docs/perception.md)"
+        )
     doc = read_document(path, "yaml")
     if not isinstance(doc, dict) or "markers" not in doc or "dictionary" not in doc:
         raise GfvlaError(f"{path}: needs 'dictionary' (e.g. DICT_4X4_50) and a 'markers' list")
     dictionary = str(doc["dictionary"])
     if not hasattr(cv2.aruco, dictionary):
-        raise GfvlaError(f"{path}: unknown ArUco dictionary {dictionary!r}; use an OpenCV name such as DICT_4X4_50")
+        raise GfvlaError(
+            f"{path}: unknown ArUco dictionary {dictionary!r}; use an OpenCV name such as DICT_4X4_50"
+        )
     markers: dict[int, MarkerSpec] = {}
     for k, m in enumerate(doc["markers"] or []):
         where = f"{path}: marker #{k}"
@@ -64,18 +68,25 @@ def read_markers(path: str | Path) -> MarkerMap:
             mid = int(m["id"])
             size = float(m["size_m"])
             T = np.asarray(m.get("T_entity_marker", np.eye(4).tolist()), dtype=np.float64).reshape(4, 4)
-            spec = MarkerSpec(mid, str(m["entity"]), str(m.get("kind", "object")), str(m.get("label", m["entity"])),
-                              size, T)
+            spec = MarkerSpec(
+                mid, str(m["entity"]), str(m.get("kind", "object")), str(m.get("label", m["entity"])), size, T
+            )
         except KeyError as exc:
-            raise GfvlaError(f"{where}: missing key {exc.args[0]!r}; each marker needs id, entity, size_m") from None
+            raise GfvlaError(
+                f"{where}: missing key {exc.args[0]!r}; each marker needs id, entity, size_m"
+            ) from None
         except (TypeError, ValueError):
             raise GfvlaError(f"{where}: id/size_m must be numbers and T_entity_marker a 4x4 matrix") from None
         if spec.kind not in ("hand", "object"):
             raise GfvlaError(f"{where}: kind {spec.kind!r}; use 'hand' or 'object'")
         if not size > 0:
             raise GfvlaError(f"{where}: size_m must be positive (metres), got {size}")
-        if not np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-4) or not np.allclose(T[3], [0, 0, 0, 1]):
-            raise GfvlaError(f"{where}: T_entity_marker is not a rigid transform; give a rotation and a translation")
+        if not np.allclose(T[:3, :3] @ T[:3, :3].T, np.eye(3), atol=1e-4) or not np.allclose(
+            T[3], [0, 0, 0, 1]
+        ):
+            raise GfvlaError(
+                f"{where}: T_entity_marker is not a rigid transform; give a rotation and a translation"
+            )
         if mid in markers:
             raise GfvlaError(f"{where}: id {mid} appears twice; each printed marker needs its own id")
         markers[mid] = spec

@@ -20,18 +20,19 @@ network at run time. Per frame and hand:
   heuristic, not a grip measurement.
 - confidence = MediaPipe's handedness score.
 
-Without calibration.json the back-end refuses, unless `default_fov_deg` is given: then K is the pinhole with that
-horizontal field of view and the world frame is the camera frame (positions are then camera-relative only).
+Without calibration.json the back-end refuses, unless `default_fov_deg` is given: then K is the pinhole with
+that horizontal field of view and the world frame is the camera frame (positions are then camera-relative only).
 """
 
 from __future__ import annotations
 
 import os
 import sys
+from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 import numpy as np
 
@@ -55,15 +56,25 @@ def default_bundle() -> Path:
 def fov_calibration(width: int, height: int, fov_deg: float) -> CameraCalibration:
     f = (width / 2) / np.tan(np.radians(fov_deg) / 2)
     # Camera-relative positions by the user's choice (the default_fov_deg option): the world is the camera frame.
-    return CameraCalibration(width, height, f, f, (width - 1) / 2, (height - 1) / 2, T_world_camera=np.eye(4),
-                             extrinsics="camera frame (default_fov_deg)")
+    return CameraCalibration(
+        width,
+        height,
+        f,
+        f,
+        (width - 1) / 2,
+        (height - 1) / 2,
+        T_world_camera=np.eye(4),
+        extrinsics="camera frame (default_fov_deg)",
+    )
 
 
 @dataclass
 class MediaPipeHandsBackend:
     name: str = "mediapipe"
     camera: str | None = None  # which camera sees the hands; default the first
-    model_path: str | None = None  # hand_landmarker.task; default $GFVLA_HAND_LANDMARKER or .venv/share/gfvla/
+    model_path: str | None = (
+        None  # hand_landmarker.task; default $GFVLA_HAND_LANDMARKER or .venv/share/gfvla/
+    )
     mirrored: bool = False
     palm_width_m: float = 0.067
     closed_ratio: float = 0.5
@@ -71,7 +82,9 @@ class MediaPipeHandsBackend:
     min_detection_confidence: float = 0.5
     default_fov_deg: float | None = None
     use_depth: bool = True
-    depth_tolerance: float = 0.3  # depth farther than this fraction from the PnP range (an occluder) is ignored
+    depth_tolerance: float = (
+        0.3  # depth farther than this fraction from the PnP range (an occluder) is ignored
+    )
 
     def entities(self, source: Path) -> list[Entity]:
         return [Entity(h, "hand", "hand") for h in HANDS]
@@ -85,19 +98,28 @@ class MediaPipeHandsBackend:
             from mediapipe.tasks.python import BaseOptions
             from mediapipe.tasks.python.vision import HandLandmarker, HandLandmarkerOptions, RunningMode
         except ImportError:
-            raise GfvlaError("mediapipe back-end: MediaPipe is not installed; run scripts/setup_mediapipe.sh") from None
+            raise GfvlaError(
+                "mediapipe back-end: MediaPipe is not installed; run scripts/setup_mediapipe.sh"
+            ) from None
         if not path.is_file():
-            raise GfvlaError(f"{path}: no hand landmarker bundle; run scripts/setup_mediapipe.sh "
-                             f"(or set {BUNDLE_ENV} / model_path to a hand_landmarker.task)")
+            raise GfvlaError(
+                f"{path}: no hand landmarker bundle; run scripts/setup_mediapipe.sh "
+                f"(or set {BUNDLE_ENV} / model_path to a hand_landmarker.task)"
+            )
         opts = HandLandmarkerOptions(
-            base_options=BaseOptions(model_asset_path=str(path)), running_mode=RunningMode.VIDEO, num_hands=2,
-            min_hand_detection_confidence=self.min_detection_confidence)
+            base_options=BaseOptions(model_asset_path=str(path)),
+            running_mode=RunningMode.VIDEO,
+            num_hands=2,
+            min_hand_detection_confidence=self.min_detection_confidence,
+        )
         try:
             with quiet.capturing():
                 landmarker = HandLandmarker.create_from_options(opts)
         except Exception as exc:
-            raise GfvlaError(f"{path}: MediaPipe cannot load it ({str(exc).splitlines()[0]}); "
-                             "delete it and rerun scripts/setup_mediapipe.sh") from None
+            raise GfvlaError(
+                f"{path}: MediaPipe cannot load it ({str(exc).splitlines()[0]}); "
+                "delete it and rerun scripts/setup_mediapipe.sh"
+            ) from None
         try:
             yield landmarker
         finally:
@@ -109,13 +131,17 @@ class MediaPipeHandsBackend:
 
         cam = self.camera or next(iter(inp.cameras))
         if cam not in inp.cameras:
-            raise GfvlaError(f"{inp.source}: no camera {cam!r} for the mediapipe back-end; cameras are {list(inp.cameras)}")
+            raise GfvlaError(
+                f"{inp.source}: no camera {cam!r} for the mediapipe back-end; cameras are {list(inp.cameras)}"
+            )
         frames = inp.cameras[cam]
         calib = inp.calibration.get(cam)
         if calib is None:
             if self.default_fov_deg is None:
-                raise GfvlaError(f"{inp.source}/cameras/{cam}: no calibration.json; add it, or pass the mediapipe "
-                                 "option default_fov_deg to assume a pinhole camera (camera-relative positions)")
+                raise GfvlaError(
+                    f"{inp.source}/cameras/{cam}: no calibration.json; add it, or pass the mediapipe "
+                    "option default_fov_deg to assume a pinhole camera (camera-relative positions)"
+                )
             calib = fov_calibration(frames.width, frames.height, self.default_fov_deg)
         depth = inp.depth.get(cam) if self.use_depth else None
         n = inp.num_frames
@@ -149,13 +175,21 @@ class MediaPipeHandsBackend:
                     conf[i, k] = score
                     openness[HANDS[k]][i] = self.openness(world)
         ents = [Entity(h, "hand", "hand") for h in HANDS]
-        notes = {"perception": self.name, "mediapipe": {"camera": cam, "palm_width_m": self.palm_width_m,
-                                                        "mirrored": self.mirrored, "calibrated": cam in inp.calibration,
-                                                        "depth": depth is not None}}
+        notes = {
+            "perception": self.name,
+            "mediapipe": {
+                "camera": cam,
+                "palm_width_m": self.palm_width_m,
+                "mirrored": self.mirrored,
+                "calibrated": cam in inp.calibration,
+                "depth": depth is not None,
+            },
+        }
         return detections_from_arrays(ents, inp.fps, pos, ori, conf, str(inp.source), openness, notes)
 
-    def hand_pose(self, px: np.ndarray, world: np.ndarray, calib: CameraCalibration,
-                  depth_m: np.ndarray | None) -> np.ndarray | None:
+    def hand_pose(
+        self, px: np.ndarray, world: np.ndarray, calib: CameraCalibration, depth_m: np.ndarray | None
+    ) -> np.ndarray | None:
         """T_camera_hand from 21 image landmarks (pixels) and world landmarks (hand-centred metres)."""
         import cv2
 

@@ -1,8 +1,8 @@
 """Detection rate and position error of perceived entity poses against ground truth, pooled or per entity.
 
 The callers line up frames and entities their own way (`quality` from the stored scene graphs, the perception
-report from two `Tracks`) and hand over (frames x entities) arrays; what counts and how it is pooled is decided
-here once.
+report from two `Tracks`) and hand over (frames x entities) arrays; what counts and how it is pooled is
+decided here once.
 """
 
 from __future__ import annotations
@@ -27,13 +27,23 @@ class DetectionScore:
         return float(np.median(self.position_errors_m)) if len(self.position_errors_m) else float("nan")
 
 
-def detection_scores(counted: np.ndarray, detected: np.ndarray, position: np.ndarray, truth_position: np.ndarray,
-                     *, per_entity: bool) -> list[DetectionScore]:
-    """Scores of (frames, entities) arrays: `counted` where the truth has the entity, `detected` where perception
-    has a pose, `position` / `truth_position` (frames, entities, 3) in metres. `per_entity=True`: one score per
-    entity column; False: one score pooled over every entity-frame (entities weighted by their counted frames)."""
+def detection_scores(
+    counted: np.ndarray,
+    detected: np.ndarray,
+    position: np.ndarray,
+    truth_position: np.ndarray,
+    *,
+    per_entity: bool,
+) -> list[DetectionScore]:
+    """Scores of (frames, entities) arrays: `counted` where the truth has the entity, `detected` where
+    perception has a pose, `position` / `truth_position` (frames, entities, 3) in metres. `per_entity=True`:
+    one score per entity column; False: one score pooled over every entity-frame (entities weighted by their
+    counted frames)."""
     counted = np.asarray(counted, bool)
     hit = np.asarray(detected, bool) & counted
     error = np.linalg.norm(np.subtract(position, truth_position), axis=-1)  # in the inputs' own precision
     groups = [np.s_[:, e] for e in range(counted.shape[1])] if per_entity else [np.s_[...]]
-    return [DetectionScore(int(np.count_nonzero(counted[g])), hit[g][counted[g]], error[g][hit[g]]) for g in groups]
+    return [
+        DetectionScore(int(np.count_nonzero(counted[g])), hit[g][counted[g]], error[g][hit[g]])
+        for g in groups
+    ]

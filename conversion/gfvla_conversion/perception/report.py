@@ -29,9 +29,13 @@ class PerceptionReport:
     missing: list[str]  # ground-truth entities that perception does not have at all
 
     def summary(self) -> str:
-        rows = [f"{e.entity:>16}  det {e.detection_rate:6.1%}  pos med {1000 * e.median_position_error_m:6.1f} mm  "
-                f"p90 {1000 * e.p90_position_error_m:6.1f} mm  rot med {np.degrees(e.median_rotation_error_rad):5.1f} deg"
-                for e in self.entities.values()]
+        rows = [
+            f"{e.entity:>16}  det {e.detection_rate:6.1%}  pos med {1000 * e.median_position_error_m:6.1f} "
+            "mm  "
+            f"p90 {1000 * e.p90_position_error_m:6.1f} mm  rot med "
+            f"{np.degrees(e.median_rotation_error_rad):5.1f} deg"
+            for e in self.entities.values()
+        ]
         rows += [f"{m:>16}  not tracked by this back-end" for m in self.missing]
         return "\n".join(rows)
 
@@ -46,8 +50,9 @@ def perception_report(episode: SourceEpisode | Tracks, gt_tracks: Tracks) -> Per
     gj = [gt_tracks.names.index(n) for n in names]
     gt_ok = gt_tracks.valid[np.ix_(gi, gj)]
     found = est.valid[np.ix_(ei, ej)]
-    scores = detection_scores(gt_ok, found, est.position[np.ix_(ei, ej)], gt_tracks.position[np.ix_(gi, gj)],
-                              per_entity=True)
+    scores = detection_scores(
+        gt_ok, found, est.position[np.ix_(ei, ej)], gt_tracks.position[np.ix_(gi, gj)], per_entity=True
+    )
     out: dict[str, EntityReport] = {}
     for k, (name, score) in enumerate(zip(names, scores)):
         if len(score.position_errors_m):
@@ -58,5 +63,7 @@ def perception_report(episode: SourceEpisode | Tracks, gt_tracks: Tracks) -> Per
             rot = float(np.median((r_est.inv() * r_gt).magnitude()))
         else:
             p90 = rot = float("nan")
-        out[name] = EntityReport(name, score.counted, score.detection_rate, score.median_position_error_m, p90, rot)
+        out[name] = EntityReport(
+            name, score.counted, score.detection_rate, score.median_position_error_m, p90, rot
+        )
     return PerceptionReport(out, missing)

@@ -1,8 +1,8 @@
 """Synthetic marker demonstrations with known poses, for measuring perception (tests, `perception_report`).
 
 Renders ArUco markers (cv2.aruco.generateImageMarker, with a white quiet zone) by a projective warp into a
-textured table image seen by a pinhole camera of known K, plus exact plane depth (uint16 mm), and writes a demo
-folder in the documented layout (docs/raw_formats.md) with ground_truth/tracks.parquet.
+textured table image seen by a pinhole camera of known K, plus exact plane depth (uint16 mm), and writes a
+demo folder in the documented layout (docs/raw_formats.md) with ground_truth/tracks.parquet.
 """
 
 from __future__ import annotations
@@ -49,8 +49,14 @@ class SyntheticScene:
     dictionary: str = "DICT_4X4_50"
 
 
-def default_scene(num_frames: int = 60, fps: float = 30.0, seed: int = 0, hand_marker_m: float = 0.04,
-                  object_marker_m: float = 0.05, eye=(0.0, -0.30, 0.50)) -> SyntheticScene:
+def default_scene(
+    num_frames: int = 60,
+    fps: float = 30.0,
+    seed: int = 0,
+    hand_marker_m: float = 0.04,
+    object_marker_m: float = 0.05,
+    eye=(0.0, -0.30, 0.50),
+) -> SyntheticScene:
     """Two hands and one block moving smoothly over a table, seen from above-front."""
     rng = np.random.default_rng(seed)
     w, h = 640, 480
@@ -59,18 +65,27 @@ def default_scene(num_frames: int = 60, fps: float = 30.0, seed: int = 0, hand_m
     ph = rng.uniform(0, 2 * np.pi, 3)
     pos = np.zeros((num_frames, 3, 3))
     ori = np.zeros((num_frames, 3, 3))
-    pos[:, 0] = np.stack([-0.12 + 0.04 * np.sin(2 * t + ph[0]), 0.03 * np.cos(1.5 * t), 0.10 + 0.03 * np.sin(t)], 1)
-    pos[:, 1] = np.stack([0.12 + 0.04 * np.sin(1.7 * t + ph[1]), 0.03 * np.sin(1.3 * t), 0.12 + 0.02 * np.cos(t)], 1)
+    pos[:, 0] = np.stack(
+        [-0.12 + 0.04 * np.sin(2 * t + ph[0]), 0.03 * np.cos(1.5 * t), 0.10 + 0.03 * np.sin(t)], 1
+    )
+    pos[:, 1] = np.stack(
+        [0.12 + 0.04 * np.sin(1.7 * t + ph[1]), 0.03 * np.sin(1.3 * t), 0.12 + 0.02 * np.cos(t)], 1
+    )
     pos[:, 2] = np.stack([0.02 * np.sin(t + ph[2]), 0.05 + 0.0 * t, 0.025 + 0.0 * t], 1)
     ori[:, 0] = np.stack([0.25 * np.sin(t), 0.2 * np.cos(1.2 * t), 0.5 * np.sin(0.8 * t)], 1)
     ori[:, 1] = np.stack([0.2 * np.cos(t), -0.25 * np.sin(t), -0.4 + 0.3 * np.sin(t)], 1)
     ori[:, 2] = np.stack([0 * t, 0 * t, 0.3 * np.sin(0.5 * t)], 1)
-    ents = [Entity("left_hand", "hand", "hand"), Entity("right_hand", "hand", "hand"), Entity("red_cube", "object", "cube")]
+    ents = [
+        Entity("left_hand", "hand", "hand"),
+        Entity("right_hand", "hand", "hand"),
+        Entity("red_cube", "object", "cube"),
+    ]
     gt = make_tracks(ents, pos, fps, orientation=ori, source="<synthetic>")
-    markers = [SyntheticMarker(0, "left_hand", "hand", hand_marker_m),
-               SyntheticMarker(1, "right_hand", "hand", hand_marker_m),
-               SyntheticMarker(2, "red_cube", "object", object_marker_m,
-                               transform(np.eye(3), [0, 0, 0.025]))]  # top face of a 5 cm cube
+    markers = [
+        SyntheticMarker(0, "left_hand", "hand", hand_marker_m),
+        SyntheticMarker(1, "right_hand", "hand", hand_marker_m),
+        SyntheticMarker(2, "red_cube", "object", object_marker_m, transform(np.eye(3), [0, 0, 0.025])),
+    ]  # top face of a 5 cm cube
     return SyntheticScene(calib, markers, gt)
 
 
@@ -96,8 +111,14 @@ def _plane_depth(K: np.ndarray, h: int, w: int, T_cam_plane: np.ndarray) -> np.n
     return np.where((z > 0) & np.isfinite(z), z, np.inf)
 
 
-def render_frame(scene: SyntheticScene, i: int, background: np.ndarray, marker_images: dict[int, np.ndarray],
-                 noise_std: float = 2.0, rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
+def render_frame(
+    scene: SyntheticScene,
+    i: int,
+    background: np.ndarray,
+    marker_images: dict[int, np.ndarray],
+    noise_std: float = 2.0,
+    rng: np.random.Generator | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
     """RGB (H, W, 3) uint8 and depth (H, W) uint16 mm of frame i."""
     import cv2
 
@@ -146,8 +167,15 @@ def marker_images(scene: SyntheticScene, pixels: int = 240) -> dict[int, np.ndar
     return out
 
 
-def write_demo(scene: SyntheticScene, folder: str | Path, camera: str = "top", video: bool = True,
-               depth: bool = True, calibration: bool = True, instruction: str = "stack the red cube") -> Path:
+def write_demo(
+    scene: SyntheticScene,
+    folder: str | Path,
+    camera: str = "top",
+    video: bool = True,
+    depth: bool = True,
+    calibration: bool = True,
+    instruction: str = "stack the red cube",
+) -> Path:
     """Write the scene as a demo folder (RGB as H.264 MP4, or PNGs when `video` is False)."""
     import cv2
 
@@ -156,19 +184,54 @@ def write_demo(scene: SyntheticScene, folder: str | Path, camera: str = "top", v
     cdir.mkdir(parents=True, exist_ok=True)
     n, fps = scene.tracks.num_frames, scene.tracks.fps
     c = scene.calibration
-    meta = {"format": "gfvla.demo/1", "fps": fps, "num_frames": n, "task": "synthetic", "instruction": instruction,
-            "cameras": [camera], "seed": 0, "source": "gfvla_conversion.perception.synthetic"}
+    meta = {
+        "format": "gfvla.demo/1",
+        "fps": fps,
+        "num_frames": n,
+        "task": "synthetic",
+        "instruction": instruction,
+        "cameras": [camera],
+        "seed": 0,
+        "source": "gfvla_conversion.perception.synthetic",
+    }
     (folder / "meta.json").write_text(json.dumps(meta))
     (folder / "instruction.txt").write_text(instruction + "\n")
     import yaml
 
-    (folder / "markers.yaml").write_text(yaml.safe_dump({"dictionary": scene.dictionary, "markers": [
-        {"id": m.id, "entity": m.entity, "kind": m.kind, "label": scene.tracks.entities[scene.tracks.entity_index(m.entity)].label,
-         "size_m": m.size_m, "T_entity_marker": m.T_entity_marker.tolist()} for m in scene.markers]}))
+    (folder / "markers.yaml").write_text(
+        yaml.safe_dump(
+            {
+                "dictionary": scene.dictionary,
+                "markers": [
+                    {
+                        "id": m.id,
+                        "entity": m.entity,
+                        "kind": m.kind,
+                        "label": scene.tracks.entities[scene.tracks.entity_index(m.entity)].label,
+                        "size_m": m.size_m,
+                        "T_entity_marker": m.T_entity_marker.tolist(),
+                    }
+                    for m in scene.markers
+                ],
+            }
+        )
+    )
     if calibration:
-        (cdir / "calibration.json").write_text(json.dumps({
-            "width": c.width, "height": c.height, "fx": c.fx, "fy": c.fy, "cx": c.cx, "cy": c.cy,
-            "distortion": list(c.distortion), "T_world_camera": c.T_world_camera.tolist(), "depth_scale_m": 0.001}))
+        (cdir / "calibration.json").write_text(
+            json.dumps(
+                {
+                    "width": c.width,
+                    "height": c.height,
+                    "fx": c.fx,
+                    "fy": c.fy,
+                    "cx": c.cx,
+                    "cy": c.cy,
+                    "distortion": list(c.distortion),
+                    "T_world_camera": c.T_world_camera.tolist(),
+                    "depth_scale_m": 0.001,
+                }
+            )
+        )
     bg = _background(c.height, c.width, 0)
     imgs = marker_images(scene)
     if depth:

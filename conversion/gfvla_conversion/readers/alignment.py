@@ -5,11 +5,11 @@ Methods: `nearest` (images: index of the closest sample), `linear` (positions, g
 
 Coverage rule, the same for every method: a grid time strictly between two samples is covered when those two
 neighbouring samples are at most `max_gap_s` apart; a grid time before the first (after the last) sample is
-covered when it is at most `max_gap_s` from that sample, whose value is then held. Uncovered grid times come back
-as `ok = False`; the caller decides whether that is an error (state, action, cameras) or a mask (object poses).
+covered when it is at most `max_gap_s` from that sample, whose value is then held. Uncovered grid times come
+back as `ok = False`; the caller decides whether that is an error (state, action, cameras) or a mask (object poses).
 
-`worst_dt_s` is the largest |grid time - time of the nearest sample used| over covered grid times (for `hold`, the
-age of the held sample).
+`worst_dt_s` is the largest |grid time - time of the nearest sample used| over covered grid times (for `hold`,
+the age of the held sample).
 """
 
 from __future__ import annotations
@@ -102,11 +102,13 @@ def slerp(ts: np.ndarray, quat_xyzw: np.ndarray, grid: np.ndarray, max_gap_s: fl
     return Aligned(out, ok, _worst(np.minimum(np.abs(ts[lo] - grid), np.abs(ts[hi] - grid)), ok))
 
 
-def hold(ts: np.ndarray, values: np.ndarray, grid: np.ndarray, max_gap_s: float, lead_s: float = 0.0) -> Aligned:
+def hold(
+    ts: np.ndarray, values: np.ndarray, grid: np.ndarray, max_gap_s: float, lead_s: float = 0.0
+) -> Aligned:
     """The last sample at or before each grid time (the first sample before the stream starts).
 
-    `lead_s` > 0 counts a sample stamped up to `lead_s` after a grid time as issued at it: at the control rate,
-    frame k is the command instant k, and streams whose clocks run a few ms behind must still give command k."""
+    `lead_s` > 0 counts a sample stamped up to `lead_s` after a grid time as issued at it: at the control
+    rate, frame k is the command instant k, and streams whose clocks run a few ms behind must still give command k."""
     values = _as_rows(values)
     lo, _, ok = _bracket(ts - lead_s, grid, max_gap_s)
     if len(ts) == 0:

@@ -1,20 +1,21 @@
 """Lazy camera streams of a demonstration folder: RGB from an MP4 (PyAV) or an image folder, depth from 16-bit PNGs.
 
-Each object opens its file(s) only while iterated and yields one frame at a time (a background thread decodes a
-few frames ahead: `prefetch.read_ahead`). Problems the user can fix (truncated or unreadable video, wrong frame
-count, bad depth PNG) raise a one-line `GfvlaError` naming the file.
+Each object opens its file(s) only while iterated and yields one frame at a time (a background thread decodes
+a few frames ahead: `prefetch.read_ahead`). Problems the user can fix (truncated or unreadable video, wrong
+frame count, bad depth PNG) raise a one-line `GfvlaError` naming the file.
 
-A demo's streams are read twice, by perception and then by the dataset writer; decoding them costs as much as the
-ArUco detection. `KeptFrames` keeps the frames of perception's pass and hands the same frames to the writer, so
-each frame is decoded once, within `FRAME_BUDGET` (decoded frames held at once by the whole process; at 640x480
-RGB-D two cameras take 1.5 MB a frame, 46 MB a second of video). A stream that does not fit is decoded again, as
-before: what is written is the same either way.
+A demo's streams are read twice, by perception and then by the dataset writer; decoding them costs as much as
+the ArUco detection. `KeptFrames` keeps the frames of perception's pass and hands the same frames to the
+writer, so each frame is decoded once, within `FRAME_BUDGET` (decoded frames held at once by the whole
+process; at 640x480 RGB-D two cameras take 1.5 MB a frame, 46 MB a second of video). A stream that does not
+fit is decoded again, as before: what is written is the same either way.
 
-`KeptFrames.start_keeping` decodes a whole stream in a background thread at once, and perception takes the frames
-as they arrive. The first demo of a command is read that way: decoding (PyAV, OpenCV's imread) holds the
-interpreter lock only between frames, so its frames are decoded while the command still imports torch, which the
-rest of reading waits for (`background_import`), on the core the import leaves idle. Later demos are decoded as
-perception reads them (all of a demo at once ahead of perception made the conversion no faster and used more CPU).
+`KeptFrames.start_keeping` decodes a whole stream in a background thread at once, and perception takes the
+frames as they arrive. The first demo of a command is read that way: decoding (PyAV, OpenCV's imread) holds
+the interpreter lock only between frames, so its frames are decoded while the command still imports torch,
+which the rest of reading waits for (`background_import`), on the core the import leaves idle. Later demos are
+decoded as perception reads them (all of a demo at once ahead of perception made the conversion no faster and
+used more CPU).
 """
 
 from __future__ import annotations
@@ -22,9 +23,9 @@ from __future__ import annotations
 import threading
 import weakref
 from collections import deque
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterator
 
 import numpy as np
 
@@ -45,7 +46,7 @@ class VideoFrames:
     expected: int
 
     @classmethod
-    def open(cls, path: str | Path, expected: int | None = None) -> "VideoFrames":
+    def open(cls, path: str | Path, expected: int | None = None) -> VideoFrames:
         import av
 
         path = Path(path)
@@ -59,12 +60,16 @@ class VideoFrames:
         except GfvlaError:
             raise
         except Exception as exc:  # PyAV raises InvalidDataError, FileNotFoundError, ... for broken files
-            raise GfvlaError(f"{path}: cannot be opened as a video ({exception_line(exc)}); re-encode or re-record it") from None
+            raise GfvlaError(
+                f"{path}: cannot be opened as a video ({exception_line(exc)}); re-encode or re-record it"
+            ) from None
         if expected is None:
             expected = counted if counted > 0 else sum(1 for _ in cls(path, height, width, 0)._decode())
         if counted > 0 and counted < expected:
-            raise GfvlaError(f"{path}: has {counted} frames but meta.json says num_frames={expected}; "
-                             "the video is truncated: re-record or fix num_frames")
+            raise GfvlaError(
+                f"{path}: has {counted} frames but meta.json says num_frames={expected}; "
+                "the video is truncated: re-record or fix num_frames"
+            )
         return cls(path, height, width, expected)
 
     def __len__(self) -> int:
@@ -80,8 +85,10 @@ class VideoFrames:
                 for frame in container.decode(stream):
                     yield frame.to_ndarray(format="rgb24")
         except Exception as exc:
-            raise GfvlaError(f"{self.path}: decoding failed ({exception_line(exc)}); the video is damaged: "
-                             "re-encode or re-record it") from None
+            raise GfvlaError(
+                f"{self.path}: decoding failed ({exception_line(exc)}); the video is damaged: "
+                "re-encode or re-record it"
+            ) from None
 
     def __iter__(self) -> Iterator[np.ndarray]:
         return self.frames()
@@ -95,8 +102,10 @@ class VideoFrames:
             yield frame
             n += 1
         if n < self.expected:
-            raise GfvlaError(f"{self.path}: decoded only {n} of {self.expected} frames; the video is truncated: "
-                             "re-record it or fix num_frames in meta.json")
+            raise GfvlaError(
+                f"{self.path}: decoded only {n} of {self.expected} frames; the video is truncated: "
+                "re-record it or fix num_frames in meta.json"
+            )
 
 
 def _sorted_images(folder: Path, suffixes: tuple[str, ...]) -> list[Path]:
@@ -112,14 +121,18 @@ class ImageFolderFrames:
     width: int
 
     @classmethod
-    def open(cls, folder: str | Path, expected: int | None = None) -> "ImageFolderFrames":
+    def open(cls, folder: str | Path, expected: int | None = None) -> ImageFolderFrames:
         folder = Path(folder)
         files = _sorted_images(folder, IMAGE_SUFFIXES)
         if not files:
-            raise GfvlaError(f"{folder}: no .png/.jpg frames; put one image per frame there or provide rgb.mp4")
+            raise GfvlaError(
+                f"{folder}: no .png/.jpg frames; put one image per frame there or provide rgb.mp4"
+            )
         if expected is not None and len(files) != expected:
-            raise GfvlaError(f"{folder}: has {len(files)} frames but meta.json says num_frames={expected}; "
-                             "add the missing frames or fix num_frames")
+            raise GfvlaError(
+                f"{folder}: has {len(files)} frames but meta.json says num_frames={expected}; "
+                "add the missing frames or fix num_frames"
+            )
         first = _read_rgb(files[0])
         return cls(files, int(first.shape[0]), int(first.shape[1]))
 
@@ -133,8 +146,10 @@ class ImageFolderFrames:
         """The frames, `ahead` of them decoded in advance by a background thread (0: decoded when asked for)."""
         for f, img in read_ahead(((f, _read_rgb(f)) for f in self.files), ahead):
             if img.shape[:2] != (self.height, self.width):
-                raise GfvlaError(f"{f}: is {img.shape[1]}x{img.shape[0]}, other frames are {self.width}x{self.height}; "
-                                 "all frames of a camera need one size")
+                raise GfvlaError(
+                    f"{f}: is {img.shape[1]}x{img.shape[0]}, other frames are {self.width}x{self.height}; "
+                    "all frames of a camera need one size"
+                )
             yield img
 
 
@@ -156,12 +171,14 @@ class DepthFrames:
     width: int
 
     @classmethod
-    def open(cls, folder: str | Path, expected: int) -> "DepthFrames":
+    def open(cls, folder: str | Path, expected: int) -> DepthFrames:
         folder = Path(folder)
         files = _sorted_images(folder, (".png",))
         if len(files) != expected:
-            raise GfvlaError(f"{folder}: has {len(files)} depth frames but the video has {expected}; "
-                             "write one depth PNG per RGB frame (or remove the depth folder)")
+            raise GfvlaError(
+                f"{folder}: has {len(files)} depth frames but the video has {expected}; "
+                "write one depth PNG per RGB frame (or remove the depth folder)"
+            )
         first = _read_depth(files[0])
         return cls(files, int(first.shape[0]), int(first.shape[1]))
 
@@ -183,8 +200,10 @@ def _read_depth(path: Path) -> np.ndarray:
     if img is None:
         raise GfvlaError(f"{path}: cannot be read as a PNG; replace the file")
     if img.dtype != np.uint16 or img.ndim != 2:
-        raise GfvlaError(f"{path}: depth must be a single-channel 16-bit PNG in millimetres, got {img.dtype} "
-                         f"with {1 if img.ndim == 2 else img.shape[2]} channel(s); re-export it")
+        raise GfvlaError(
+            f"{path}: depth must be a single-channel 16-bit PNG in millimetres, got {img.dtype} "
+            f"with {1 if img.ndim == 2 else img.shape[2]} channel(s); re-export it"
+        )
     return img
 
 
@@ -256,7 +275,9 @@ class _Keeper:
         self.error: BaseException | None = None
         self._stop = threading.Event()
         frames = source.frames(ahead=0) if hasattr(source, "frames") else iter(source)
-        self._thread = threading.Thread(target=self._run, args=(frames,), name="gfvla-keep-frames", daemon=True)
+        self._thread = threading.Thread(
+            target=self._run, args=(frames,), name="gfvla-keep-frames", daemon=True
+        )
         self._thread.start()
 
     def _run(self, frames: Iterator[np.ndarray]) -> None:
@@ -301,14 +322,16 @@ class _Keeper:
 
 
 class KeptFrames:
-    """A camera stream (`FrameSource`) whose frames, decoded by the first complete pass over it (perception's), are
-    kept and yielded again by the first pass after `end_perception()` (the writer's), then released frame by frame.
+    """A camera stream (`FrameSource`) whose frames, decoded by the first complete pass over it
+    (perception's), are kept and yielded again by the first pass after `end_perception()` (the writer's), then
+    released frame by frame.
 
-    Before `end_perception()` a pass gets read-only views, so perception cannot change what the writer receives;
-    further perception passes (joined back-ends) replay the kept frames too. A pass stopped early keeps nothing.
-    When the budget has no room for the whole stream (`frame_bytes` x frames) nothing is kept and every pass
-    decodes, as the plain stream does. `start_keeping()` decodes the whole stream in a background thread instead,
-    from then on: perception's passes take its frames as they arrive, and the writer's gets them all."""
+    Before `end_perception()` a pass gets read-only views, so perception cannot change what the writer
+    receives; further perception passes (joined back-ends) replay the kept frames too. A pass stopped early
+    keeps nothing. When the budget has no room for the whole stream (`frame_bytes` x frames) nothing is kept
+    and every pass decodes, as the plain stream does. `start_keeping()` decodes the whole stream in a
+    background thread instead, from then on: perception's passes take its frames as they arrive, and the
+    writer's gets them all."""
 
     def __init__(self, source, frame_bytes: int, budget: FrameBudget = FRAME_BUDGET) -> None:
         self.source = source
@@ -330,9 +353,9 @@ class KeptFrames:
         return self._kept is not None and len(self._kept) == len(self.source)
 
     def start_keeping(self) -> bool:
-        """Start decoding the whole stream in a background thread and keep it (as a complete perception pass would);
-        perception's passes then take the frames as they are decoded. Starts nothing and returns False when a
-        pass has already tried to keep the stream or the budget has no room."""
+        """Start decoding the whole stream in a background thread and keep it (as a complete perception pass
+        would); perception's passes then take the frames as they are decoded. Starts nothing and returns False
+        when a pass has already tried to keep the stream or the budget has no room."""
         if self._tried or not self._reserve():
             return False
         self._tried = True
@@ -359,9 +382,9 @@ class KeptFrames:
             keeper.finish(stop)
 
     def keep_now(self) -> bool:
-        """Decode the whole stream now, in the calling thread, and keep it for the writer's pass (as a perception
-        pass followed by `end_perception()` does). Decodes nothing and returns False when the budget has no room
-        (the writer's pass then decodes, as the plain stream does). Raises what decoding raises."""
+        """Decode the whole stream now, in the calling thread, and keep it for the writer's pass (as a
+        perception pass followed by `end_perception()` does). Decodes nothing and returns False when the
+        budget has no room (the writer's pass then decodes, as the plain stream does). Raises what decoding raises."""
         if self._tried or not self._reserve():
             self.end_perception()
             return False
@@ -388,7 +411,9 @@ class KeptFrames:
         if not self.budget.reserve(nbytes):
             return False
         reservation = _Reservation(self.budget, nbytes)
-        weakref.finalize(self, reservation.give_back)  # a stream dropped unread (a skipped source) gives it back
+        weakref.finalize(
+            self, reservation.give_back
+        )  # a stream dropped unread (a skipped source) gives it back
         self._reservation, self._kept = reservation, deque()
         return True
 

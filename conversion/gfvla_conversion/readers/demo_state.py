@@ -1,7 +1,7 @@
 """`observation.state` and `action` of a human demonstration, in the robots' 14-D dual-arm layout.
 
-Per hand `x y z roll pitch yaw gripper` (world frame, metres, radians 'xyz'), left first (`DUAL_ARM_NAMES`), so
-demo datasets load and train like robot data:
+Per hand `x y z roll pitch yaw gripper` (world frame, metres, radians 'xyz'), left first (`DUAL_ARM_NAMES`),
+so demo datasets load and train like robot data:
 
 - the left slot is the hand entity named `left_hand` (else the first hand whose name contains "left"), the right
   slot likewise; a missing hand leaves its slot at zeros, flagged invalid on every frame;
@@ -56,8 +56,9 @@ def hold_last(values: np.ndarray, valid: np.ndarray, default: np.ndarray | float
     return values[last].astype(np.float64)
 
 
-def demo_hand_state(tracks: Tracks, openness: dict[str, np.ndarray] | None = None,
-                    unknown_gripper: float = UNKNOWN_GRIPPER) -> HandState:
+def demo_hand_state(
+    tracks: Tracks, openness: dict[str, np.ndarray] | None = None, unknown_gripper: float = UNKNOWN_GRIPPER
+) -> HandState:
     openness = openness or {}
     t = tracks.num_frames
     state = np.zeros((t, 14), dtype=np.float64)
@@ -71,7 +72,7 @@ def demo_hand_state(tracks: Tracks, openness: dict[str, np.ndarray] | None = Non
         ok = tracks.valid[:, j]
         hand_valid[:, k] = ok
         pose = np.concatenate([tracks.position[:, j], tracks.orientation[:, j]], axis=1)
-        state[:, 7 * k: 7 * k + 6] = hold_last(pose, ok, 0.0)
+        state[:, 7 * k : 7 * k + 6] = hold_last(pose, ok, 0.0)
         g = openness.get(tracks.names[j])
         if g is None:
             state[:, 7 * k + 6] = unknown_gripper

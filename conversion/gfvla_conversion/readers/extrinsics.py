@@ -3,9 +3,9 @@ unknown.
 
 `/tf_static` (tf2_msgs/msg/TFMessage, geometry_msgs/TransformStamped each: header.frame_id = parent,
 child_frame_id, transform = the child's pose in the parent) is read once; the camera's pose is the chain of
-transforms from the world frame (the frame the state poses are in) to the CameraInfo's frame_id (by ROS convention
-the optical frame: x right, y down, z forward, OpenCV's). A camera whose frame the tree does not reach gets no
-extrinsics (stored as unknown, never as identity).
+transforms from the world frame (the frame the state poses are in) to the CameraInfo's frame_id (by ROS
+convention the optical frame: x right, y down, z forward, OpenCV's). A camera whose frame the tree does not
+reach gets no extrinsics (stored as unknown, never as identity).
 """
 
 from __future__ import annotations
@@ -44,8 +44,13 @@ def from_messages(messages) -> list[StaticTransform]:
             vals = [t.x, t.y, t.z, r.x, r.y, r.z, r.w]
             if not np.all(np.isfinite(vals)) or np.linalg.norm(vals[3:]) < 1e-9:
                 continue
-            out.append(StaticTransform(ts.header.frame_id.lstrip("/"), ts.child_frame_id.lstrip("/"),
-                                       transform_of(vals[:3], vals[3:])))
+            out.append(
+                StaticTransform(
+                    ts.header.frame_id.lstrip("/"),
+                    ts.child_frame_id.lstrip("/"),
+                    transform_of(vals[:3], vals[3:]),
+                )
+            )
     return out
 
 

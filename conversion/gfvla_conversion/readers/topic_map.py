@@ -46,9 +46,9 @@ from typing import Any, Literal
 import numpy as np
 
 from gfvla_conversion.common.episode import ARM_FIELDS, DUAL_ARM_NAMES
+from gfvla_conversion.common.errors import TopicMapError
 from gfvla_conversion.readers.timebase import is_whole_fps
 from gfvla_data.fileio import read_document
-from gfvla_conversion.common.errors import TopicMapError
 
 FORMAT = "gfvla.topic_map/1"
 ARMS = ("left", "right")
@@ -144,8 +144,14 @@ class ObjectDiscovery:
         return m.group(1) if m else None
 
     def stream(self, object_id: str) -> ObjectStream:
-        return ObjectStream(object_id, self.labels.get(object_id, object_id), self.pattern.replace("{id}", object_id),
-                            self.frame_id, self.position_scale, self.max_gap_s)
+        return ObjectStream(
+            object_id,
+            self.labels.get(object_id, object_id),
+            self.pattern.replace("{id}", object_id),
+            self.frame_id,
+            self.position_scale,
+            self.max_gap_s,
+        )
 
 
 @dataclass(frozen=True)
@@ -213,7 +219,12 @@ class _Reader:
 
     def num(self, key: str, default: float, positive: bool = True) -> float:
         v = self.data.get(key, default)
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or (positive and v <= 0):
+        if (
+            isinstance(v, bool)
+            or not isinstance(v, (int, float))
+            or not math.isfinite(v)
+            or (positive and v <= 0)
+        ):
             self.fail(f"{key} must be a positive number, got {v!r}")
         return float(v)
 
@@ -228,15 +239,27 @@ def load_topic_map(path: str | Path) -> TopicMap:
     """Read and validate a topic map YAML file."""
     path = Path(path)
     if not path.is_file():
-        raise TopicMapError(f"{path}: no such topic map; pass a recipe YAML such as recipes/gfvla_sim_trials.yaml")
+        raise TopicMapError(
+            f"{path}: no such topic map; pass a recipe YAML such as recipes/gfvla_sim_trials.yaml"
+        )
     data = read_document(path, "yaml", TopicMapError)
     return topic_map_from_dict(data, source=str(path))
 
 
 def topic_map_from_dict(data: Any, source: str = "<topic map>") -> TopicMap:
     root = _Reader(source, data, "")
-    root.only("format", "fps", "dataset_fps", "span", "max_gap_s", "cameras", "state", "action", "instruction",
-              "entities")
+    root.only(
+        "format",
+        "fps",
+        "dataset_fps",
+        "span",
+        "max_gap_s",
+        "cameras",
+        "state",
+        "action",
+        "instruction",
+        "entities",
+    )
     fmt = root.data.get("format", FORMAT)
     if fmt != FORMAT:
         root.fail(f"format {fmt!r} is not {FORMAT!r}; this gfvla reads {FORMAT} topic maps")
@@ -244,9 +267,12 @@ def topic_map_from_dict(data: Any, source: str = "<topic map>") -> TopicMap:
     if not is_whole_fps(fps):
         root.fail(f"fps {fps:g} must be a whole number; LeRobot datasets have an integer fps")
     dataset_fps = root.num("dataset_fps", fps) if root.data.get("dataset_fps") is not None else None
-    if dataset_fps is not None and (not is_whole_fps(dataset_fps) or dataset_fps > fps
-                                    or round(fps) % round(dataset_fps)):
-        root.fail(f"dataset_fps {dataset_fps:g} must be a whole number that divides fps {fps:g} (e.g. 5 for 30)")
+    if dataset_fps is not None and (
+        not is_whole_fps(dataset_fps) or dataset_fps > fps or round(fps) % round(dataset_fps)
+    ):
+        root.fail(
+            f"dataset_fps {dataset_fps:g} must be a whole number that divides fps {fps:g} (e.g. 5 for 30)"
+        )
     gap = root.num("max_gap_s", DEFAULT_MAX_GAP_S)
 
     cams_r = root.sub("cameras")
@@ -275,28 +301,56 @@ def topic_map_from_dict(data: Any, source: str = "<topic map>") -> TopicMap:
     span = root.data.get("span", "common")
     topics = [c.topic for c in cameras] + [s.topic for s in (*state, *action)]
     if span != "common" and span not in topics:
-        root.fail(f"span {span!r} is neither 'common' nor one of the mapped camera/state/action topics {topics}")
-    return TopicMap(source, fps, span, cameras, state, action, instruction_topic, instruction_default, hands,
-                    objects, discovery, dataset_fps)
+        root.fail(
+            f"span {span!r} is neither 'common' nor one of the mapped camera/state/action topics {topics}"
+        )
+    return TopicMap(
+        source,
+        fps,
+        span,
+        cameras,
+        state,
+        action,
+        instruction_topic,
+        instruction_default,
+        hands,
+        objects,
+        discovery,
+        dataset_fps,
+    )
 
 
 def _camera(parent: _Reader, name: str, gap: float) -> CameraStream:
     if not re.fullmatch(r"[A-Za-z0-9_]+", name):
-        parent.fail(f"camera name {name!r} must be letters, digits or _ (it becomes observation.images.{name})")
+        parent.fail(
+            f"camera name {name!r} must be letters, digits or _ (it becomes observation.images.{name})"
+        )
     r = parent.sub(name)
     r.only("topic", "info", "frame_id", "max_gap_s", "T_world_camera")
     T = None
     if "T_world_camera" in r.data:
-        T = np.asarray(r.data["T_world_camera"], dtype=np.float64) if _is_matrix(r.data["T_world_camera"]) else None
+        T = (
+            np.asarray(r.data["T_world_camera"], dtype=np.float64)
+            if _is_matrix(r.data["T_world_camera"])
+            else None
+        )
         if T is None or T.shape != (4, 4) or not np.all(np.isfinite(T)):
             r.fail("T_world_camera must be a 4x4 list of numbers (row-major camera pose in world)")
-    return CameraStream(name, r.text("topic"), r.text("info", None, allow_none=True),
-                        r.text("frame_id", None, allow_none=True), r.num("max_gap_s", gap), T)
+    return CameraStream(
+        name,
+        r.text("topic"),
+        r.text("info", None, allow_none=True),
+        r.text("frame_id", None, allow_none=True),
+        r.num("max_gap_s", gap),
+        T,
+    )
 
 
 def _is_matrix(v: Any) -> bool:
-    return isinstance(v, list) and all(isinstance(row, list) and all(
-        isinstance(x, (int, float)) and not isinstance(x, bool) for x in row) for row in v)
+    return isinstance(v, list) and all(
+        isinstance(row, list) and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in row)
+        for row in v
+    )
 
 
 def _streams(r: _Reader, default_gap: float, default_interp: str) -> tuple[Stream, ...]:
@@ -310,9 +364,16 @@ def _streams(r: _Reader, default_gap: float, default_interp: str) -> tuple[Strea
         if arm in poses.data:
             p = poses.sub(arm)
             p.only("topic", "frame_id", "position_unit", "max_gap_s", "interpolation")
-            out.append(PoseStream(arm, p.text("topic"), p.text("frame_id", None, allow_none=True),
-                                  POSITION_UNITS[p.choice("position_unit", POSITION_UNITS, "m")],
-                                  p.num("max_gap_s", gap), p.choice("interpolation", ("linear", "hold"), interp)))
+            out.append(
+                PoseStream(
+                    arm,
+                    p.text("topic"),
+                    p.text("frame_id", None, allow_none=True),
+                    POSITION_UNITS[p.choice("position_unit", POSITION_UNITS, "m")],
+                    p.num("max_gap_s", gap),
+                    p.choice("interpolation", ("linear", "hold"), interp),
+                )
+            )
     joints = r.data.get("joints", [])
     if not isinstance(joints, list):
         r.fail("joints must be a list of {topic, slots} mappings")
@@ -325,8 +386,11 @@ def _streams(r: _Reader, default_gap: float, default_interp: str) -> tuple[Strea
         r.fail(f"slot(s) {dup} are fed by more than one stream; map each slot once")
     missing = [s for s in DUAL_ARM_NAMES if s not in slots]
     if missing:
-        r.fail(f"slot(s) {missing} are not mapped; the 14-D layout needs poses for left and right and a joint for "
-               "each gripper")
+        r.fail(
+            f"slot(s) {missing} are not mapped; the 14-D layout needs poses for left and right and a joint "
+            "for "
+            "each gripper"
+        )
     return tuple(out)
 
 
@@ -348,10 +412,16 @@ def _joint_stream(r: _Reader, gap: float, interp: str) -> JointStream:
         scale, offset = 1.0, 0.0
         if field == "gripper":
             if unit != "1":
-                r.fail(f"unit {unit!r} does not apply to gripper slot {slot}; give range: [closed, open] instead")
+                r.fail(
+                    f"unit {unit!r} does not apply to gripper slot {slot}; give range: [closed, open] instead"
+                )
             if rng is not None:
-                if (not isinstance(rng, list) or len(rng) != 2 or not all(isinstance(x, (int, float)) for x in rng)
-                        or rng[0] == rng[1]):
+                if (
+                    not isinstance(rng, list)
+                    or len(rng) != 2
+                    or not all(isinstance(x, (int, float)) for x in rng)
+                    or rng[0] == rng[1]
+                ):
                     r.fail(f"range must be [closed, open] raw values that differ, got {rng!r}")
                 scale = 1.0 / (rng[1] - rng[0])
                 offset = -rng[0] * scale
@@ -361,7 +431,9 @@ def _joint_stream(r: _Reader, gap: float, interp: str) -> JointStream:
                 r.fail(f"unit {unit!r} does not fit slot {slot}; use one of {list(units)}")
             scale = units[unit]
         out.append(JointSlot(slot, joint, scale, offset))
-    return JointStream(topic, tuple(out), r.num("max_gap_s", gap), r.choice("interpolation", ("linear", "hold"), interp))
+    return JointStream(
+        topic, tuple(out), r.num("max_gap_s", gap), r.choice("interpolation", ("linear", "hold"), interp)
+    )
 
 
 def _hands(ent: _Reader, state: tuple[Stream, ...]) -> tuple[HandEntity, ...]:
@@ -390,9 +462,16 @@ def _objects(ent: _Reader, gap: float) -> tuple[ObjectStream, ...]:
         o = _Reader(ent.source, item, f"entities.objects[{k}]")
         o.only("id", "label", "topic", "frame_id", "position_unit", "max_gap_s")
         oid = o.text("id")
-        out.append(ObjectStream(oid, o.text("label", oid), o.text("topic"), o.text("frame_id", None, allow_none=True),
-                                POSITION_UNITS[o.choice("position_unit", POSITION_UNITS, "m")],
-                                o.num("max_gap_s", gap)))
+        out.append(
+            ObjectStream(
+                oid,
+                o.text("label", oid),
+                o.text("topic"),
+                o.text("frame_id", None, allow_none=True),
+                POSITION_UNITS[o.choice("position_unit", POSITION_UNITS, "m")],
+                o.num("max_gap_s", gap),
+            )
+        )
     return tuple(out)
 
 
@@ -405,6 +484,10 @@ def _discovery(ent: _Reader, gap: float) -> ObjectDiscovery:
     labels = d.data.get("labels", {}) or {}
     if not isinstance(labels, dict) or not all(isinstance(v, str) for v in labels.values()):
         d.fail("labels must map object ids to label strings")
-    return ObjectDiscovery(pattern, d.text("frame_id", None, allow_none=True),
-                           POSITION_UNITS[d.choice("position_unit", POSITION_UNITS, "m")], d.num("max_gap_s", gap),
-                           {str(k): v for k, v in labels.items()})
+    return ObjectDiscovery(
+        pattern,
+        d.text("frame_id", None, allow_none=True),
+        POSITION_UNITS[d.choice("position_unit", POSITION_UNITS, "m")],
+        d.num("max_gap_s", gap),
+        {str(k): v for k, v in labels.items()},
+    )

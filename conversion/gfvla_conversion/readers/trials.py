@@ -1,16 +1,16 @@
 """Dual-arm robot trials: a ROS 2 bag plus a topic map -> `SourceEpisode` (kind "trial").
 
 One streaming pass collects timestamps and the small numeric streams (poses, joints), and keeps the compressed
-camera messages (up to `KEEP_COMPRESSED_BYTES`); `BagFrames` decodes a camera's images from those, or reads them from
-the bag again (raw images, or a bag over the cap). Times are header stamps (sensor
+camera messages (up to `KEEP_COMPRESSED_BYTES`); `BagFrames` decodes a camera's images from those, or reads
+them from the bag again (raw images, or a bag over the cap). Times are header stamps (sensor
 time); a stream whose header stamps are all zero falls back to log time and is listed in
 `metadata["log_time_topics"]`.
 
-Alignment (see `alignment`): the episode grid is frame_index / fps from the span start. Cameras take the nearest
-image; state poses take linear positions and slerped orientations (-> roll pitch yaw, extrinsic xyz); state
-joints (grippers) are linear; action streams hold the last command (targets come at ~5 Hz). A gap over the
-stream's `max_gap_s` is an error for cameras, state and action, and masks the frames of an object pose stream
-(an object pose with NaN is a lost track: that sample is dropped, and the gap rule masks its frames).
+Alignment (see `alignment`): the episode grid is frame_index / fps from the span start. Cameras take the
+nearest image; state poses take linear positions and slerped orientations (-> roll pitch yaw, extrinsic xyz);
+state joints (grippers) are linear; action streams hold the last command (targets come at ~5 Hz). A gap over
+the stream's `max_gap_s` is an error for cameras, state and action, and masks the frames of an object pose
+stream (an object pose with NaN is a lost track: that sample is dropped, and the gap rule masks its frames).
 """
 
 from __future__ import annotations
@@ -22,11 +22,26 @@ from pathlib import Path
 
 import numpy as np
 
-from gfvla_conversion.readers import alignment, extrinsics, timebase
-from gfvla_conversion.readers.bags import COMPRESSED_IMAGE, IMAGE_TYPES, Bag, BagFrames, BagMessage, decode_image, open_bag
 from gfvla_conversion.common.episode import DUAL_ARM_NAMES, CameraCalibration, SourceEpisode, StreamAlignment
 from gfvla_conversion.common.errors import ConversionError
-from gfvla_conversion.readers.topic_map import JointStream, ObjectStream, PoseStream, Stream, TopicMap, load_topic_map
+from gfvla_conversion.readers import alignment, extrinsics, timebase
+from gfvla_conversion.readers.bags import (
+    COMPRESSED_IMAGE,
+    IMAGE_TYPES,
+    Bag,
+    BagFrames,
+    BagMessage,
+    decode_image,
+    open_bag,
+)
+from gfvla_conversion.readers.topic_map import (
+    JointStream,
+    ObjectStream,
+    PoseStream,
+    Stream,
+    TopicMap,
+    load_topic_map,
+)
 from gfvla_data.tracks import Entity, check_plausible, make_tracks
 
 log = logging.getLogger(__name__)
@@ -37,8 +52,8 @@ INFO = ("sensor_msgs/msg/CameraInfo",)
 STRING = ("std_msgs/msg/String",)
 TRIAL_METADATA = "gfvla_trial"
 # The compressed camera messages the first pass keeps for the writer, all cameras of a bag together (JPEG at
-# 640x480 is about 50 kB a frame: 256 MiB hold 40 s of two cameras at 30 fps); a bag with more, or with raw images,
-# has its camera messages read from the bag again when the writer decodes them.
+# 640x480 is about 50 kB a frame: 256 MiB hold 40 s of two cameras at 30 fps); a bag with more, or with raw
+# images, has its camera messages read from the bag again when the writer decodes them.
 KEEP_COMPRESSED_BYTES = 256 << 20
 
 
@@ -60,7 +75,9 @@ class _Samples:
     used_log_time: bool = False
 
 
-def read_trial(path: str | Path, topic_map: TopicMap | str | Path, dataset_fps: float | None = None) -> SourceEpisode:
+def read_trial(
+    path: str | Path, topic_map: TopicMap | str | Path, dataset_fps: float | None = None
+) -> SourceEpisode:
     """Read one trial bag (a .mcap file or a rosbag2 folder) into a `SourceEpisode` on the map's fps grid, or,
     with `dataset_fps` (default: the map's `dataset_fps`) below the map's fps, at the command instants (see
     `gfvla_conversion.readers.timebase`): tracks on the fps grid for the engine, everything else at dataset_fps."""
@@ -79,17 +96,23 @@ def read_trial(path: str | Path, topic_map: TopicMap | str | Path, dataset_fps: 
     if stride > 1:  # frames at the command instants: the grid's phase is the first command's
         t0_ns = _first_command_ns(src, tm, samples, t0_ns, t1_ns, out_fps)
     for s in samples.values():
-        s.times_s = (np.asarray(s.header_ns if not s.used_log_time else s.log_ns, dtype=np.int64) - t0_ns) / 1e9
+        s.times_s = (
+            np.asarray(s.header_ns if not s.used_log_time else s.log_ns, dtype=np.int64) - t0_ns
+        ) / 1e9
     grid = alignment.frame_grid((t1_ns - t0_ns) / 1e9, tm.fps)
     if (t1_ns - t0_ns) / 1e9 < 1.0 / tm.fps:
-        raise ConversionError(f"{src}: episode spans {(t1_ns - t0_ns) / 1e9:.3f} s ({_span_name(tm)}), too short "
-                              f"for one frame at {tm.fps:g} fps; record longer or drop this bag")
+        raise ConversionError(
+            f"{src}: episode spans {(t1_ns - t0_ns) / 1e9:.3f} s ({_span_name(tm)}), too short "
+            f"for one frame at {tm.fps:g} fps; record longer or drop this bag"
+        )
     ref_t0 = float(samples[ref].times_s[0])
     report: list[StreamAlignment] = []
 
     def note(topic: str, method: str, a: alignment.Aligned) -> None:
         s = samples[topic]
-        report.append(StreamAlignment(topic, method, float(s.times_s[0]) - ref_t0, a.worst_dt_s, len(s.times_s)))
+        report.append(
+            StreamAlignment(topic, method, float(s.times_s[0]) - ref_t0, a.worst_dt_s, len(s.times_s))
+        )
 
     state = _vector(src, tm, tm.state, samples, grid, note)
     frames = grid[::stride]  # the dataset's frame instants
@@ -105,8 +128,9 @@ def read_trial(path: str | Path, topic_map: TopicMap | str | Path, dataset_fps: 
         h, w = s.first
         cameras[cam.name] = BagFrames(bag, cam.topic, a.values, h, w, kept=s.images)
         if cam.info_topic and cam.info_topic in samples:
-            calibration[cam.name] = _calibration(src, cam, samples[cam.info_topic], _world_frame(tm, samples),
-                                                 _static_transforms(samples))
+            calibration[cam.name] = _calibration(
+                src, cam, samples[cam.info_topic], _world_frame(tm, samples), _static_transforms(samples)
+            )
         elif cam.info_topic:
             log.warning("%s: no %s; camera %s has no calibration", src, cam.info_topic, cam.name)
 
@@ -118,18 +142,35 @@ def read_trial(path: str | Path, topic_map: TopicMap | str | Path, dataset_fps: 
     n_out = len(frames)
     if stride > 1:
         metadata["time_base"] = timebase.TimeBase(
-            dataset_fps=out_fps, analysis_fps=tm.fps, frames_at="commands", anchor_topic=tm.action[0].topic,
-            action_lead_s=0.5 / out_fps).to_dict()
+            dataset_fps=out_fps,
+            analysis_fps=tm.fps,
+            frames_at="commands",
+            anchor_topic=tm.action[0].topic,
+            action_lead_s=0.5 / out_fps,
+        ).to_dict()
     return SourceEpisode(
-        source=bag.path, source_sha256=bag.sha256(), kind="trial", fps=out_fps,
+        source=bag.path,
+        source_sha256=bag.sha256(),
+        kind="trial",
+        fps=out_fps,
         timestamps=np.arange(n_out, dtype=np.float64) / out_fps if stride > 1 else grid.copy(),
-        instruction=_instruction(src, tm, samples, metadata), tracks=tracks, state=state[::stride], action=action,
-        cameras=cameras, calibration=calibration, perception="poses", alignment=report, detection_rate=rate,
-        metadata=metadata, analysis_frames=np.arange(n_out, dtype=np.int64) * stride if stride > 1 else None,
+        instruction=_instruction(src, tm, samples, metadata),
+        tracks=tracks,
+        state=state[::stride],
+        action=action,
+        cameras=cameras,
+        calibration=calibration,
+        perception="poses",
+        alignment=report,
+        detection_rate=rate,
+        metadata=metadata,
+        analysis_frames=np.arange(n_out, dtype=np.int64) * stride if stride > 1 else None,
     )
 
 
-# ---- topics ---------------------------------------------------------------------------------------------------
+# ---- topics
+# ------------------------------------------------------------------------------------------------------------
+
 
 @dataclass
 class BagTopics:
@@ -145,8 +186,8 @@ class BagTopics:
 
 
 def check_bag_topics(bag: Bag, tm: TopicMap) -> BagTopics:
-    """The bag's topics against the map: some wanted topic present, every required one present, every mapped one
-    of a type its role accepts (ConversionError naming the bag otherwise)."""
+    """The bag's topics against the map: some wanted topic present, every required one present, every mapped
+    one of a type its role accepts (ConversionError naming the bag otherwise)."""
     src = str(bag.path)
     channels = bag.channels()
     objects = _resolve_objects(tm, channels)
@@ -170,16 +211,22 @@ def _check_topics(src: str, tm: TopicMap, channels: dict[str, str], objects: lis
     present = [t for t in wanted if t in channels] + [o.topic for o in objects if o.topic in channels]
     have = ", ".join(f"{t} ({ty})" for t, ty in sorted(channels.items())) or "no topics"
     if not present:
-        raise ConversionError(f"{src}: holds none of the topics the topic map {tm.source} wants "
-                              f"({', '.join(wanted)}); the bag has {have}; pass the topic map written for this "
-                              "robot or edit its topics")
+        raise ConversionError(
+            f"{src}: holds none of the topics the topic map {tm.source} wants "
+            f"({', '.join(wanted)}); the bag has {have}; pass the topic map written for this "
+            "robot or edit its topics"
+        )
     missing = [t for t in tm.required_topics() if t not in channels]
     if missing:
-        raise ConversionError(f"{src}: lacks required topic(s) {', '.join(dict.fromkeys(missing))} of topic map "
-                              f"{tm.source}; the bag has {have}; record them or fix the topic names in the map")
+        raise ConversionError(
+            f"{src}: lacks required topic(s) {', '.join(dict.fromkeys(missing))} of topic map "
+            f"{tm.source}; the bag has {have}; record them or fix the topic names in the map"
+        )
 
 
-def _topic_kinds(tm: TopicMap, objects: list[ObjectStream], channels: dict[str, str]) -> dict[str, tuple[str, ...]]:
+def _topic_kinds(
+    tm: TopicMap, objects: list[ObjectStream], channels: dict[str, str]
+) -> dict[str, tuple[str, ...]]:
     """topic -> accepted message types, for every mapped topic the bag holds."""
     kinds: dict[str, tuple[str, ...]] = {}
 
@@ -204,11 +251,15 @@ def check_types(src: str, tm: TopicMap, kinds: dict[str, tuple[str, ...]], chann
     """Every mapped topic the bag holds has a message type its role accepts."""
     for topic, types in kinds.items():
         if channels[topic] not in types:
-            raise ConversionError(f"{src}: {topic} is {channels[topic]}, but the topic map {tm.source} maps it as "
-                                  f"{' or '.join(types)}; map that topic to a matching feature or fix the topic name")
+            raise ConversionError(
+                f"{src}: {topic} is {channels[topic]}, but the topic map {tm.source} maps it as "
+                f"{' or '.join(types)}; map that topic to a matching feature or fix the topic name"
+            )
 
 
-def _collect(bag: Bag, tm: TopicMap, kinds: dict[str, tuple[str, ...]], channels: dict[str, str]) -> dict[str, _Samples]:
+def _collect(
+    bag: Bag, tm: TopicMap, kinds: dict[str, tuple[str, ...]], channels: dict[str, str]
+) -> dict[str, _Samples]:
     joint_names: dict[str, list[str]] = {}
     for st in (*tm.state, *tm.action):
         if isinstance(st, JointStream):
@@ -256,8 +307,10 @@ def _joint_row(m: BagMessage, msg: object, names: list[str], k: int) -> list[flo
     row = []
     for n in names:
         if n not in have or have.index(n) >= len(pos):
-            raise ConversionError(f"{m.file}: {m.topic} message {k} has no position for joint {n!r} (names {have}); "
-                                  "fix the joint name under slots in the topic map")
+            raise ConversionError(
+                f"{m.file}: {m.topic} message {k} has no position for joint {n!r} (names {have}); "
+                "fix the joint name under slots in the topic map"
+            )
         row.append(pos[have.index(n)])
     return row
 
@@ -270,28 +323,35 @@ def _choose_times(src: str, s: _Samples) -> None:
         s.used_log_time = True
         log.warning("%s: %s has no header stamps; using log time", src, s.topic)
     elif zero:
-        raise ConversionError(f"{src}: {s.topic}: {zero} of {len(s.header_ns)} header stamps are zero while the "
-                              "others are set; fix the publisher's stamps (sensor time) and re-record")
+        raise ConversionError(
+            f"{src}: {s.topic}: {zero} of {len(s.header_ns)} header stamps are zero while the "
+            "others are set; fix the publisher's stamps (sensor time) and re-record"
+        )
     times = np.asarray(s.log_ns if s.used_log_time else s.header_ns, dtype=np.int64)
     bad = alignment.check_monotonic(times)
     if bad is not None:
         which = "log" if s.used_log_time else "header"
-        raise ConversionError(f"{src}: {s.topic}: {which} stamp of message {bad} ({times[bad] / 1e9:.6f} s) is not "
-                              f"after message {bad - 1} ({times[bad - 1] / 1e9:.6f} s); stamps within a stream must "
-                              "increase: fix the publisher's clock or drop the bag")
+        raise ConversionError(
+            f"{src}: {s.topic}: {which} stamp of message {bad} ({times[bad] / 1e9:.6f} s) is not "
+            f"after message {bad - 1} ({times[bad - 1] / 1e9:.6f} s); stamps within a stream must "
+            "increase: fix the publisher's clock or drop the bag"
+        )
 
 
-def _first_command_ns(src: str, tm: TopicMap, samples: dict[str, _Samples], t0_ns: int, t1_ns: int,
-                      out_fps: float) -> int:
+def _first_command_ns(
+    src: str, tm: TopicMap, samples: dict[str, _Samples], t0_ns: int, t1_ns: int, out_fps: float
+) -> int:
     """Stamp of the first command of the first action stream inside the episode span (half a frame early is
     inside: the streams' clocks differ by tens of ms)."""
     s = samples[tm.action[0].topic]
     ts = np.asarray(s.log_ns if s.used_log_time else s.header_ns, dtype=np.int64)
     inside = ts[(ts >= t0_ns - int(0.5e9 / out_fps)) & (ts <= t1_ns)]
     if len(inside) == 0:
-        raise ConversionError(f"{src}: {s.topic} has no command inside the episode span; the dataset's frames at "
-                              f"{out_fps:g} fps are the command instants: record the commands or convert with "
-                              f"--fps {tm.fps:g}")
+        raise ConversionError(
+            f"{src}: {s.topic} has no command inside the episode span; the dataset's frames at "
+            f"{out_fps:g} fps are the command instants: record the commands or convert with "
+            f"--fps {tm.fps:g}"
+        )
     return int(inside[0])
 
 
@@ -301,14 +361,16 @@ def _span_name(tm: TopicMap) -> str:
 
 def _span(src: str, tm: TopicMap, samples: dict[str, _Samples]) -> tuple[int, int, str]:
     """Episode start/end (ns, on the chosen clocks) and the reference topic for offsets."""
+
     def stamps(topic: str) -> np.ndarray:
         s = samples[topic]
         return np.asarray(s.log_ns if s.used_log_time else s.header_ns, dtype=np.int64)
 
     for topic in tm.required_topics():
         if len(stamps(topic)) == 0:
-            raise ConversionError(f"{src}: {topic} has no messages, the episode is empty; drop this bag or "
-                                  "record that stream")
+            raise ConversionError(
+                f"{src}: {topic} has no messages, the episode is empty; drop this bag or record that stream"
+            )
     if tm.span != "common":
         t = stamps(tm.span)
         return int(t[0]), int(t[-1]), tm.span
@@ -318,14 +380,20 @@ def _span(src: str, tm: TopicMap, samples: dict[str, _Samples]) -> tuple[int, in
     t0 = max(int(stamps(t)[0]) for t in topics)
     t1 = min(int(stamps(t)[-1]) for t in topics)
     if t1 < t0:
-        raise ConversionError(f"{src}: the required streams do not overlap in time (latest start {t0 / 1e9:.3f} s "
-                              f"after earliest end {t1 / 1e9:.3f} s); drop this bag or set span: to one stream")
+        raise ConversionError(
+            f"{src}: the required streams do not overlap in time (latest start {t0 / 1e9:.3f} s "
+            f"after earliest end {t1 / 1e9:.3f} s); drop this bag or set span: to one stream"
+        )
     return t0, t1, tm.required_topics()[0]
 
 
-# ---- alignment ------------------------------------------------------------------------------------------------
+# ---- alignment
+# ------------------------------------------------------------------------------------------------------------
 
-def _require(src: str, tm: TopicMap, s: _Samples, a: alignment.Aligned, grid: np.ndarray, max_gap: float) -> None:
+
+def _require(
+    src: str, tm: TopicMap, s: _Samples, a: alignment.Aligned, grid: np.ndarray, max_gap: float
+) -> None:
     if a.ok.all():
         return
     i = int(np.flatnonzero(~a.ok)[0])
@@ -333,15 +401,27 @@ def _require(src: str, tm: TopicMap, s: _Samples, a: alignment.Aligned, grid: np
     if len(t) == 0:
         raise ConversionError(f"{src}: {s.topic} has no samples; record it or remove it from {tm.source}")
     j = int(np.searchsorted(t, grid[i]))
-    around = (f"between samples at {t[j - 1]:.3f} and {t[j]:.3f} s" if 0 < j < len(t)
-              else f"{'before its first' if j == 0 else 'after its last'} sample at {t[min(j, len(t) - 1)]:.3f} s")
-    raise ConversionError(f"{src}: {s.topic} has a gap over max_gap_s {max_gap:g} at frame {i} (t={grid[i]:.3f} s "
-                          f"from the episode start, "
-                          f"{around}); raise max_gap_s for this stream in {tm.source} or drop the bag")
+    around = (
+        f"between samples at {t[j - 1]:.3f} and {t[j]:.3f} s"
+        if 0 < j < len(t)
+        else f"{'before its first' if j == 0 else 'after its last'} sample at {t[min(j, len(t) - 1)]:.3f} s"
+    )
+    raise ConversionError(
+        f"{src}: {s.topic} has a gap over max_gap_s {max_gap:g} at frame {i} (t={grid[i]:.3f} s "
+        f"from the episode start, "
+        f"{around}); raise max_gap_s for this stream in {tm.source} or drop the bag"
+    )
 
 
-def _vector(src: str, tm: TopicMap, streams: tuple[Stream, ...], samples: dict[str, _Samples], grid: np.ndarray,
-            note, lead_s: float = 0.0) -> np.ndarray:
+def _vector(
+    src: str,
+    tm: TopicMap,
+    streams: tuple[Stream, ...],
+    samples: dict[str, _Samples],
+    grid: np.ndarray,
+    note,
+    lead_s: float = 0.0,
+) -> np.ndarray:
     """The 14-D state or action on the grid (`lead_s`: see `alignment.hold`)."""
     out = np.full((len(grid), len(DUAL_ARM_NAMES)), np.nan)
     for st in streams:
@@ -395,17 +475,21 @@ def _check_frame(src: str, tm: TopicMap, s: _Samples, expected: str | None) -> N
     wrong = {f: k for f, k in s.frame_ids.items() if f != expected}
     if wrong:
         f, k = min(wrong.items(), key=lambda kv: kv[1])
-        raise ConversionError(f"{src}: {s.topic} message {k} is in frame {f!r}, the topic map {tm.source} expects "
-                              f"{expected!r}; transform the poses to {expected!r} or set frame_id: {f} if that is "
-                              "the table frame")
+        raise ConversionError(
+            f"{src}: {s.topic} message {k} is in frame {f!r}, the topic map {tm.source} expects "
+            f"{expected!r}; transform the poses to {expected!r} or set frame_id: {f} if that is "
+            "the table frame"
+        )
 
 
 def _check_finite(src: str, s: _Samples, rows: np.ndarray, what: str) -> None:
     bad = ~np.all(np.isfinite(rows), axis=1)
     if bad.any():
         k = int(np.flatnonzero(bad)[0])
-        raise ConversionError(f"{src}: {s.topic} message {k} (t={s.times_s[k]:.3f} s) has a NaN/inf {what}; "
-                              "the robot's state must be finite: fix the publisher or cut the bag before it")
+        raise ConversionError(
+            f"{src}: {s.topic} message {k} (t={s.times_s[k]:.3f} s) has a NaN/inf {what}; "
+            "the robot's state must be finite: fix the publisher or cut the bag before it"
+        )
 
 
 MAX_PLAUSIBLE_POSITION_M = 20.0  # a table-top cell; beyond this the stream is not in metres
@@ -415,8 +499,10 @@ def _check_metres(src: str, tm: TopicMap, s: _Samples, pos: np.ndarray) -> None:
     far = np.abs(pos).max(axis=1) > MAX_PLAUSIBLE_POSITION_M
     if far.any():
         k = int(np.flatnonzero(far)[0])
-        raise ConversionError(f"{src}: {s.topic} message {k} is {np.abs(pos[k]).max():.1f} m from the origin; if "
-                              f"the stream is in millimetres set position_unit: mm for it in {tm.source}")
+        raise ConversionError(
+            f"{src}: {s.topic} message {k} is {np.abs(pos[k]).max():.1f} m from the origin; if "
+            f"the stream is in millimetres set position_unit: mm for it in {tm.source}"
+        )
 
 
 def _unit_quats(src: str, s: _Samples, q: np.ndarray) -> np.ndarray:
@@ -424,17 +510,30 @@ def _unit_quats(src: str, s: _Samples, q: np.ndarray) -> np.ndarray:
     bad = norm < 1e-6
     if bad.any():
         k = int(np.flatnonzero(bad)[0])
-        raise ConversionError(f"{src}: {s.topic} message {k} has a zero quaternion; publish a valid orientation "
-                              "(identity is 0 0 0 1)")
+        raise ConversionError(
+            f"{src}: {s.topic} message {k} has a zero quaternion; publish a valid orientation "
+            "(identity is 0 0 0 1)"
+        )
     return q / norm[:, None]
 
 
-# ---- tracks, calibration, text ----------------------------------------------------------------------------------
+# ---- tracks, calibration, text
+# ------------------------------------------------------------------------------------------------------------
 
-def _tracks(src: str, tm: TopicMap, objects: list[ObjectStream], samples: dict[str, _Samples], grid: np.ndarray,
-            state: np.ndarray, note):
+
+def _tracks(
+    src: str,
+    tm: TopicMap,
+    objects: list[ObjectStream],
+    samples: dict[str, _Samples],
+    grid: np.ndarray,
+    state: np.ndarray,
+    note,
+):
     n = len(grid)
-    entities = [Entity(h.id, "hand", h.label) for h in tm.hands] + [Entity(o.id, "object", o.label) for o in objects]
+    entities = [Entity(h.id, "hand", h.label) for h in tm.hands] + [
+        Entity(o.id, "object", o.label) for o in objects
+    ]
     position = np.full((n, len(entities), 3), np.nan)
     orientation = np.full((n, len(entities), 3), np.nan)
     valid = np.zeros((n, len(entities)), dtype=bool)
@@ -484,16 +583,21 @@ def _static_transforms(samples: dict[str, _Samples]) -> list[extrinsics.StaticTr
     return extrinsics.from_messages(s.messages) if s is not None else []
 
 
-def _calibration(src: str, cam, s: _Samples, world_frame: str | None,
-                 static: list[extrinsics.StaticTransform]) -> CameraCalibration:
+def _calibration(
+    src: str, cam, s: _Samples, world_frame: str | None, static: list[extrinsics.StaticTransform]
+) -> CameraCalibration:
     info = s.first
     if cam.frame_id is not None and info.header.frame_id != cam.frame_id:
-        raise ConversionError(f"{src}: {s.topic} is in frame {info.header.frame_id!r}, the topic map expects "
-                              f"{cam.frame_id!r}; fix frame_id for camera {cam.name} in the topic map")
+        raise ConversionError(
+            f"{src}: {s.topic} is in frame {info.header.frame_id!r}, the topic map expects "
+            f"{cam.frame_id!r}; fix frame_id for camera {cam.name} in the topic map"
+        )
     k = [float(x) for x in info.k]
     if len(k) != 9 or k[0] <= 0 or k[4] <= 0:
-        raise ConversionError(f"{src}: {s.topic} has no valid intrinsics (k = {k}); calibrate the camera or "
-                              "remove info: from the topic map")
+        raise ConversionError(
+            f"{src}: {s.topic} has no valid intrinsics (k = {k}); calibrate the camera or "
+            "remove info: from the topic map"
+        )
     # Extrinsics: the topic map's, else the static transform tree's, else unknown (CameraInfo has none).
     T, how = None, "unknown"
     if cam.T_world_camera is not None:
@@ -502,8 +606,15 @@ def _calibration(src: str, cam, s: _Samples, world_frame: str | None,
         T = extrinsics.lookup(static, world_frame, info.header.frame_id or (cam.frame_id or ""))
         how = extrinsics.TF_STATIC_TOPIC if T is not None else "unknown"
     return CameraCalibration(
-        width=int(info.width), height=int(info.height), fx=k[0], fy=k[4], cx=k[2], cy=k[5],
-        distortion=tuple(float(x) for x in info.d) or (0.0,) * 5, T_world_camera=T, extrinsics=how,
+        width=int(info.width),
+        height=int(info.height),
+        fx=k[0],
+        fy=k[4],
+        cx=k[2],
+        cy=k[5],
+        distortion=tuple(float(x) for x in info.d) or (0.0,) * 5,
+        T_world_camera=T,
+        extrinsics=how,
     )
 
 
@@ -515,8 +626,10 @@ def _instruction(src: str, tm: TopicMap, samples: dict[str, _Samples], metadata:
         return tm.instruction_default
     if isinstance(metadata.get("task"), str) and metadata["task"]:
         return metadata["task"]
-    raise ConversionError(f"{src}: no instruction ({tm.instruction_topic or 'no instruction topic mapped'}, no "
-                          f"'task' metadata); publish one or set instruction.default in {tm.source}")
+    raise ConversionError(
+        f"{src}: no instruction ({tm.instruction_topic or 'no instruction topic mapped'}, no "
+        f"'task' metadata); publish one or set instruction.default in {tm.source}"
+    )
 
 
 def _metadata(bag: Bag) -> dict:
@@ -528,19 +641,24 @@ def _metadata(bag: Bag) -> dict:
     if "success" in out:
         v = str(out["success"]).strip().lower()
         if v not in ("true", "false"):
-            raise ConversionError(f"{bag.path}: {TRIAL_METADATA} success is {out['success']!r}; write 'true' or "
-                                  "'false'")
+            raise ConversionError(
+                f"{bag.path}: {TRIAL_METADATA} success is {out['success']!r}; write 'true' or 'false'"
+            )
         out["success"] = v == "true"
     if "seed" in out:
         try:
             out["seed"] = int(out["seed"])
         except ValueError:
-            raise ConversionError(f"{bag.path}: {TRIAL_METADATA} seed {out['seed']!r} is not an integer") from None
+            raise ConversionError(
+                f"{bag.path}: {TRIAL_METADATA} seed {out['seed']!r} is not an integer"
+            ) from None
     for key in ("events", "pose_error_6d"):
         if key in out:
             try:
                 out[key] = json.loads(out[key])
             except json.JSONDecodeError as exc:
-                raise ConversionError(f"{bag.path}: {TRIAL_METADATA} {key} is not valid JSON ({exc.msg} at "
-                                      f"char {exc.pos}); rewrite the metadata record") from None
+                raise ConversionError(
+                    f"{bag.path}: {TRIAL_METADATA} {key} is not valid JSON ({exc.msg} at "
+                    f"char {exc.pos}); rewrite the metadata record"
+                ) from None
     return out

@@ -45,29 +45,51 @@ class ChunkManifest:
     skipped: list[dict] = field(default_factory=list)  # {index, source, stage, error}
 
     @classmethod
-    def from_results(cls, chunk: int, sources: list[int], results: list[SourceResult]) -> "ChunkManifest":
+    def from_results(cls, chunk: int, sources: list[int], results: list[SourceResult]) -> ChunkManifest:
         converted = [r for r in results if r.status == "converted"]
-        return cls(chunk=chunk, sources=list(sources), episodes=len(converted),
-                   frames=sum(r.frames for r in converted),
-                   converted=[{"index": r.index, "source": r.source, "frames": r.frames,
-                               "detection_rate": r.detection_rate} for r in converted],
-                   skipped=[{"index": r.index, "source": r.source, "stage": "convert", "error": r.error}
-                            for r in results if r.status == "skipped"])
+        return cls(
+            chunk=chunk,
+            sources=list(sources),
+            episodes=len(converted),
+            frames=sum(r.frames for r in converted),
+            converted=[
+                {"index": r.index, "source": r.source, "frames": r.frames, "detection_rate": r.detection_rate}
+                for r in converted
+            ],
+            skipped=[
+                {"index": r.index, "source": r.source, "stage": "convert", "error": r.error}
+                for r in results
+                if r.status == "skipped"
+            ],
+        )
 
     @classmethod
-    def from_dict(cls, d: dict) -> "ChunkManifest":
-        return cls(chunk=d["chunk"], sources=list(d.get("sources", [])), episodes=d.get("episodes", 0),
-                   frames=d.get("frames", 0), converted=list(d.get("converted", [])),
-                   skipped=list(d.get("skipped", [])))
+    def from_dict(cls, d: dict) -> ChunkManifest:
+        return cls(
+            chunk=d["chunk"],
+            sources=list(d.get("sources", [])),
+            episodes=d.get("episodes", 0),
+            frames=d.get("frames", 0),
+            converted=list(d.get("converted", [])),
+            skipped=list(d.get("skipped", [])),
+        )
 
     def to_dict(self) -> dict:
-        return {"chunk": self.chunk, "sources": self.sources, "episodes": self.episodes, "frames": self.frames,
-                "converted": self.converted, "skipped": self.skipped}
+        return {
+            "chunk": self.chunk,
+            "sources": self.sources,
+            "episodes": self.episodes,
+            "frames": self.frames,
+            "converted": self.converted,
+            "skipped": self.skipped,
+        }
 
     def results(self, elapsed: float = 0.0) -> list[SourceResult]:
         """Per-source results of this chunk's conversion (`elapsed`: the seconds to credit each converted one)."""
-        return ([SourceResult(d["index"], d["source"], "converted", 1, d["frames"], elapsed) for d in self.converted]
-                + [SourceResult(d["index"], d["source"], "skipped", error=d["error"]) for d in self.skipped])
+        return [
+            SourceResult(d["index"], d["source"], "converted", 1, d["frames"], elapsed)
+            for d in self.converted
+        ] + [SourceResult(d["index"], d["source"], "skipped", error=d["error"]) for d in self.skipped]
 
 
 def write_manifest(spec: RunSpec, manifest: ChunkManifest) -> None:

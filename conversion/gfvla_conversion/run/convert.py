@@ -14,9 +14,9 @@ running (`<out>.partial/`):
     chunks/c<id>.partial/          the chunk being written (the writer's build directory)
     chunks/c<id>.json              the chunk's manifest: its sources, which were converted (frames), which skipped
                                    and why; written just before the chunk dataset is renamed into place
-    chunks/c<id>/                  the complete chunk dataset (absent when every source of the chunk was skipped)
-    chunks/c<id>.progress.json     sources finished so far in a chunk being written (progress bars only)
-    logs/                          datatrove's logging_dir (task logs, stats)
+    chunks/c<id>/                  the complete chunk dataset (absent when every source of the chunk was
+    skipped) chunks/c<id>.progress.json     sources finished so far in a chunk being written (progress bars
+    only) logs/                          datatrove's logging_dir (task logs, stats)
     final/                         `aggregate_datasets` of several chunks in chunk order, then renamed to `<out>`
 
 A chunk is complete when its manifest exists and, if it converted any source, its dataset directory too; both
@@ -50,17 +50,23 @@ from pathlib import Path
 
 from gfvla_conversion import lerobot_changes
 from gfvla_conversion.common import schema as S
-from gfvla_conversion.write.background_import import WriterUnavailable, start_writer_imports
-from gfvla_conversion.run.chunk_manifest import missing_chunks
 from gfvla_conversion.common.environment_errors import classify as classify_environment
 from gfvla_conversion.common.errors import WriteFailure, one_line
 from gfvla_conversion.readers.timebase import is_whole_fps
+from gfvla_conversion.run.chunk_manifest import missing_chunks
 from gfvla_conversion.run.finish import finish, remove_partial
 from gfvla_conversion.run.output_lock import OutputLock
 from gfvla_conversion.run.report import RunSummary
 from gfvla_conversion.run.roster_file import read_roster_file
 from gfvla_conversion.run.run_spec import ConvertOptions, PlannedSource, RunSpec, chunk_layout, spec_to_dict
-from gfvla_conversion.run.sources import expand_sources, reader_options, run_time_base, scan_sources, source_key
+from gfvla_conversion.run.sources import (
+    expand_sources,
+    reader_options,
+    run_time_base,
+    scan_sources,
+    source_key,
+)
+from gfvla_conversion.write.background_import import WriterUnavailable, start_writer_imports
 from gfvla_data.errors import GfvlaError
 
 log = logging.getLogger(__name__)
@@ -76,8 +82,9 @@ def build_run_spec(opts: ConvertOptions, write_here: bool = False) -> RunSpec:
 
     cfg = EngineConfig.from_file(opts.config) if opts.config else EngineConfig()
     cfg.validate()
-    reader = reader_options(opts.kind, topic_map=opts.topic_map, backend=opts.backend,
-                            backend_options=opts.backend_options)
+    reader = reader_options(
+        opts.kind, topic_map=opts.topic_map, backend=opts.backend, backend_options=opts.backend_options
+    )
     time_base = run_time_base(opts.kind, reader, opts.fps)
     paths = expand_sources(opts.kind, opts.sources)
     sources = [PlannedSource(i, str(p.resolve()), source_key(p)) for i, p in enumerate(paths)]
@@ -88,26 +95,49 @@ def build_run_spec(opts: ConvertOptions, write_here: bool = False) -> RunSpec:
     roster = explicit or scan.roster()
     fps = scan.first.fps
     if not is_whole_fps(fps):
-        raise GfvlaError(f"{paths[0]}: {fps} fps is not a whole number, which LeRobot needs; resample the sources "
-                         "(trials: set fps in the topic map)")
-    spec = S.DatasetSpec(roster=roster, fps=int(fps), cameras=tuple(scan.first.cameras), planar=bool(cfg.planar),
-                         robot_type=opts.robot_type or S.DEFAULT_ROBOT_TYPE, vcodec=opts.vcodec)
+        raise GfvlaError(
+            f"{paths[0]}: {fps} fps is not a whole number, which LeRobot needs; resample the sources "
+            "(trials: set fps in the topic map)"
+        )
+    spec = S.DatasetSpec(
+        roster=roster,
+        fps=int(fps),
+        cameras=tuple(scan.first.cameras),
+        planar=bool(cfg.planar),
+        robot_type=opts.robot_type or S.DEFAULT_ROBOT_TYPE,
+        vcodec=opts.vcodec,
+    )
     S.build_features(spec)  # refuse bad names now
-    return RunSpec(kind=opts.kind, out=str(opts.out.resolve()), repo_id=opts.repo_id or f"local/{opts.out.name}",
-                   on_error=opts.on_error, sources=sources, spec=spec_to_dict(spec), engine_config=cfg.to_dict(),
-                   reader=reader, time_base=time_base, encoder_threads=opts.encoder_threads, encoding=opts.encoding.to_dict(),
-                   probe_skips=scan.skips,
-                   # every source, probe-skipped ones too (a chunk skips them): a resume whose pre-scan reads a
-                   # source the first one could not still finds it in a chunk
-                   chunks=chunk_layout([s.index for s in sources], opts.chunk_episodes, opts.tasks or opts.workers))
+    return RunSpec(
+        kind=opts.kind,
+        out=str(opts.out.resolve()),
+        repo_id=opts.repo_id or f"local/{opts.out.name}",
+        on_error=opts.on_error,
+        sources=sources,
+        spec=spec_to_dict(spec),
+        engine_config=cfg.to_dict(),
+        reader=reader,
+        time_base=time_base,
+        encoder_threads=opts.encoder_threads,
+        encoding=opts.encoding.to_dict(),
+        probe_skips=scan.skips,
+        # every source, probe-skipped ones too (a chunk skips them): a resume whose pre-scan reads a
+        # source the first one could not still finds it in a chunk
+        chunks=chunk_layout([s.index for s in sources], opts.chunk_episodes, opts.tasks or opts.workers),
+    )
 
 
 def prepare(opts: ConvertOptions, write_here: bool = False) -> RunSpec:
     """Refuse an existing output; start a fresh run or continue one (--resume). `write_here`: see
     `build_run_spec`."""
     out, partial = opts.out, opts.partial
-    if opts.resume and partial.exists() and (partial / "run.json").exists() and out.exists() \
-            and not (partial / "final").exists():
+    if (
+        opts.resume
+        and partial.exists()
+        and (partial / "run.json").exists()
+        and out.exists()
+        and not (partial / "final").exists()
+    ):
         # killed after renaming the final dataset -> out but before removing the partial directory: it is complete
         remove_partial(partial)
         raise _AlreadyDone(out)
@@ -115,14 +145,18 @@ def prepare(opts: ConvertOptions, write_here: bool = False) -> RunSpec:
         raise GfvlaError(f"{out}: already exists; choose a new --out or remove it")
     if partial.exists():
         if not opts.resume:
-            raise GfvlaError(f"{partial}: left by an interrupted conversion; rerun the same command with --resume, "
-                             "or remove it to start over")
+            raise GfvlaError(
+                f"{partial}: left by an interrupted conversion; rerun the same command with --resume, "
+                "or remove it to start over"
+            )
         old = RunSpec.load(partial)
         new = build_run_spec(opts, write_here)
         if old.identity() != new.identity():
             diff = sorted(k for k in new.identity() if new.identity()[k] != old.identity().get(k))
-            raise GfvlaError(f"{partial}: was started with other {', '.join(diff)}; rerun the original command with "
-                             f"--resume, or remove {partial} to start over")
+            raise GfvlaError(
+                f"{partial}: was started with other {', '.join(diff)}; rerun the original command with "
+                f"--resume, or remove {partial} to start over"
+            )
         old.on_error, old.encoder_threads = opts.on_error, opts.encoder_threads
         old.encoding = opts.encoding.to_dict()
         old.probe_skips = new.probe_skips
@@ -142,9 +176,9 @@ class _AlreadyDone(Exception):
 
 
 def convert(opts: ConvertOptions) -> RunSummary:
-    """Run a whole conversion locally: rank 0 in this process, ranks 1.. (if any) on datatrove's local executor in a
-    child process (`scaleout.run_local`). LeRobot's parts that gfvla makes faster are replaced while it runs and are
-    LeRobot's own again when it returns (`lerobot_changes.installed`)."""
+    """Run a whole conversion locally: rank 0 in this process, ranks 1.. (if any) on datatrove's local
+    executor in a child process (`scaleout.run_local`). LeRobot's parts that gfvla makes faster are replaced
+    while it runs and are LeRobot's own again when it returns (`lerobot_changes.installed`)."""
     changes = lerobot_changes.for_encoding(opts.encoding.streaming)
     with lerobot_changes.installed(changes, now=False):  # replaced once the writer's modules are imported
         return _convert(opts)
@@ -155,7 +189,9 @@ def _convert(opts: ConvertOptions) -> RunSummary:
 
     t0 = time.perf_counter()
     try:
-        lock = OutputLock(opts.out).acquire()  # one run per output: a second one would discard this one's chunks
+        lock = OutputLock(
+            opts.out
+        ).acquire()  # one run per output: a second one would discard this one's chunks
     except OSError as exc:
         raise classify_environment(exc, opts.out.parent, probe=False) or exc from None
     try:
@@ -163,29 +199,44 @@ def _convert(opts: ConvertOptions) -> RunSummary:
             spec = prepare(opts, write_here=True)
         except _AlreadyDone as done:
             rep = json.loads(opts.report_path.read_text()) if opts.report_path.exists() else {}
-            return RunSummary(done.out, rep.get("sources", 0), rep.get("episodes", 0), rep.get("frames", 0),
-                              rep.get("skipped", []), time.perf_counter() - t0, 0, opts.report_path,
-                              rep.get("low_detection", []))
+            return RunSummary(
+                done.out,
+                rep.get("sources", 0),
+                rep.get("episodes", 0),
+                rep.get("frames", 0),
+                rep.get("skipped", []),
+                time.perf_counter() - t0,
+                0,
+                opts.report_path,
+                rep.get("low_detection", []),
+            )
         except GfvlaError:
             raise
         except Exception as exc:  # noqa: BLE001 -- a machine failure or a bug while planning: one line
             raise classify_environment(exc, opts.partial, probe=False) or GfvlaError(
                 f"{opts.partial}: {one_line(exc)} while planning the run; rerun the same command "
-                "(with --resume if it exists)") from None
+                "(with --resume if it exists)"
+            ) from None
         try:
             results = scaleout.run_local(spec, workers=opts.workers, progress=opts.progress)
             missing = missing_chunks(spec)
             if missing:
                 first = spec.sources[spec.chunks[missing[0]][0]].path
-                raise GfvlaError(f"{spec.partial}: {len(missing)} chunk(s) were not converted (first from {first}); "
-                                 "see the task logs in logs/ and rerun with --resume")
+                raise GfvlaError(
+                    f"{spec.partial}: {len(missing)} chunk(s) were not converted (first from {first}); "
+                    "see the task logs in logs/ and rerun with --resume"
+                )
             report = finish(spec, opts.report_path)
         except Exception as exc:
-            if isinstance(exc, WriterUnavailable):  # the installation's fault, not the machine's or a source's
+            if isinstance(
+                exc, WriterUnavailable
+            ):  # the installation's fault, not the machine's or a source's
                 if not any(spec.manifest_file(c).is_file() for c in range(len(spec.chunks))):
                     shutil.rmtree(spec.partial, ignore_errors=True)  # nothing converted: nothing to keep
                     raise
-                raise GfvlaError(f"{exc} with --resume ({spec.partial} keeps the chunks converted so far)") from None
+                raise GfvlaError(
+                    f"{exc} with --resume ({spec.partial} keeps the chunks converted so far)"
+                ) from None
             # A machine failure keeps the run's state, whatever --on-error says: --resume continues it.
             env = classify_environment(exc, spec.partial)
             if env is not None:
@@ -193,13 +244,23 @@ def _convert(opts: ConvertOptions) -> RunSummary:
             if isinstance(exc, WriteFailure):
                 raise  # the state is kept for --resume, whatever --on-error says
             if not isinstance(exc, GfvlaError):  # a bug: one line, and the state kept for --resume
-                raise GfvlaError(f"{spec.partial}: {one_line(exc)}; the run stopped and kept its state: rerun "
-                                 "the same command with --resume") from exc
+                raise GfvlaError(
+                    f"{spec.partial}: {one_line(exc)}; the run stopped and kept its state: rerun "
+                    "the same command with --resume"
+                ) from exc
             if opts.on_error == "fail":
                 shutil.rmtree(spec.partial, ignore_errors=True)  # nothing half-written
             raise
     finally:
         lock.release()
-    return RunSummary(Path(spec.out), len(spec.sources), report["episodes"], report["frames"], report["skipped"],
-                      time.perf_counter() - t0, sum(r.status == "converted" for r in results), opts.report_path,
-                      report.get("low_detection", []))
+    return RunSummary(
+        Path(spec.out),
+        len(spec.sources),
+        report["episodes"],
+        report["frames"],
+        report["skipped"],
+        time.perf_counter() - t0,
+        sum(r.status == "converted" for r in results),
+        opts.report_path,
+        report.get("low_detection", []),
+    )

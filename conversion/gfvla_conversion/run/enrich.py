@@ -1,20 +1,19 @@
 """`gfvla enrich DATASET --tracks DIR --out NEW`: the gfvla columns for an existing LeRobot v3 dataset.
 
-Tracks: a folder holding one tracks file per episode, `episode_<N>.parquet` (or `.csv`; `N` is the episode index,
-zero padding allowed), in the engine's tracks format (docs/engine.md), on the dataset's frame grid: tracks
-at another fps are resampled, and then they must have exactly the episode's number of frames.
+Tracks: a folder holding one tracks file per episode, `episode_<N>.parquet` (or `.csv`; `N` is the episode
+index, zero padding allowed), in the engine's tracks format (docs/engine.md), on the dataset's frame grid:
+tracks at another fps are resampled, and then they must have exactly the episode's number of frames.
 
-What is added (docs/dataset_schema.md): `observation.scene_graph`, `observation.environment_state` (only when the
-dataset has none), every `gf.*` column, the language rows (plan, subtasks, motions; appended to rows the dataset
-already has) and the meta/episodes `gf.*` columns. State, action, cameras and every existing column are kept as
-they are. The new dataset is written by LeRobot's `modify_features` into `<out>.partial`, then stats are
-recomputed for the numeric columns and it is renamed to `<out>`; the input is never changed.
+What is added (docs/dataset_schema.md): `observation.scene_graph`, `observation.environment_state` (only when
+the dataset has none), every `gf.*` column, the language rows (plan, subtasks, motions; appended to rows the
+dataset already has) and the meta/episodes `gf.*` columns. State, action, cameras and every existing column
+are kept as they are. The new dataset is written by LeRobot's `modify_features` into `<out>.partial`, then
+stats are recomputed for the numeric columns and it is renamed to `<out>`; the input is never changed.
 """
 
 from __future__ import annotations
 
 import hashlib
-import json
 import re
 import shutil
 import time
@@ -51,7 +50,9 @@ def find_tracks(folder: Path) -> dict[int, Path]:
                 raise GfvlaError(f"{f}: a second tracks file for episode {n} (also {out[n].name}); keep one")
             out[n] = f
     if not out:
-        raise GfvlaError(f"{folder}: holds no episode_<N>.parquet (or .csv) tracks files; name one per episode")
+        raise GfvlaError(
+            f"{folder}: holds no episode_<N>.parquet (or .csv) tracks files; name one per episode"
+        )
     return out
 
 
@@ -81,17 +82,36 @@ def enrich(dataset: Path, tracks_dir: Path, out: Path, **options) -> EnrichResul
         return _enrich(dataset, tracks_dir, out, **options)
 
 
-def _enrich(dataset: Path, tracks_dir: Path, out: Path, *, repo_id: str | None = None, config: Path | None = None,
-            entities: Path | None = None, on_error: str = "fail", progress: bool = True,
-            source: dict | None = None) -> EnrichResult:
+def _enrich(
+    dataset: Path,
+    tracks_dir: Path,
+    out: Path,
+    *,
+    repo_id: str | None = None,
+    config: Path | None = None,
+    entities: Path | None = None,
+    on_error: str = "fail",
+    progress: bool = True,
+    source: dict | None = None,
+) -> EnrichResult:
     """`source`: where the input came from (a Hub repo's id, revision and commit), kept in every episode's
     provenance metadata as `dataset_source`."""
     from lerobot.datasets import LeRobotDataset
     from lerobot.datasets.dataset_tools import delete_episodes, modify_features, recompute_stats
 
     from gfvla_conversion.run.roster_file import read_roster_file
-    from gfvla_conversion.write.dataset_meta import episode_columns, write_episode_columns, write_language_columns
-    from gfvla_conversion.write.episode_rows import Origin, episode_constants, graph_rows, language_rows, plan_dict
+    from gfvla_conversion.write.dataset_meta import (
+        episode_columns,
+        write_episode_columns,
+        write_language_columns,
+    )
+    from gfvla_conversion.write.episode_rows import (
+        Origin,
+        episode_constants,
+        graph_rows,
+        language_rows,
+        plan_dict,
+    )
     from gfvla_data.config import EngineConfig
     from gfvla_data.pipeline import analyze
     from gfvla_data.tracks import read_tracks, resample_tracks
@@ -108,12 +128,16 @@ def _enrich(dataset: Path, tracks_dir: Path, out: Path, *, repo_id: str | None =
     try:
         src = LeRobotDataset(repo_id or f"local/{dataset.name}", root=dataset, video_backend="pyav")
     except Exception as exc:  # noqa: BLE001 -- LeRobot raises many types for a bad dataset
-        raise GfvlaError(f"{dataset}: LeRobot cannot load it ({type(exc).__name__}: {str(exc).splitlines()[0]}); "
-                         "pass a LeRobot v3.0 dataset (lerobot-edit-dataset can convert older ones)") from None
+        raise GfvlaError(
+            f"{dataset}: LeRobot cannot load it ({type(exc).__name__}: {str(exc).splitlines()[0]}); "
+            "pass a LeRobot v3.0 dataset (lerobot-edit-dataset can convert older ones)"
+        ) from None
     feats = src.meta.features
     already = [k for k in feats if k.startswith("gf.") or k == S.GRAPH_ENCODING]
     if already:
-        raise GfvlaError(f"{dataset}: already has gfvla columns ({already[0]}, ...); enrich the original dataset")
+        raise GfvlaError(
+            f"{dataset}: already has gfvla columns ({already[0]}, ...); enrich the original dataset"
+        )
     cfg = EngineConfig.from_file(config) if config else EngineConfig()
     cfg.validate()
     files = find_tracks(tracks_dir)
@@ -127,15 +151,24 @@ def _enrich(dataset: Path, tracks_dir: Path, out: Path, *, repo_id: str | None =
     def refuse(ep: int, msg: str) -> None:
         if on_error == "fail":
             raise GfvlaError(msg)
-        skipped.append({"index": ep, "source": str(files.get(ep, tracks_dir / f"episode_{ep}.parquet")),
-                        "stage": "tracks", "error": msg})
+        skipped.append(
+            {
+                "index": ep,
+                "source": str(files.get(ep, tracks_dir / f"episode_{ep}.parquet")),
+                "stage": "tracks",
+                "error": msg,
+            }
+        )
 
     lengths = {int(episodes[i]["episode_index"]): int(episodes[i]["length"]) for i in range(n_eps)}
     for ep, length in lengths.items():
         f = files.get(ep)
         if f is None:
-            refuse(ep, f"{tracks_dir}: no episode_{ep}.parquet for episode {ep} of {dataset}; add it or pass "
-                       "--on-error skip to drop the episode")
+            refuse(
+                ep,
+                f"{tracks_dir}: no episode_{ep}.parquet for episode {ep} of {dataset}; add it or pass "
+                "--on-error skip to drop the episode",
+            )
             continue
         try:
             tr = read_tracks(f)
@@ -144,21 +177,30 @@ def _enrich(dataset: Path, tracks_dir: Path, out: Path, *, repo_id: str | None =
             else:
                 tr = resample_tracks(tr, fps)
             if tr.num_frames != length:
-                raise GfvlaError(f"{f}: {tr.num_frames} frames at {fps} fps but episode {ep} has {length}; the "
-                                 "tracks must cover exactly the episode's frames")
+                raise GfvlaError(
+                    f"{f}: {tr.num_frames} frames at {fps} fps but episode {ep} has {length}; the "
+                    "tracks must cover exactly the episode's frames"
+                )
         except GfvlaError as exc:
             refuse(ep, str(exc))
             continue
         tracks[ep] = tr
     extra = sorted(set(files) - set(lengths))
     if extra:
-        raise GfvlaError(f"{files[extra[0]]}: episode {extra[0]} is not in {dataset} ({n_eps} episodes); "
-                         "remove the file or fix its number")
+        raise GfvlaError(
+            f"{files[extra[0]]}: episode {extra[0]} is not in {dataset} ({n_eps} episodes); "
+            "remove the file or fix its number"
+        )
     if not tracks:
         raise GfvlaError(f"{dataset}: no episode has usable tracks; nothing to enrich")
     roster = read_roster_file(entities) if entities else S.Roster.from_tracks(*tracks.values())
-    spec = S.DatasetSpec(roster=roster, fps=fps, cameras=(), planar=bool(cfg.planar),
-                         robot_type=src.meta.robot_type or S.DEFAULT_ROBOT_TYPE)
+    spec = S.DatasetSpec(
+        roster=roster,
+        fps=fps,
+        cameras=(),
+        planar=bool(cfg.planar),
+        robot_type=src.meta.robot_type or S.DEFAULT_ROBOT_TYPE,
+    )
     all_features = S.build_features(spec)
     keys = [S.GRAPH_ENCODING, *(k for k in all_features if k.startswith("gf."))]
     if S.ENV_STATE not in feats:
@@ -170,8 +212,9 @@ def _enrich(dataset: Path, tracks_dir: Path, out: Path, *, repo_id: str | None =
     if skipped:  # drop the episodes without tracks first (LeRobot renumbers the rest 0..K-1 in order)
         tmp_dropped = out.with_name(out.name + ".dropping")
         shutil.rmtree(tmp_dropped, ignore_errors=True)
-        work = delete_episodes(src, [d["index"] for d in skipped], output_dir=tmp_dropped,
-                               repo_id=f"local/{out.name}_dropping")
+        work = delete_episodes(
+            src, [d["index"] for d in skipped], output_dir=tmp_dropped, repo_id=f"local/{out.name}_dropping"
+        )
     renumber = {old: new for new, old in enumerate(kept)}
 
     # 2. Per-frame values, in the order modify_features consumes them (data files sorted, rows in file order).
@@ -189,10 +232,18 @@ def _enrich(dataset: Path, tracks_dir: Path, out: Path, *, repo_id: str | None =
         row = episodes[[int(episodes[i]["episode_index"]) for i in range(n_eps)].index(old)]
         instruction = (row.get("tasks") or [""])[0]
         analysis = analyze(tr, cfg, instruction)
-        origin = Origin(source=str(files[old]), source_sha256=_sha256(files[old]), kind="recorded",
-                        perception="tracks", entities=tr.names,
-                        metadata={"dataset": str(dataset.resolve()), "episode_index": old,
-                                  **({"dataset_source": source} if source else {})})
+        origin = Origin(
+            source=str(files[old]),
+            source_sha256=_sha256(files[old]),
+            kind="recorded",
+            perception="tracks",
+            entities=tr.names,
+            metadata={
+                "dataset": str(dataset.resolve()),
+                "episode_index": old,
+                **({"dataset_source": source} if source else {}),
+            },
+        )
         constants = episode_constants(origin, analysis, spec, cfg)
         cols: dict[str, list] = {k: [] for k in keys}
         for r in graph_rows(files[old], tr, analysis, spec):
@@ -201,7 +252,9 @@ def _enrich(dataset: Path, tracks_dir: Path, out: Path, *, repo_id: str | None =
                 cols[k].append(r[k])
         per_ep[ep] = cols
         language[ep] = language_rows(analysis, fps, plan_dict(analysis))
-        ep_cols[ep] = episode_columns(constants[S.GF_PLAN], constants[S.GF_SEGMENTS], constants[S.GF_PROVENANCE])
+        ep_cols[ep] = episode_columns(
+            constants[S.GF_PLAN], constants[S.GF_SEGMENTS], constants[S.GF_PROVENANCE]
+        )
 
     order = []
     for _, tb in DatasetFiles(work.root).tables(["episode_index", "frame_index"]):
@@ -220,13 +273,17 @@ def _enrich(dataset: Path, tracks_dir: Path, out: Path, *, repo_id: str | None =
 
     # 3. The new dataset: LeRobot's modify_features, then the language rows, episode columns and stats.
     try:
-        new = modify_features(work, add_features=add, output_dir=partial, repo_id=repo_id or f"local/{out.name}")
+        new = modify_features(
+            work, add_features=add, output_dir=partial, repo_id=repo_id or f"local/{out.name}"
+        )
         from lerobot.datasets.language import LANGUAGE_PERSISTENT
 
         if LANGUAGE_PERSISTENT in feats:  # keep the dataset's own rows (e.g. from lerobot-annotate)
             existing: dict[int, list] = {}
             for _, tb in DatasetFiles(partial).tables(["episode_index", LANGUAGE_PERSISTENT]):
-                for e, rows in zip(tb.column("episode_index").to_pylist(), tb.column(LANGUAGE_PERSISTENT).to_pylist()):
+                for e, rows in zip(
+                    tb.column("episode_index").to_pylist(), tb.column(LANGUAGE_PERSISTENT).to_pylist()
+                ):
                     existing.setdefault(e, rows or [])
             for e, rows in existing.items():
                 language[e] = sorted(rows + language.get(e, []), key=lambda r: (r["timestamp"], r["style"]))

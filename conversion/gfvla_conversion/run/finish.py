@@ -1,6 +1,6 @@
-"""Finishing a run: one complete chunk is the dataset; several are aggregated (LeRobot `aggregate_datasets`) and
-the gfvla parts the aggregation does not carry are re-applied. Then validation, the report, the rename to `<out>`
-and the removal of `<out>.partial`."""
+"""Finishing a run: one complete chunk is the dataset; several are aggregated (LeRobot `aggregate_datasets`)
+and the gfvla parts the aggregation does not carry are re-applied. Then validation, the report, the rename to
+`<out>` and the removal of `<out>.partial`."""
 
 from __future__ import annotations
 
@@ -16,9 +16,9 @@ from pathlib import Path
 from gfvla_conversion.common import atomic_json
 from gfvla_conversion.common import schema as S
 from gfvla_conversion.run.chunk_manifest import complete_chunks, skipped
-from gfvla_conversion.write.encoding import native_log_level
 from gfvla_conversion.run.report import build_report
 from gfvla_conversion.run.run_spec import RunSpec
+from gfvla_conversion.write.encoding import native_log_level
 from gfvla_data.errors import GfvlaError
 from gfvla_dataset import DatasetFiles
 
@@ -46,8 +46,8 @@ _PROGRESS_FRAME = re.compile(r"^[^\n]*\d+%\|.*\|\s*\d+/\d+\s*\[[^\]]*\]\s*$")
 def _without_progress_bars() -> Iterator[None]:
     """LeRobot's `aggregate_datasets` draws two tqdm bars of its own ("Validate all meta data", "Copy data and
     videos") that it offers no switch for; gfvla's own progress already covers the step. Its standard error is
-    collected meanwhile and, after it, everything that is not a progress-bar frame is written through (warnings
-    stay visible); `gfvla --verbose` (GFVLA_NATIVE_LOG_LEVEL=info) leaves the bars as they are."""
+    collected meanwhile and, after it, everything that is not a progress-bar frame is written through
+    (warnings stay visible); `gfvla --verbose` (GFVLA_NATIVE_LOG_LEVEL=info) leaves the bars as they are."""
     if native_log_level() == "info":
         yield
         return
@@ -56,8 +56,11 @@ def _without_progress_bars() -> Iterator[None]:
         with contextlib.redirect_stderr(buffer):
             yield
     finally:
-        kept = [line for line in re.split(r"[\r\n]+", buffer.getvalue())
-                if line.strip() and not _PROGRESS_FRAME.match(line)]
+        kept = [
+            line
+            for line in re.split(r"[\r\n]+", buffer.getvalue())
+            if line.strip() and not _PROGRESS_FRAME.match(line)
+        ]
         if kept:
             sys.stderr.write("\n".join(kept) + "\n")
 
@@ -72,14 +75,17 @@ def restore_gf_parts(final: Path, shard_roots: list[Path]) -> None:
     info = json.loads((final / "meta" / "info.json").read_text())
     data_files = DatasetFiles(final).data_files()
     has_language = LANGUAGE_PERSISTENT in info["features"] and all(
-        LANGUAGE_PERSISTENT in pq.read_schema(f).names for f in data_files)
+        LANGUAGE_PERSISTENT in pq.read_schema(f).names for f in data_files
+    )
     if not has_language:
         rows: dict[int, list[dict]] = {}
         offset = 0
         for root in shard_roots:
             n = 0
             for _, t in DatasetFiles(root).tables(["episode_index", LANGUAGE_PERSISTENT]):
-                for e, r in zip(t.column("episode_index").to_pylist(), t.column(LANGUAGE_PERSISTENT).to_pylist()):
+                for e, r in zip(
+                    t.column("episode_index").to_pylist(), t.column(LANGUAGE_PERSISTENT).to_pylist()
+                ):
                     rows.setdefault(offset + e, r)
                     n = max(n, e + 1)
             offset += n
@@ -106,8 +112,10 @@ def finish(spec: RunSpec, report_path: Path | None = None, validate: str | None 
         findings = validate_dataset(final, check_videos=False, level=validate)
         if has_errors(findings):
             errs = [str(f) for f in findings if f.severity == "error"]
-            raise GfvlaError(f"{out}: the converted dataset fails validation ({errs[0]}; {len(errs)} error(s)); "
-                             f"this is a bug, please report it (kept in {final})")
+            raise GfvlaError(
+                f"{out}: the converted dataset fails validation ({errs[0]}; {len(errs)} error(s)); "
+                f"this is a bug, please report it (kept in {final})"
+            )
     atomic_json.atomic_write_json(report_path or out.with_name(out.name + ".report.json"), report)
     final.rename(out)
     remove_partial(spec.partial)
@@ -115,8 +123,8 @@ def finish(spec: RunSpec, report_path: Path | None = None, validate: str | None 
 
 
 def remove_partial(partial: Path) -> None:
-    """Remove `<out>.partial` after `<out>` is in place, run.json last (its presence with `<out>` existing is what
-    tells --resume that a killed run had in fact finished)."""
+    """Remove `<out>.partial` after `<out>` is in place, run.json last (its presence with `<out>` existing is
+    what tells --resume that a killed run had in fact finished)."""
     for p in sorted(partial.iterdir()) if partial.is_dir() else []:
         if p.name != "run.json":
             shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)

@@ -2,8 +2,8 @@
 
 Two runs on the same `--out` (two `--resume` runs, say) would write into the same `<out>.partial` and each
 discard the other's chunks. The lock is `flock` on a file beside the output: the kernel releases it when its
-holder exits in any way (SIGKILL included), so a stale lock never blocks a rerun. The file records the holder's
-pid and command line for the refusal message; it is removed by the holder when it is done.
+holder exits in any way (SIGKILL included), so a stale lock never blocks a rerun. The file records the
+holder's pid and command line for the refusal message; it is removed by the holder when it is done.
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ class OutputLock:
         self.path = lock_path(self.out)
         self._fd: int | None = None
 
-    def acquire(self) -> "OutputLock":
+    def acquire(self) -> OutputLock:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         while True:
             fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
@@ -40,8 +40,10 @@ class OutputLock:
             except BlockingIOError:
                 holder = _read_holder(fd)
                 os.close(fd)
-                raise GfvlaError(f"{self.out}: another conversion is writing it ({holder}); wait for it to end "
-                                 f"or stop it, then rerun (its lock is {self.path})") from None
+                raise GfvlaError(
+                    f"{self.out}: another conversion is writing it ({holder}); wait for it to end "
+                    f"or stop it, then rerun (its lock is {self.path})"
+                ) from None
             except OSError:
                 os.close(fd)
                 raise
@@ -54,8 +56,16 @@ class OutputLock:
                 break
             os.close(fd)
         os.ftruncate(fd, 0)
-        os.write(fd, json.dumps({"pid": os.getpid(), "started": time.strftime("%Y-%m-%d %H:%M:%S"),
-                                 "command": " ".join(sys.argv)}).encode())
+        os.write(
+            fd,
+            json.dumps(
+                {
+                    "pid": os.getpid(),
+                    "started": time.strftime("%Y-%m-%d %H:%M:%S"),
+                    "command": " ".join(sys.argv),
+                }
+            ).encode(),
+        )
         self._fd = fd
         return self
 
@@ -69,7 +79,7 @@ class OutputLock:
         os.close(self._fd)  # closing releases the flock
         self._fd = None
 
-    def __enter__(self) -> "OutputLock":
+    def __enter__(self) -> OutputLock:
         return self.acquire()
 
     def __exit__(self, *exc) -> None:

@@ -37,11 +37,18 @@ def build_report(spec) -> dict:
     from gfvla_conversion.run.detection_report import low_detection
 
     ms = manifests(spec)
-    return {"schema": REPORT_FORMAT, "dataset": spec.out, "repo_id": spec.repo_id, "kind": spec.kind,
-            "sources": len(spec.sources), "episodes": sum(m.episodes for m in ms.values()),
-            "frames": sum(m.frames for m in ms.values()), "chunks": len(complete_chunks(spec)),
-            "skipped": skipped(spec),
-            "low_detection": low_detection([c for m in ms.values() for c in m.converted])}
+    return {
+        "schema": REPORT_FORMAT,
+        "dataset": spec.out,
+        "repo_id": spec.repo_id,
+        "kind": spec.kind,
+        "sources": len(spec.sources),
+        "episodes": sum(m.episodes for m in ms.values()),
+        "frames": sum(m.frames for m in ms.values()),
+        "chunks": len(complete_chunks(spec)),
+        "skipped": skipped(spec),
+        "low_detection": low_detection([c for m in ms.values() for c in m.converted]),
+    }
 
 
 def _short(text: str, width: int) -> str:
@@ -50,27 +57,50 @@ def _short(text: str, width: int) -> str:
 
 def _short_path(text: str, width: int) -> str:
     """A long path cut at its start: the file name, what a user looks for, stays."""
-    return text if len(text) <= width else "…" + text[-(width - 1):]
+    return text if len(text) <= width else "…" + text[-(width - 1) :]
 
 
 def _without_source(error: str, source: str) -> str:
     """The reason without its leading `<source>: ` (the table shows the source beside it)."""
-    return error[len(source) + 2:] if error.startswith(source + ": ") else error
+    return error[len(source) + 2 :] if error.startswith(source + ": ") else error
 
 
 def skipped_table(skipped: list[dict], width: int = 100) -> str:
     """One row per skipped source: index, source, stage (scan | convert), the one-line reason."""
-    rows = [[str(d["index"]), _short_path(str(d["source"]), 48), d.get("stage", ""),
-             _short(_without_source(str(d["error"]), str(d["source"])), width)] for d in skipped]
+    rows = [
+        [
+            str(d["index"]),
+            _short_path(str(d["source"]), 48),
+            d.get("stage", ""),
+            _short(_without_source(str(d["error"]), str(d["source"])), width),
+        ]
+        for d in skipped
+    ]
     return "\n".join(render_table(["#", "source", "stage", "reason"], rows))
 
 
-def summary_table(*, out: Path | str, sources: int, episodes: int, frames: int, skipped: int, seconds: float,
-                  resumed: int = 0, report: Path | str | None = None, low_detection: int = 0) -> str:
+def summary_table(
+    *,
+    out: Path | str,
+    sources: int,
+    episodes: int,
+    frames: int,
+    skipped: int,
+    seconds: float,
+    resumed: int = 0,
+    report: Path | str | None = None,
+    low_detection: int = 0,
+) -> str:
     fps = frames / seconds if seconds > 0 else 0.0
-    rows = [["dataset", str(out)], ["sources", str(sources)], ["episodes", str(episodes)],
-            ["frames", str(frames)], ["skipped", str(skipped)], ["time", f"{seconds:.1f} s"],
-            ["throughput", f"{fps:.1f} frames/s"]]
+    rows = [
+        ["dataset", str(out)],
+        ["sources", str(sources)],
+        ["episodes", str(episodes)],
+        ["frames", str(frames)],
+        ["skipped", str(skipped)],
+        ["time", f"{seconds:.1f} s"],
+        ["throughput", f"{fps:.1f} frames/s"],
+    ]
     if resumed:
         rows.insert(5, ["kept from earlier run", str(resumed)])
     if low_detection:
@@ -89,11 +119,20 @@ def print_run(summary, file=None) -> None:
         print(f"\n{len(summary.skipped)} source(s) skipped:", file=file)
         print(skipped_table(summary.skipped), file=file)
     print("", file=file)
-    print(summary_table(out=summary.out, sources=summary.sources, episodes=summary.episodes, frames=summary.frames,
-                        skipped=len(summary.skipped), seconds=summary.seconds,
-                        resumed=max(0, summary.episodes - summary.converted_now) if summary.converted_now else 0,
-                        report=summary.report_path, low_detection=len(getattr(summary, "low_detection", []))),
-          file=file)
+    print(
+        summary_table(
+            out=summary.out,
+            sources=summary.sources,
+            episodes=summary.episodes,
+            frames=summary.frames,
+            skipped=len(summary.skipped),
+            seconds=summary.seconds,
+            resumed=max(0, summary.episodes - summary.converted_now) if summary.converted_now else 0,
+            report=summary.report_path,
+            low_detection=len(getattr(summary, "low_detection", [])),
+        ),
+        file=file,
+    )
     from gfvla_conversion.run.detection_report import warning_lines
 
     for line in warning_lines(getattr(summary, "low_detection", [])):

@@ -1,8 +1,8 @@
 """What a conversion run is: the user's options, and the run spec every worker reads (`<out>.partial/run.json`).
 
-The run spec fixes the sources (index, path, key), their cut into chunks, the dataset spec (roster, fps, cameras),
-the engine config and the reader's options; `--resume` refuses a run whose spec differs (`identity`) and keeps the
-original chunks.
+The run spec fixes the sources (index, path, key), their cut into chunks, the dataset spec (roster, fps,
+cameras), the engine config and the reader's options; `--resume` refuses a run whose spec differs (`identity`)
+and keeps the original chunks.
 """
 
 from __future__ import annotations
@@ -61,8 +61,10 @@ class ConvertOptions:
         if self.tasks is not None and self.tasks < 1:
             raise GfvlaError(f"--tasks {self.tasks}: must be at least 1")
         if self.kind == "trials" and self.topic_map is None:
-            raise GfvlaError("convert trials: no topic map; pass --map recipes/<robot>.yaml "
-                             "(recipes/gfvla_sim_trials.yaml for the simulated world)")
+            raise GfvlaError(
+                "convert trials: no topic map; pass --map recipes/<robot>.yaml "
+                "(recipes/gfvla_sim_trials.yaml for the simulated world)"
+            )
 
     @property
     def partial(self) -> Path:
@@ -107,10 +109,14 @@ class RunSpec:
     engine_config: dict
     reader: ReaderOptions
     time_base: RunTimeBase  # the dataset's fps against the sources' (worked out once, before the pre-scan)
-    chunks: list[list[int]] = field(default_factory=list)  # source indices of each chunk, contiguous, in order
+    chunks: list[list[int]] = field(
+        default_factory=list
+    )  # source indices of each chunk, contiguous, in order
     encoder_threads: int | None = None
     encoding: dict = field(default_factory=dict)  # EncodingOptions.to_dict(): how, not what, is written
-    probe_skips: list[dict] = field(default_factory=list)  # sources refused while planning (with --on-error skip)
+    probe_skips: list[dict] = field(
+        default_factory=list
+    )  # sources refused while planning (with --on-error skip)
     format: str = RUN_FORMAT
 
     # --- paths ---
@@ -154,7 +160,7 @@ class RunSpec:
         return d
 
     @classmethod
-    def from_dict(cls, d: dict) -> "RunSpec":
+    def from_dict(cls, d: dict) -> RunSpec:
         d = dict(d)
         d["sources"] = [PlannedSource(**s) for s in d["sources"]]
         d["reader"] = ReaderOptions(**d["reader"])
@@ -165,12 +171,14 @@ class RunSpec:
         atomic_json.atomic_write_json(self.partial / "run.json", self.to_dict())
 
     @classmethod
-    def load(cls, partial: str | Path) -> "RunSpec":
+    def load(cls, partial: str | Path) -> RunSpec:
         path = Path(partial) / "run.json"
         try:
             d = json.loads(path.read_text())
         except (OSError, json.JSONDecodeError) as exc:
-            raise GfvlaError(f"{path}: cannot be read ({exc}); remove {Path(partial)} and convert again") from None
+            raise GfvlaError(
+                f"{path}: cannot be read ({exc}); remove {Path(partial)} and convert again"
+            ) from None
         if d.get("format") != RUN_FORMAT:
             raise GfvlaError(f"{path}: not a {RUN_FORMAT} run spec; remove {Path(partial)} and convert again")
         return cls.from_dict(d)
@@ -185,20 +193,32 @@ class RunSpec:
 
 
 def spec_to_dict(spec: S.DatasetSpec) -> dict:
-    return {"roster": spec.roster.to_dict(), "fps": spec.fps,
-            "cameras": [asdict(c) for c in spec.cameras], "planar": spec.planar, "robot_type": spec.robot_type,
-            "use_videos": spec.use_videos, "vcodec": spec.vcodec}
+    return {
+        "roster": spec.roster.to_dict(),
+        "fps": spec.fps,
+        "cameras": [asdict(c) for c in spec.cameras],
+        "planar": spec.planar,
+        "robot_type": spec.robot_type,
+        "use_videos": spec.use_videos,
+        "vcodec": spec.vcodec,
+    }
 
 
 def spec_from_dict(d: dict) -> S.DatasetSpec:
-    return S.DatasetSpec(roster=S.Roster.from_dict(d["roster"]), fps=d["fps"],
-                         cameras=tuple(S.CameraSpec(**c) for c in d["cameras"]), planar=d["planar"],
-                         robot_type=d["robot_type"], use_videos=d["use_videos"], vcodec=d["vcodec"])
+    return S.DatasetSpec(
+        roster=S.Roster.from_dict(d["roster"]),
+        fps=d["fps"],
+        cameras=tuple(S.CameraSpec(**c) for c in d["cameras"]),
+        planar=d["planar"],
+        robot_type=d["robot_type"],
+        use_videos=d["use_videos"],
+        vcodec=d["vcodec"],
+    )
 
 
 def chunk_layout(indices: list[int], chunk_episodes: int, parallel: int) -> list[list[int]]:
-    """Cut `indices` (in order) into contiguous chunks of at most `chunk_episodes`, as a multiple of `parallel`
-    chunks (every rank the same share) but never more chunks than sources; sizes differ by at most one."""
+    """Cut `indices` (in order) into contiguous chunks of at most `chunk_episodes`, as a multiple of
+    `parallel` chunks (every rank the same share) but never more chunks than sources; sizes differ by at most one."""
     n = len(indices)
     if n == 0:
         return []
@@ -208,6 +228,6 @@ def chunk_layout(indices: list[int], chunk_episodes: int, parallel: int) -> list
     out, at = [], 0
     for c in range(count):
         size = base + (c < extra)
-        out.append(indices[at:at + size])
+        out.append(indices[at : at + size])
         at += size
     return out

@@ -12,10 +12,10 @@
 * `slurm_executors(spec, ...)`: two `SlurmPipelineExecutor`s, the chunk array job (one task per chunk unless
   `tasks` says fewer) and the finishing job that depends on it; `.run()` on the second submits both.
 
-Which work is done is decided by the chunk manifests in `<out>.partial/chunks/`, never by datatrove's completion
-files (`skip_completed=False`): a rerun with another worker or task count maps ranks to chunks differently, and a
-rank whose chunks are all complete returns at once. Each step counts what it did (`episodes`, `frames`,
-`skipped`, `already_done`); datatrove prints the counts.
+Which work is done is decided by the chunk manifests in `<out>.partial/chunks/`, never by datatrove's
+completion files (`skip_completed=False`): a rerun with another worker or task count maps ranks to chunks
+differently, and a rank whose chunks are all complete returns at once. Each step counts what it did
+(`episodes`, `frames`, `skipped`, `already_done`); datatrove prints the counts.
 """
 
 from __future__ import annotations
@@ -28,12 +28,12 @@ from typing import Any
 from datatrove.pipeline.base import PipelineStep
 
 from gfvla_conversion import lerobot_changes
-from gfvla_conversion.write.background_import import conversion_only_process, start_writer_imports
+from gfvla_conversion.common.environment_errors import EnvironmentFailure
 from gfvla_conversion.run.chunk_manifest import SourceResult, run_results, sources_finished
 from gfvla_conversion.run.convert_chunk import convert_chunk, rank_chunks
-from gfvla_conversion.common.environment_errors import EnvironmentFailure
 from gfvla_conversion.run.finish import finish
 from gfvla_conversion.run.run_spec import RunSpec
+from gfvla_conversion.write.background_import import conversion_only_process, start_writer_imports
 
 
 def _changes(spec: RunSpec) -> tuple[str, ...]:
@@ -113,9 +113,9 @@ def _quiet_datatrove() -> None:
 
 
 def _die_with_parent(sig: int | None = None) -> None:
-    """Linux: have the kernel send `sig` (default SIGKILL) to this process when the process that started it dies
-    (a SIGKILLed `gfvla convert` must not leave workers writing into `<out>.partial` while the user reruns it with
-    --resume). Not inherited by processes this one starts."""
+    """Linux: have the kernel send `sig` (default SIGKILL) to this process when the process that started it
+    dies (a SIGKILLed `gfvla convert` must not leave workers writing into `<out>.partial` while the user
+    reruns it with --resume). Not inherited by processes this one starts."""
     import ctypes
     import signal
     import sys
@@ -132,9 +132,9 @@ def _die_with_parent(sig: int | None = None) -> None:
 
 
 def _lead_own_group() -> None:
-    """The ranks child: lead a process group of its own (datatrove's manager and pool processes join it) and kill
-    that whole group when the parent dies (SIGTERM through PR_SET_PDEATHSIG, which alone would only reach this
-    process) or when the parent kills it (`OtherRanks.kill`)."""
+    """The ranks child: lead a process group of its own (datatrove's manager and pool processes join it) and
+    kill that whole group when the parent dies (SIGTERM through PR_SET_PDEATHSIG, which alone would only reach
+    this process) or when the parent kills it (`OtherRanks.kill`)."""
     import os
     import signal
 
@@ -144,22 +144,29 @@ def _lead_own_group() -> None:
 
 
 def other_ranks_executor(partial: str | Path, world: int):
-    """Ranks 1..world-1 of a `world`-rank local run on datatrove's LocalPipelineExecutor (run in-process when that
-    is one rank, else a pool of spawned workers). Rank 0 is the calling `gfvla convert` process's own."""
+    """Ranks 1..world-1 of a `world`-rank local run on datatrove's LocalPipelineExecutor (run in-process when
+    that is one rank, else a pool of spawned workers). Rank 0 is the calling `gfvla convert` process's own."""
     from datatrove.executor import LocalPipelineExecutor
 
-    return LocalPipelineExecutor(pipeline=[ConvertChunks(partial, die_with_parent=world > 2)], tasks=world,
-                                 workers=world - 1, local_tasks=world - 1, local_rank_offset=1,
-                                 logging_dir=str(Path(partial) / "logs"), skip_completed=False, start_method="spawn")
+    return LocalPipelineExecutor(
+        pipeline=[ConvertChunks(partial, die_with_parent=world > 2)],
+        tasks=world,
+        workers=world - 1,
+        local_tasks=world - 1,
+        local_rank_offset=1,
+        logging_dir=str(Path(partial) / "logs"),
+        skip_completed=False,
+        start_method="spawn",
+    )
 
 
 STDERR_LOG = "ranks.stderr.log"  # in <out>.partial/logs: what the ranks child and its pool write to stderr
 
 
 def _stderr_to(path: Path) -> None:
-    """Point this process's stderr (fd 2, inherited by what it starts) at `path`: datatrove's per-task INFO lines
-    and LeRobot's warnings from the other ranks would otherwise break the parent's progress bar. Errors still reach
-    the user: the child hands its exception to the parent."""
+    """Point this process's stderr (fd 2, inherited by what it starts) at `path`: datatrove's per-task INFO
+    lines and LeRobot's warnings from the other ranks would otherwise break the parent's progress bar. Errors
+    still reach the user: the child hands its exception to the parent."""
     import os
     import sys
 
@@ -205,8 +212,12 @@ class OtherRanks:
         ctx = mp.get_context("spawn")
         self.partial = spec.partial
         self._recv, send = ctx.Pipe(duplex=False)
-        self.proc = ctx.Process(target=_run_other_ranks, args=(str(spec.partial), world, send),
-                                name="gfvla-convert-ranks", daemon=False)
+        self.proc = ctx.Process(
+            target=_run_other_ranks,
+            args=(str(spec.partial), world, send),
+            name="gfvla-convert-ranks",
+            daemon=False,
+        )
         self.proc.start()
         send.close()
         self.error: BaseException | None = None
@@ -233,8 +244,10 @@ class OtherRanks:
         if self._done and self.error is None and self.proc.exitcode not in (0, None):
             from gfvla_data.errors import GfvlaError
 
-            self.error = GfvlaError(f"a conversion worker died (exit code {self.proc.exitcode}); see "
-                                    f"{self.partial}/logs/{STDERR_LOG} and rerun with --resume")
+            self.error = GfvlaError(
+                f"a conversion worker died (exit code {self.proc.exitcode}); see "
+                f"{self.partial}/logs/{STDERR_LOG} and rerun with --resume"
+            )
         return self._done
 
     def wait(self) -> BaseException | None:
@@ -246,8 +259,8 @@ class OtherRanks:
         return self.error
 
     def kill(self) -> None:
-        """SIGKILL the child's process group (it, datatrove's manager and pool); the child alone if it has not yet
-        made its group."""
+        """SIGKILL the child's process group (it, datatrove's manager and pool); the child alone if it has not
+        yet made its group."""
         import os
         import signal
 
@@ -260,14 +273,14 @@ class OtherRanks:
 
 
 def run_local(spec: RunSpec, workers: int = 1, progress: bool = True) -> list[SourceResult]:
-    """Convert every chunk of the spec on this machine: rank 0 of `workers` in this process (one worker: all chunks)
-    and, for more, ranks 1.. in a child process on datatrove's `LocalPipelineExecutor`, while a thread shows a
-    progress bar counting finished sources.
+    """Convert every chunk of the spec on this machine: rank 0 of `workers` in this process (one worker: all
+    chunks) and, for more, ranks 1.. in a child process on datatrove's `LocalPipelineExecutor`, while a thread
+    shows a progress bar counting finished sources.
 
-    Why rank 0 runs here rather than on a pool of `workers` processes: every process that converts pays LeRobot's
-    import (torch, torchvision, HF datasets: ~4 s of CPU); this process needs it anyway to finish (aggregate,
-    validate), so a pool would pay it once more, on the same cores, for nothing. The child is started first so that
-    its import and this process's run side by side."""
+    Why rank 0 runs here rather than on a pool of `workers` processes: every process that converts pays
+    LeRobot's import (torch, torchvision, HF datasets: ~4 s of CPU); this process needs it anyway to finish
+    (aggregate, validate), so a pool would pay it once more, on the same cores, for nothing. The child is
+    started first so that its import and this process's run side by side."""
     import _thread
 
     n = min(workers, max(1, len(spec.chunks)))
@@ -279,7 +292,9 @@ def run_local(spec: RunSpec, workers: int = 1, progress: bool = True) -> list[So
     if progress:
         from tqdm import tqdm
 
-        bar = tqdm(total=total, initial=sources_finished(spec), desc="convert", unit="src", dynamic_ncols=True)
+        bar = tqdm(
+            total=total, initial=sources_finished(spec), desc="convert", unit="src", dynamic_ncols=True
+        )
     stop = threading.Event()
     failed: list[BaseException] = []
     # the progress thread interrupts this thread's conversion (KeyboardInterrupt) only while it is converting
@@ -291,8 +306,12 @@ def run_local(spec: RunSpec, workers: int = 1, progress: bool = True) -> list[So
             if bar is not None:
                 bar.n = sources_finished(spec)
                 bar.refresh()
-            if others is not None and others.poll() and others.error is not None \
-                    and (spec.on_error == "fail" or isinstance(others.error, EnvironmentFailure)):
+            if (
+                others is not None
+                and others.poll()
+                and others.error is not None
+                and (spec.on_error == "fail" or isinstance(others.error, EnvironmentFailure))
+            ):
                 with converting_lock:
                     if converting[0]:
                         failed.append(others.error)
@@ -335,29 +354,62 @@ def run_local(spec: RunSpec, workers: int = 1, progress: bool = True) -> list[So
     return run_results(spec, before, elapsed)
 
 
-def slurm_executors(spec: RunSpec, *, partition: str, time: str = "04:00:00", tasks: int | None = None,
-                    workers: int = -1, cpus_per_task: int = 2, mem_per_cpu_gb: int = 4, qos: str = "normal",
-                    job_name: str = "gfvla_convert", venv_path: str | None = None, env_command: str | None = None,
-                    sbatch_args: dict | None = None, report: str | Path | None = None,
-                    slurm_logs_folder: str | None = None):
-    """(chunks executor, finishing executor): run `aggregate.run()` to submit both (the finishing job depends on
-    the chunk array). `tasks` defaults to one array task per chunk (the spec's chunk count)."""
+def slurm_executors(
+    spec: RunSpec,
+    *,
+    partition: str,
+    time: str = "04:00:00",
+    tasks: int | None = None,
+    workers: int = -1,
+    cpus_per_task: int = 2,
+    mem_per_cpu_gb: int = 4,
+    qos: str = "normal",
+    job_name: str = "gfvla_convert",
+    venv_path: str | None = None,
+    env_command: str | None = None,
+    sbatch_args: dict | None = None,
+    report: str | Path | None = None,
+    slurm_logs_folder: str | None = None,
+):
+    """(chunks executor, finishing executor): run `aggregate.run()` to submit both (the finishing job depends
+    on the chunk array). `tasks` defaults to one array task per chunk (the spec's chunk count)."""
     from datatrove.executor import SlurmPipelineExecutor
 
     # Outside <out>.partial: the aggregation job removes that, and datatrove writes its completions and stats
     # after the step returns. `<out>.slurm/` keeps the sbatch scripts, task logs and slurm output.
     logs = Path(spec.out).with_name(Path(spec.out).name + ".slurm")
     n = min(tasks or len(spec.chunks), max(1, len(spec.chunks)))
-    common = dict(partition=partition, qos=qos, venv_path=venv_path, env_command=env_command,
-                  sbatch_args=sbatch_args or {})
+    common = dict(
+        partition=partition,
+        qos=qos,
+        venv_path=venv_path,
+        env_command=env_command,
+        sbatch_args=sbatch_args or {},
+    )
     shards = SlurmPipelineExecutor(
-        pipeline=[ConvertChunks(spec.partial)], tasks=n, workers=workers, time=time, cpus_per_task=cpus_per_task,
+        pipeline=[ConvertChunks(spec.partial)],
+        tasks=n,
+        workers=workers,
+        time=time,
+        cpus_per_task=cpus_per_task,
         skip_completed=False,
-        mem_per_cpu_gb=mem_per_cpu_gb, job_name=job_name, logging_dir=str(logs / "shards"),
-        slurm_logs_folder=slurm_logs_folder or str(logs / "slurm" / "shards"), **common)
+        mem_per_cpu_gb=mem_per_cpu_gb,
+        job_name=job_name,
+        logging_dir=str(logs / "shards"),
+        slurm_logs_folder=slurm_logs_folder or str(logs / "slurm" / "shards"),
+        **common,
+    )
     aggregate = SlurmPipelineExecutor(
-        pipeline=[FinishRun(spec.partial, report)], tasks=1, workers=1, time=time,
-        cpus_per_task=cpus_per_task, mem_per_cpu_gb=mem_per_cpu_gb, job_name=f"{job_name}_aggregate",
-        logging_dir=str(logs / "aggregate"), slurm_logs_folder=slurm_logs_folder or str(logs / "slurm" / "aggregate"),
-        depends=shards, **common)
+        pipeline=[FinishRun(spec.partial, report)],
+        tasks=1,
+        workers=1,
+        time=time,
+        cpus_per_task=cpus_per_task,
+        mem_per_cpu_gb=mem_per_cpu_gb,
+        job_name=f"{job_name}_aggregate",
+        logging_dir=str(logs / "aggregate"),
+        slurm_logs_folder=slurm_logs_folder or str(logs / "slurm" / "aggregate"),
+        depends=shards,
+        **common,
+    )
     return shards, aggregate

@@ -1,9 +1,9 @@
-"""The sources of a run: finding them, keying them, reading one, and the cheap pre-scan that fixes the roster and
-the cameras before any chunk is written (every chunk needs the same features).
+"""The sources of a run: finding them, keying them, reading one, and the cheap pre-scan that fixes the roster
+and the cameras before any chunk is written (every chunk needs the same features).
 
-The pre-scan asks, per source: trials, the topic map plus the object topics each bag holds; demos, the perception
-back-end's `entities()` (markers.yaml, the two hands, a tracks file's header), and runs the reader only for a
-back-end that can tell only by detecting.
+The pre-scan asks, per source: trials, the topic map plus the object topics each bag holds; demos, the
+perception back-end's `entities()` (markers.yaml, the two hands, a tracks file's header), and runs the reader
+only for a back-end that can tell only by detecting.
 """
 
 from __future__ import annotations
@@ -32,10 +32,16 @@ def _is_bag(p: Path) -> bool:
 def expand_sources(kind: str, paths: list[Path]) -> list[Path]:
     """Demo folders or bags, each given directly or as a parent folder holding several (sorted by name)."""
     if not paths:
-        raise GfvlaError(f"convert {kind}: no sources given; pass "
-                         f"{'demo folders' if kind == 'demos' else '.mcap files or rosbag2 folders'} or their parent")
+        raise GfvlaError(
+            f"convert {kind}: no sources given; pass "
+            f"{'demo folders' if kind == 'demos' else '.mcap files or rosbag2 folders'} or their parent"
+        )
     is_one = _is_demo if kind == "demos" else _is_bag
-    what = "demo folder (with meta.json)" if kind == "demos" else ".mcap file or rosbag2 folder (with metadata.yaml)"
+    what = (
+        "demo folder (with meta.json)"
+        if kind == "demos"
+        else ".mcap file or rosbag2 folder (with metadata.yaml)"
+    )
     out: list[Path] = []
     for p in paths:
         if not p.exists():
@@ -45,7 +51,9 @@ def expand_sources(kind: str, paths: list[Path]) -> list[Path]:
             continue
         children = sorted(c for c in p.iterdir() if is_one(c)) if p.is_dir() else []
         if not children:
-            raise GfvlaError(f"{p}: is neither a {what} nor a folder holding some; pass the sources themselves")
+            raise GfvlaError(
+                f"{p}: is neither a {what} nor a folder holding some; pass the sources themselves"
+            )
         out += children
     seen: dict[Path, Path] = {}
     for p in out:
@@ -66,7 +74,9 @@ def source_key(path: Path) -> str:
     return h.hexdigest()
 
 
-def reader_options(kind: str, *, topic_map: Path | None, backend: str, backend_options: dict) -> ReaderOptions:
+def reader_options(
+    kind: str, *, topic_map: Path | None, backend: str, backend_options: dict
+) -> ReaderOptions:
     """The reader's options as stored in the run spec, after refusing a bad recipe or back-end up front."""
     if kind == "trials":
         from gfvla_conversion.readers.topic_map import load_topic_map
@@ -92,8 +102,8 @@ def run_time_base(kind: str, reader: ReaderOptions, fps: float | None) -> RunTim
 
 def decode_cameras_now(episode):
     """The episode with its camera frames decoded now, in the reading thread, where `FRAME_BUDGET` has room (a
-    trial's images are otherwise decoded from the bag while the writer adds its frames, on the path every episode
-    waits for). The frames are the same either way; a stream that does not fit is decoded by the writer."""
+    trial's images are otherwise decoded from the bag while the writer adds its frames, on the path every
+    episode waits for). The frames are the same either way; a stream that does not fit is decoded by the writer."""
     from gfvla_conversion.readers.demo_frames import KeptFrames
 
     for name, stream in list(episode.cameras.items()):
@@ -105,8 +115,8 @@ def decode_cameras_now(episode):
 
 def read_source(kind: str, path: str | Path, reader: ReaderOptions, time_base: RunTimeBase):
     """The SourceEpisode of one source, at the run's time base."""
-    # The readers' SciPy calls look at torch: never at a half-imported one. While it is imported, a demo's frames
-    # are decoded (mostly outside the interpreter lock, on the core the import leaves idle).
+    # The readers' SciPy calls look at torch: never at a half-imported one. While it is imported, a demo's
+    # frames are decoded (mostly outside the interpreter lock, on the core the import leaves idle).
     if kind == "trials":
         from gfvla_conversion.readers.trials import read_trial
 
@@ -114,8 +124,12 @@ def read_source(kind: str, path: str | Path, reader: ReaderOptions, time_base: R
         return decode_cameras_now(read_trial(path, reader.topic_map, time_base.dataset_fps))
     from gfvla_conversion.readers.demos import read_demo
 
-    episode = read_demo(path, reader.backend, backend_options=reader.backend_options or None,
-                        wait_while_decoding=wait_for_torch if torch_pending() else None)
+    episode = read_demo(
+        path,
+        reader.backend,
+        backend_options=reader.backend_options or None,
+        wait_while_decoding=wait_for_torch if torch_pending() else None,
+    )
     if time_base.dataset_fps is not None:
         from gfvla_conversion.readers.timebase import demo_at_rate
 
@@ -146,7 +160,9 @@ def _probe_trial(path: Path, reader: ReaderOptions, time_base: RunTimeBase, want
         for cam in tm.cameras:
             m = next(iter(bag.messages([cam.topic])), None)
             if m is None:
-                raise GfvlaError(f"{path}: {cam.topic} holds no image; record the camera or drop it from the map")
+                raise GfvlaError(
+                    f"{path}: {cam.topic} holds no image; record the camera or drop it from the map"
+                )
             h, w = decode_image(m.decode(), m.type, f"{m.file}: {cam.topic} message 0").shape[:2]
             cams.append(S.CameraSpec(cam.name, int(h), int(w)))
     ents = [Entity(n, k, lab) for n, k, lab in topics.entities(tm)]
@@ -154,8 +170,8 @@ def _probe_trial(path: Path, reader: ReaderOptions, time_base: RunTimeBase, want
 
 
 def _probe_demo(path: Path, reader: ReaderOptions, time_base: RunTimeBase, want_cameras: bool) -> Probe:
-    from gfvla_conversion.readers.demos import open_rgb, read_meta
     from gfvla_conversion.perception import create_backend
+    from gfvla_conversion.readers.demos import open_rgb, read_meta
 
     meta = read_meta(path)
     n = int(meta["num_frames"])
@@ -179,7 +195,9 @@ def _probe_demo(path: Path, reader: ReaderOptions, time_base: RunTimeBase, want_
     return Probe(ents, float(time_base.dataset_fps), cams)
 
 
-def probe_source(kind: str, path: Path, reader: ReaderOptions, time_base: RunTimeBase, want_cameras: bool) -> Probe:
+def probe_source(
+    kind: str, path: Path, reader: ReaderOptions, time_base: RunTimeBase, want_cameras: bool
+) -> Probe:
     return (_probe_trial if kind == "trials" else _probe_demo)(path, reader, time_base, want_cameras)
 
 
@@ -200,10 +218,11 @@ class Scan:
         return S.Roster.union((path, p.entities) for path, p in self.probes.items())
 
 
-def scan_sources(kind: str, sources: list, reader: ReaderOptions, time_base: RunTimeBase, on_error: str,
-                 progress: bool) -> Scan:
-    """Probe every source (`PlannedSource`s), cameras from the first readable one. A source that cannot be read
-    stops the run (`on_error` "fail") or is recorded as skipped."""
+def scan_sources(
+    kind: str, sources: list, reader: ReaderOptions, time_base: RunTimeBase, on_error: str, progress: bool
+) -> Scan:
+    """Probe every source (`PlannedSource`s), cameras from the first readable one. A source that cannot be
+    read stops the run (`on_error` "fail") or is recorded as skipped."""
     probes: dict[str, Probe] = {}
     skips: list[dict] = []
     it = sources
@@ -221,6 +240,8 @@ def scan_sources(kind: str, sources: list, reader: ReaderOptions, time_base: Run
             continue
         probes[s.path] = p
     if not probes:
-        raise GfvlaError(f"convert {kind}: none of the {len(sources)} source(s) can be read "
-                         f"(first: {naming(skips[0]['source'], skips[0]['error'])})")
+        raise GfvlaError(
+            f"convert {kind}: none of the {len(sources)} source(s) can be read "
+            f"(first: {naming(skips[0]['source'], skips[0]['error'])})"
+        )
     return Scan(probes, skips)

@@ -26,20 +26,31 @@ from gfvla_dataset import DatasetFiles
 
 # Explicit Arrow types, so every file (and every dataset later merged with it) has the same schema.
 # `tool_calls` is a list of JSON strings: pa.json_() cannot be materialized from Python values.
-PERSISTENT_ROW_TYPE = pa.struct([
-    ("role", pa.string()), ("content", pa.string()), ("style", pa.string()), ("timestamp", pa.float32()),
-    ("camera", pa.string()), ("tool_calls", pa.list_(pa.string())),
-])
-EVENT_ROW_TYPE = pa.struct([
-    ("role", pa.string()), ("content", pa.string()), ("style", pa.string()), ("camera", pa.string()),
-    ("tool_calls", pa.list_(pa.string())),
-])
+PERSISTENT_ROW_TYPE = pa.struct(
+    [
+        ("role", pa.string()),
+        ("content", pa.string()),
+        ("style", pa.string()),
+        ("timestamp", pa.float32()),
+        ("camera", pa.string()),
+        ("tool_calls", pa.list_(pa.string())),
+    ]
+)
+EVENT_ROW_TYPE = pa.struct(
+    [
+        ("role", pa.string()),
+        ("content", pa.string()),
+        ("style", pa.string()),
+        ("camera", pa.string()),
+        ("tool_calls", pa.list_(pa.string())),
+    ]
+)
 
 
 @dataclass
 class EpisodeStrings:
-    """One episode's string frame columns: `per_frame` holds one value per frame (in frame_index order), `constant`
-    one value that every frame of the episode carries."""
+    """One episode's string frame columns: `per_frame` holds one value per frame (in frame_index order),
+    `constant` one value that every frame of the episode carries."""
 
     per_frame: dict[str, Sequence[str]] = field(default_factory=dict)
     constant: dict[str, str] = field(default_factory=dict)
@@ -66,8 +77,9 @@ def _set_column(table: pa.Table, name: str, values: pa.Array) -> pa.Table:
     return table.append_column(name, values)
 
 
-def _string_column(name: str, episodes: list[int], frames: list[int], strings: dict[int, EpisodeStrings],
-                   path: Path) -> pa.Array:
+def _string_column(
+    name: str, episodes: list[int], frames: list[int], strings: dict[int, EpisodeStrings], path: Path
+) -> pa.Array:
     values: list[str] = []
     for e, f in zip(episodes, frames):
         s = strings.get(e)
@@ -78,21 +90,23 @@ def _string_column(name: str, episodes: list[int], frames: list[int], strings: d
         elif f < len(s.per_frame[name]):
             values.append(s.per_frame[name][f])
         else:
-            raise ValueError(f"{path}: episode {e} has {len(s.per_frame[name])} values of {name}, no frame {f}")
+            raise ValueError(
+                f"{path}: episode {e} has {len(s.per_frame[name])} values of {name}, no frame {f}"
+            )
     return pa.array(values, type=pa.string())
 
 
 def _ordered_features(info_features: dict, added: dict, declared: dict) -> dict:
-    """info.json's features plus `added`, in `declared` order (info.json's own entries: LeRobot adds video info),
-    then the rest (LeRobot's default columns) in info.json's order."""
+    """info.json's features plus `added`, in `declared` order (info.json's own entries: LeRobot adds video
+    info), then the rest (LeRobot's default columns) in info.json's order."""
     have = {**info_features, **added}
     out = {k: have[k] for k in declared if k in have}
     return {**out, **{k: v for k, v in info_features.items() if k not in out}}
 
 
 def _in_feature_order(table: pa.Table, features: dict, added: dict) -> pa.Table:
-    """`table` with its columns in `features` order (as LeRobot writes a data file: info.json's order without the
-    videos) and the `huggingface` schema metadata (the HF features `datasets` reads back) extended by `added`."""
+    """`table` with its columns in `features` order (as LeRobot writes a data file: info.json's order without
+    the videos) and the `huggingface` schema metadata (the HF features `datasets` reads back) extended by `added`."""
     from lerobot.datasets.feature_utils import get_hf_features_from_features
 
     order = [k for k in features if k in table.column_names]
@@ -110,10 +124,16 @@ def _in_feature_order(table: pa.Table, features: dict, added: dict) -> pa.Table:
     return table
 
 
-def _numeric_column(name: str, episodes: np.ndarray, frames: np.ndarray, numeric: dict[int, dict[str, np.ndarray]],
-                    arrow_type: pa.DataType, path: Path) -> pa.Array:
-    """The values of `name` for the rows (episode, frame) of one data file, as an Arrow array of `arrow_type` (the
-    type `datasets` gives the feature: a fixed-size list, or a scalar for a width-1 feature)."""
+def _numeric_column(
+    name: str,
+    episodes: np.ndarray,
+    frames: np.ndarray,
+    numeric: dict[int, dict[str, np.ndarray]],
+    arrow_type: pa.DataType,
+    path: Path,
+) -> pa.Array:
+    """The values of `name` for the rows (episode, frame) of one data file, as an Arrow array of `arrow_type`
+    (the type `datasets` gives the feature: a fixed-size list, or a scalar for a width-1 feature)."""
     some = next(iter(numeric.values()))[name]
     out = np.empty((len(episodes), *some.shape[1:]), some.dtype)
     for e in np.unique(episodes):
@@ -122,7 +142,9 @@ def _numeric_column(name: str, episodes: np.ndarray, frames: np.ndarray, numeric
         if values is None:
             raise ValueError(f"{path}: episode {e} has no value for {name}")
         if frames[at].max() >= len(values):
-            raise ValueError(f"{path}: episode {e} has {len(values)} values of {name}, no frame {frames[at].max()}")
+            raise ValueError(
+                f"{path}: episode {e} has {len(values)} values of {name}, no frame {frames[at].max()}"
+            )
         out[at] = values[frames[at]]
     if pa.types.is_fixed_size_list(arrow_type):
         flat = pa.array(out.reshape(-1), type=arrow_type.value_type)
@@ -130,14 +152,19 @@ def _numeric_column(name: str, episodes: np.ndarray, frames: np.ndarray, numeric
     return pa.array(out, type=arrow_type)
 
 
-def write_frame_columns(root: Path, persistent: dict[int, list[dict]],
-                        strings: dict[int, EpisodeStrings] | None = None, declared: dict | None = None,
-                        numeric: dict[int, dict[str, np.ndarray]] | None = None) -> None:
-    """One rewrite of every data file: each episode's persistent language rows broadcast over its frames (events
-    stay empty) and, from `strings` and `numeric` (episode_index -> its values; `numeric`: feature -> one row per
-    frame), the string and numeric columns `declared` declares (feature dicts as `schema.build_features` gives
-    them; `declared` also fixes the column order). info.json declares them all. Each file is replaced atomically;
-    info.json is written last. The numeric columns' statistics are `write_episode_stats`'."""
+def write_frame_columns(
+    root: Path,
+    persistent: dict[int, list[dict]],
+    strings: dict[int, EpisodeStrings] | None = None,
+    declared: dict | None = None,
+    numeric: dict[int, dict[str, np.ndarray]] | None = None,
+) -> None:
+    """One rewrite of every data file: each episode's persistent language rows broadcast over its frames
+    (events stay empty) and, from `strings` and `numeric` (episode_index -> its values; `numeric`: feature ->
+    one row per frame), the string and numeric columns `declared` declares (feature dicts as
+    `schema.build_features` gives them; `declared` also fixes the column order). info.json declares them all.
+    Each file is replaced atomically; info.json is written last. The numeric columns' statistics are
+    `write_episode_stats`'."""
     from lerobot.datasets.feature_utils import get_hf_features_from_features
     from lerobot.datasets.io_utils import load_info, write_info
     from lerobot.datasets.language import LANGUAGE_EVENTS, LANGUAGE_PERSISTENT, language_feature_info
@@ -154,9 +181,14 @@ def write_frame_columns(root: Path, persistent: dict[int, list[dict]],
     undeclared += [k for k in numeric_names if declared[k]["dtype"] in ("string", "image", "video")]
     if undeclared:
         raise ValueError(f"numeric columns {undeclared} are not declared as numbers")
-    arrow_types = {f.name: f.type for f in
-                   get_hf_features_from_features({k: declared[k] for k in numeric_names}).arrow_schema} \
-        if numeric_names else {}
+    arrow_types = (
+        {
+            f.name: f.type
+            for f in get_hf_features_from_features({k: declared[k] for k in numeric_names}).arrow_schema
+        }
+        if numeric_names
+        else {}
+    )
     info = load_info(root)
     added = {k: declared[k] for k in [*names, *numeric_names] if k not in info.features}
     features = {**_ordered_features(info.features, added, declared), **language_feature_info()}
@@ -169,8 +201,9 @@ def write_frame_columns(root: Path, persistent: dict[int, list[dict]],
         if numeric_names:
             ep_arr, fr_arr = np.asarray(episodes, np.int64), np.asarray(frames, np.int64)
             for name in numeric_names:
-                table = _set_column(table, name, _numeric_column(name, ep_arr, fr_arr, numeric, arrow_types[name],
-                                                                 path))
+                table = _set_column(
+                    table, name, _numeric_column(name, ep_arr, fr_arr, numeric, arrow_types[name], path)
+                )
         rows = pa.array([persistent.get(e, []) for e in episodes], type=pa.list_(PERSISTENT_ROW_TYPE))
         events = pa.array([[] for _ in episodes], type=pa.list_(EVENT_ROW_TYPE))
         table = _set_column(table, LANGUAGE_PERSISTENT, rows)
@@ -183,8 +216,8 @@ def write_frame_columns(root: Path, persistent: dict[int, list[dict]],
 
 
 def _stats_in_feature_order(table: pa.Table, features: dict) -> pa.Table:
-    """`table` (a meta/episodes file) with its `stats/<feature>/<stat>` columns where LeRobot puts them: where the
-    first one was, numeric features in `features` order, then the videos; each feature's own columns in order."""
+    """`table` (a meta/episodes file) with its `stats/<feature>/<stat>` columns where LeRobot puts them: where
+    the first one was, numeric features in `features` order, then the videos; each feature's own columns in order."""
     names = table.column_names
     stats = [n for n in names if n.startswith("stats/")]
     if not stats:
@@ -192,17 +225,17 @@ def _stats_in_feature_order(table: pa.Table, features: dict) -> pa.Table:
     ordered_keys = [k for k, f in features.items() if f["dtype"] != "video"]
     ordered_keys += [k for k, f in features.items() if f["dtype"] == "video"]
     rank = {k: i for i, k in enumerate(ordered_keys)}
-    stats.sort(key=lambda c: rank.get(c[len("stats/"):].rsplit("/", 1)[0], len(rank)))
+    stats.sort(key=lambda c: rank.get(c[len("stats/") :].rsplit("/", 1)[0], len(rank)))
     first = names.index(next(n for n in names if n.startswith("stats/")))
     rest = [n for n in names if not n.startswith("stats/")]
     return table.select(rest[:first] + stats + rest[first:])
 
 
 def write_episode_stats(root: Path, episode_stats: dict[int, dict[str, dict[str, np.ndarray]]]) -> None:
-    """Add the statistics of features written after `finalize` (`episode_stats`: episode_index -> feature -> stat
-    -> array, as LeRobot's `compute_episode_stats` gives them) where LeRobot keeps them: the `stats/...` columns of
-    meta/episodes (in LeRobot's column order and Arrow types) and meta/stats.json, aggregated episode after
-    episode with LeRobot's `aggregate_stats` as its writer does."""
+    """Add the statistics of features written after `finalize` (`episode_stats`: episode_index -> feature ->
+    stat -> array, as LeRobot's `compute_episode_stats` gives them) where LeRobot keeps them: the `stats/...`
+    columns of meta/episodes (in LeRobot's column order and Arrow types) and meta/stats.json, aggregated
+    episode after episode with LeRobot's `aggregate_stats` as its writer does."""
     from lerobot.datasets.compute_stats import aggregate_stats
     from lerobot.datasets.io_utils import load_info, load_stats, write_stats
 
@@ -235,8 +268,8 @@ def write_language_columns(root: Path, persistent: dict[int, list[dict]]) -> Non
 
 
 def write_episode_columns(root: Path, columns: dict[int, dict]) -> None:
-    """Set the `gf.*` columns of meta/episodes for the episodes in `columns` (episode_index -> {column: value});
-    episodes without an entry get nulls."""
+    """Set the `gf.*` columns of meta/episodes for the episodes in `columns` (episode_index -> {column:
+    value}); episodes without an entry get nulls."""
     for path in DatasetFiles(root).episode_files():
         table = pq.read_table(path)
         episodes = table.column("episode_index").to_pylist()
@@ -247,9 +280,15 @@ def write_episode_columns(root: Path, columns: dict[int, dict]) -> None:
 
 
 _EP_TYPES = {
-    "gf.schema": pa.string(), "gf.kind": pa.string(), "gf.source": pa.string(), "gf.source_sha256": pa.string(),
-    "gf.perception": pa.string(), "gf.success": pa.bool_(), "gf.num_subtasks": pa.int64(),
-    "gf.num_primitives": pa.int64(), "gf.plan": pa.string(),
+    "gf.schema": pa.string(),
+    "gf.kind": pa.string(),
+    "gf.source": pa.string(),
+    "gf.source_sha256": pa.string(),
+    "gf.perception": pa.string(),
+    "gf.success": pa.bool_(),
+    "gf.num_subtasks": pa.int64(),
+    "gf.num_primitives": pa.int64(),
+    "gf.plan": pa.string(),
 }
 
 

@@ -1,15 +1,16 @@
-"""One episode and its engine `Analysis` -> the rows of an enriched LeRobot dataset (`gfvla.dataset/1`): per-frame
-`add_frame` dicts, the language rows, the provenance. Pure: no file is read or written here (`writer.py` does the
-LeRobot I/O)."""
+"""One episode and its engine `Analysis` -> the rows of an enriched LeRobot dataset (`gfvla.dataset/1`):
+per-frame `add_frame` dicts, the language rows, the provenance. Pure: no file is read or written here
+(`writer.py` does the LeRobot I/O)."""
 
 from __future__ import annotations
 
 import dataclasses
 import functools
 import json
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterator, Protocol
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -26,7 +27,9 @@ NO_CAMERA = ""  # a camera-agnostic language row (LeRobot's schema says null; se
 class AnalysisLike(Protocol):
     """What the writer reads of `gfvla_data.pipeline.Analysis`."""
 
-    features: Any  # InfoFeatures: entropy (T,E,A), ho_mi (T,H,O), ho_distance (T,H,O), oo_* (T,O,O); hands/objects
+    features: (
+        Any  # InfoFeatures: entropy (T,E,A), ho_mi (T,H,O), ho_distance (T,H,O), oo_* (T,O,O); hands/objects
+    )
     labels: Any  # FrameLabels: hands, objects, ho_relation/ho_object/oo_relation/oo_object (T,H)
     graphs: list[SceneGraph]
     segmentation: Any  # Segmentation: hands, primitives, subtasks, to_dict()
@@ -73,18 +76,26 @@ def plan_dict(analysis: AnalysisLike) -> dict:
     plan = analysis.plan
     d = plan.to_dict() if hasattr(plan, "to_dict") else dict(plan or {})
     if not d:
-        raise GfvlaError("analysis has no plan; run the engine's planner (gfvla_data.pipeline.analyze) before writing")
+        raise GfvlaError(
+            "analysis has no plan; run the engine's planner (gfvla_data.pipeline.analyze) before writing"
+        )
     return d
 
 
 def language_rows(analysis: AnalysisLike, fps: float, plan: dict) -> list[dict]:
     """`language_persistent` rows: the plan at t=0, then subtasks and motions (primitives) at their start."""
 
-    # camera "" and tool_calls [] where LeRobot's schema has null: lerobot-dataset-viz 0.6.1 batches samples with
-    # torch's default_collate, which refuses None (an annotated dataset with nulls cannot be visualized).
+    # camera "" and tool_calls [] where LeRobot's schema has null: lerobot-dataset-viz 0.6.1 batches samples
+    # with torch's default_collate, which refuses None (an annotated dataset with nulls cannot be visualized).
     def row(style: str, content: str, frame: int) -> dict:
-        return {"role": "assistant", "content": content, "style": style,
-                "timestamp": float(np.float32(frame / fps)), "camera": NO_CAMERA, "tool_calls": []}
+        return {
+            "role": "assistant",
+            "content": content,
+            "style": style,
+            "timestamp": float(np.float32(frame / fps)),
+            "camera": NO_CAMERA,
+            "tool_calls": [],
+        }
 
     rows = [row("plan", plan_text(plan), 0)]
     rows += [row("subtask", s.description, s.start_frame) for s in analysis.segmentation.subtasks]
@@ -107,12 +118,16 @@ def _slots(source: Any, tracks: Tracks, analysis: AnalysisLike, roster: S.Roster
     where = {n: i for i, n in enumerate(roster.names)}
     missing = [n for n in names if n not in where]
     if missing:
-        raise GfvlaError(f"{source}: entities {missing} are not in the dataset roster {roster.names}; "
-                         "add them to 'entities:' in the recipe")
+        raise GfvlaError(
+            f"{source}: entities {missing} are not in the dataset roster {roster.names}; "
+            "add them to 'entities:' in the recipe"
+        )
     for e in tracks.entities:
         if (e.kind == "hand") != (where[e.name] < len(roster.hands)):
-            raise GfvlaError(f"{source}: entity {e.name!r} is a {e.kind} here but not in the roster; "
-                             "fix its kind in the recipe or the tracks")
+            raise GfvlaError(
+                f"{source}: entity {e.name!r} is a {e.kind} here but not in the roster; "
+                "fix its kind in the recipe or the tracks"
+            )
     nh = len(roster.hands)
     return _Slots(
         entity=np.array([where[n] for n in names], dtype=np.int64),
@@ -129,56 +144,80 @@ def _defined(x: np.ndarray) -> np.ndarray:
 def _check_cover(src: Any, t: int, checks: dict[str, bool]) -> None:
     for what, ok in checks.items():
         if not ok:
-            raise GfvlaError(f"{src}: {what} do not cover the episode's {t} frames; the reader must put every "
-                             "stream on the episode's frame grid")
+            raise GfvlaError(
+                f"{src}: {what} do not cover the episode's {t} frames; the reader must put every "
+                "stream on the episode's frame grid"
+            )
 
 
 def _check_lengths(episode: SourceEpisode, analysis: AnalysisLike, spec: S.DatasetSpec) -> None:
     t = episode.num_frames
     src = episode.source
     if abs(episode.fps - spec.fps) > 1e-6:
-        raise GfvlaError(f"{src}: episode is at {episode.fps} fps but the dataset at {spec.fps}; resample the "
-                         "source or convert it into a dataset of its own fps")
-    _check_cover(src, t, {
-        "state": episode.state.shape == (t, len(S.DUAL_ARM_NAMES)),
-        "action": episode.action.shape == (t, len(S.DUAL_ARM_NAMES)),
-        "tracks": episode.tracks.num_frames == t,
-        "analysis features": analysis.features.entropy.shape[0] == t,
-        "scene graphs": len(analysis.graphs) == t,
-    })
+        raise GfvlaError(
+            f"{src}: episode is at {episode.fps} fps but the dataset at {spec.fps}; resample the "
+            "source or convert it into a dataset of its own fps"
+        )
+    _check_cover(
+        src,
+        t,
+        {
+            "state": episode.state.shape == (t, len(S.DUAL_ARM_NAMES)),
+            "action": episode.action.shape == (t, len(S.DUAL_ARM_NAMES)),
+            "tracks": episode.tracks.num_frames == t,
+            "analysis features": analysis.features.entropy.shape[0] == t,
+            "scene graphs": len(analysis.graphs) == t,
+        },
+    )
     for what, arr in (("state", episode.state), ("action", episode.action)):
         bad = np.flatnonzero(~np.isfinite(np.asarray(arr, dtype=np.float64)).all(axis=1))
         if len(bad):
-            raise GfvlaError(f"{src}: {what} is NaN/inf at frame {int(bad[0])}; policies normalize it, so the "
-                             "reader must fill or drop such frames")
+            raise GfvlaError(
+                f"{src}: {what} is NaN/inf at frame {int(bad[0])}; policies normalize it, so the "
+                "reader must fill or drop such frames"
+            )
     want = {c.name: c for c in spec.cameras}
     if set(episode.cameras) != set(want):
-        raise GfvlaError(f"{src}: cameras {sorted(episode.cameras)} differ from the dataset's {sorted(want)}; "
-                         "convert sources with the same cameras together")
+        raise GfvlaError(
+            f"{src}: cameras {sorted(episode.cameras)} differ from the dataset's {sorted(want)}; "
+            "convert sources with the same cameras together"
+        )
     for name, cam in want.items():
         stream = episode.cameras[name]
         if (stream.height, stream.width) != (cam.height, cam.width) or len(stream) != t:
-            raise GfvlaError(f"{src}: camera {name!r} gives {len(stream)} frames of {stream.height}x{stream.width}, "
-                             f"the dataset needs {t} of {cam.height}x{cam.width}; resize or re-align it")
+            raise GfvlaError(
+                f"{src}: camera {name!r} gives {len(stream)} frames of {stream.height}x{stream.width}, "
+                f"the dataset needs {t} of {cam.height}x{cam.width}; resize or re-align it"
+            )
         if cam.depth and (name not in episode.depth or len(episode.depth[name]) != t):
-            raise GfvlaError(f"{src}: camera {name!r} has no depth stream of {t} frames but the dataset declares "
-                             "one; convert depth-less sources into a separate dataset")
+            raise GfvlaError(
+                f"{src}: camera {name!r} has no depth stream of {t} frames but the dataset declares "
+                "one; convert depth-less sources into a separate dataset"
+            )
 
 
-def frame_rows(episode: SourceEpisode, analysis: AnalysisLike, spec: S.DatasetSpec,
-               constants: dict[str, str]) -> Iterator[dict]:
+def frame_rows(
+    episode: SourceEpisode, analysis: AnalysisLike, spec: S.DatasetSpec, constants: dict[str, str]
+) -> Iterator[dict]:
     """Every column of every frame of one episode, in order (images pulled lazily from the frame sources): the
     recorded ones (`recorded_rows`), the engine's (`graph_rows`) and the episode's constants."""
     graphs = graph_rows(episode.source, episode.tracks, analysis, spec)
     for row, graph_row in zip(recorded_rows(episode, analysis, spec), graphs, strict=True):
         task = row.pop("task")
-        yield {S.STATE: row.pop(S.STATE), S.ACTION: row.pop(S.ACTION), **graph_row, **constants, "task": task, **row}
+        yield {
+            S.STATE: row.pop(S.STATE),
+            S.ACTION: row.pop(S.ACTION),
+            **graph_row,
+            **constants,
+            "task": task,
+            **row,
+        }
 
 
 def recorded_rows(episode: SourceEpisode, analysis: AnalysisLike, spec: S.DatasetSpec) -> Iterator[dict]:
-    """The `add_frame` dicts of one episode: state, action, task and the cameras (images pulled lazily from the
-    frame sources), once the episode, its analysis and the dataset are checked to agree (here, before the first
-    row). The engine's columns go in after `finalize` (`graph_columns`)."""
+    """The `add_frame` dicts of one episode: state, action, task and the cameras (images pulled lazily from
+    the frame sources), once the episode, its analysis and the dataset are checked to agree (here, before the
+    first row). The engine's columns go in after `finalize` (`graph_columns`)."""
     _check_lengths(episode, analysis, spec)
     return _recorded_rows(episode, spec)
 
@@ -216,23 +255,35 @@ def graph_rows(source: Any, tracks: Tracks, analysis: AnalysisLike, spec: S.Data
     cols = graph_columns(source, tracks, analysis, spec)
     for t, graph in enumerate(cols.scene_graphs):
         row = {k: np.atleast_1d(v[t]) for k, v in cols.numeric.items()}
-        yield {S.ENV_STATE: row.pop(S.ENV_STATE), S.GRAPH_ENCODING: row.pop(S.GRAPH_ENCODING),
-               S.GF_SCENE_GRAPH: graph, **row}
+        yield {
+            S.ENV_STATE: row.pop(S.ENV_STATE),
+            S.GRAPH_ENCODING: row.pop(S.GRAPH_ENCODING),
+            S.GF_SCENE_GRAPH: graph,
+            **row,
+        }
 
 
 def graph_columns(source: Any, tracks: Tracks, analysis: AnalysisLike, spec: S.DatasetSpec) -> GraphColumns:
     """The engine's columns of one episode as whole arrays (what `graph_rows` gives frame by frame)."""
     t_count = tracks.num_frames
-    _check_cover(source, t_count, {"analysis features": analysis.features.entropy.shape[0] == t_count,
-                                   "scene graphs": len(analysis.graphs) == t_count})
+    _check_cover(
+        source,
+        t_count,
+        {
+            "analysis features": analysis.features.entropy.shape[0] == t_count,
+            "scene graphs": len(analysis.graphs) == t_count,
+        },
+    )
     r = spec.roster
     sl = _slots(source, tracks, analysis, r)
     nh, no, ne = len(r.hands), len(r.objects), len(r.entities)
     f = analysis.features
     a_count = len(spec.axes)
     if f.entropy.shape[2] != a_count:
-        raise GfvlaError(f"{source}: the engine used {f.entropy.shape[2]} axes but the dataset {a_count}; "
-                         "use the same 'planar' setting for the engine and the dataset")
+        raise GfvlaError(
+            f"{source}: the engine used {f.entropy.shape[2]} axes but the dataset {a_count}; "
+            "use the same 'planar' setting for the engine and the dataset"
+        )
 
     # Information arrays scattered into roster order; absent entities keep the UNDEFINED sentinel.
     entropy = np.full((t_count, ne, a_count), S.UNDEFINED, np.float32)
@@ -277,8 +328,11 @@ def graph_columns(source: Any, tracks: Tracks, analysis: AnalysisLike, spec: S.D
 
     enc = r.encoding()
     graphs = analysis.graphs[:t_count]
-    encoding = np.stack([np.asarray(encode_graph(g, enc), dtype=np.float32) for g in graphs]) if t_count \
+    encoding = (
+        np.stack([np.asarray(encode_graph(g, enc), dtype=np.float32) for g in graphs])
+        if t_count
         else np.zeros((0, enc.size), np.float32)
+    )
     numeric = {
         S.ENV_STATE: env.reshape(t_count, -1),
         S.GRAPH_ENCODING: encoding,
@@ -311,10 +365,18 @@ class Origin:
     metadata: dict = field(default_factory=dict)
 
     @classmethod
-    def of(cls, episode: SourceEpisode) -> "Origin":
-        return cls(str(episode.source), episode.source_sha256, episode.kind, episode.perception,
-                   episode.tracks.names, episode.alignment, episode.detection_rate, episode.calibration,
-                   episode.metadata)
+    def of(cls, episode: SourceEpisode) -> Origin:
+        return cls(
+            str(episode.source),
+            episode.source_sha256,
+            episode.kind,
+            episode.perception,
+            episode.tracks.names,
+            episode.alignment,
+            episode.detection_rate,
+            episode.calibration,
+            episode.metadata,
+        )
 
 
 def provenance(origin: Origin | SourceEpisode, spec: S.DatasetSpec, engine_config: Any) -> dict:
@@ -336,27 +398,42 @@ def provenance(origin: Origin | SourceEpisode, spec: S.DatasetSpec, engine_confi
         "alignment": [dataclasses.asdict(a) for a in o.alignment],
         "detection_rate": o.detection_rate,
         # Camera intrinsics and extrinsics (the viewer draws the frusta from these).
-        "calibration": {cam: {"width": c.width, "height": c.height, "fx": c.fx, "fy": c.fy, "cx": c.cx, "cy": c.cy,
-                              "distortion": list(c.distortion),
-                              # null when unknown (the viewer then draws no frustum), never a guessed identity
-                              "T_world_camera": None if c.T_world_camera is None
-                              else np.asarray(c.T_world_camera).tolist(),
-                              "extrinsics": c.extrinsics, "depth_scale_m": c.depth_scale_m}
-                        for cam, c in o.calibration.items()},
+        "calibration": {
+            cam: {
+                "width": c.width,
+                "height": c.height,
+                "fx": c.fx,
+                "fy": c.fy,
+                "cx": c.cx,
+                "cy": c.cy,
+                "distortion": list(c.distortion),
+                # null when unknown (the viewer then draws no frustum), never a guessed identity
+                "T_world_camera": None if c.T_world_camera is None else np.asarray(c.T_world_camera).tolist(),
+                "extrinsics": c.extrinsics,
+                "depth_scale_m": c.depth_scale_m,
+            }
+            for cam, c in o.calibration.items()
+        },
         "metadata": o.metadata,
         **({"extra": spec.extra} if spec.extra else {}),
     }
 
 
-def episode_constants(origin: Origin | SourceEpisode, analysis: AnalysisLike, spec: S.DatasetSpec,
-                      engine_config: Any) -> dict[str, str]:
+def episode_constants(
+    origin: Origin | SourceEpisode, analysis: AnalysisLike, spec: S.DatasetSpec, engine_config: Any
+) -> dict[str, str]:
     """The columns constant over an episode: its plan, segments and provenance as JSON."""
-    return {S.GF_PLAN: dumps(plan_dict(analysis)), S.GF_SEGMENTS: dumps(analysis.segmentation.to_dict()),
-            S.GF_PROVENANCE: dumps(provenance(origin, spec, engine_config))}
+    return {
+        S.GF_PLAN: dumps(plan_dict(analysis)),
+        S.GF_SEGMENTS: dumps(analysis.segmentation.to_dict()),
+        S.GF_PROVENANCE: dumps(provenance(origin, spec, engine_config)),
+    }
 
 
 def spec_for(episode: SourceEpisode, roster: S.Roster, **options: Any) -> S.DatasetSpec:
     """A DatasetSpec whose cameras (and depth) are those of `episode`; `options` go to DatasetSpec."""
-    cams = tuple(S.CameraSpec(name, src.height, src.width, depth=name in episode.depth)
-                 for name, src in sorted(episode.cameras.items()))
+    cams = tuple(
+        S.CameraSpec(name, src.height, src.width, depth=name in episode.depth)
+        for name, src in sorted(episode.cameras.items())
+    )
     return S.DatasetSpec(roster=roster, fps=int(round(episode.fps)), cameras=cams, **options)

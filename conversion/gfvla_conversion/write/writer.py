@@ -23,21 +23,37 @@ from __future__ import annotations
 
 import logging
 import shutil
+from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Iterator
+from typing import Any
 
 from gfvla_conversion.common import schema as S
-from gfvla_conversion.write.dataset_meta import (EpisodeStrings, episode_columns, write_episode_columns, write_episode_stats,
-                                          write_frame_columns)
-from gfvla_conversion.lerobot_changes.streaming_encoder import check_no_drops, streaming_encoder, wait_for_encoders
-from gfvla_conversion.write.encoding import EncodingOptions, depth_encoder, rgb_encoder
 from gfvla_conversion.common.environment_errors import classify as classify_environment
 from gfvla_conversion.common.episode import SourceEpisode
+from gfvla_conversion.lerobot_changes.streaming_encoder import (
+    check_no_drops,
+    streaming_encoder,
+    wait_for_encoders,
+)
 from gfvla_conversion.readers.timebase import is_whole_fps
-from gfvla_conversion.write.episode_rows import (AnalysisLike, episode_constants, graph_columns, language_rows, plan_dict,
-                                          recorded_rows)
+from gfvla_conversion.write.dataset_meta import (
+    EpisodeStrings,
+    episode_columns,
+    write_episode_columns,
+    write_episode_stats,
+    write_frame_columns,
+)
+from gfvla_conversion.write.encoding import EncodingOptions, depth_encoder, rgb_encoder
+from gfvla_conversion.write.episode_rows import (
+    AnalysisLike,
+    episode_constants,
+    graph_columns,
+    language_rows,
+    plan_dict,
+    recorded_rows,
+)
 from gfvla_data.errors import GfvlaError
 
 log = logging.getLogger(__name__)
@@ -54,12 +70,15 @@ class EpisodeSummary:
 
 @contextmanager
 def _no_datasets_progress_bar() -> Iterator[None]:
-    """Inside: no `datasets` progress bar. LeRobot's save_episode runs a `datasets` map (embed_images) that draws one
-    per episode; gfvla shows its own progress. Leaves the setting alone where the user's
+    """Inside: no `datasets` progress bar. LeRobot's save_episode runs a `datasets` map (embed_images) that
+    draws one per episode; gfvla shows its own progress. Leaves the setting alone where the user's
     HF_DATASETS_DISABLE_PROGRESS_BARS decides it, or where the bars are off already."""
     import datasets
 
-    if datasets.config.HF_DATASETS_DISABLE_PROGRESS_BARS is not None or not datasets.is_progress_bar_enabled():
+    if (
+        datasets.config.HF_DATASETS_DISABLE_PROGRESS_BARS is not None
+        or not datasets.is_progress_bar_enabled()
+    ):
         yield
         return
     datasets.disable_progress_bars()
@@ -86,16 +105,25 @@ class EnrichedDatasetWriter:
     """Builds an enriched dataset (`gfvla.dataset/1`) in `<out>.partial` episode by episode through a
     `LeRobotDataset` (whose own `DatasetWriter` writes the files); `close()` finishes it and renames it to `<out>`.
 
-    `encoder_threads` goes to `LeRobotDataset.create(encoder_threads=...)`: threads per video encoder (None lets
-    the codec choose; 1 per worker when several workers share the machine).
+    `encoder_threads` goes to `LeRobotDataset.create(encoder_threads=...)`: threads per video encoder (None
+    lets the codec choose; 1 per worker when several workers share the machine).
 
-    The engine's columns stay out of LeRobot's per-frame path (held here per episode, written by `close()`). The
-    writer changes nothing of LeRobot's: a conversion run makes its parts faster around it
+    The engine's columns stay out of LeRobot's per-frame path (held here per episode, written by `close()`).
+    The writer changes nothing of LeRobot's: a conversion run makes its parts faster around it
     (`gfvla_conversion.lerobot_changes.installed()`), with the same dataset either way."""
 
-    def __init__(self, out: str | Path, spec: S.DatasetSpec, *, repo_id: str | None = None,
-                 engine_config: Any = None, image_writer_threads: int = 0, parallel_encoding: bool = False,
-                 encoder_threads: int | None = None, encoding: EncodingOptions | None = None):
+    def __init__(
+        self,
+        out: str | Path,
+        spec: S.DatasetSpec,
+        *,
+        repo_id: str | None = None,
+        engine_config: Any = None,
+        image_writer_threads: int = 0,
+        parallel_encoding: bool = False,
+        encoder_threads: int | None = None,
+        encoding: EncodingOptions | None = None,
+    ):
         from lerobot.datasets import LeRobotDataset
 
         self.out = Path(out)
@@ -112,14 +140,24 @@ class EnrichedDatasetWriter:
         self.partial.parent.mkdir(parents=True, exist_ok=True)
         self.encoding = encoding or EncodingOptions()
         self._ds = LeRobotDataset.create(
-            repo_id or f"local/{self.out.name}", fps=int(spec.fps), features=lerobot_features(self.features),
+            repo_id or f"local/{self.out.name}",
+            fps=int(spec.fps),
+            features=lerobot_features(self.features),
             root=self.partial,
-            robot_type=spec.robot_type, use_videos=spec.use_videos, video_backend="pyav",
+            robot_type=spec.robot_type,
+            use_videos=spec.use_videos,
+            video_backend="pyav",
             rgb_encoder=rgb_encoder(spec.vcodec) if spec.use_videos else None,
-            depth_encoder=depth_encoder(self.encoding.depth_preset, ctu=self.encoding.depth_ctu,
-                                        gop=self.encoding.depth_gop, rd=self.encoding.depth_rd)
-            if spec.use_videos else None,
-            image_writer_threads=image_writer_threads, encoder_threads=encoder_threads,
+            depth_encoder=depth_encoder(
+                self.encoding.depth_preset,
+                ctu=self.encoding.depth_ctu,
+                gop=self.encoding.depth_gop,
+                rd=self.encoding.depth_rd,
+            )
+            if spec.use_videos
+            else None,
+            image_writer_threads=image_writer_threads,
+            encoder_threads=encoder_threads,
             streaming_encoding=self.encoding.streaming and spec.use_videos,
             encoder_queue_maxsize=self.encoding.queue_frames,
         )
@@ -129,12 +167,14 @@ class EnrichedDatasetWriter:
         self._engine_stats: dict[int, dict] = {}
         self._episode_columns: dict[int, dict] = {}
         self.summaries: list[EpisodeSummary] = []
-        # LeRobot forks one encoder process per camera; forking a threaded process can deadlock, so the default
-        # encodes cameras one after another (an AV1 encoder hang was seen once with several encoders at once).
+        # LeRobot forks one encoder process per camera; forking a threaded process can deadlock, so the
+        # default encodes cameras one after another (an AV1 encoder hang was seen once with several encoders at once).
         self._parallel_encoding = parallel_encoding
         self._closed = False
         try:
-            streaming_encoder(self._ds)  # before any frame: a LeRobot whose encoder the no-drop wait cannot read
+            streaming_encoder(
+                self._ds
+            )  # before any frame: a LeRobot whose encoder the no-drop wait cannot read
         except BaseException:
             self.abort()
             raise
@@ -143,14 +183,18 @@ class EnrichedDatasetWriter:
         """Write one episode. On a GfvlaError nothing of it is kept and the writer stays usable (skip and go on)."""
         from lerobot.datasets.compute_stats import compute_episode_stats
 
-        constants = episode_constants(episode, analysis, self.spec, getattr(analysis, "config", self.engine_config))
+        constants = episode_constants(
+            episode, analysis, self.spec, getattr(analysis, "config", self.engine_config)
+        )
         rows = recorded_rows(episode, analysis, self.spec)
         engine = graph_columns(episode.source, episode.tracks, analysis, self.spec)
         # what LeRobot's save_episode would compute from these columns' stacked frames
         engine_stats = compute_episode_stats(engine.numeric, self.features)
         index = self._ds.meta.total_episodes
-        strings = EpisodeStrings(per_frame={S.GF_SCENE_GRAPH: engine.scene_graphs},
-                                 constant={k: constants[k] for k in S.GF_EPISODE_CONSTANT})
+        strings = EpisodeStrings(
+            per_frame={S.GF_SCENE_GRAPH: engine.scene_graphs},
+            constant={k: constants[k] for k in S.GF_EPISODE_CONSTANT},
+        )
         try:
             for row in rows:
                 wait_for_encoders(self._ds)  # the streaming encoder drops a frame that finds its queue full
@@ -159,8 +203,9 @@ class EnrichedDatasetWriter:
                 self._ds.save_episode(parallel_encoding=self._parallel_encoding)
             check_no_drops(self._ds, str(episode.source))
         except BaseException as exc:
-            # Before the episode's files go (that frees space): a full or read-only disk is the machine's failure,
-            # not this source's, even where LeRobot hid the OSError (a swallowed PNG write, a wrapped encoder error).
+            # Before the episode's files go (that frees space): a full or read-only disk is the machine's
+            # failure, not this source's, even where LeRobot hid the OSError (a swallowed PNG write, a wrapped
+            # encoder error).
             env = classify_environment(exc, self.partial) if isinstance(exc, Exception) else None
             self._ds.clear_episode_buffer()
             if env is not None:
@@ -170,23 +215,31 @@ class EnrichedDatasetWriter:
         self._numeric[index] = engine.numeric
         self._engine_stats[index] = engine_stats
         self._language[index] = language_rows(analysis, self.spec.fps, plan_dict(analysis))
-        self._episode_columns[index] = episode_columns(constants[S.GF_PLAN], constants[S.GF_SEGMENTS],
-                                                       constants[S.GF_PROVENANCE])
-        summary = EpisodeSummary(index, str(episode.source), episode.num_frames,
-                                 len(analysis.segmentation.subtasks), len(analysis.segmentation.primitives))
+        self._episode_columns[index] = episode_columns(
+            constants[S.GF_PLAN], constants[S.GF_SEGMENTS], constants[S.GF_PROVENANCE]
+        )
+        summary = EpisodeSummary(
+            index,
+            str(episode.source),
+            episode.num_frames,
+            len(analysis.segmentation.subtasks),
+            len(analysis.segmentation.primitives),
+        )
         self.summaries.append(summary)
         return summary
 
     def close(self) -> Path:
-        """Finalize, add the engine's and the language columns, their statistics and the episode columns, move the
-        dataset into place."""
+        """Finalize, add the engine's and the language columns, their statistics and the episode columns, move
+        the dataset into place."""
         if self._closed:
             return self.out
         self._closed = True
         try:
             self._ds.finalize()
             if not self.summaries:
-                raise GfvlaError(f"{self.out}: no episode was written; nothing to finalize (check the sources)")
+                raise GfvlaError(
+                    f"{self.out}: no episode was written; nothing to finalize (check the sources)"
+                )
             write_frame_columns(self.partial, self._language, self._strings, self.features, self._numeric)
             write_episode_stats(self.partial, self._engine_stats)
             write_episode_columns(self.partial, self._episode_columns)
@@ -210,7 +263,7 @@ class EnrichedDatasetWriter:
     def _remove_partial(self) -> None:
         shutil.rmtree(self.partial, ignore_errors=True)
 
-    def __enter__(self) -> "EnrichedDatasetWriter":
+    def __enter__(self) -> EnrichedDatasetWriter:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> None:

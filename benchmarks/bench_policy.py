@@ -1,14 +1,17 @@
-"""Speed of the GF-VLA policy on this CPU, beside ACT on the same dataset, machine and process.
+"""Speed of the GF-VLA policy on this CPU, beside ACT and diffusion on the same dataset, machine and process.
 
-Prints, for GF-VLA's tiny and small (default) configurations and for ACT (LeRobot's defaults, no pretrained
-ResNet weights, as it trains offline):
+Prints, for GF-VLA's tiny, recipe (h128 x 2, what recipes/gfvla_single_hand_move.sh trains) and default (h256 x 4)
+configurations, for ACT (LeRobot's defaults, no pretrained ResNet weights, as it trains offline, and the recipe's
+smaller one) and for diffusion (the recipe's: horizon 16, U-Net 128/256/512, LeRobot's 100 denoising steps):
 (1) training step (forward + backward + AdamW, batch 8, preprocessed batches held in memory so that video decoding
     is left out): median seconds per step and samples/s; GF-VLA's plan and action steps separately (they alternate);
 (2) `select_action` latency over 30 env steps after a reset: p50 / p95 in ms (chunked policies compute on one call
-    in n_action_steps and pop a queue otherwise: GF-VLA every 5 calls, ACT every 100), the time of one chunk
+    in n_action_steps and pop a queue otherwise: GF-VLA every 5 calls, ACT every 100 (recipe: 5), diffusion every
+    8), the time of one chunk
     (`predict_action_chunk`, median of 10), and GF-VLA's plan generation, which runs once per episode (an
     untrained model never writes the end token, so this is the worst case: max_plan_len bytes);
 (3) the ratios GF-VLA / ACT (train step time, chunk time).
+The 5 Hz control loop needs `select_action` p95 within 200 ms.
 The dataset is two expert trials of single_hand_move recorded at 160x120 and converted with gfvla (or --dataset).
 One CPU thread, pinned to one core; medians over --repeats steps. For information: no target.
 
@@ -34,6 +37,11 @@ import time
 from pathlib import Path
 
 TINY = dict(hidden_size=64, num_hidden_layers=2, num_attention_heads=2, intermediate_size=172)
+# The sizes recipes/gfvla_single_hand_move.sh trains and compares at one budget.
+RECIPE_GFVLA = dict(hidden_size=128, num_hidden_layers=2, num_attention_heads=4, intermediate_size=344, plan_every=4)
+RECIPE_ACT = dict(dim_model=128, dim_feedforward=512, n_encoder_layers=2, n_vae_encoder_layers=2, chunk_size=10,
+                  n_action_steps=5)
+RECIPE_DIFFUSION = dict(horizon=16, n_action_steps=8, down_dims=(128, 256, 512))
 BATCH = 8
 
 
@@ -95,7 +103,10 @@ def latency(policy, pre, ds, steps: int = 30) -> tuple[list[float], float | None
     import torch
 
     sample = ds[0]
-    obs = {k: v[None] for k, v in sample.items() if k.startswith("observation.") and isinstance(v, torch.Tensor)}
+    # a policy with n_obs_steps > 1 (diffusion) gets a history from the dataset; the env gives one step at a time
+    last = (lambda v: v[-1]) if getattr(policy.config, "n_obs_steps", 1) > 1 else (lambda v: v)
+    obs = {k: last(v)[None] for k, v in sample.items()
+           if k.startswith("observation.") and isinstance(v, torch.Tensor)}
     obs["task"] = [sample["task"]]  # a batch of one, as lerobot-eval's vector env gives it
     batch = {k: v for k, v in pre(obs).items() if k.startswith("observation.")}
     policy.eval()
@@ -136,6 +147,7 @@ def main() -> int:
     torch.set_num_threads(1)
     from lerobot.datasets.dataset_metadata import LeRobotDatasetMetadata
     from lerobot.policies.act.configuration_act import ACTConfig
+    from lerobot.policies.diffusion.configuration_diffusion import DiffusionConfig
 
     from lerobot_policy_gfvla import GfvlaConfig
 
@@ -145,8 +157,11 @@ def main() -> int:
         stride = max(1, round(meta.fps / 5))
         configs = {
             "gfvla tiny": GfvlaConfig(device="cpu", push_to_hub=False, action_stride=stride, **TINY),
-            "gfvla small": GfvlaConfig(device="cpu", push_to_hub=False, action_stride=stride),
+            "gfvla recipe": GfvlaConfig(device="cpu", push_to_hub=False, action_stride=stride, **RECIPE_GFVLA),
+            "gfvla default": GfvlaConfig(device="cpu", push_to_hub=False, action_stride=stride),
             "act": ACTConfig(device="cpu", push_to_hub=False, pretrained_backbone_weights=None),
+            "act recipe": ACTConfig(device="cpu", push_to_hub=False, pretrained_backbone_weights=None, **RECIPE_ACT),
+            "diffusion recipe": DiffusionConfig(device="cpu", push_to_hub=False, **RECIPE_DIFFUSION),
         }
         rows = {}
         for name, cfg in configs.items():
@@ -166,7 +181,7 @@ def main() -> int:
                   f"{rows[name]['chunk_ms']:.1f} ms" +
                   (f" | first call (plan generation) {first:.2f} s" if first is not None else ""), flush=True)
         act = rows["act"]
-        for name in ("gfvla tiny", "gfvla small"):
+        for name in ("gfvla tiny", "gfvla recipe", "gfvla default"):
             r = rows[name]
             print(f"{name} / act: train step time {r['mean_step_s'] / act['mean_step_s']:.2f}x, "
                   f"one chunk {r['chunk_ms'] / act['chunk_ms']:.2f}x")

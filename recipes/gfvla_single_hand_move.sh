@@ -15,7 +15,8 @@
 #    TSR with its 95 % Wilson interval, GSR, PSR, 6DPE per run into WORKDIR/eval_<run>.json, and the table
 #    WORKDIR/summary.md.
 #
-# Knobs (environment variables): TASK (single_hand_move), EPISODES (100), TRAIN_MINUTES (20 per run),
+# Knobs (environment variables): TASK (single_hand_move), DATASET (a dataset already converted at 5 fps: skips
+# recording and converting), EPISODES (100), TRAIN_MINUTES (20 per run),
 # EVAL_EPISODES (50), RUNS ("gfvla act_guarded diffusion_guarded act_raw diffusion_raw"), CAMERAS (0; 1 converts
 # both 160x120 cameras and the policies read them), BATCH (8), CPU (taskset core, 0), THREADS (torch threads, 1),
 # GFVLA_FLAGS (extra --policy.* flags for GF-VLA, e.g. "--policy.use_graph=false" for an ablation), ACT_LR (1e-4;
@@ -38,11 +39,13 @@ MAP="$ROOT/recipes/gfvla_sim_trials_no_cameras.yaml"
 if [ "$CAMERAS" = 1 ]; then MAP="$ROOT/recipes/gfvla_sim_trials.yaml"; fi
 recipe_start
 export OMP_NUM_THREADS=$THREADS
-DATA="$WORK/data"
+DATA=${DATASET:-$WORK/data}
 
-"${G[@]}" sim record-trials --task "$TASK" --episodes "$EPISODES" --width 160 --height 120 --out "$WORK/trials"
-"${G[@]}" convert trials "$WORK/trials" --map "$MAP" --fps 5 --config "$ROOT/recipes/engine_online.yaml" \
-  --out "$DATA" --repo-id "local/$TASK" --no-progress
+if [ -z "${DATASET:-}" ]; then
+  "${G[@]}" sim record-trials --task "$TASK" --episodes "$EPISODES" --width 160 --height 120 --out "$WORK/trials"
+  "${G[@]}" convert trials "$WORK/trials" --map "$MAP" --fps 5 --config "$ROOT/recipes/engine_online.yaml" \
+    --out "$DATA" --repo-id "local/$TASK" --no-progress
+fi
 "${G[@]}" guard-stats "$DATA" --out "$WORK/data_guarded"
 
 # The sizes: GF-VLA h128 x 2 layers (0.5 M parameters, the plan head on one step in four); ACT and diffusion

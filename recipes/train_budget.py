@@ -40,15 +40,14 @@ def _pct(x: float | None) -> str:
 
 
 def summary(work: Path, runs: list[str]) -> str:
-    rows = ["| run | steps | training | TSR | 95 % interval | GSR | PSR | 6DPE position / rotation | plans not parsed |",
+    rows = ["| run | steps | training | TSR | 95 % interval | GSR | PSR | 6DPE position, mean / median | plans not parsed |",
             "|---|---|---|---|---|---|---|---|---|"]
     for run in runs:
         result = json.loads((work / f"eval_{run}.json").read_text())
         wins = sum(bool(r["success"]) for r in result["runs"])
         lo, hi = result["success_ci95"]
         pe = result["pose_error_6d"]
-        pose = ("-" if pe["pos_m_mean"] is None else
-                f"{1000 * pe['pos_m_mean']:.1f} mm / {pe['rot_deg_mean']:.1f} deg")
+        pose = "-" if pe["pos_m_mean"] is None else f"{1000 * pe['pos_m_mean']:.0f} / {1000 * pe['pos_m_median']:.1f} mm"
         info = result.get("plan_info")
         plans = "-" if info is None else f"{info['parse_failures']} of {info['generated']}"
         steps = (work / f"steps_{run}").read_text().strip()

@@ -62,7 +62,9 @@ def summarize(task: str, family: str, runs: list[dict], seed: int) -> dict:
         "gsr": float(np.mean([bool(e["success"]) for e in grasps])) if grasps else None,
         "psr": float(np.mean([bool(e["success"]) for e in places])) if places else None,
         "grasps": len(grasps), "places": len(places),
+        # the mean is what the paper reports; one block knocked off the table dominates it, the median does not
         "pose_error_6d": {"pos_m_mean": float(np.mean(pos)) if pos else None,
+                          "pos_m_median": float(np.median(pos)) if pos else None,
                           "rot_deg_mean": float(np.mean(rot)) if rot else None},
         "failed_seeds": [r["seed"] for r in runs if not r["success"]],
     }

@@ -116,7 +116,8 @@ def table(result: dict) -> str:
                                    f"{pct(result['success_ci95'][0])} to {pct(result['success_ci95'][1])})"),
             ("GSR (grasp success)", f"{pct(result['gsr'])} of {result['grasps']} grasps"),
             ("PSR (place success)", f"{pct(result['psr'])} of {result['places']} places"),
-            ("6DPE position", "-" if pe["pos_m_mean"] is None else f"{1000 * pe['pos_m_mean']:.1f} mm"),
+            ("6DPE position", "-" if pe["pos_m_mean"] is None else
+             f"{1000 * pe['pos_m_mean']:.1f} mm mean, {1000 * pe['pos_m_median']:.1f} mm median"),
             ("6DPE rotation", "-" if pe["rot_deg_mean"] is None else f"{pe['rot_deg_mean']:.2f} deg"),
             ("mean steps", f"{result['mean_steps']:.1f}")]
     if "plan_info" in result:

@@ -1,0 +1,41 @@
+"""recipes/train_budget.py: the step count that fits a wall-time budget, from lerobot-train's own log lines, and the
+results table from gfvla sim eval-policy's JSON."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+spec = importlib.util.spec_from_file_location("train_budget", ROOT / "recipes" / "train_budget.py")
+train_budget = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(train_budget)
+
+LOG = """Training:   0%|          | 0/300 [00:00<?, ?step/s]
+INFO 2026-01-05 10:00:00 ot_train.py:641 step:100 smpl:800 ep:17 epch:0.17 loss:1.0 updt_s:0.05 data_s:0.02
+INFO 2026-01-05 10:00:25 ot_train.py:641 step:200 smpl:2K ep:34 epch:0.35 loss:0.5 updt_s:0.05 data_s:0.02
+INFO 2026-01-05 10:00:50 ot_train.py:641 step:300 smpl:2K ep:51 epch:0.52 loss:0.4 updt_s:0.05 data_s:0.02
+"""
+
+
+def test_steps_come_from_the_logged_wall_time_not_from_updt_and_data_seconds():
+    assert train_budget.seconds_per_step(LOG) == pytest.approx(0.25)  # 200 steps in 50 s (updt+data says 0.07)
+    assert train_budget.steps_for(LOG, 20) == 4800
+    with pytest.raises(SystemExit, match="step 100 and step 300"):
+        train_budget.seconds_per_step(LOG.replace("step:300", "step:299"))
+
+
+def test_summary_has_one_row_per_run_with_its_interval(tmp_path):
+    runs = [{"seed": 1000 + i, "success": i < 9} for i in range(10)]
+    result = {"episodes": 10, "runs": runs, "success_ci95": [0.596, 0.982], "gsr": 0.9, "psr": 1.0,
+              "pose_error_6d": {"pos_m_mean": 0.012, "pos_m_median": 0.005, "rot_deg_mean": None},
+              "plan_info": {"generated": 10, "parse_failures": 1}}
+    (tmp_path / "eval_gfvla.json").write_text(json.dumps(result))
+    (tmp_path / "steps_gfvla").write_text("7500\n")
+    (tmp_path / "train_gfvla.seconds").write_text("1050\n")
+    table = train_budget.summary(tmp_path, ["gfvla"]).splitlines()
+    assert len(table) == 3
+    assert table[2] == "| gfvla | 7500 | 17.5 min | 9/10 | 60 % to 98 % | 90 % | 100 % | 12 / 5.0 mm | 1 of 10 |"

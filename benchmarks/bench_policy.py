@@ -1,7 +1,7 @@
 """Speed of the GF-VLA policy on this CPU, beside ACT and diffusion on the same dataset, machine and process.
 
-Prints, for GF-VLA's tiny, recipe (h128 x 2, what recipes/gfvla_single_hand_move.sh trains) and default (h256 x 4)
-configurations, for ACT (LeRobot's defaults, no pretrained ResNet weights, as it trains offline, and the recipe's
+Prints, for GF-VLA's tiny, default (h128 x 2, what recipes/gfvla_single_hand_move.sh trains) and a larger (h256 x 4)
+configuration, for ACT (LeRobot's defaults, no pretrained ResNet weights, as it trains offline, and the recipe's
 smaller one) and for diffusion (the recipe's: horizon 16, U-Net 128/256/512, LeRobot's 100 denoising steps):
 (1) training step (forward + backward + AdamW, batch 8, preprocessed batches held in memory so that video decoding
     is left out): median seconds per step and samples/s; GF-VLA's plan and action steps separately (they alternate);
@@ -37,8 +37,8 @@ import time
 from pathlib import Path
 
 TINY = dict(hidden_size=64, num_hidden_layers=2, num_attention_heads=2, intermediate_size=172)
-# The sizes recipes/gfvla_single_hand_move.sh trains and compares at one budget.
-RECIPE_GFVLA = dict(hidden_size=128, num_hidden_layers=2, num_attention_heads=4, intermediate_size=344, plan_every=4)
+LARGER = dict(hidden_size=256, num_hidden_layers=4, num_attention_heads=4, intermediate_size=688)
+# The sizes recipes/gfvla_single_hand_move.sh compares GF-VLA's default with.
 RECIPE_ACT = dict(dim_model=128, dim_feedforward=512, n_encoder_layers=2, n_vae_encoder_layers=2, chunk_size=10,
                   n_action_steps=5)
 RECIPE_DIFFUSION = dict(horizon=16, n_action_steps=8, down_dims=(128, 256, 512))
@@ -157,8 +157,8 @@ def main() -> int:
         stride = max(1, round(meta.fps / 5))
         configs = {
             "gfvla tiny": GfvlaConfig(device="cpu", push_to_hub=False, action_stride=stride, **TINY),
-            "gfvla recipe": GfvlaConfig(device="cpu", push_to_hub=False, action_stride=stride, **RECIPE_GFVLA),
             "gfvla default": GfvlaConfig(device="cpu", push_to_hub=False, action_stride=stride),
+            "gfvla h256x4": GfvlaConfig(device="cpu", push_to_hub=False, action_stride=stride, **LARGER),
             "act": ACTConfig(device="cpu", push_to_hub=False, pretrained_backbone_weights=None),
             "act recipe": ACTConfig(device="cpu", push_to_hub=False, pretrained_backbone_weights=None, **RECIPE_ACT),
             "diffusion recipe": DiffusionConfig(device="cpu", push_to_hub=False, **RECIPE_DIFFUSION),
@@ -181,15 +181,18 @@ def main() -> int:
                   f"{rows[name]['chunk_ms']:.1f} ms" +
                   (f" | first call (plan generation) {first:.2f} s" if first is not None else ""), flush=True)
         act = rows["act"]
-        for name in ("gfvla tiny", "gfvla recipe", "gfvla default"):
+        for name in ("gfvla tiny", "gfvla default", "gfvla h256x4"):
             r = rows[name]
             print(f"{name} / act: train step time {r['mean_step_s'] / act['mean_step_s']:.2f}x, "
                   f"one chunk {r['chunk_ms'] / act['chunk_ms']:.2f}x")
         print(json.dumps({"dataset_fps": meta.fps, "batch": BATCH, "rows": rows}, default=float))
         for name, r in rows.items():
+            # the 5 Hz loop leaves 200 ms per env step; the default configuration must fit it
+            target = "p95 <= 200 ms" if name == "gfvla default" else ""
             record(f"{name}: training samples/s; `select_action` p50 / p95; one action chunk (batch {BATCH}, one "
                    "thread)", f"{r['samples_per_s']:.1f}; {r['select_p50_ms']:.0f} / {r['select_p95_ms']:.0f} ms; "
-                   f"{r['chunk_ms']:.0f} ms")
+                   f"{r['chunk_ms']:.0f} ms", target=target,
+                   met=(r["select_p95_ms"] <= 200) if target else None)
     return 0
 
 

@@ -39,8 +39,8 @@ class GfvlaConfig(PreTrainedConfig):
             instruction only; one shared adapter for both heads).
         head_schedule: `alternate` (one head per training step: the plan head on every `plan_every`-th step, the
             action head on the others) or `joint` (both every step).
-        plan_every: with `alternate`, the plan head's share of the steps (2: every other step; 4: one in four).
-            The plan head converges within a few thousand steps, the action head needs many more.
+        plan_every: with `alternate`, the plan head's share of the steps (4, the default: one in four; 2: every
+            other step). The plan head converges within a few thousand steps, the action head needs many more.
         control_fps / action_stride: the env's control rate and how many dataset frames make one env step; a
             dataset must have fps == control_fps * action_stride (30 fps data: action_stride=6).
         chunk_size / n_action_steps: actions predicted per call and executed before the next call (env steps).
@@ -73,10 +73,12 @@ class GfvlaConfig(PreTrainedConfig):
     # Backbone.
     backbone: str | None = None
     train_backbone: bool | None = None
-    hidden_size: int = 256
-    num_hidden_layers: int = 4
+    # The in-code backbone's default size (0.5 M parameters with GF-VLA's own layers) trains to 98 % on
+    # single_hand_move in under 20 minutes on one CPU core and acts within the 5 Hz loop (docs/policy.md).
+    hidden_size: int = 128
+    num_hidden_layers: int = 2
     num_attention_heads: int = 4
-    intermediate_size: int = 688
+    intermediate_size: int = 344
 
     # LoRA adapters (one per head, or one shared with dual_head=false).
     lora_r: int = 8
@@ -89,7 +91,7 @@ class GfvlaConfig(PreTrainedConfig):
     use_cot: bool = True
     dual_head: bool = True
     head_schedule: str = "alternate"
-    plan_every: int = 2
+    plan_every: int = 4
 
     # Images: resized to this size, then a small convolutional stem gives rows x cols tokens per camera.
     image_height: int = 96

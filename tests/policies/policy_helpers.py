@@ -22,7 +22,7 @@ ENCODING = make_encoding(ROSTER, max_entities=5)  # one padding slot
 CAMERA = "observation.images.top"
 TINY = dict(device="cpu", push_to_hub=False, hidden_size=32, num_hidden_layers=2, num_attention_heads=2,
             intermediate_size=64, chunk_size=4, n_action_steps=2, image_height=24, image_width=32,
-            image_token_rows=2, image_token_cols=2, max_plan_len=128)
+            image_token_rows=2, image_token_cols=2, max_plan_len=128, plan_every=2)
 ONE_STEP_PLAN = {"schema": "gfvla.plan/1", "task": "t", "final_analysis": "one block",
                  "steps": [{"node": "PickObjDual", "param": {"left": None, "right": "red_cube"},
                             "reason": "moves together", "verify": "held"}]}

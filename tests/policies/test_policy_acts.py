@@ -25,7 +25,7 @@ pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
 TASK = "single_hand_move"
 SEED = 0
 ACT_FLAGS = ["--policy.type=gfvla", "--policy.hidden_size=64", "--policy.num_hidden_layers=2",
-             "--policy.num_attention_heads=2", "--policy.intermediate_size=128", "--policy.plan_every=4",
+             "--policy.num_attention_heads=2", "--policy.intermediate_size=128",
              "--policy.optimizer_lr=1e-3", "--policy.device=cpu", "--policy.push_to_hub=false"]
 STEPS = 600
 

@@ -24,7 +24,8 @@ ENV = {**os.environ, "HF_HUB_OFFLINE": "1", "MUJOCO_GL": os.environ.get("MUJOCO_
 TINY_FLAGS = ["--policy.hidden_size=32", "--policy.num_hidden_layers=2", "--policy.num_attention_heads=2",
               "--policy.intermediate_size=64", "--policy.chunk_size=4", "--policy.n_action_steps=2",
               "--policy.image_height=24", "--policy.image_width=32", "--policy.image_token_rows=2",
-              "--policy.image_token_cols=2", "--policy.device=cpu", "--policy.push_to_hub=false"]
+              "--policy.image_token_cols=2", "--policy.plan_every=2", "--policy.device=cpu",
+              "--policy.push_to_hub=false"]
 
 
 def exe(name: str) -> str:

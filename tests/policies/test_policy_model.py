@@ -72,7 +72,7 @@ def test_padding_does_not_change_a_samples_output():
 
 
 def test_heads_alternate_with_the_step_counter_and_joint_gives_both():
-    p = tiny_policy().train()
+    p = tiny_policy(plan_every=2).train()
     seen = []
     for _ in range(4):
         loss, out = p.forward(batch(2))

@@ -110,8 +110,15 @@ def placed_check(ex: Execution, o: NodeOutcome) -> tuple[bool, str]:
     where = ex.placements[o.object].describe(ex.placement_mode)
     err = float(np.linalg.norm(pose.pos - goal.pos))
     reasons = []
-    if w.held_by(o.object):
-        reasons.append(f"still held by the {w.held_by(o.object)} gripper")
+    holder = w.held_by(o.object)
+    if holder:
+        reasons.append(f"still held by the {holder} gripper")
+    else:
+        # fingers resting on a block that stands on the table: not held, but the task check counts it as not
+        # released; a policy-driven place must let go before the node succeeds
+        touching = [a for a in ARMS if f"{a}_gripper" in w.contacts(o.object)]
+        if touching:
+            reasons.append(f"still touched by the {touching[0]} gripper")
     if err > ex.task.pos_tol:
         reasons.append(f"{err * 100:.1f} cm from its goal (tolerance {ex.task.pos_tol * 100:.1f} cm)")
     if ex.task.yaw_tol < np.pi:

@@ -23,6 +23,7 @@ from lerobot_env_gfvla.skill_backends import ScriptedSkills, SkillBackend
 from lerobot_env_gfvla.skills import ArmCommands, move
 
 SETTLE_S = 1.0  # after the tree ends: time for the task's hold check (plus hold_s) before judging it
+RETREAT_M = 0.06  # how far a back-end with retreat_after lifts the open grippers once the tree succeeds
 
 
 @dataclass
@@ -95,6 +96,7 @@ def execute_plan(plan: Plan, task: str, seed: int, options: ExecutionOptions | N
                 writer.write(renderer.render(w.data, "top")[0])
         skills.begin(env, obs)
         both = 0
+        retreat: list = []
         t0 = w.time
         status = Status.RUNNING
         settle = int(np.ceil((env.layout.task.hold_s + SETTLE_S) / env.control_dt))
@@ -108,6 +110,11 @@ def execute_plan(plan: Plan, task: str, seed: int, options: ExecutionOptions | N
                     break
                 if status == Status.SUCCESS:
                     limit = min(limit, env.steps + settle)
+                    if getattr(skills, "retreat_after", False):
+                        retreat = [move(ex.cmds, a, np.asarray(ex.cmds.cmd[a][:3], float) + [0.0, 0.0, RETREAT_M],
+                                        None, 1.0, duration=0.6, dt=env.control_dt) for a in ARMS]
+            for step in retreat:
+                next(step, None)
             obs, _, terminated, _, info = env.step(ex.cmds.action())
             skills.observe(obs)
             if writer is not None:

@@ -14,6 +14,7 @@ from gfvla_data.metrics import plan_transferability, task_success_rate
 from gfvla_data.plan import Plan
 from lerobot_env_gfvla.env import GfvlaBlocksEnv
 from lerobot_env_gfvla.execution import ExecutionOptions, PlanRun, execute_plan
+from lerobot_env_gfvla.skill_backends import SkillBackend
 
 
 @dataclass(frozen=True)
@@ -86,17 +87,18 @@ class Imitation:
 
 
 def imitate(demo: DemoPlan, task: str, seeds: list[int], options: ExecutionOptions | None = None,
-            own_layout: bool = True) -> Imitation:
-    """Execute the demo's plan in its own layout (when its seed is known and `own_layout`) and at `seeds`."""
+            own_layout: bool = True, skills: SkillBackend | None = None) -> Imitation:
+    """Execute the demo's plan in its own layout (when its seed is known and `own_layout`) and at `seeds`, with the
+    nodes' motion from `skills` (default: the scripted primitives; a `PolicySkills` lets a checkpoint act)."""
     if demo.task is not None and demo.task != task:
         raise GfvlaError(f"episode {demo.episode} was recorded in task {demo.task!r}, not {task!r}; pass --task "
                          f"{demo.task}")
-    env = GfvlaBlocksEnv(task, obs_type="agent_pos")
+    env = skills.make_env(task) if skills is not None else GfvlaBlocksEnv(task, obs_type="agent_pos")
     try:
         own = None
         if own_layout and demo.seed is not None:
-            own = execute_plan(demo.plan, task, demo.seed, options, env=env)
-        new = [execute_plan(demo.plan, task, s, options, env=env) for s in seeds if s != demo.seed]
+            own = execute_plan(demo.plan, task, demo.seed, options, env=env, skills=skills)
+        new = [execute_plan(demo.plan, task, s, options, env=env, skills=skills) for s in seeds if s != demo.seed]
     finally:
         env.close()
     return Imitation(demo.episode, task, demo.seed, own, new)

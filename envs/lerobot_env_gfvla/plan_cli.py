@@ -17,16 +17,7 @@ def _execution_args(q) -> None:
     q.add_argument("--no-verify", action="store_true", help="skip the verify conditions and retries (ablation)")
 
 
-def add_parsers(sub) -> None:
-    q = sub.add_parser("execute-plan", help="execute a gfvla.plan/1 plan as a behaviour tree; one JSON line",
-                       description="Build a py_trees behaviour tree from PLAN.json and execute it with the dual-arm "
-                                   "robot in TASK's layout for SEED. Prints one JSON line: success, per-node "
-                                   "outcomes, GSR, PSR, 6DPE, time.")
-    q.add_argument("plan", type=Path, help="plan JSON (schema gfvla.plan/1), e.g. from 'gfvla graph --plan'")
-    q.add_argument("--task", required=True, help="task name (see 'gfvla sim tasks')")
-    q.add_argument("--seed", type=int, default=0, help="layout seed")
-    q.add_argument("--video", type=Path, default=None, help="write the top camera as MP4 here (must not exist)")
-    _execution_args(q)
+def _skill_args(q) -> None:
     q.add_argument("--skills", choices=["scripted", "policy"], default="scripted",
                    help="where each node's motion comes from: scripted: the expert's pick and place primitives "
                         "(default); policy: a LeRobot policy checkpoint (--policy-path), stepped until the node's "
@@ -38,6 +29,19 @@ def add_parsers(sub) -> None:
     q.add_argument("--device", default="cpu", help="with --skills policy: torch device of the policy")
     q.add_argument("--node-steps", type=int, default=None,
                    help="with --skills policy: env steps (5 Hz) a node side gets before it fails (default 60)")
+
+
+def add_parsers(sub) -> None:
+    q = sub.add_parser("execute-plan", help="execute a gfvla.plan/1 plan as a behaviour tree; one JSON line",
+                       description="Build a py_trees behaviour tree from PLAN.json and execute it with the dual-arm "
+                                   "robot in TASK's layout for SEED. Prints one JSON line: success, per-node "
+                                   "outcomes, GSR, PSR, 6DPE, time.")
+    q.add_argument("plan", type=Path, help="plan JSON (schema gfvla.plan/1), e.g. from 'gfvla graph --plan'")
+    q.add_argument("--task", required=True, help="task name (see 'gfvla sim tasks')")
+    q.add_argument("--seed", type=int, default=0, help="layout seed")
+    q.add_argument("--video", type=Path, default=None, help="write the top camera as MP4 here (must not exist)")
+    _execution_args(q)
+    _skill_args(q)
     q = sub.add_parser("imitate", help="execute a converted human demo's plan in its own and in new layouts (PTR)",
                        description="Read episode N's plan from a dataset written by 'gfvla convert demos', execute "
                                    "it in the demo's own layout (its recorded seed) and at --seeds; one JSON line.")
@@ -47,6 +51,7 @@ def add_parsers(sub) -> None:
     q.add_argument("--seeds", type=int, nargs="+", default=[], help="new layouts to execute the plan in")
     q.add_argument("--out", type=Path, default=None, help="also write every run's full result as JSON here")
     _execution_args(q)
+    _skill_args(q)
 
 
 def _options(args):
@@ -115,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
         if args.out is not None:
             _new_file(args.out, "--out")
         demo = read_demo_plan(args.dataset, args.episode)
-        result = imitate(demo, args.task, args.seeds, _options(args))
+        result = imitate(demo, args.task, args.seeds, _options(args), skills=_skills(args))
         summary = result.summary()
         if args.out is not None:
             runs = ([result.own_layout] if result.own_layout else []) + result.new_layouts

@@ -43,6 +43,7 @@ class SkillFailed(Exception):
 class SkillBackend(Protocol):
     name: str
     home_first: bool  # move both arms to the carrying-height home before the tree starts
+    retreat_after: bool  # open and lift both grippers once the tree succeeds (skills that end at their verify)
 
     def make_env(self, task: str) -> GfvlaBlocksEnv:
         """The env this back-end's observations need."""
@@ -65,6 +66,7 @@ class ScriptedSkills:
 
     name = "scripted"
     home_first = True
+    retreat_after = False  # the place primitive retreats itself
 
     def make_env(self, task: str) -> GfvlaBlocksEnv:
         from lerobot_env_gfvla.env import GfvlaBlocksEnv
@@ -125,6 +127,9 @@ class PolicySkills:
 
     name = "policy"
     home_first = False  # the policy starts where its training episodes started
+    # a side ends the moment its verify condition holds, with the fingers still beside the block it let go of;
+    # held there, they can touch it while the task's hold check runs
+    retreat_after = True
 
     def __init__(self, driver: PolicyDriver, env_kwargs: dict, node_steps: int = DEFAULT_NODE_STEPS,
                  label: str = "policy", info: dict | None = None):

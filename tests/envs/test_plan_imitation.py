@@ -49,6 +49,22 @@ def test_converted_demo_is_re_executed_in_its_own_and_a_new_layout(dataset, caps
     assert out["new_layout_successes"] == [True] and out["ptr"] == 1.0, out["failures"]
 
 
+@pytest.mark.slow
+def test_imitate_lets_a_policy_checkpoint_drive_the_demos_plan(dataset, tmp_path, capsys):
+    from gfvla_cli.main import main as gfvla
+    from test_skill_backends import _tiny_gfvla_checkpoint
+
+    ckpt = _tiny_gfvla_checkpoint(tmp_path / "ckpt", {"observation.state": ("STATE", (14,))})
+    out = tmp_path / "runs.json"
+    assert gfvla(["sim", "imitate", str(dataset), "--episode", "0", "--task", TASK, "--seeds", "11", "--skills",
+                  "policy", "--policy-path", str(ckpt), "--node-steps", "2", "--out", str(out)]) == 0
+    summary = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert summary["new_layout_successes"] == [False]  # an untrained policy cannot pick in 2 steps
+    runs = json.loads(out.read_text())["runs"]
+    assert [r["skills"]["backend"] for r in runs] == ["policy", "policy"]  # own layout and the new one
+    assert all(r["failed"]["reason"].startswith("policy gfvla did not reach") for r in runs)
+
+
 def test_imitate_user_errors_are_one_line(dataset, tmp_path):
     from lerobot_env_gfvla.imitation import imitate, read_demo_plan
 

@@ -175,3 +175,31 @@ def test_policy_back_end_errors_are_one_line(checkpoint, tmp_path, capsys):
                    "is not among env gfvla_blocks' observations", "--dataset-root")
     one_arm = _tiny_gfvla_checkpoint(tmp_path / "one_arm", {"observation.state": ("STATE", (14,))}, action_dim=7)
     one_line_error(GfvlaError, lambda: load_policy_skills(one_arm, TASK), "action has shape (7,)", "takes 14 values")
+
+
+def test_after_a_policy_driven_tree_succeeds_the_open_grippers_lift_away():
+    """A policy's side ends the moment its verify holds, fingers beside the block it let go of; the execution then
+    opens and lifts both grippers so that they cannot touch it during the task's hold check."""
+    from lerobot_env_gfvla.execution import RETREAT_M, execute_plan
+
+    env, policy, skills = _replay_skills()
+    ended, seen = {}, {}
+    side = skills.skill
+
+    def recording(ex, outcome, condition):
+        seen["ex"] = ex
+        yield from side(ex, outcome, condition)
+        ended[outcome.node] = {a: ex.cmds.cmd[a].copy() for a in ("left", "right")}
+
+    skills.skill = recording
+    try:
+        run = execute_plan(_plan(PICK, PLACE), TASK, SEED, env=env, skills=skills)
+    finally:
+        env.close()
+    assert run.success, run.nodes
+    at_success, last = ended["PlaceObjDual"], seen["ex"].cmds.cmd  # the commands sent last
+    for arm in ("left", "right"):
+        assert last[arm][6] > 0.5 and last[arm][6] >= at_success[arm][6] - 1e-9  # opening (1 = open)
+        # lifted straight up, towards RETREAT_M higher (the episode may end, successful, before the lift does)
+        assert at_success[arm][2] + 0.01 < last[arm][2] <= at_success[arm][2] + RETREAT_M + 1e-9
+        np.testing.assert_allclose(last[arm][:2], at_success[arm][:2], atol=1e-9)

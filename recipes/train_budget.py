@@ -43,8 +43,8 @@ def _pct(x: float | None) -> str:
 
 def summary(work: Path, runs: list[str]) -> str:
     rows = [
-        "| run | steps | training | TSR | 95 % interval | GSR | PSR | 6DPE position / rotation | plans not "
-        "parsed |",
+        "| run | steps | training | TSR | 95 % interval | GSR | PSR | 6DPE position, mean / median "
+        "| plans not parsed |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for run in runs:
@@ -55,7 +55,7 @@ def summary(work: Path, runs: list[str]) -> str:
         pose = (
             "-"
             if pe["pos_m_mean"] is None
-            else f"{1000 * pe['pos_m_mean']:.1f} mm / {pe['rot_deg_mean']:.1f} deg"
+            else f"{1000 * pe['pos_m_mean']:.0f} / {1000 * pe['pos_m_median']:.1f} mm"
         )
         info = result.get("plan_info")
         plans = "-" if info is None else f"{info['parse_failures']} of {info['generated']}"

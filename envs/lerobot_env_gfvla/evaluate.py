@@ -56,8 +56,8 @@ def wilson_interval(successes: int, n: int, z: float = 1.96) -> tuple[float, flo
 
 
 def summarize(task: str, family: str, runs: list[dict], seed: int) -> dict:
-    """The paper's metrics over episodes (each {seed, success, events, pose_error_6d}): TSR = success rate,
-    GSR = successful grasps / grasps, PSR = successful places / places, 6DPE = mean pose errors of the goal blocks."""
+    """The paper's metrics over episodes (each {seed, success, events, pose_error_6d}): TSR = success rate, GSR =
+    successful grasps / grasps, PSR = successful places / places, 6DPE = mean pose errors of the goal blocks."""
     episodes = len(runs)
     grasps = [e for r in runs for e in r["events"] if e["kind"] == "grasp"]
     places = [e for r in runs for e in r["events"] if e["kind"] == "place"]
@@ -74,8 +74,10 @@ def summarize(task: str, family: str, runs: list[dict], seed: int) -> dict:
         "psr": float(np.mean([bool(e["success"]) for e in places])) if places else None,
         "grasps": len(grasps),
         "places": len(places),
+        # the mean is what the paper reports; one block knocked off the table dominates it, the median does not
         "pose_error_6d": {
             "pos_m_mean": float(np.mean(pos)) if pos else None,
+            "pos_m_median": float(np.median(pos)) if pos else None,
             "rot_deg_mean": float(np.mean(rot)) if rot else None,
         },
         "failed_seeds": [r["seed"] for r in runs if not r["success"]],

@@ -1,10 +1,10 @@
 """`gfvla sim eval-policy`: the paper's metrics (TSR, GSR, PSR, 6DPE) for a trained LeRobot policy in the block world.
 
 `lerobot-eval` keeps only success and reward per episode. This runs the same thing — LeRobot's `make_env`,
-`make_policy`, `make_pre_post_processors`, `make_env_pre_post_processors` and `rollout`, one episode per seed
-— and after each rollout reads the finished episode's events (grasps, places) and goal-pose errors from the
-env (`GfvlaBlocksEnv.last_episode`: the vector env resets an episode within the step that ends it). Any
-LeRobot policy works (ACT, diffusion, gfvla, ...).
+`make_policy`, `make_pre_post_processors`, `make_env_pre_post_processors` and `rollout`, one episode per seed —
+and after each rollout reads the finished episode's events (grasps, places) and goal-pose errors from the env
+(`GfvlaBlocksEnv.last_episode`: the vector env resets an episode within the step that ends it). Any LeRobot
+policy works (ACT, diffusion, gfvla, ...).
 """
 
 from __future__ import annotations
@@ -138,7 +138,12 @@ def table(result: dict) -> str:
         ),
         ("GSR (grasp success)", f"{pct(result['gsr'])} of {result['grasps']} grasps"),
         ("PSR (place success)", f"{pct(result['psr'])} of {result['places']} places"),
-        ("6DPE position", "-" if pe["pos_m_mean"] is None else f"{1000 * pe['pos_m_mean']:.1f} mm"),
+        (
+            "6DPE position",
+            "-"
+            if pe["pos_m_mean"] is None
+            else f"{1000 * pe['pos_m_mean']:.1f} mm mean, {1000 * pe['pos_m_median']:.1f} mm median",
+        ),
         ("6DPE rotation", "-" if pe["rot_deg_mean"] is None else f"{pe['rot_deg_mean']:.2f} deg"),
         ("mean steps", f"{result['mean_steps']:.1f}"),
     ]

@@ -23,6 +23,7 @@ from lerobot_env_gfvla.skill_backends import ScriptedSkills, SkillBackend
 from lerobot_env_gfvla.skills import ArmCommands, move
 
 SETTLE_S = 1.0  # after the tree ends: time for the task's hold check (plus hold_s) before judging it
+RETREAT_M = 0.06  # how far a back-end with retreat_after lifts the open grippers once the tree succeeds
 
 
 @dataclass
@@ -105,6 +106,7 @@ def execute_plan(
                 writer.write(renderer.render(w.data, "top")[0])
         skills.begin(env, obs)
         both = 0
+        retreat: list = []
         t0 = w.time
         status = Status.RUNNING
         settle = int(np.ceil((env.layout.task.hold_s + SETTLE_S) / env.control_dt))
@@ -118,6 +120,21 @@ def execute_plan(
                     break
                 if status == Status.SUCCESS:
                     limit = min(limit, env.steps + settle)
+                    if getattr(skills, "retreat_after", False):
+                        retreat = [
+                            move(
+                                ex.cmds,
+                                a,
+                                np.asarray(ex.cmds.cmd[a][:3], float) + [0.0, 0.0, RETREAT_M],
+                                None,
+                                1.0,
+                                duration=0.6,
+                                dt=env.control_dt,
+                            )
+                            for a in ARMS
+                        ]
+            for step in retreat:
+                next(step, None)
             obs, _, terminated, _, info = env.step(ex.cmds.action())
             skills.observe(obs)
             if writer is not None:

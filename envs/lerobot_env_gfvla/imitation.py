@@ -1,5 +1,5 @@
-"""Imitation from one converted human demonstration: read the episode's plan (`gf.plan`) from an enriched
-LeRobot dataset and execute it on the robot, in the demo's own layout (its recorded seed) and in new ones (PTR)."""
+"""Imitation from one converted human demonstration: read the episode's plan (`gf.plan`) from an enriched LeRobot
+dataset and execute it on the robot, in the demo's own layout (its recorded seed) and in new ones (PTR)."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ from gfvla_data.metrics import plan_transferability, task_success_rate
 from gfvla_data.plan import Plan
 from lerobot_env_gfvla.env import GfvlaBlocksEnv
 from lerobot_env_gfvla.execution import ExecutionOptions, PlanRun, execute_plan
+from lerobot_env_gfvla.skill_backends import SkillBackend
 
 
 @dataclass(frozen=True)
@@ -102,19 +103,23 @@ def imitate(
     seeds: list[int],
     options: ExecutionOptions | None = None,
     own_layout: bool = True,
+    skills: SkillBackend | None = None,
 ) -> Imitation:
-    """Execute the demo's plan in its own layout (when its seed is known and `own_layout`) and at `seeds`."""
+    """Execute the demo's plan in its own layout (when its seed is known and `own_layout`) and at `seeds`, with the
+    nodes' motion from `skills` (default: the scripted primitives; a `PolicySkills` lets a checkpoint act)."""
     if demo.task is not None and demo.task != task:
         raise GfvlaError(
             f"episode {demo.episode} was recorded in task {demo.task!r}, not {task!r}; pass --task "
             f"{demo.task}"
         )
-    env = GfvlaBlocksEnv(task, obs_type="agent_pos")
+    env = skills.make_env(task) if skills is not None else GfvlaBlocksEnv(task, obs_type="agent_pos")
     try:
         own = None
         if own_layout and demo.seed is not None:
-            own = execute_plan(demo.plan, task, demo.seed, options, env=env)
-        new = [execute_plan(demo.plan, task, s, options, env=env) for s in seeds if s != demo.seed]
+            own = execute_plan(demo.plan, task, demo.seed, options, env=env, skills=skills)
+        new = [
+            execute_plan(demo.plan, task, s, options, env=env, skills=skills) for s in seeds if s != demo.seed
+        ]
     finally:
         env.close()
     return Imitation(demo.episode, task, demo.seed, own, new)

@@ -1,8 +1,8 @@
 """The skill back-end switch of plan execution: a policy drives the tree's nodes (`--skills policy`).
 
 Success through this path is shown by a stand-in policy that replays the scripted pick and place through
-`select_action`; a real (untrained, tiny) GF-VLA checkpoint loaded as eval-policy loads it fails at the node's
-step budget with the node and reason; the user's errors are one line."""
+`select_action`; a real (untrained, tiny) GF-VLA checkpoint loaded as eval-policy loads it fails at the node's step
+budget with the node and reason; the user's errors are one line."""
 
 from __future__ import annotations
 
@@ -32,8 +32,8 @@ def _plan(*steps: dict) -> Plan:
 
 
 class ScriptedReplay(torch.nn.Module):
-    """A stand-in policy: `select_action` returns the scripted right-arm pick and place of red_cube, one
-    command per call, computed on the env's world (what a perfect learned policy would output)."""
+    """A stand-in policy: `select_action` returns the scripted right-arm pick and place of red_cube, one command per
+    call, computed on the env's world (what a perfect learned policy would output)."""
 
     def __init__(self, env):
         super().__init__()
@@ -239,3 +239,31 @@ def test_policy_back_end_errors_are_one_line(checkpoint, tmp_path, capsys):
     one_line_error(
         GfvlaError, lambda: load_policy_skills(one_arm, TASK), "action has shape (7,)", "takes 14 values"
     )
+
+
+def test_after_a_policy_driven_tree_succeeds_the_open_grippers_lift_away():
+    """A policy's side ends the moment its verify holds, fingers beside the block it let go of; the execution then
+    opens and lifts both grippers so that they cannot touch it during the task's hold check."""
+    from lerobot_env_gfvla.execution import RETREAT_M, execute_plan
+
+    env, policy, skills = _replay_skills()
+    ended, seen = {}, {}
+    side = skills.skill
+
+    def recording(ex, outcome, condition):
+        seen["ex"] = ex
+        yield from side(ex, outcome, condition)
+        ended[outcome.node] = {a: ex.cmds.cmd[a].copy() for a in ("left", "right")}
+
+    skills.skill = recording
+    try:
+        run = execute_plan(_plan(PICK, PLACE), TASK, SEED, env=env, skills=skills)
+    finally:
+        env.close()
+    assert run.success, run.nodes
+    at_success, last = ended["PlaceObjDual"], seen["ex"].cmds.cmd  # the commands sent last
+    for arm in ("left", "right"):
+        assert last[arm][6] > 0.5 and last[arm][6] >= at_success[arm][6] - 1e-9  # opening (1 = open)
+        # lifted straight up, towards RETREAT_M higher (the episode may end, successful, before the lift does)
+        assert at_success[arm][2] + 0.01 < last[arm][2] <= at_success[arm][2] + RETREAT_M + 1e-9
+        np.testing.assert_allclose(last[arm][:2], at_success[arm][:2], atol=1e-9)

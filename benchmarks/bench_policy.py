@@ -16,6 +16,7 @@ The dataset is two expert trials of single_hand_move recorded at 160x120 and con
 One CPU thread, pinned to one core; medians over --repeats steps. For information: no target.
 
     .venv/bin/python benchmarks/bench_policy.py [--dataset DIR] [--repeats 10]
+    .venv/bin/python benchmarks/bench_policy.py --checkpoint CKPT --dataset ITS_DATASET   # a trained policy
 """
 
 from __future__ import annotations
@@ -41,7 +42,8 @@ LARGER = dict(hidden_size=256, num_hidden_layers=4, num_attention_heads=4, inter
 # The sizes recipes/gfvla_single_hand_move.sh compares GF-VLA's default with.
 RECIPE_ACT = dict(dim_model=128, dim_feedforward=512, n_encoder_layers=2, n_vae_encoder_layers=2, chunk_size=10,
                   n_action_steps=5)
-RECIPE_DIFFUSION = dict(horizon=16, n_action_steps=8, down_dims=(128, 256, 512))
+RECIPE_DIFFUSION = dict(horizon=16, n_action_steps=8, down_dims=(128, 256, 512), pretrained_backbone_weights=None,
+                        noise_scheduler_type="DDIM", num_inference_steps=10)
 BATCH = 8
 
 
@@ -122,10 +124,38 @@ def latency(policy, pre, ds, steps: int = 30) -> tuple[list[float], float | None
             times.append(dt)
     chunk = []
     for _ in range(10):  # the plan stays cached within the episode
-        t = time.perf_counter()
-        policy.predict_action_chunk(batch)
+        if getattr(policy.config, "n_obs_steps", 1) > 1:
+            policy.reset()  # diffusion stacks its observation history in select_action: the call after a reset
+            t = time.perf_counter()  # computes one chunk
+            policy.select_action(batch)
+        else:
+            t = time.perf_counter()
+            policy.predict_action_chunk(batch)
         chunk.append(time.perf_counter() - t)
     return times, first, statistics.median(chunk)
+
+
+def time_checkpoint(path: Path, meta, root: Path) -> int:
+    """A trained policy's latency: its plan is as long as it learned to write, not max_plan_len."""
+    import torch
+    from lerobot.configs.policies import PreTrainedConfig
+    from lerobot.datasets import LeRobotDataset
+    from lerobot.policies.factory import make_policy, make_pre_post_processors
+    from lerobot.utils.import_utils import register_third_party_plugins
+
+    register_third_party_plugins()
+    cfg = PreTrainedConfig.from_pretrained(str(path))
+    cfg.pretrained_path, cfg.device = str(path), "cpu"
+    policy = make_policy(cfg, ds_meta=meta)
+    pre, _ = make_pre_post_processors(cfg, pretrained_path=str(path))
+    ds = LeRobotDataset(meta.repo_id, root=root, video_backend="pyav")
+    with torch.no_grad():
+        lat, first, chunk = latency(policy, pre, ds)
+    plans = getattr(policy, "last_generated_plans", [])
+    print(f"{cfg.type} {path}: select_action p50 {1e3 * pct(lat, 0.5):.1f} ms, p95 {1e3 * pct(lat, 0.95):.1f} ms, "
+          f"one chunk {1e3 * chunk:.1f} ms" + (f" | first call (plan generation, {len(plans[0].encode())} bytes) "
+                                                f"{first:.2f} s" if first is not None and plans else ""))
+    return 0
 
 
 def pct(xs: list[float], q: float) -> float:
@@ -137,7 +167,12 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--dataset", type=Path, help="a converted gfvla trials dataset (default: record and convert two)")
     ap.add_argument("--repeats", type=int, default=10)
+    ap.add_argument("--checkpoint", type=Path, help="only time a trained checkpoint's `select_action` and first call "
+                    "(its plan generation) on --dataset, its training dataset")
     args = ap.parse_args()
+    if args.checkpoint is not None and args.dataset is None:
+        print("--checkpoint needs --dataset (the checkpoint's training dataset)", file=sys.stderr)
+        return 2
     try:
         os.sched_setaffinity(0, {sorted(os.sched_getaffinity(0))[0]})
     except (AttributeError, OSError):
@@ -163,6 +198,8 @@ def main() -> int:
             "act recipe": ACTConfig(device="cpu", push_to_hub=False, pretrained_backbone_weights=None, **RECIPE_ACT),
             "diffusion recipe": DiffusionConfig(device="cpu", push_to_hub=False, **RECIPE_DIFFUSION),
         }
+        if args.checkpoint is not None:
+            return time_checkpoint(args.checkpoint, meta, root)
         rows = {}
         for name, cfg in configs.items():
             policy, pre, batches, ds = build(cfg, meta, root)

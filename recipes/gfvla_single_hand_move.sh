@@ -12,8 +12,8 @@
 #    wall time on the same core: a 300-step calibration run measures this machine's steps per second for that
 #    policy, then lerobot-train runs budget x rate steps (STEPS_<run> fixes a count instead);
 # 4. `gfvla sim eval-policy` on EVAL_EPISODES held-out seeds from 1000 (the trials used seeds 0..EPISODES-1):
-#    TSR with its 95 % Wilson interval, GSR, PSR, 6DPE per run into WORKDIR/eval_<run>.json, and the table
-#    WORKDIR/summary.md.
+#    TSR with its 95 % Wilson interval, GSR, PSR, 6DPE per run into WORKDIR/eval_<run>.json, the table
+#    WORKDIR/summary.md and the picture WORKDIR/success.png (success against training time, per run).
 #
 # Knobs (environment variables): TASK (single_hand_move), DATASET (a dataset already converted at 5 fps: skips
 # recording and converting), EPISODES (100), TRAIN_MINUTES (20 per run),
@@ -50,7 +50,9 @@ fi
 
 # The sizes: GF-VLA h128 x 2 layers (0.5 M parameters, the plan head on one step in four); ACT and diffusion
 # scaled to the same CPU (ACT dim 128 with 2 + 2 layers; diffusion's U-Net at 128/256/512 channels), their chunks
-# at the env's 5 Hz (ACT 10 predicted / 5 executed like GF-VLA; diffusion horizon 16 / 8 executed).
+# at the env's 5 Hz (ACT 10 predicted / 5 executed like GF-VLA; diffusion horizon 16 / 8 executed). Diffusion
+# samples with DDIM in 10 steps: with LeRobot's default 100 DDPM steps one chunk takes seconds on a CPU (an
+# evaluation of 50 episodes about an hour); training is the same either way.
 flags_for() {
   case $1 in
     gfvla) echo "--policy.type=gfvla --policy.hidden_size=128 --policy.num_hidden_layers=2" \
@@ -59,6 +61,8 @@ flags_for() {
                 "--policy.dim_feedforward=512 --policy.n_encoder_layers=2 --policy.n_vae_encoder_layers=2" \
                 "--policy.chunk_size=10 --policy.n_action_steps=5 --policy.optimizer_lr=$ACT_LR" ;;
     diffusion_*) echo "--policy.type=diffusion --policy.horizon=16 --policy.n_action_steps=8" \
+                      "--policy.pretrained_backbone_weights=null --policy.noise_scheduler_type=DDIM" \
+                      "--policy.num_inference_steps=10" \
                       "--policy.down_dims=[128,256,512] --policy.optimizer_lr=$DIFFUSION_LR" ;;
   esac
 }
@@ -89,3 +93,5 @@ for R in $RUNS; do
 done
 # shellcheck disable=SC2086
 "$PY" "$ROOT/recipes/train_budget.py" summary "$WORK" $RUNS | tee "$WORK/summary.md"
+# shellcheck disable=SC2086
+"$PY" "$ROOT/recipes/train_budget.py" plot "$WORK" "$WORK/success.png" $RUNS

@@ -2,6 +2,7 @@
 
     train_budget.py steps CALIBRATION_LOG MINUTES   # prints the step count that fits MINUTES of wall time
     train_budget.py summary WORKDIR RUN [RUN ...]   # prints the markdown table of the runs' evaluations
+    train_budget.py plot WORKDIR PNG RUN [RUN ...]  # success with its 95 % interval per run, against wall time
 
 `steps` reads the time stamps lerobot-train logs at steps 100 and 300 of a calibration run (log_freq 100) and
 scales: wall time per step as measured, data loading and logging included (lerobot-train's own updt_s + data_s
@@ -57,12 +58,39 @@ def summary(work: Path, runs: list[str]) -> str:
     return "\n".join(rows)
 
 
+def plot(work: Path, out: Path, runs: list[str]) -> None:
+    """Task success (points, 95 % Wilson intervals as bars) against each run's training wall time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4), dpi=120)
+    for run in runs:
+        result = json.loads((work / f"eval_{run}.json").read_text())
+        minutes = int((work / f"train_{run}.seconds").read_text()) / 60
+        p, (lo, hi) = result["success_rate"], result["success_ci95"]
+        ax.errorbar([minutes], [100 * p], yerr=[[100 * (p - lo)], [100 * (hi - p)]], fmt="o", capsize=4,
+                    label=f"{run} ({round(100 * p)} %)")
+    ax.set_xlabel("training wall time on one CPU core (min)")
+    ax.set_ylabel(f"task success on {result['episodes']} held-out seeds (%)")
+    ax.set_ylim(-5, 105)
+    ax.grid(alpha=0.3)
+    ax.legend(loc="center left", fontsize=8)
+    ax.set_title(f"{result['task']}: same data, same budget")
+    fig.tight_layout()
+    fig.savefig(out)
+
+
 def main(argv: list[str]) -> int:
     if len(argv) == 3 and argv[0] == "steps":
         print(steps_for(Path(argv[1]).read_text(), float(argv[2])))
         return 0
     if len(argv) >= 3 and argv[0] == "summary":
         print(summary(Path(argv[1]), argv[2:]))
+        return 0
+    if len(argv) >= 4 and argv[0] == "plot":
+        plot(Path(argv[1]), Path(argv[2]), argv[3:])
         return 0
     print(__doc__, file=sys.stderr)
     return 2

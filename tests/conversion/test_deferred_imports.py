@@ -219,7 +219,7 @@ def test_a_conversion_only_process_imports_the_writer_without_torchvision():
         from gfvla_conversion.write import background_import
         background_import.conversion_only_process()
         background_import.writer_class()
-        left_out = [m for m in ("torchvision", "torch._dynamo", "lerobot.transforms", "transformers")
+        left_out = [m for m in ("torchvision", "torch._dynamo", "lerobot.transforms", "transformers", "diffusers")
                     if m in sys.modules]
         print("imported:", left_out)
 
@@ -233,6 +233,12 @@ def test_a_conversion_only_process_imports_the_writer_without_torchvision():
         assert isinstance(factory.ImageTransforms(cfg.image_transforms), lerobot.transforms.ImageTransforms)
         assert io_utils.transforms.ToTensor is torchvision.transforms.ToTensor
         assert hil_processor.F.crop is torchvision.transforms.functional.crop
+        import importlib.util
+        if importlib.util.find_spec("diffusers") is not None:  # lerobot[diffusion]: the scheduler through the real one
+            import torch
+            from lerobot.optim import schedulers
+            opt = torch.optim.SGD([torch.nn.Parameter(torch.zeros(1))], lr=0.1)
+            assert isinstance(schedulers.get_scheduler("constant", optimizer=opt), torch.optim.lr_scheduler.LambdaLR)
         print("ok")
     """)
     assert "imported: []" in out and "ok" in out

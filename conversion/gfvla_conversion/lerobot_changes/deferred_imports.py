@@ -46,6 +46,10 @@ from typing import Any
 # top-level module -> the names of it that the writer's imports take without using them
 DEFERRED: dict[str, frozenset[str]] = {
     "transformers": frozenset({"AutoProcessor", "AutoTokenizer"}),
+    # installed with lerobot[diffusion]: LeRobot's optimizer schedulers take `get_scheduler` (diffusers' import pulls
+    # in torch._dynamo) only for a training run's "diffuser" scheduler
+    "diffusers": frozenset(),
+    "diffusers.optimization": frozenset({"get_scheduler"}),
 }
 # ... and those of torchvision and LeRobot's image transforms; only for a process that ends with its conversion
 IMAGE_TRANSFORMS: dict[str, frozenset[str]] = {

@@ -36,8 +36,8 @@ def steps_for(log: str, minutes: float) -> int:
     return max(10, int(minutes * 60 / seconds_per_step(log)))
 
 
-def _pct(x: float | None) -> str:
-    return "-" if x is None else f"{100 * x:.0f} %"
+def _pct(x: float | None, digits: int = 0) -> str:
+    return "-" if x is None else f"{100 * x:.{digits}f} %"
 
 
 def summary(work: Path, runs: list[str]) -> str:
@@ -53,8 +53,8 @@ def summary(work: Path, runs: list[str]) -> str:
         plans = "-" if info is None else f"{info['parse_failures']} of {info['generated']}"
         steps = (work / f"steps_{run}").read_text().strip()
         minutes = int((work / f"train_{run}.seconds").read_text()) / 60
-        rows.append(f"| {run} | {steps} | {minutes:.1f} min | {wins}/{result['episodes']} | {_pct(lo)} to "
-                    f"{_pct(hi)} | {_pct(result['gsr'])} | {_pct(result['psr'])} | {pose} | {plans} |")
+        rows.append(f"| {run} | {steps} | {minutes:.1f} min | {wins}/{result['episodes']} | {_pct(lo, 1)} to "
+                    f"{_pct(hi, 1)} | {_pct(result['gsr'])} | {_pct(result['psr'])} | {pose} | {plans} |")
     return "\n".join(rows)
 
 

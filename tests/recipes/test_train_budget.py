@@ -38,4 +38,4 @@ def test_summary_has_one_row_per_run_with_its_interval(tmp_path):
     (tmp_path / "train_gfvla.seconds").write_text("1050\n")
     table = train_budget.summary(tmp_path, ["gfvla"]).splitlines()
     assert len(table) == 3
-    assert table[2] == "| gfvla | 7500 | 17.5 min | 9/10 | 60 % to 98 % | 90 % | 100 % | 12 / 5.0 mm | 1 of 10 |"
+    assert table[2] == "| gfvla | 7500 | 17.5 min | 9/10 | 59.6 % to 98.2 % | 90 % | 100 % | 12 / 5.0 mm | 1 of 10 |"

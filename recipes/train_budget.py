@@ -2,7 +2,7 @@
 
     train_budget.py steps CALIBRATION_LOG MINUTES   # prints the step count that fits MINUTES of wall time
     train_budget.py summary WORKDIR RUN [RUN ...]   # prints the markdown table of the runs' evaluations
-    train_budget.py plot WORKDIR PNG RUN [RUN ...]  # success with its 95 % interval per run, against wall time
+    train_budget.py plot WORKDIR PNG RUN [RUN ...]  # success with its 95 % interval per run, with its budget
 
 `steps` reads the time stamps lerobot-train logs at steps 100 and 300 of a calibration run (log_freq 100) and
 scales: wall time per step as measured, data loading and logging included (lerobot-train's own updt_s + data_s
@@ -59,25 +59,29 @@ def summary(work: Path, runs: list[str]) -> str:
 
 
 def plot(work: Path, out: Path, runs: list[str]) -> None:
-    """Task success (points, 95 % Wilson intervals as bars) against each run's training wall time."""
+    """Task success per run (bars, 95 % Wilson intervals as whiskers), each labelled with its steps and wall time."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(7, 4), dpi=120)
+    rows = []
     for run in runs:
         result = json.loads((work / f"eval_{run}.json").read_text())
         minutes = int((work / f"train_{run}.seconds").read_text()) / 60
+        steps = (work / f"steps_{run}").read_text().strip()
+        rows.append((f"{run}\n{steps} steps, {minutes:.1f} min", result))
+    fig, ax = plt.subplots(figsize=(7, 0.6 * len(rows) + 1.2), dpi=120)
+    for i, (label, result) in enumerate(reversed(rows)):
         p, (lo, hi) = result["success_rate"], result["success_ci95"]
-        ax.errorbar([minutes], [100 * p], yerr=[[100 * (p - lo)], [100 * (hi - p)]], fmt="o", capsize=4,
-                    label=f"{run} ({round(100 * p)} %)")
-    ax.set_xlabel("training wall time on one CPU core (min)")
-    ax.set_ylabel(f"task success on {result['episodes']} held-out seeds (%)")
-    ax.set_ylim(-5, 105)
-    ax.grid(alpha=0.3)
-    ax.legend(loc="center left", fontsize=8)
-    ax.set_title(f"{result['task']}: same data, same budget")
+        ax.barh(i, 100 * p, color="tab:blue" if "gfvla" in label else "tab:gray", alpha=0.8)
+        ax.errorbar(100 * p, i, xerr=[[100 * (p - lo)], [100 * (hi - p)]], fmt="none", ecolor="black", capsize=4)
+        ax.text(min(100 * hi + 2, 101), i, f"{round(100 * p)} %", va="center", fontsize=8)
+    ax.set_yticks(range(len(rows)), [label for label, _ in reversed(rows)], fontsize=8)
+    ax.set_xlim(0, 110)
+    ax.set_xlabel(f"task success on {rows[0][1]['episodes']} held-out seeds (%), 95 % interval")
+    ax.set_title(f"{rows[0][1]['task']}: same data, same training time on one CPU core", fontsize=10)
+    ax.grid(axis="x", alpha=0.3)
     fig.tight_layout()
     fig.savefig(out)
 

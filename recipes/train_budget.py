@@ -44,7 +44,8 @@ def _pct(x: float | None, digits: int = 0) -> str:
 
 def summary(work: Path, runs: list[str]) -> str:
     rows = [
-        "| run | steps | training | TSR | 95 % interval | GSR | PSR | 6DPE position, mean / median | plans not parsed |",
+        "| run | steps | training | TSR | 95 % interval | GSR | PSR | 6DPE position, mean / median "
+        "| plans not parsed |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     for run in runs:

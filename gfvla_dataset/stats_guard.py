@@ -18,8 +18,9 @@ arrays or tensors); nothing here reads or writes a file.
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Mapping
 from dataclasses import asdict, dataclass
-from typing import Any, Iterable, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -74,8 +75,12 @@ def _like(original, values: np.ndarray):
     return values.tolist()
 
 
-def tiny_spread(stats: Mapping[str, Mapping[str, Any]], features: Mapping[str, Any] | None = None,
-                keys: Iterable[str] = GUARDED_INPUTS, below: float = RESOLUTION) -> list[GuardedComponent]:
+def tiny_spread(
+    stats: Mapping[str, Mapping[str, Any]],
+    features: Mapping[str, Any] | None = None,
+    keys: Iterable[str] = GUARDED_INPUTS,
+    below: float = RESOLUTION,
+) -> list[GuardedComponent]:
     """The input components whose std is below `below` (default: the physical resolution), named from
     `features` (info.json's) where it names them."""
     found = []
@@ -84,13 +89,18 @@ def tiny_spread(stats: Mapping[str, Mapping[str, Any]], features: Mapping[str, A
             continue
         std = _array(stats[key]["std"]).reshape(-1)
         names = component_names((features or {}).get(key), std.size)
-        found += [GuardedComponent(key, i, names[i], float(std[i]), below) for i in np.flatnonzero(std < below)]
+        found += [
+            GuardedComponent(key, i, names[i], float(std[i]), below) for i in np.flatnonzero(std < below)
+        ]
     return found
 
 
-def guard_stats(stats: Mapping[str, Mapping[str, Any]], floor: float = DEFAULT_FLOOR,
-                keys: Iterable[str] = GUARDED_INPUTS, features: Mapping[str, Any] | None = None
-                ) -> tuple[dict[str, dict[str, Any]], list[GuardedComponent]]:
+def guard_stats(
+    stats: Mapping[str, Mapping[str, Any]],
+    floor: float = DEFAULT_FLOOR,
+    keys: Iterable[str] = GUARDED_INPUTS,
+    features: Mapping[str, Any] | None = None,
+) -> tuple[dict[str, dict[str, Any]], list[GuardedComponent]]:
     """A copy of `stats` in which every component of `keys` has a scale of at least `floor`: std raised to the
     floor, and each (low, high) pair (min/max, q01/q99, q10/q90) widened around its middle to at least 2 x floor.
     Returns the new statistics (same containers and dtypes) and the components whose std was raised. Features not
@@ -108,8 +118,10 @@ def guard_stats(stats: Mapping[str, Mapping[str, Any]], floor: float = DEFAULT_F
             low = std < floor
             if low.any():
                 names = component_names((features or {}).get(key), std.size)
-                raised += [GuardedComponent(key, int(i), names[int(i)], float(std.reshape(-1)[i]), floor)
-                           for i in np.flatnonzero(low.reshape(-1))]
+                raised += [
+                    GuardedComponent(key, int(i), names[int(i)], float(std.reshape(-1)[i]), floor)
+                    for i in np.flatnonzero(low.reshape(-1))
+                ]
                 entry["std"] = _like(entry["std"], np.where(low, floor, std))
         for lo_name, hi_name in RANGE_PAIRS:
             if lo_name in entry and hi_name in entry:

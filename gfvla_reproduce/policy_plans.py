@@ -101,7 +101,8 @@ def generate_plans(checkpoint: Path, dataset: Path, episodes: list[int]) -> tupl
     )
     data = LeRobotDataset(REPO_ID, root=dataset, video_backend="pyav")
     # Every failure is in the results and the tables; the policy's per-plan warning would repeat them on the console.
-    logging.getLogger("lerobot_policy_gfvla.plan_targets").setLevel(logging.ERROR)
+    plan_log = logging.getLogger("lerobot_policy_gfvla.plan_targets")
+    level = plan_log.level
     items = [data[int(data.meta.episodes[ep]["dataset_from_index"])] for ep in episodes]
     # One batch of every episode's first frame, collated as lerobot-train does (greedy decoding of a batch
     # costs about what one sample costs on this model size).
@@ -109,8 +110,12 @@ def generate_plans(checkpoint: Path, dataset: Path, episodes: list[int]) -> tupl
         k: torch.stack([it[k] for it in items]) for k, v in items[0].items() if isinstance(v, torch.Tensor)
     }
     batch["task"] = [it["task"] for it in items]
-    with torch.no_grad():
-        texts = dict(zip(episodes, policy.generate_plan_texts(pre(batch))))
+    plan_log.setLevel(logging.ERROR)
+    try:
+        with torch.no_grad():
+            texts = dict(zip(episodes, policy.generate_plan_texts(pre(batch))))
+    finally:
+        plan_log.setLevel(level)  # a library's logger: the caller's setting again
     return texts, policy.plan_info
 
 

@@ -31,12 +31,21 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         "least --floor, and links to DATA's data/ and videos/. Train any LeRobot policy with "
         "--dataset.root=VIEW. DATA is not changed.",
     )
-    p.add_argument("dataset", type=Path, help="a LeRobot dataset folder (holds meta/info.json and meta/stats.json)")
+    p.add_argument(
+        "dataset", type=Path, help="a LeRobot dataset folder (holds meta/info.json and meta/stats.json)"
+    )
     p.add_argument("--out", type=Path, required=True, help="the view to write (must not exist)")
-    p.add_argument("--floor", type=float, default=DEFAULT_FLOOR,
-                   help=f"smallest std kept, in the feature's units (default {DEFAULT_FLOOR}: 1 cm, 10 mrad)")
-    p.add_argument("--features", default=",".join(GUARDED_INPUTS),
-                   help="comma-separated features to guard (default: %(default)s)")
+    p.add_argument(
+        "--floor",
+        type=float,
+        default=DEFAULT_FLOOR,
+        help=f"smallest std kept, in the feature's units (default {DEFAULT_FLOOR}: 1 cm, 10 mrad)",
+    )
+    p.add_argument(
+        "--features",
+        default=",".join(GUARDED_INPUTS),
+        help="comma-separated features to guard (default: %(default)s)",
+    )
     p.set_defaults(func=run)
 
 
@@ -46,8 +55,10 @@ def _read_json(path: Path, what: str) -> dict:
     try:
         return json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as exc:
-        raise GfvlaError(f"{path}: cannot be read ({exc}); recompute it with lerobot-edit-dataset "
-                         "--operation.type recompute_stats") from None
+        raise GfvlaError(
+            f"{path}: cannot be read ({exc}); recompute it with lerobot-edit-dataset "
+            "--operation.type recompute_stats"
+        ) from None
 
 
 def write_view(dataset: Path, out: Path, floor: float, features: list[str]) -> list:
@@ -61,8 +72,10 @@ def write_view(dataset: Path, out: Path, floor: float, features: list[str]) -> l
         raise GfvlaError(f"--floor {floor}: must be positive (it is the smallest std a policy divides by)")
     unknown = [f for f in features if f not in info.get("features", {})]
     if unknown:
-        raise GfvlaError(f"--features {','.join(unknown)}: not in {dataset}/meta/info.json; choose among "
-                         f"{sorted(k for k in stats)}")
+        raise GfvlaError(
+            f"--features {','.join(unknown)}: not in {dataset}/meta/info.json; choose among "
+            f"{sorted(k for k in stats)}"
+        )
     if out.exists() or out.is_symlink():
         raise GfvlaError(f"{out}: exists; choose a new folder for the view")
     if not out.parent.is_dir():
@@ -78,14 +91,24 @@ def write_view(dataset: Path, out: Path, floor: float, features: list[str]) -> l
             elif entry.is_dir():
                 os.symlink(entry, partial / entry.name, target_is_directory=True)
         (partial / "meta" / "stats.json").write_text(json.dumps(guarded, indent=4))
-        (partial / "meta" / GUARD_FILE).write_text(json.dumps({
-            "source": str(dataset), "floor": floor, "features": features,
-            "raised": [c.to_dict() for c in raised]}, indent=2))
+        (partial / "meta" / GUARD_FILE).write_text(
+            json.dumps(
+                {
+                    "source": str(dataset),
+                    "floor": floor,
+                    "features": features,
+                    "raised": [c.to_dict() for c in raised],
+                },
+                indent=2,
+            )
+        )
         partial.rename(out)
     except OSError as exc:
         shutil.rmtree(partial, ignore_errors=True)
-        raise GfvlaError(f"{out}: the view could not be written ({exc.strerror or exc}); nothing was left "
-                         "behind, DATA is unchanged") from None
+        raise GfvlaError(
+            f"{out}: the view could not be written ({exc.strerror or exc}); nothing was left "
+            "behind, DATA is unchanged"
+        ) from None
     except BaseException:
         shutil.rmtree(partial, ignore_errors=True)
         raise
@@ -95,8 +118,10 @@ def write_view(dataset: Path, out: Path, floor: float, features: list[str]) -> l
 def run(args: argparse.Namespace) -> int:
     features = [f.strip() for f in args.features.split(",") if f.strip()]
     raised = write_view(args.dataset, args.out, args.floor, features)
-    print(f"{args.out}: a view of {args.dataset} with the scale of {len(raised)} input component(s) raised to "
-          f"{args.floor:g}")
+    print(
+        f"{args.out}: a view of {args.dataset} with the scale of {len(raised)} input component(s) raised to "
+        f"{args.floor:g}"
+    )
     for c in raised:
         print(f"  {c.feature} {c.name}: std {c.std:.3g} -> {c.floor:g}")
     print(f"train on it with --dataset.root={args.out} (the dataset's own files are linked, not copied)")

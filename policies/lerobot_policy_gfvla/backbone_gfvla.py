@@ -27,22 +27,33 @@ def _load_pretrained(name: str):
 
     try:
         return AutoModelForCausalLM.from_pretrained(name)
-    except (OSError, ValueError, EnvironmentError) as exc:
+    except (OSError, ValueError) as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        raise GfvlaPolicyError(f"--policy.backbone={name!r} cannot be loaded ({first}); pass a local folder with "
-                               "its config.json and weights (offline: HF_HUB_OFFLINE=1 needs it cached), or leave "
-                               "--policy.backbone unset for the in-code backbone") from None
+        raise GfvlaPolicyError(
+            f"--policy.backbone={name!r} cannot be loaded ({first}); pass a local folder with "
+            "its config.json and weights (offline: HF_HUB_OFFLINE=1 needs it cached), or leave "
+            "--policy.backbone unset for the in-code backbone"
+        ) from None
 
 
 def _in_code(config: GfvlaConfig):
     from transformers import LlamaConfig, LlamaForCausalLM
 
-    return LlamaForCausalLM(LlamaConfig(
-        vocab_size=byte_tokens.VOCAB_SIZE, hidden_size=config.hidden_size,
-        intermediate_size=config.intermediate_size, num_hidden_layers=config.num_hidden_layers,
-        num_attention_heads=config.num_attention_heads, num_key_value_heads=config.num_attention_heads,
-        max_position_embeddings=4096, tie_word_embeddings=False, pad_token_id=byte_tokens.PAD_ID,
-        bos_token_id=byte_tokens.PLAN_START_ID, eos_token_id=byte_tokens.EOS_ID))
+    return LlamaForCausalLM(
+        LlamaConfig(
+            vocab_size=byte_tokens.VOCAB_SIZE,
+            hidden_size=config.hidden_size,
+            intermediate_size=config.intermediate_size,
+            num_hidden_layers=config.num_hidden_layers,
+            num_attention_heads=config.num_attention_heads,
+            num_key_value_heads=config.num_attention_heads,
+            max_position_embeddings=4096,
+            tie_word_embeddings=False,
+            pad_token_id=byte_tokens.PAD_ID,
+            bos_token_id=byte_tokens.PLAN_START_ID,
+            eos_token_id=byte_tokens.EOS_ID,
+        )
+    )
 
 
 class Backbone(nn.Module):
@@ -55,15 +66,22 @@ class Backbone(nn.Module):
         lm = _in_code(config) if config.backbone is None else _load_pretrained(config.backbone)
         vocab = lm.get_input_embeddings().num_embeddings
         if vocab < byte_tokens.VOCAB_SIZE:
-            raise GfvlaPolicyError(f"--policy.backbone={config.backbone!r} has a vocabulary of {vocab} tokens; the "
-                                   f"byte tokenizer needs at least {byte_tokens.VOCAB_SIZE}")
+            raise GfvlaPolicyError(
+                f"--policy.backbone={config.backbone!r} has a vocabulary of {vocab} tokens; the "
+                f"byte tokenizer needs at least {byte_tokens.VOCAB_SIZE}"
+            )
         self.hidden_size = int(lm.config.hidden_size)
         self.trains_base = config.trains_backbone
         names = adapter_names(config)
 
         def lora():
-            return LoraConfig(r=config.lora_r, lora_alpha=config.lora_alpha, lora_dropout=config.lora_dropout,
-                              target_modules=list(config.lora_target_modules), bias="none")
+            return LoraConfig(
+                r=config.lora_r,
+                lora_alpha=config.lora_alpha,
+                lora_dropout=config.lora_dropout,
+                target_modules=list(config.lora_target_modules),
+                bias="none",
+            )
 
         self.lm = get_peft_model(lm, lora(), adapter_name=names[0])
         for name in names[1:]:
@@ -93,12 +111,23 @@ class Backbone(nn.Module):
     def logits(self, hidden: torch.Tensor) -> torch.Tensor:
         return self.lm.base_model.model.get_output_embeddings()(hidden)
 
-    def hidden(self, embeds: torch.Tensor, mask: torch.Tensor, position_ids: torch.Tensor | None = None,
-               past_key_values=None, use_cache: bool = False):
+    def hidden(
+        self,
+        embeds: torch.Tensor,
+        mask: torch.Tensor,
+        position_ids: torch.Tensor | None = None,
+        past_key_values=None,
+        use_cache: bool = False,
+    ):
         """Last hidden states (and the cache) of the decoder for `embeds` with a key mask (True = attend). Masked
         tokens may sit anywhere; positions count only unmasked tokens so padding does not shift them."""
         if position_ids is None:
             position_ids = (mask.long().cumsum(-1) - 1).clamp(min=0)
-        out = self.decoder(inputs_embeds=embeds, attention_mask=mask.long(), position_ids=position_ids,
-                           past_key_values=past_key_values, use_cache=use_cache)
+        out = self.decoder(
+            inputs_embeds=embeds,
+            attention_mask=mask.long(),
+            position_ids=position_ids,
+            past_key_values=past_key_values,
+            use_cache=use_cache,
+        )
         return out.last_hidden_state, out.past_key_values

@@ -38,6 +38,6 @@ def pad_right(seqs: list[list[int]], length: int | None = None) -> tuple[torch.T
     ids = torch.full((len(seqs), n), PAD_ID, dtype=torch.long)
     mask = torch.zeros((len(seqs), n), dtype=torch.bool)
     for i, s in enumerate(seqs):
-        ids[i, :len(s)] = torch.tensor(s[:n], dtype=torch.long)
-        mask[i, :len(s)] = True
+        ids[i, : len(s)] = torch.tensor(s[:n], dtype=torch.long)
+        mask[i, : len(s)] = True
     return ids, mask

@@ -26,8 +26,10 @@ WORD_NODES = {v: k for k, v in NODE_WORDS.items()}
 SIDE_WORDS = {"left": "L", "right": "R"}
 WORD_SIDES = {v: k for k, v in SIDE_WORDS.items()}
 _NAME = r"[A-Za-z0-9_.\-]+"
-_PLACE = re.compile(rf"^(?P<obj>{_NAME})(?:>(?P<target>{_NAME}))?@(?P<pose>[^~]+)"
-                    rf"(?:~(?P<to>{_NAME}):(?P<offset>[^:]+):(?P<ref_yaw>[^:]+))?$")
+_PLACE = re.compile(
+    rf"^(?P<obj>{_NAME})(?:>(?P<target>{_NAME}))?@(?P<pose>[^~]+)"
+    rf"(?:~(?P<to>{_NAME}):(?P<offset>[^:]+):(?P<ref_yaw>[^:]+))?$"
+)
 
 
 def _num(v: float) -> str:
@@ -64,7 +66,9 @@ def to_compact(plan: dict) -> str:
             text += "@" + ",".join(_num(x) for x in v["pose"])
             rel = v.get("relative")
             if rel:
-                text += f"~{rel['to']}:" + ",".join(_num(x) for x in rel["offset"]) + f":{_num(rel['ref_yaw'])}"
+                text += (
+                    f"~{rel['to']}:" + ",".join(_num(x) for x in rel["offset"]) + f":{_num(rel['ref_yaw'])}"
+                )
             parts.append(f"{letter}:{text}")
         steps.append(" ".join(parts))
     return ";".join(steps)
@@ -94,11 +98,16 @@ def to_plan_dict(text: str, where: str = "compact plan") -> dict:
                 continue
             m = _PLACE.match(value)
             if m is None:
-                raise GfvlaError(f"{w}: place part {value!r} is not object[>target]@x,y,z,roll,pitch,yaw[~...]")
+                raise GfvlaError(
+                    f"{w}: place part {value!r} is not object[>target]@x,y,z,roll,pitch,yaw[~...]"
+                )
             place = {"object": m["obj"], "target": m["target"], "pose": _nums(m["pose"], 6, f"{w} pose")}
             if m["to"]:
-                place["relative"] = {"to": m["to"], "offset": _nums(m["offset"], 4, f"{w} offset"),
-                                     "ref_yaw": _nums(m["ref_yaw"], 1, f"{w} ref_yaw")[0]}
+                place["relative"] = {
+                    "to": m["to"],
+                    "offset": _nums(m["offset"], 4, f"{w} offset"),
+                    "ref_yaw": _nums(m["ref_yaw"], 1, f"{w} ref_yaw")[0],
+                }
             param[side] = place
         if param["left"] is None and param["right"] is None:
             raise GfvlaError(f"{w}: no hand part")

@@ -63,12 +63,14 @@ class GfvlaConfig(PreTrainedConfig):
     control_fps: int = 5
     action_stride: int = 1
 
-    normalization_mapping: dict[str, NormalizationMode] = field(default_factory=lambda: {
-        "VISUAL": NormalizationMode.IDENTITY,
-        "STATE": NormalizationMode.MEAN_STD,
-        "ENV": NormalizationMode.MEAN_STD,
-        "ACTION": NormalizationMode.MEAN_STD,
-    })
+    normalization_mapping: dict[str, NormalizationMode] = field(
+        default_factory=lambda: {
+            "VISUAL": NormalizationMode.IDENTITY,
+            "STATE": NormalizationMode.MEAN_STD,
+            "ENV": NormalizationMode.MEAN_STD,
+            "ACTION": NormalizationMode.MEAN_STD,
+        }
+    )
 
     # Backbone.
     backbone: str | None = None
@@ -124,33 +126,63 @@ class GfvlaConfig(PreTrainedConfig):
     def __post_init__(self):
         super().__post_init__()
         if self.n_obs_steps != 1:
-            raise GfvlaPolicyError(f"--policy.n_obs_steps={self.n_obs_steps}: GF-VLA uses the current observation "
-                                   "only; set it to 1")
+            raise GfvlaPolicyError(
+                f"--policy.n_obs_steps={self.n_obs_steps}: GF-VLA uses the current observation "
+                "only; set it to 1"
+            )
         if not 1 <= self.n_action_steps <= self.chunk_size:
-            raise GfvlaPolicyError(f"--policy.n_action_steps={self.n_action_steps} must be between 1 and "
-                                   f"--policy.chunk_size={self.chunk_size}")
+            raise GfvlaPolicyError(
+                f"--policy.n_action_steps={self.n_action_steps} must be between 1 and "
+                f"--policy.chunk_size={self.chunk_size}"
+            )
         if self.scheduler_warmup_steps < 0:
-            raise GfvlaPolicyError(f"--policy.scheduler_warmup_steps={self.scheduler_warmup_steps}: must be 0 or more")
+            raise GfvlaPolicyError(
+                f"--policy.scheduler_warmup_steps={self.scheduler_warmup_steps}: must be 0 or more"
+            )
         if not 0.0 < self.scheduler_anneal_fraction <= 1.0:
-            raise GfvlaPolicyError(f"--policy.scheduler_anneal_fraction={self.scheduler_anneal_fraction}: must be in "
-                                   "(0, 1], the part of the run over which the learning rate anneals to zero")
-        for name in ("control_fps", "action_stride", "hidden_size", "num_hidden_layers", "num_attention_heads",
-                     "intermediate_size", "lora_r", "max_instruction_len", "max_plan_len", "image_height",
-                     "image_width", "image_token_rows", "image_token_cols"):
+            raise GfvlaPolicyError(
+                f"--policy.scheduler_anneal_fraction={self.scheduler_anneal_fraction}: must be in "
+                "(0, 1], the part of the run over which the learning rate anneals to zero"
+            )
+        for name in (
+            "control_fps",
+            "action_stride",
+            "hidden_size",
+            "num_hidden_layers",
+            "num_attention_heads",
+            "intermediate_size",
+            "lora_r",
+            "max_instruction_len",
+            "max_plan_len",
+            "image_height",
+            "image_width",
+            "image_token_rows",
+            "image_token_cols",
+        ):
             if getattr(self, name) < 1:
                 raise GfvlaPolicyError(f"--policy.{name}={getattr(self, name)}: must be a positive integer")
         if self.hidden_size % self.num_attention_heads:
-            raise GfvlaPolicyError(f"--policy.hidden_size={self.hidden_size} is not divisible by "
-                                   f"--policy.num_attention_heads={self.num_attention_heads}; pick sizes that divide")
+            raise GfvlaPolicyError(
+                f"--policy.hidden_size={self.hidden_size} is not divisible by "
+                f"--policy.num_attention_heads={self.num_attention_heads}; pick sizes that divide"
+            )
         if self.head_schedule not in HEAD_SCHEDULES:
-            raise GfvlaPolicyError(f"--policy.head_schedule={self.head_schedule!r}: use one of {list(HEAD_SCHEDULES)}")
+            raise GfvlaPolicyError(
+                f"--policy.head_schedule={self.head_schedule!r}: use one of {list(HEAD_SCHEDULES)}"
+            )
         if self.plan_every < 2:
-            raise GfvlaPolicyError(f"--policy.plan_every={self.plan_every}: must be 2 or more (the plan head on one "
-                                   "step in plan_every); --policy.head_schedule=joint trains both every step")
+            raise GfvlaPolicyError(
+                f"--policy.plan_every={self.plan_every}: must be 2 or more (the plan head on one "
+                "step in plan_every); --policy.head_schedule=joint trains both every step"
+            )
         if not self.input_std_floor >= 0:
-            raise GfvlaPolicyError(f"--policy.input_std_floor={self.input_std_floor}: must be 0 (off) or positive")
+            raise GfvlaPolicyError(
+                f"--policy.input_std_floor={self.input_std_floor}: must be 0 (off) or positive"
+            )
         if self.plan_fields not in PLAN_FIELDS:
-            raise GfvlaPolicyError(f"--policy.plan_fields={self.plan_fields!r}: use one of {list(PLAN_FIELDS)}")
+            raise GfvlaPolicyError(
+                f"--policy.plan_fields={self.plan_fields!r}: use one of {list(PLAN_FIELDS)}"
+            )
 
     @property
     def trains_backbone(self) -> bool:
@@ -166,8 +198,10 @@ class GfvlaConfig(PreTrainedConfig):
 
     def validate_features(self) -> None:
         if OBS_STATE not in self.input_features:
-            raise GfvlaPolicyError(f"GF-VLA needs {OBS_STATE} among the inputs; the dataset or env provides "
-                                   f"{sorted(self.input_features)}")
+            raise GfvlaPolicyError(
+                f"GF-VLA needs {OBS_STATE} among the inputs; the dataset or env provides "
+                f"{sorted(self.input_features)}"
+            )
         if self.input_features[OBS_STATE].shape[0] < 1:
             raise GfvlaPolicyError(f"{OBS_STATE} has shape {self.input_features[OBS_STATE].shape}")
         if ACTION not in self.output_features:
@@ -177,23 +211,31 @@ class GfvlaConfig(PreTrainedConfig):
             self.scene_graph_dim = int(graph.shape[0])
             entities_from_encoding_size(self.scene_graph_dim)  # refuses a length that is not 8N + 4N^2
         if self.use_graph and not self.scene_graph_dim:
-            raise GfvlaPolicyError(f"--policy.use_graph=true needs {SCENE_GRAPH_KEY} (a dataset converted by gfvla "
-                                   "has it); convert with gfvla or pass --policy.use_graph=false")
+            raise GfvlaPolicyError(
+                f"--policy.use_graph=true needs {SCENE_GRAPH_KEY} (a dataset converted by gfvla "
+                "has it); convert with gfvla or pass --policy.use_graph=false"
+            )
         for key, ft in self.image_features.items():
             if len(ft.shape) != 3 or ft.shape[0] != 3:
-                raise GfvlaPolicyError(f"{key}: expected a 3-channel image (C, H, W), got shape {tuple(ft.shape)}")
+                raise GfvlaPolicyError(
+                    f"{key}: expected a 3-channel image (C, H, W), got shape {tuple(ft.shape)}"
+                )
 
     def env_state_dim(self) -> int:
         ft: PolicyFeature | None = self.input_features.get(OBS_ENV_STATE)
         return 0 if ft is None or ft.type is not FeatureType.ENV else int(ft.shape[0])
 
     def get_optimizer_preset(self) -> AdamWConfig:
-        return AdamWConfig(lr=self.optimizer_lr, weight_decay=self.optimizer_weight_decay,
-                           grad_clip_norm=self.optimizer_grad_clip_norm)
+        return AdamWConfig(
+            lr=self.optimizer_lr,
+            weight_decay=self.optimizer_weight_decay,
+            grad_clip_norm=self.optimizer_grad_clip_norm,
+        )
 
     def get_scheduler_preset(self) -> HoldThenAnnealSchedulerConfig:
-        return HoldThenAnnealSchedulerConfig(num_warmup_steps=self.scheduler_warmup_steps,
-                                             anneal_fraction=self.scheduler_anneal_fraction)
+        return HoldThenAnnealSchedulerConfig(
+            num_warmup_steps=self.scheduler_warmup_steps, anneal_fraction=self.scheduler_anneal_fraction
+        )
 
     @property
     def observation_delta_indices(self) -> None:

@@ -12,9 +12,12 @@ class ImageStem(nn.Module):
         super().__init__()
         self.size = (height, width)
         self.convs = nn.Sequential(
-            nn.Conv2d(3, 32, 4, stride=4), nn.GELU(),  # 4x4 patches first: most of the cost is at full size
-            nn.Conv2d(32, 64, 3, stride=2, padding=1), nn.GELU(),
-            nn.Conv2d(64, 128, 3, stride=2, padding=1), nn.GELU(),
+            nn.Conv2d(3, 32, 4, stride=4),
+            nn.GELU(),  # 4x4 patches first: most of the cost is at full size
+            nn.Conv2d(32, 64, 3, stride=2, padding=1),
+            nn.GELU(),
+            nn.Conv2d(64, 128, 3, stride=2, padding=1),
+            nn.GELU(),
         )
         self.pool = nn.AdaptiveAvgPool2d((rows, cols))
         self.proj = nn.Linear(128, hidden_size)

@@ -17,10 +17,15 @@ from collections import deque
 
 import torch
 import torch.nn.functional as F
-from torch import Tensor, nn
-
 from lerobot.policies.pretrained import PreTrainedPolicy
-from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_LANGUAGE_ATTENTION_MASK, OBS_LANGUAGE_TOKENS, OBS_STATE
+from lerobot.utils.constants import (
+    ACTION,
+    OBS_ENV_STATE,
+    OBS_LANGUAGE_ATTENTION_MASK,
+    OBS_LANGUAGE_TOKENS,
+    OBS_STATE,
+)
+from torch import Tensor, nn
 
 from lerobot_policy_gfvla import byte_tokens
 from lerobot_policy_gfvla.backbone_gfvla import ACTION_ADAPTER, PLAN_ADAPTER, SHARED_ADAPTER, Backbone
@@ -30,9 +35,11 @@ from lerobot_policy_gfvla.graph_tokens import SCENE_GRAPH_KEY, GraphTokenizer
 from lerobot_policy_gfvla.image_stem import ImageStem
 from lerobot_policy_gfvla.plan_targets import PLAN_COLUMN, PlanParseStats, read_episode_plans
 
-PEFT_REFUSAL = ("--peft.* is not supported with --policy.type=gfvla: GF-VLA's heads carry their own LoRA adapters "
-                "(plan, action); drop the --peft options and size them with --policy.lora_r / "
-                "--policy.lora_target_modules")
+PEFT_REFUSAL = (
+    "--peft.* is not supported with --policy.type=gfvla: GF-VLA's heads carry their own LoRA adapters "
+    "(plan, action); drop the --peft options and size them with --policy.lora_r / "
+    "--policy.lora_target_modules"
+)
 
 
 class GfvlaPolicy(PreTrainedPolicy):
@@ -50,7 +57,8 @@ class GfvlaPolicy(PreTrainedPolicy):
                     f"the dataset is {dataset_meta.fps} fps but --policy.control_fps={config.control_fps} x "
                     f"--policy.action_stride={config.action_stride} = {expected}; for 30 fps data pass "
                     f"--policy.action_stride={max(1, round(dataset_meta.fps / config.control_fps))}, or convert "
-                    f"at the control rate with --fps {config.control_fps}")
+                    f"at the control rate with --fps {config.control_fps}"
+                )
         self.backbone = Backbone(config)
         h = self.backbone.hidden_size
         self.state_proj = nn.Linear(config.input_features[OBS_STATE].shape[0], h)
@@ -58,8 +66,13 @@ class GfvlaPolicy(PreTrainedPolicy):
         self.env_state_proj = nn.Linear(env_dim, h) if env_dim else None
         self.graph = GraphTokenizer(config.graph_num_entities, h) if config.use_graph else None
         self.cameras = sorted(config.image_features)
-        self.image_stem = (ImageStem(h, config.image_height, config.image_width, config.image_token_rows,
-                                     config.image_token_cols) if self.cameras else None)
+        self.image_stem = (
+            ImageStem(
+                h, config.image_height, config.image_width, config.image_token_rows, config.image_token_cols
+            )
+            if self.cameras
+            else None
+        )
         self.camera_embed = nn.Parameter(torch.zeros(len(self.cameras), h)) if self.cameras else None
         self.action_queries = nn.Parameter(torch.randn(config.chunk_size, h) * 0.02)
         self.action_out = nn.Linear(h, config.output_features[ACTION].shape[0])
@@ -118,11 +131,14 @@ class GfvlaPolicy(PreTrainedPolicy):
             losses["action"] = self._action_loss(hidden, batch)
         else:
             if "plan" in heads:
-                hidden = self._run(self._adapter(PLAN_ADAPTER), ctx, ctx_mask, plan_ids, plan_mask, with_queries=False)
+                hidden = self._run(
+                    self._adapter(PLAN_ADAPTER), ctx, ctx_mask, plan_ids, plan_mask, with_queries=False
+                )
                 losses["plan"] = self._plan_loss(hidden, ctx.shape[1], plan_ids, plan_mask)
             if "action" in heads:
-                hidden = self._run(self._adapter(ACTION_ADAPTER), ctx, ctx_mask, plan_ids, plan_mask,
-                                   with_queries=True)
+                hidden = self._run(
+                    self._adapter(ACTION_ADAPTER), ctx, ctx_mask, plan_ids, plan_mask, with_queries=True
+                )
                 losses["action"] = self._action_loss(hidden, batch)
         loss = sum(losses.values())
         out = {f"{k}_loss": float(v.detach()) for k, v in losses.items()}
@@ -138,13 +154,15 @@ class GfvlaPolicy(PreTrainedPolicy):
             if self._episode_plan is None or self._episode_plan[0].shape[0] != ctx.shape[0]:
                 self._episode_plan = self.generate_plan(ctx, ctx_mask)
             plan_ids, plan_mask = self._episode_plan
-        hidden = self._run(self._adapter(ACTION_ADAPTER), ctx, ctx_mask, plan_ids, plan_mask, with_queries=True)
-        return self.action_out(hidden[:, -self.config.chunk_size:])
+        hidden = self._run(
+            self._adapter(ACTION_ADAPTER), ctx, ctx_mask, plan_ids, plan_mask, with_queries=True
+        )
+        return self.action_out(hidden[:, -self.config.chunk_size :])
 
     @torch.no_grad()
     def select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
         if not self._action_queue:
-            chunk = self.predict_action_chunk(batch)[:, :self.config.n_action_steps]
+            chunk = self.predict_action_chunk(batch)[:, : self.config.n_action_steps]
             self._action_queue.extend(chunk.transpose(0, 1))
         return self._action_queue.popleft()
 
@@ -156,8 +174,10 @@ class GfvlaPolicy(PreTrainedPolicy):
         """The plan text the LLM head generates for each sample of a preprocessed batch, without the action head
         (what planning is scored on). Each text is parsed and counted in `plan_info`, as in a rollout."""
         if not self.config.use_cot:
-            raise GfvlaPolicyError("this policy was trained with --policy.use_cot=false: it has no plan head, so "
-                                   "there is no plan to generate")
+            raise GfvlaPolicyError(
+                "this policy was trained with --policy.use_cot=false: it has no plan head, so "
+                "there is no plan to generate"
+            )
         ctx, ctx_mask = self._context(batch)
         self.generate_plan(ctx, ctx_mask)
         return list(self.last_generated_plans)
@@ -171,8 +191,9 @@ class GfvlaPolicy(PreTrainedPolicy):
         start = torch.full((b, 1), byte_tokens.PLAN_START_ID, dtype=torch.long, device=dev)
         mask = torch.cat([ctx_mask, torch.ones((b, 1), dtype=torch.bool, device=dev)], dim=1)
         positions = (mask.long().cumsum(-1) - 1).clamp(min=0)
-        hidden, cache = self.backbone.hidden(torch.cat([ctx, self.backbone.embed(start)], dim=1), mask, positions,
-                                             use_cache=True)
+        hidden, cache = self.backbone.hidden(
+            torch.cat([ctx, self.backbone.embed(start)], dim=1), mask, positions, use_cache=True
+        )
         next_pos = positions[:, -1:] + 1
         done = torch.zeros(b, dtype=torch.bool, device=dev)
         generated: list[Tensor] = []
@@ -185,13 +206,14 @@ class GfvlaPolicy(PreTrainedPolicy):
             if bool(done.all()):
                 break
             mask = torch.cat([mask, fed[:, None]], dim=1)
-            hidden, cache = self.backbone.hidden(self.backbone.embed(tok[:, None]), mask, next_pos,
-                                                 past_key_values=cache, use_cache=True)
+            hidden, cache = self.backbone.hidden(
+                self.backbone.embed(tok[:, None]), mask, next_pos, past_key_values=cache, use_cache=True
+            )
             next_pos = next_pos + fed[:, None].long()
         ids = torch.stack(generated, dim=1).tolist()
         segments, texts = [], []
         for row in ids:
-            body = row[:row.index(byte_tokens.EOS_ID)] if byte_tokens.EOS_ID in row else row
+            body = row[: row.index(byte_tokens.EOS_ID)] if byte_tokens.EOS_ID in row else row
             texts.append(byte_tokens.decode(body))
             self.plan_stats.record(texts[-1])
             segments.append([byte_tokens.PLAN_START_ID, *body, byte_tokens.EOS_ID])
@@ -216,8 +238,10 @@ class GfvlaPolicy(PreTrainedPolicy):
             masks.append(torch.ones((b, 1), dtype=torch.bool, device=dev))
         if self.graph is not None:
             if SCENE_GRAPH_KEY not in batch:
-                raise GfvlaPolicyError(f"the observation has no {SCENE_GRAPH_KEY}, which this policy was trained "
-                                       "with; use an env that provides it, or train with --policy.use_graph=false")
+                raise GfvlaPolicyError(
+                    f"the observation has no {SCENE_GRAPH_KEY}, which this policy was trained "
+                    "with; use an env that provides it, or train with --policy.use_graph=false"
+                )
             tokens, mask = self.graph(batch[SCENE_GRAPH_KEY])
             parts.append(tokens)
             masks.append(mask)
@@ -226,35 +250,52 @@ class GfvlaPolicy(PreTrainedPolicy):
             parts.append(tokens)
             masks.append(torch.ones(tokens.shape[:2], dtype=torch.bool, device=dev))
         if OBS_LANGUAGE_TOKENS not in batch:
-            raise GfvlaPolicyError(f"the batch has no {OBS_LANGUAGE_TOKENS}: run it through the policy's "
-                                   "preprocessor (make_gfvla_pre_post_processors), which tokenizes the task")
+            raise GfvlaPolicyError(
+                f"the batch has no {OBS_LANGUAGE_TOKENS}: run it through the policy's "
+                "preprocessor (make_gfvla_pre_post_processors), which tokenizes the task"
+            )
         parts.append(self.backbone.embed(batch[OBS_LANGUAGE_TOKENS].long()))
         masks.append(batch[OBS_LANGUAGE_ATTENTION_MASK].bool())
         return torch.cat(parts, dim=1), torch.cat(masks, dim=1)
 
     @staticmethod
     def _plan_ids(plans: dict[int, str]) -> dict[int, list[int]]:
-        return {ep: [byte_tokens.PLAN_START_ID, *byte_tokens.encode(text), byte_tokens.EOS_ID]
-                for ep, text in plans.items()}
+        return {
+            ep: [byte_tokens.PLAN_START_ID, *byte_tokens.encode(text), byte_tokens.EOS_ID]
+            for ep, text in plans.items()
+        }
 
     def _plan_targets(self, batch: dict[str, Tensor], device) -> tuple[Tensor, Tensor]:
         if not self.plans:
-            raise GfvlaPolicyError("no plan targets: the policy was built without the training dataset's metadata "
-                                   "(make_policy passes it); or pass --policy.use_cot=false")
+            raise GfvlaPolicyError(
+                "no plan targets: the policy was built without the training dataset's metadata "
+                "(make_policy passes it); or pass --policy.use_cot=false"
+            )
         episodes = batch["episode_index"].reshape(-1).tolist()
         missing = sorted({int(e) for e in episodes if int(e) not in self.plans})
         if missing:
-            raise GfvlaPolicyError(f"episodes {missing[:5]} have no plan in the dataset's {PLAN_COLUMN} column; "
-                                   "reconvert them with gfvla, or pass --policy.use_cot=false")
+            raise GfvlaPolicyError(
+                f"episodes {missing[:5]} have no plan in the dataset's {PLAN_COLUMN} column; "
+                "reconvert them with gfvla, or pass --policy.use_cot=false"
+            )
         longest = max(len(self.plans[int(e)]) for e in episodes) - 2
         if longest > self.config.max_plan_len:
-            raise GfvlaPolicyError(f"a plan in the dataset is {longest} bytes, over --policy.max_plan_len="
-                                   f"{self.config.max_plan_len}; raise it, or use --policy.plan_fields=compact")
+            raise GfvlaPolicyError(
+                f"a plan in the dataset is {longest} bytes, over --policy.max_plan_len="
+                f"{self.config.max_plan_len}; raise it, or use --policy.plan_fields=compact"
+            )
         ids, mask = byte_tokens.pad_right([self.plans[int(e)] for e in episodes])
         return ids.to(device), mask.to(device)
 
-    def _run(self, adapter: str, ctx: Tensor, ctx_mask: Tensor, plan_ids: Tensor | None, plan_mask: Tensor | None,
-             with_queries: bool) -> Tensor:
+    def _run(
+        self,
+        adapter: str,
+        ctx: Tensor,
+        ctx_mask: Tensor,
+        plan_ids: Tensor | None,
+        plan_mask: Tensor | None,
+        with_queries: bool,
+    ) -> Tensor:
         self.backbone.use(adapter)
         parts, masks = [ctx], [ctx_mask]
         if plan_ids is not None:
@@ -270,12 +311,14 @@ class GfvlaPolicy(PreTrainedPolicy):
     def _plan_loss(self, hidden: Tensor, ctx_len: int, plan_ids: Tensor, plan_mask: Tensor) -> Tensor:
         """Next-token cross-entropy on the plan bytes and its end token only (the context is never a target)."""
         n = plan_ids.shape[1]
-        logits = self.backbone.logits(hidden[:, ctx_len:ctx_len + n - 1])
+        logits = self.backbone.logits(hidden[:, ctx_len : ctx_len + n - 1])
         labels = plan_ids[:, 1:].masked_fill(~plan_mask[:, 1:], -100)
-        return F.cross_entropy(logits.reshape(-1, logits.shape[-1]).float(), labels.reshape(-1), ignore_index=-100)
+        return F.cross_entropy(
+            logits.reshape(-1, logits.shape[-1]).float(), labels.reshape(-1), ignore_index=-100
+        )
 
     def _action_loss(self, hidden: Tensor, batch: dict[str, Tensor]) -> Tensor:
-        pred = self.action_out(hidden[:, -self.config.chunk_size:])
+        pred = self.action_out(hidden[:, -self.config.chunk_size :])
         target = batch[ACTION]
         if target.dim() == 2:
             target = target[:, None]

@@ -33,8 +33,10 @@ def plan_target_text(plan: dict, fields: str, where: str = "plan") -> str:
         return to_compact(plan)
     if fields == "full":
         return json.dumps(plan, separators=(",", ":"))
-    core = {"schema": plan["schema"],
-            "steps": [{"node": s.node, "param": s.param, "reason": "", "verify": ""} for s in parsed.steps]}
+    core = {
+        "schema": plan["schema"],
+        "steps": [{"node": s.node, "param": s.param, "reason": "", "verify": ""} for s in parsed.steps],
+    }
     return json.dumps(core, separators=(",", ":"))
 
 
@@ -42,12 +44,16 @@ def read_episode_plans(root: Path, fields: str) -> dict[int, str]:
     """episode_index -> plan target text, from the `gf.plan` column of `root/data/*/*.parquet` (first frame)."""
     files = sorted(Path(root).glob("data/*/*.parquet"))
     if not files:
-        raise GfvlaPolicyError(f"{root}: no data/*/*.parquet files; pass the dataset's folder as --dataset.root")
+        raise GfvlaPolicyError(
+            f"{root}: no data/*/*.parquet files; pass the dataset's folder as --dataset.root"
+        )
     plans: dict[int, str] = {}
     for f in files:
         if PLAN_COLUMN not in pq.read_schema(f).names:
-            raise GfvlaPolicyError(f"{f}: no {PLAN_COLUMN} column, so there is no plan to train the plan head on; "
-                                   "convert the recordings with gfvla, or pass --policy.use_cot=false")
+            raise GfvlaPolicyError(
+                f"{f}: no {PLAN_COLUMN} column, so there is no plan to train the plan head on; "
+                "convert the recordings with gfvla, or pass --policy.use_cot=false"
+            )
         table = pq.read_table(f, columns=["episode_index", PLAN_COLUMN])
         for ep, text in zip(table.column("episode_index").to_pylist(), table.column(PLAN_COLUMN).to_pylist()):
             if ep in plans or not text:
@@ -56,8 +62,10 @@ def read_episode_plans(root: Path, fields: str) -> dict[int, str]:
             try:
                 plans[ep] = plan_target_text(json.loads(text), fields, where)
             except (json.JSONDecodeError, GfvlaError, KeyError, TypeError, AttributeError) as exc:
-                raise GfvlaPolicyError(f"{where} is not a gfvla.plan/1 plan ({exc}); reconvert the dataset, or "
-                                       "pass --policy.use_cot=false") from None
+                raise GfvlaPolicyError(
+                    f"{where} is not a gfvla.plan/1 plan ({exc}); reconvert the dataset, or "
+                    "pass --policy.use_cot=false"
+                ) from None
     return plans
 
 
@@ -90,11 +98,18 @@ class PlanParseStats:
         if err is not None:
             self.parse_failures += 1
             self.last_error = err
-            log.warning("GF-VLA: a generated plan does not parse (%s); %d of %d generated plans failed so far",
-                        err, self.parse_failures, self.generated)
+            log.warning(
+                "GF-VLA: a generated plan does not parse (%s); %d of %d generated plans failed so far",
+                err,
+                self.parse_failures,
+                self.generated,
+            )
         return plan
 
     def to_dict(self) -> dict:
-        return {"generated": self.generated, "parse_failures": self.parse_failures,
-                "parse_failure_rate": self.parse_failures / self.generated if self.generated else None,
-                "last_error": self.last_error}
+        return {
+            "generated": self.generated,
+            "parse_failures": self.parse_failures,
+            "parse_failure_rate": self.parse_failures / self.generated if self.generated else None,
+            "last_error": self.last_error,
+        }

@@ -11,13 +11,12 @@ what the normalizer saves with the checkpoint, so evaluation uses the same.
 from __future__ import annotations
 
 import logging
-
 from dataclasses import dataclass
 from typing import Any
 
 import torch
-
 from lerobot.configs import FeatureType, PipelineFeatureType, PolicyFeature
+from lerobot.lerobot_types import TransitionKey
 from lerobot.processor import (
     ObservationProcessorStep,
     PolicyAction,
@@ -26,7 +25,6 @@ from lerobot.processor import (
     make_default_policy_processor_steps,
     make_policy_processor_pipelines,
 )
-from lerobot.lerobot_types import TransitionKey
 from lerobot.utils.constants import OBS_LANGUAGE_ATTENTION_MASK, OBS_LANGUAGE_TOKENS
 
 from gfvla_dataset.stats_guard import GUARDED_INPUTS, guard_stats
@@ -50,13 +48,17 @@ class GfvlaByteTokenizerStep(ObservationProcessorStep):
         if isinstance(task, str):
             task = [task]
         if not isinstance(task, (list, tuple)) or not all(isinstance(t, str) for t in task):
-            raise GfvlaPolicyError(f"GF-VLA needs the task instruction under {self.task_key!r} (a string per "
-                                   f"sample); got {type(task).__name__}")
+            raise GfvlaPolicyError(
+                f"GF-VLA needs the task instruction under {self.task_key!r} (a string per "
+                f"sample); got {type(task).__name__}"
+            )
         seqs = [byte_tokens.encode(t) for t in task]
         longest = max(len(s) for s in seqs)
         if longest > self.max_length:
-            raise GfvlaPolicyError(f"an instruction is {longest} bytes, over --policy.max_instruction_len="
-                                   f"{self.max_length}; raise it")
+            raise GfvlaPolicyError(
+                f"an instruction is {longest} bytes, over --policy.max_instruction_len="
+                f"{self.max_length}; raise it"
+            )
         ids, mask = byte_tokens.pad_right(seqs)
         observation = dict(observation)
         observation[OBS_LANGUAGE_TOKENS] = ids
@@ -84,9 +86,13 @@ def guarded_input_stats(config: GfvlaConfig, dataset_stats: dict | None) -> dict
     keys = [k for k in GUARDED_INPUTS if k in config.input_features]
     guarded, raised = guard_stats(dataset_stats, floor=config.input_std_floor, keys=keys)
     if raised:
-        log.info("GF-VLA: %d input components have a std below --policy.input_std_floor=%g and are normalized "
-                 "with the floor instead: %s", len(raised), config.input_std_floor,
-                 ", ".join(f"{c.feature}[{c.index}]" for c in raised))
+        log.info(
+            "GF-VLA: %d input components have a std below --policy.input_std_floor=%g and are normalized "
+            "with the floor instead: %s",
+            len(raised),
+            config.input_std_floor,
+            ", ".join(f"{c.feature}[{c.index}]" for c in raised),
+        )
     return guarded
 
 
@@ -100,7 +106,12 @@ def make_gfvla_pre_post_processors(
     config.validate_features()  # sets the scene graph aside before the normalizer reads the input features
     s = make_default_policy_processor_steps(config, guarded_input_stats(config, dataset_stats))
     return make_policy_processor_pipelines(
-        input_steps=[s.rename_observations, s.add_batch_dim,
-                     GfvlaByteTokenizerStep(max_length=config.max_instruction_len), s.to_device, s.normalize],
+        input_steps=[
+            s.rename_observations,
+            s.add_batch_dim,
+            GfvlaByteTokenizerStep(max_length=config.max_instruction_len),
+            s.to_device,
+            s.normalize,
+        ],
         output_steps=[s.unnormalize, s.to_cpu],
     )

@@ -2,9 +2,9 @@
 
 A linear warm-up, the peak rate held, then a cosine to zero over the last `anneal_fraction` of the run. Holding keeps
 a short run's progress (annealing over the whole run halves the mean rate: on one demo the plan loss was 0.19 after
-200 such steps, 0.02-0.01 at steps 180-210 of a constant-rate run); annealing at the end makes the last steps, whose weights are saved,
-small ones (at a constant rate the plan loss spikes now and then once it is small, and a checkpoint can land in a
-spike).
+200 such steps, 0.02-0.01 at steps 180-210 of a constant-rate run); annealing at the end makes the last steps,
+whose weights are saved, small ones (at a constant rate the plan loss spikes now and then once it is small, and a
+checkpoint can land in a spike).
 """
 
 from __future__ import annotations

@@ -7,7 +7,13 @@ import json
 import numpy as np
 import torch
 from lerobot.configs import FeatureType, PolicyFeature
-from lerobot.utils.constants import ACTION, OBS_ENV_STATE, OBS_LANGUAGE_ATTENTION_MASK, OBS_LANGUAGE_TOKENS, OBS_STATE
+from lerobot.utils.constants import (
+    ACTION,
+    OBS_ENV_STATE,
+    OBS_LANGUAGE_ATTENTION_MASK,
+    OBS_LANGUAGE_TOKENS,
+    OBS_STATE,
+)
 
 from gfvla_data.scene_graph import Edge, Node, SceneGraph, encode_graph, make_encoding
 from lerobot_policy_gfvla import GfvlaConfig, byte_tokens
@@ -20,12 +26,35 @@ torch.set_num_threads(1)
 ROSTER = ("left_gripper", "right_gripper", "red_cube", "blue_cube")
 ENCODING = make_encoding(ROSTER, max_entities=5)  # one padding slot
 CAMERA = "observation.images.top"
-TINY = dict(device="cpu", push_to_hub=False, hidden_size=32, num_hidden_layers=2, num_attention_heads=2,
-            intermediate_size=64, chunk_size=4, n_action_steps=2, image_height=24, image_width=32,
-            image_token_rows=2, image_token_cols=2, max_plan_len=128, plan_every=2)
-ONE_STEP_PLAN = {"schema": "gfvla.plan/1", "task": "t", "final_analysis": "one block",
-                 "steps": [{"node": "PickObjDual", "param": {"left": None, "right": "red_cube"},
-                            "reason": "moves together", "verify": "held"}]}
+TINY = dict(
+    device="cpu",
+    push_to_hub=False,
+    hidden_size=32,
+    num_hidden_layers=2,
+    num_attention_heads=2,
+    intermediate_size=64,
+    chunk_size=4,
+    n_action_steps=2,
+    image_height=24,
+    image_width=32,
+    image_token_rows=2,
+    image_token_cols=2,
+    max_plan_len=128,
+    plan_every=2,
+)
+ONE_STEP_PLAN = {
+    "schema": "gfvla.plan/1",
+    "task": "t",
+    "final_analysis": "one block",
+    "steps": [
+        {
+            "node": "PickObjDual",
+            "param": {"left": None, "right": "red_cube"},
+            "reason": "moves together",
+            "verify": "held",
+        }
+    ],
+}
 
 
 def tiny_config(**overrides) -> GfvlaConfig:
@@ -41,15 +70,19 @@ def tiny_config(**overrides) -> GfvlaConfig:
 
 
 def graph_vector(edges=(("right_gripper", "red_cube", "coupled_motion"),), cube_x: float = 0.1) -> np.ndarray:
-    nodes = [Node("left_gripper", "hand", "hand", (-0.2, 0.0, 0.2, 0, 0, 0)),
-             Node("right_gripper", "hand", "hand", (0.2, 0.0, 0.2, 0, 0, 0)),
-             Node("red_cube", "object", "cube", (cube_x, 0.1, 0.025, 0, 0, 0.3)),
-             Node("blue_cube", "object", "cube", (-0.1, 0.1, 0.025, 0, 0, 0))]
+    nodes = [
+        Node("left_gripper", "hand", "hand", (-0.2, 0.0, 0.2, 0, 0, 0)),
+        Node("right_gripper", "hand", "hand", (0.2, 0.0, 0.2, 0, 0, 0)),
+        Node("red_cube", "object", "cube", (cube_x, 0.1, 0.025, 0, 0, 0.3)),
+        Node("blue_cube", "object", "cube", (-0.1, 0.1, 0.025, 0, 0, 0)),
+    ]
     g = SceneGraph(0, 0.0, nodes, [Edge(s, t, r) for s, t, r in edges])
     return encode_graph(g, ENCODING)
 
 
-def batch(b: int = 2, tasks: list[str] | None = None, seed: int = 0, graphs: list[np.ndarray] | None = None) -> dict:
+def batch(
+    b: int = 2, tasks: list[str] | None = None, seed: int = 0, graphs: list[np.ndarray] | None = None
+) -> dict:
     """A preprocessed batch (normalized values, tokenized task) of `b` samples of episode 0."""
     gen = torch.Generator().manual_seed(seed)
     tasks = tasks or ["move the red block"] * b
@@ -60,7 +93,8 @@ def batch(b: int = 2, tasks: list[str] | None = None, seed: int = 0, graphs: lis
         OBS_ENV_STATE: torch.randn(b, 6, generator=gen),
         SCENE_GRAPH_KEY: torch.as_tensor(np.stack(graphs)),
         CAMERA: torch.rand(b, 3, 24, 32, generator=gen),
-        OBS_LANGUAGE_TOKENS: ids, OBS_LANGUAGE_ATTENTION_MASK: mask,
+        OBS_LANGUAGE_TOKENS: ids,
+        OBS_LANGUAGE_ATTENTION_MASK: mask,
         ACTION: torch.randn(b, 4, 14, generator=gen),
         f"{ACTION}_is_pad": torch.zeros(b, 4, dtype=torch.bool),
         "episode_index": torch.zeros(b, dtype=torch.long),

@@ -18,28 +18,47 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-
 from test_policy_lerobot import ROOT, built_once, exe, run
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
 TASK = "single_hand_move"
 SEED = 0
-ACT_FLAGS = ["--policy.type=gfvla", "--policy.hidden_size=64", "--policy.num_hidden_layers=2",
-             "--policy.num_attention_heads=2", "--policy.intermediate_size=128",
-             "--policy.optimizer_lr=1e-3", "--policy.device=cpu", "--policy.push_to_hub=false"]
+ACT_FLAGS = [
+    "--policy.type=gfvla",
+    "--policy.hidden_size=64",
+    "--policy.num_hidden_layers=2",
+    "--policy.num_attention_heads=2",
+    "--policy.intermediate_size=128",
+    "--policy.optimizer_lr=1e-3",
+    "--policy.device=cpu",
+    "--policy.push_to_hub=false",
+]
 STEPS = 600
 
 
 @pytest.fixture(scope="module")
 def one_episode(tmp_path_factory, worker_id) -> Path:
     def build(base: Path) -> None:
-        from lerobot_env_gfvla.record_trials import record_trials
         from fixtures.cli import cli
+        from lerobot_env_gfvla.record_trials import record_trials
 
         record_trials(TASK, 1, base / "trials", seed=SEED, width=32, height=24, progress=False)
-        cli("convert", "trials", base / "trials", "--out", base / "data", "--map",
-            ROOT / "recipes" / "gfvla_sim_trials_no_cameras.yaml", "--config", ROOT / "recipes" / "engine_online.yaml",
-            "--repo-id", f"local/{TASK}", "--fps", "5", "--no-progress")
+        cli(
+            "convert",
+            "trials",
+            base / "trials",
+            "--out",
+            base / "data",
+            "--map",
+            ROOT / "recipes" / "gfvla_sim_trials_no_cameras.yaml",
+            "--config",
+            ROOT / "recipes" / "engine_online.yaml",
+            "--repo-id",
+            f"local/{TASK}",
+            "--fps",
+            "5",
+            "--no-progress",
+        )
 
     return built_once(tmp_path_factory, worker_id, "gfvla_one_episode", build) / "data"
 
@@ -47,10 +66,25 @@ def one_episode(tmp_path_factory, worker_id) -> Path:
 @pytest.fixture(scope="module")
 def acting(one_episode, tmp_path_factory, worker_id) -> Path:
     """The checkpoint of a tiny GF-VLA trained on the one episode (about a minute on one core)."""
+
     def build(folder: Path) -> None:
-        run([exe("lerobot-train"), f"--dataset.repo_id=local/{TASK}", f"--dataset.root={one_episode}",
-             *ACT_FLAGS, f"--steps={STEPS}", "--batch_size=8", "--num_workers=0", f"--save_freq={STEPS}",
-             "--log_freq=100", "--env_eval_freq=0", "--seed=0", f"--output_dir={folder / 'run'}"], timeout=800)
+        run(
+            [
+                exe("lerobot-train"),
+                f"--dataset.repo_id=local/{TASK}",
+                f"--dataset.root={one_episode}",
+                *ACT_FLAGS,
+                f"--steps={STEPS}",
+                "--batch_size=8",
+                "--num_workers=0",
+                f"--save_freq={STEPS}",
+                "--log_freq=100",
+                "--env_eval_freq=0",
+                "--seed=0",
+                f"--output_dir={folder / 'run'}",
+            ],
+            timeout=800,
+        )
 
     folder = built_once(tmp_path_factory, worker_id, "gfvla_one_episode_trained", build)
     return folder / "run" / "checkpoints" / "last" / "pretrained_model"
@@ -59,8 +93,11 @@ def acting(one_episode, tmp_path_factory, worker_id) -> Path:
 def test_a_gfvla_trained_on_one_episode_moves_the_block_on_its_seed(one_episode, acting):
     from lerobot_env_gfvla.evaluate_policy import PolicyEvalOptions, eval_policy
 
-    result = eval_policy(PolicyEvalOptions(policy_path=acting, task=TASK, episodes=1, seed=SEED,
-                                           dataset_root=one_episode, progress=False))
+    result = eval_policy(
+        PolicyEvalOptions(
+            policy_path=acting, task=TASK, episodes=1, seed=SEED, dataset_root=one_episode, progress=False
+        )
+    )
     run0 = result["runs"][0]
     assert run0["success"], run0
     assert result["grasps"] >= 1 and result["places"] >= 1
@@ -93,7 +130,9 @@ def _actions_and_inputs(policy, pre, post, env_pre, obs, task) -> tuple[torch.Te
     policy.reset()
     with torch.no_grad():
         chunk = policy.predict_action_chunk(batch)
-    inputs = {k: v.clone() for k, v in batch.items() if k in ("observation.state", "observation.environment_state")}
+    inputs = {
+        k: v.clone() for k, v in batch.items() if k in ("observation.state", "observation.environment_state")
+    }
     return post(chunk[0]), inputs
 
 
@@ -120,8 +159,11 @@ def test_the_input_guard_keeps_a_1mm_1mrad_change_of_a_constant_input_small(one_
     # the same weights with LeRobot's raw dataset statistics, as without the guard
     raw_cfg = PreTrainedConfig.from_pretrained(str(acting))
     raw_cfg.input_std_floor = 0.0
-    raw_stats = {k: {s: torch.as_tensor(np.asarray(v, dtype=np.float32)) for s, v in d.items()}
-                 for k, d in stats.items() if k in ("observation.state", "observation.environment_state", "action")}
+    raw_stats = {
+        k: {s: torch.as_tensor(np.asarray(v, dtype=np.float32)) for s, v in d.items()}
+        for k, d in stats.items()
+        if k in ("observation.state", "observation.environment_state", "action")
+    }
     raw_pre, raw_post = make_gfvla_pre_post_processors(raw_cfg, raw_stats)
 
     def moved(column: str, index: int, by: float) -> dict:
@@ -151,11 +193,18 @@ def _gfvla(*args: str):
     import subprocess
     import sys
 
-    return subprocess.run([sys.executable, "-m", "gfvla_cli", *map(str, args)], capture_output=True, text=True,
-                          cwd=ROOT, timeout=300)
+    return subprocess.run(
+        [sys.executable, "-m", "gfvla_cli", *map(str, args)],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=300,
+    )
 
 
-def test_validate_names_the_near_constant_inputs_and_guard_stats_writes_a_view_without_them(one_episode, tmp_path):
+def test_validate_names_the_near_constant_inputs_and_guard_stats_writes_a_view_without_them(
+    one_episode, tmp_path
+):
     """What a user of ACT or diffusion does: validate warns, guard-stats writes a view, LeRobot reads the view."""
     import hashlib
 
@@ -171,13 +220,17 @@ def test_validate_names_the_near_constant_inputs_and_guard_stats_writes_a_view_w
     view = tmp_path / "view"
     r = _gfvla("guard-stats", one_episode, "--out", view)
     assert r.returncode == 0, r.stderr
-    assert hashlib.sha256((one_episode / "meta" / "stats.json").read_bytes()).hexdigest() == before  # DATA kept
+    assert (
+        hashlib.sha256((one_episode / "meta" / "stats.json").read_bytes()).hexdigest() == before
+    )  # DATA kept
     assert (view / "data").is_symlink() and not (tmp_path / "view.partial").exists()
     r = _gfvla("validate", view)
     assert r.returncode == 0 and "have a std below" not in r.stdout + r.stderr, r.stdout + r.stderr
     meta = LeRobotDatasetMetadata(f"local/{TASK}", root=view)
     assert float(np.min(np.asarray(meta.stats["observation.state"]["std"]))) >= 1e-2
     raw = json.loads((one_episode / "meta" / "stats.json").read_text())
-    np.testing.assert_array_equal(meta.stats["action"]["std"], np.asarray(raw["action"]["std"]))  # outputs kept
+    np.testing.assert_array_equal(
+        meta.stats["action"]["std"], np.asarray(raw["action"]["std"])
+    )  # outputs kept
     again = _gfvla("guard-stats", one_episode, "--out", view)
     assert again.returncode != 0 and len(again.stderr.strip().splitlines()) == 1 and "exists" in again.stderr

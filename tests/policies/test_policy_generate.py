@@ -4,12 +4,12 @@ plan head); in a rollout the plan is generated once per episode and is the very 
 from __future__ import annotations
 
 import torch
-
 from conftest import one_line_error
+from policy_helpers import batch, tiny_policy
+
 from lerobot_policy_gfvla import byte_tokens
 from lerobot_policy_gfvla.backbone_gfvla import ACTION_ADAPTER
 from lerobot_policy_gfvla.errors import GfvlaPolicyError
-from policy_helpers import batch, tiny_policy
 
 
 def test_generate_plan_texts_gives_one_counted_text_per_sample():
@@ -17,7 +17,9 @@ def test_generate_plan_texts_gives_one_counted_text_per_sample():
     texts = p.generate_plan_texts(batch(3))
     assert len(texts) == 3 and all(isinstance(t, str) for t in texts)
     assert p.plan_info["generated"] == 3
-    assert all(len(t) <= 25 for t in texts)  # max_plan_len + 1 decoded bytes at most (one character or fewer each)
+    assert all(
+        len(t) <= 25 for t in texts
+    )  # max_plan_len + 1 decoded bytes at most (one character or fewer each)
     # 25 bytes cannot hold a gfvla.plan/1 plan ('{"schema":"gfvla.plan/1"' alone is 24), so each one is a failure
     assert p.plan_info["parse_failures"] == 3
 
@@ -30,10 +32,12 @@ def test_a_policy_without_plan_head_refuses_in_one_line():
 def _chunk_with_plan(policy, b, text: str) -> torch.Tensor:
     """The action head's chunk for `b` with `text` as the plan segment, assembled by hand."""
     ctx, mask = policy._context(b)
-    ids, ids_mask = byte_tokens.pad_right([[byte_tokens.PLAN_START_ID, *byte_tokens.encode(text), byte_tokens.EOS_ID]])
+    ids, ids_mask = byte_tokens.pad_right(
+        [[byte_tokens.PLAN_START_ID, *byte_tokens.encode(text), byte_tokens.EOS_ID]]
+    )
     with torch.no_grad():
         hidden = policy._run(ACTION_ADAPTER, ctx, mask, ids, ids_mask, with_queries=True)
-        return policy.action_out(hidden[:, -policy.config.chunk_size:])
+        return policy.action_out(hidden[:, -policy.config.chunk_size :])
 
 
 def test_the_action_head_reads_the_plan_the_plan_head_generated_once_per_episode(monkeypatch):
@@ -64,4 +68,4 @@ def test_without_cot_no_plan_is_generated_or_read():
     ctx, mask = p._context(b)
     with torch.no_grad():
         hidden = p._run(ACTION_ADAPTER, ctx, mask, None, None, with_queries=True)
-    torch.testing.assert_close(chunk, p.action_out(hidden[:, -p.config.chunk_size:]))
+    torch.testing.assert_close(chunk, p.action_out(hidden[:, -p.config.chunk_size :]))

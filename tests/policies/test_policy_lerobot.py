@@ -20,12 +20,27 @@ from filelock import FileLock
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
 ROOT = Path(__file__).resolve().parents[2]
-ENV = {**os.environ, "HF_HUB_OFFLINE": "1", "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), "OMP_NUM_THREADS": "1"}
-TINY_FLAGS = ["--policy.hidden_size=32", "--policy.num_hidden_layers=2", "--policy.num_attention_heads=2",
-              "--policy.intermediate_size=64", "--policy.chunk_size=4", "--policy.n_action_steps=2",
-              "--policy.image_height=24", "--policy.image_width=32", "--policy.image_token_rows=2",
-              "--policy.image_token_cols=2", "--policy.plan_every=2", "--policy.device=cpu",
-              "--policy.push_to_hub=false"]
+ENV = {
+    **os.environ,
+    "HF_HUB_OFFLINE": "1",
+    "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"),
+    "OMP_NUM_THREADS": "1",
+}
+TINY_FLAGS = [
+    "--policy.hidden_size=32",
+    "--policy.num_hidden_layers=2",
+    "--policy.num_attention_heads=2",
+    "--policy.intermediate_size=64",
+    "--policy.chunk_size=4",
+    "--policy.n_action_steps=2",
+    "--policy.image_height=24",
+    "--policy.image_width=32",
+    "--policy.image_token_rows=2",
+    "--policy.image_token_cols=2",
+    "--policy.plan_every=2",
+    "--policy.device=cpu",
+    "--policy.push_to_hub=false",
+]
 
 
 def exe(name: str) -> str:
@@ -34,8 +49,15 @@ def exe(name: str) -> str:
 
 def run(cmd: list[str], timeout: int = 400, env: dict | None = None) -> subprocess.CompletedProcess:
     """Runs `cmd` in its own process group, so that a timeout also ends the ranks a launcher started."""
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env={**ENV, **(env or {})}, cwd=ROOT, start_new_session=True)
+    proc = subprocess.Popen(
+        cmd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env={**ENV, **(env or {})},
+        cwd=ROOT,
+        start_new_session=True,
+    )
     try:
         out, err = proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
@@ -67,13 +89,24 @@ def built_once(tmp_path_factory, worker_id: str, name: str, build) -> Path:
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory, worker_id) -> Path:
     def build(base: Path) -> None:
-        from lerobot_env_gfvla.record_trials import record_trials
         from fixtures.cli import cli  # the converter's own CLI parser, as `gfvla convert trials` runs it
+        from lerobot_env_gfvla.record_trials import record_trials
 
         record_trials("single_hand_move", 2, base / "trials", seed=0, width=32, height=24, progress=False)
-        cli("convert", "trials", base / "trials", "--out", base / "data", "--map",
-            ROOT / "recipes" / "gfvla_sim_trials.yaml", "--repo-id", "local/single_hand_move", "--fps", "5",
-            "--no-progress")
+        cli(
+            "convert",
+            "trials",
+            base / "trials",
+            "--out",
+            base / "data",
+            "--map",
+            ROOT / "recipes" / "gfvla_sim_trials.yaml",
+            "--repo-id",
+            "local/single_hand_move",
+            "--fps",
+            "5",
+            "--no-progress",
+        )
 
     return built_once(tmp_path_factory, worker_id, "gfvla_policy_dataset", build) / "data"
 
@@ -92,12 +125,32 @@ def stride_flag(dataset: Path) -> str:
     return f"--policy.action_stride={fps // 5}"
 
 
-def train(dataset: Path, out: Path, steps: int, *extra: str, launcher: list[str] | None = None,
-          env: dict | None = None):
-    cmd = [*(launcher or [exe("lerobot-train")]), "--dataset.repo_id=local/single_hand_move",
-           f"--dataset.root={dataset}", "--dataset.video_backend=pyav", "--policy.type=gfvla", stride_flag(dataset),
-           *TINY_FLAGS, f"--steps={steps}", "--batch_size=4", "--num_workers=0", f"--save_freq={steps}",
-           "--log_freq=2", "--env_eval_freq=0", "--seed=0", f"--output_dir={out}", *extra]
+def train(
+    dataset: Path,
+    out: Path,
+    steps: int,
+    *extra: str,
+    launcher: list[str] | None = None,
+    env: dict | None = None,
+):
+    cmd = [
+        *(launcher or [exe("lerobot-train")]),
+        "--dataset.repo_id=local/single_hand_move",
+        f"--dataset.root={dataset}",
+        "--dataset.video_backend=pyav",
+        "--policy.type=gfvla",
+        stride_flag(dataset),
+        *TINY_FLAGS,
+        f"--steps={steps}",
+        "--batch_size=4",
+        "--num_workers=0",
+        f"--save_freq={steps}",
+        "--log_freq=2",
+        "--env_eval_freq=0",
+        "--seed=0",
+        f"--output_dir={out}",
+        *extra,
+    ]
     return run(cmd, env=env)
 
 
@@ -114,6 +167,7 @@ def train_step_of(checkpoint: Path) -> int:
 @pytest.fixture(scope="module")
 def trained(dataset, tmp_path_factory, worker_id):
     """A 16-step run, read-only for the tests (the resume test works on a copy)."""
+
     def build(folder: Path) -> None:
         r = train(dataset, folder / "run", 16, "--policy.optimizer_lr=1e-3")
         (folder / "train.log").write_text(r.stdout + r.stderr)
@@ -139,19 +193,42 @@ def test_resume_continues_the_head_schedule(trained, tmp_path):
     out = tmp_path / "run"
     shutil.copytree(trained[0], out, symlinks=True)
     config = out / "checkpoints" / "last" / "pretrained_model" / "train_config.json"
-    r = run([exe("lerobot-train"), f"--config_path={config}", "--resume=true", f"--output_dir={out}", "--steps=20", "--log_freq=1", "--save_freq=20"])
+    r = run(
+        [
+            exe("lerobot-train"),
+            f"--config_path={config}",
+            "--resume=true",
+            f"--output_dir={out}",
+            "--steps=20",
+            "--log_freq=1",
+            "--save_freq=20",
+        ]
+    )
     log = r.stdout + r.stderr
     first = next(line for line in log.splitlines() if re.search(r"\bstep:17\b", line))
-    assert "train_step:16.000" in first and "plan_loss" in first and "action_loss" not in first  # step 16 is even
+    assert (
+        "train_step:16.000" in first and "plan_loss" in first and "action_loss" not in first
+    )  # step 16 is even
     assert train_step_of(out / "checkpoints" / "last") == 20
 
 
 def test_lerobot_eval_on_gfvla_blocks_writes_eval_info(dataset, trained, tmp_path):
     out, _ = trained  # with graph tokens: the env computes observation.scene_graph with the dataset's roster
     model = out / "checkpoints" / "last" / "pretrained_model"
-    r = run([exe("lerobot-eval"), f"--policy.path={model}", "--policy.device=cpu", "--env.type=gfvla_blocks",
-             "--env.task=single_hand_move", f"--env.dataset_root={dataset}", "--env.episode_length=3",
-             "--eval.n_episodes=1", "--eval.batch_size=1", f"--output_dir={tmp_path / 'eval'}"])
+    r = run(
+        [
+            exe("lerobot-eval"),
+            f"--policy.path={model}",
+            "--policy.device=cpu",
+            "--env.type=gfvla_blocks",
+            "--env.task=single_hand_move",
+            f"--env.dataset_root={dataset}",
+            "--env.episode_length=3",
+            "--eval.n_episodes=1",
+            "--eval.batch_size=1",
+            f"--output_dir={tmp_path / 'eval'}",
+        ]
+    )
     info = json.loads((tmp_path / "eval" / "eval_info.json").read_text())
     assert "does not parse" in r.stdout + r.stderr  # a 16-step model writes no valid plan, and says so
     assert len(info["per_task"][0]["metrics"]["successes"]) == 1
@@ -161,9 +238,22 @@ def test_lerobot_eval_on_gfvla_blocks_writes_eval_info(dataset, trained, tmp_pat
 def test_accelerate_launch_two_cpu_processes(dataset, tmp_path):
     # accelerate's --cpu flag selects its single-process launcher; --multi_gpu starts one process per rank
     # (torch.distributed, gloo on the CPU), which is what several GPUs get too.
-    launcher = [exe("accelerate"), "launch", "--multi_gpu", "--num_processes", "2", "--num_machines", "1",
-                "--main_process_port", str(free_port()), "--mixed_precision", "no", "--dynamo_backend", "no",
-                exe("lerobot-train")]
+    launcher = [
+        exe("accelerate"),
+        "launch",
+        "--multi_gpu",
+        "--num_processes",
+        "2",
+        "--num_machines",
+        "1",
+        "--main_process_port",
+        str(free_port()),
+        "--mixed_precision",
+        "no",
+        "--dynamo_backend",
+        "no",
+        exe("lerobot-train"),
+    ]
     r = train(dataset, tmp_path / "run", 4, launcher=launcher, env={"CUDA_VISIBLE_DEVICES": ""})
     log = r.stdout + r.stderr
     assert "Effective batch size: 4 x 2 = 8" in log

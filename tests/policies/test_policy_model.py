@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import torch
 from lerobot.utils.constants import ACTION, OBS_LANGUAGE_ATTENTION_MASK
+from policy_helpers import ENCODING, ROSTER, batch, graph_vector, tiny_policy
 
 from gfvla_data.scene_graph import RELATIONS
 from lerobot_policy_gfvla.graph_tokens import SCENE_GRAPH_KEY, entity_features
-from policy_helpers import ENCODING, ROSTER, batch, graph_vector, tiny_policy
 
 
 def test_context_layout_and_masks():
@@ -18,7 +18,7 @@ def test_context_layout_and_masks():
     n, cams, img = ENCODING.max_entities, 1, 2 * 2
     instr = b[OBS_LANGUAGE_ATTENTION_MASK].shape[1]
     assert ctx.shape == (2, 1 + 1 + n + cams * img + instr, 32)
-    graph_mask = mask[:, 2:2 + n]
+    graph_mask = mask[:, 2 : 2 + n]
     assert graph_mask.tolist() == [[True] * len(ROSTER) + [False]] * 2  # the padding slot is masked
     assert mask[0, -instr:].all() and mask[1, -instr:].sum() == len("move")  # instruction padding is masked
     assert mask[:, 0].all()  # the state token comes first: position 0 is never padding
@@ -29,7 +29,7 @@ def test_entity_features_hold_rows_and_columns_of_each_relation():
     feats, mask = entity_features(vec, ENCODING.max_entities)
     n, r = ENCODING.max_entities, RELATIONS.index("docked")
     src, dst = ROSTER.index("right_gripper"), ROSTER.index("red_cube")
-    rows, cols = feats[0, :, 8:8 + 4 * n], feats[0, :, 8 + 4 * n:]
+    rows, cols = feats[0, :, 8 : 8 + 4 * n], feats[0, :, 8 + 4 * n :]
     assert rows[src, r * n + dst] == 1 and rows.sum() == 1  # the source's row: it acts on red_cube
     assert cols[dst, r * n + src] == 1 and cols.sum() == 1  # the target's column: it is acted on
     assert mask[0].tolist() == [True] * len(ROSTER) + [False]
@@ -68,7 +68,9 @@ def test_padding_does_not_change_a_samples_output():
     alone = {k: (v[:1] if isinstance(v, torch.Tensor) else v) for k, v in both.items()}
     alone[OBS_LANGUAGE_ATTENTION_MASK] = alone[OBS_LANGUAGE_ATTENTION_MASK][:, :4]
     alone["observation.language.tokens"] = alone["observation.language.tokens"][:, :4]
-    torch.testing.assert_close(p.predict_action_chunk(both)[:1], p.predict_action_chunk(alone), atol=1e-5, rtol=1e-4)
+    torch.testing.assert_close(
+        p.predict_action_chunk(both)[:1], p.predict_action_chunk(alone), atol=1e-5, rtol=1e-4
+    )
 
 
 def test_heads_alternate_with_the_step_counter_and_joint_gives_both():
@@ -110,8 +112,11 @@ def test_each_head_trains_its_own_adapter_and_both_stay_in_the_optimizer():
         loss.backward()
         other = "action" if step_head == "plan" else "plan"
         # lora_B starts at zero, so on the first step only lora_B receives a non-zero gradient.
-        assert any(params[n].grad is not None and params[n].grad.abs().sum() > 0
-                   for n in params if f"lora_B.{step_head}." in n), step_head
+        assert any(
+            params[n].grad is not None and params[n].grad.abs().sum() > 0
+            for n in params
+            if f"lora_B.{step_head}." in n
+        ), step_head
         assert all(params[n].grad is None for n in params if f"lora_A.{other}." in n), step_head
         p.update()
 

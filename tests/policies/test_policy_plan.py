@@ -10,11 +10,11 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 import torch
-
 from conftest import one_line_error
+from policy_helpers import ONE_STEP_PLAN, batch, tiny_policy
+
 from lerobot_policy_gfvla.errors import GfvlaPolicyError
 from lerobot_policy_gfvla.plan_targets import PlanParseStats, parse_plan, plan_target_text, read_episode_plans
-from policy_helpers import ONE_STEP_PLAN, batch, tiny_policy
 
 
 def write_data(root, columns: dict) -> None:
@@ -29,8 +29,9 @@ def test_targets_come_from_the_plan_column_core_or_full(tmp_path):
     core = read_episode_plans(tmp_path, "core")
     assert sorted(core) == [0, 1]
     d = json.loads(core[0])
-    assert d["steps"] == [{"node": "PickObjDual", "param": {"left": None, "right": "red_cube"}, "reason": "",
-                           "verify": ""}]
+    assert d["steps"] == [
+        {"node": "PickObjDual", "param": {"left": None, "right": "red_cube"}, "reason": "", "verify": ""}
+    ]
     assert "task" not in d and "final_analysis" not in d  # the instruction is in the prompt already
     full = read_episode_plans(tmp_path, "full")
     assert json.loads(full[1]) == ONE_STEP_PLAN
@@ -41,17 +42,25 @@ def test_targets_come_from_the_plan_column_core_or_full(tmp_path):
 
 def test_a_dataset_without_plans_or_with_a_broken_plan_is_one_line(tmp_path):
     write_data(tmp_path / "a", {"episode_index": [0]})
-    one_line_error(GfvlaPolicyError, lambda: read_episode_plans(tmp_path / "a", "core"), "gf.plan",
-                   "--policy.use_cot=false")
+    one_line_error(
+        GfvlaPolicyError,
+        lambda: read_episode_plans(tmp_path / "a", "core"),
+        "gf.plan",
+        "--policy.use_cot=false",
+    )
     write_data(tmp_path / "b", {"episode_index": [0], "gf.plan": ['{"schema": "other"}']})
-    one_line_error(GfvlaPolicyError, lambda: read_episode_plans(tmp_path / "b", "core"), "episode 0",
-                   "not a gfvla.plan/1 plan")
+    one_line_error(
+        GfvlaPolicyError,
+        lambda: read_episode_plans(tmp_path / "b", "core"),
+        "episode 0",
+        "not a gfvla.plan/1 plan",
+    )
     one_line_error(GfvlaPolicyError, lambda: read_episode_plans(tmp_path / "none", "core"), "--dataset.root")
 
 
 def test_parse_failures_are_counted_and_logged(caplog):
     stats = PlanParseStats()
-    with caplog.at_level(logging.WARNING):
+    with caplog.at_level(logging.WARNING, logger="lerobot_policy_gfvla.plan_targets"):
         assert stats.record(plan_target_text(ONE_STEP_PLAN, "core")) is not None
         assert stats.record('{"schema": "gfvla.plan/1", "steps": [{"node": "PickObjDual"}]}') is None
         assert stats.record('{"schema": "gfvla.plan/1", "st') is None
@@ -69,7 +78,7 @@ def test_a_plan_longer_than_max_plan_len_is_one_line():
 @pytest.mark.slow
 def test_plan_head_trained_on_one_plan_generates_a_plan_that_parses():
     """Honest end to end: the generated text goes through the plan parser (compact text by default) and
-Plan.from_dict, and the stats say so."""
+    Plan.from_dict, and the stats say so."""
     p = tiny_policy(seed=0, hidden_size=64, intermediate_size=128, head_schedule="alternate")
     opt = torch.optim.AdamW(p.get_optim_params(), lr=3e-3)
     b = batch(4)
@@ -88,6 +97,9 @@ Plan.from_dict, and the stats say so."""
     p.eval()
     p.reset()
     p.predict_action_chunk({k: v[:2] for k, v in b.items()})  # two of the observations it was trained on
-    assert p.plan_info["generated"] == 2 and p.plan_info["parse_failures"] == 0, (p.plan_info, p.last_generated_plans)
+    assert p.plan_info["generated"] == 2 and p.plan_info["parse_failures"] == 0, (
+        p.plan_info,
+        p.last_generated_plans,
+    )
     plan, err = parse_plan(p.last_generated_plans[0])
     assert err is None and plan.step_keys() == [("PickObjDual", "right", "red_cube")]

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import pytest
 import torch
+from policy_helpers import batch, tiny_policy
 
 from lerobot_policy_gfvla.backbone_gfvla import PLAN_ADAPTER
-from policy_helpers import batch, tiny_policy
 
 
 def _preset_optimizer(policy, steps: int):
@@ -67,9 +67,12 @@ def test_an_action_step_leaves_the_plan_adapter_and_the_plan_output_layer_untouc
     p = tiny_policy()
     opt, sched = _preset_optimizer(p, 10)
     b = batch(2)
-    assert "plan_loss" in _train_step(p, opt, sched, b)  # step 0: the plan head, so the plan adapter has Adam state
-    frozen = {n: t.detach().clone() for n, t in p.named_parameters()
-              if f".{PLAN_ADAPTER}." in n or "lm_head" in n}
+    assert "plan_loss" in _train_step(
+        p, opt, sched, b
+    )  # step 0: the plan head, so the plan adapter has Adam state
+    frozen = {
+        n: t.detach().clone() for n, t in p.named_parameters() if f".{PLAN_ADAPTER}." in n or "lm_head" in n
+    }
     assert "action_loss" in _train_step(p, opt, sched, b)
     params = dict(p.named_parameters())
     assert frozen and all(torch.equal(params[n], t) for n, t in frozen.items())

@@ -18,11 +18,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from test_policy_lerobot import ROOT, built_once, exe, run
+from test_policy_lerobot import ROOT, built_once, exe, record_and_convert, run
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
 TASK = "single_hand_move"
-SEED = 0
+SEED = 0  # the one trial's seed: record_and_convert records from seed 0
 ACT_FLAGS = [
     "--policy.type=gfvla",
     "--policy.hidden_size=64",
@@ -39,26 +39,8 @@ STEPS = 600
 @pytest.fixture(scope="module")
 def one_episode(tmp_path_factory, worker_id) -> Path:
     def build(base: Path) -> None:
-        from fixtures.cli import cli
-        from lerobot_env_gfvla.record_trials import record_trials
-
-        record_trials(TASK, 1, base / "trials", seed=SEED, width=32, height=24, progress=False)
-        cli(
-            "convert",
-            "trials",
-            base / "trials",
-            "--out",
-            base / "data",
-            "--map",
-            ROOT / "recipes" / "gfvla_sim_trials_no_cameras.yaml",
-            "--config",
-            ROOT / "recipes" / "engine_online.yaml",
-            "--repo-id",
-            f"local/{TASK}",
-            "--fps",
-            "5",
-            "--no-progress",
-        )
+        engine = ROOT / "recipes" / "engine_online.yaml"
+        record_and_convert(base, 1, "gfvla_sim_trials_no_cameras.yaml", "--config", engine)
 
     return built_once(tmp_path_factory, worker_id, "gfvla_one_episode", build) / "data"
 

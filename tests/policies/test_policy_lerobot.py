@@ -70,8 +70,8 @@ def run(cmd: list[str], timeout: int = 400, env: dict | None = None) -> subproce
 
 
 def built_once(tmp_path_factory, worker_id: str, name: str, build) -> Path:
-    """`build(folder)` runs once per test session, also when pytest-xdist spreads this module over workers (they
-    share the session's base folder; the xdist documentation's pattern)."""
+    """`build(folder)` runs once per pytest run, also when pytest-xdist spreads this module over workers (they
+    share the run's base folder; the xdist documentation's pattern)."""
     if worker_id == "master":
         folder = tmp_path_factory.mktemp(name)
         build(folder)
@@ -86,27 +86,34 @@ def built_once(tmp_path_factory, worker_id: str, name: str, build) -> Path:
     return folder
 
 
+def record_and_convert(base: Path, episodes: int, topic_map: str, *options) -> None:
+    """`episodes` expert trials of single_hand_move (seeds from 0, 32x24 cameras) into base/trials, converted at the
+    env's 5 Hz into base/data with the converter's own CLI parser, as `gfvla convert trials` runs it."""
+    from fixtures.cli import cli
+    from lerobot_env_gfvla.record_trials import record_trials
+
+    record_trials("single_hand_move", episodes, base / "trials", seed=0, width=32, height=24, progress=False)
+    cli(
+        "convert",
+        "trials",
+        base / "trials",
+        "--out",
+        base / "data",
+        "--map",
+        ROOT / "recipes" / topic_map,
+        *options,
+        "--repo-id",
+        "local/single_hand_move",
+        "--fps",
+        "5",
+        "--no-progress",
+    )
+
+
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory, worker_id) -> Path:
     def build(base: Path) -> None:
-        from fixtures.cli import cli  # the converter's own CLI parser, as `gfvla convert trials` runs it
-        from lerobot_env_gfvla.record_trials import record_trials
-
-        record_trials("single_hand_move", 2, base / "trials", seed=0, width=32, height=24, progress=False)
-        cli(
-            "convert",
-            "trials",
-            base / "trials",
-            "--out",
-            base / "data",
-            "--map",
-            ROOT / "recipes" / "gfvla_sim_trials.yaml",
-            "--repo-id",
-            "local/single_hand_move",
-            "--fps",
-            "5",
-            "--no-progress",
-        )
+        record_and_convert(base, 2, "gfvla_sim_trials.yaml")
 
     return built_once(tmp_path_factory, worker_id, "gfvla_policy_dataset", build) / "data"
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import re
 import sys
+from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
 
@@ -42,14 +43,33 @@ def _pct(x: float | None, digits: int = 0) -> str:
     return "-" if x is None else f"{100 * x:.{digits}f} %"
 
 
+@dataclass(frozen=True)
+class Run:
+    """One run of the recipe as its files in WORKDIR hold it."""
+
+    name: str
+    steps: str
+    minutes: float
+    result: dict  # gfvla sim eval-policy's JSON
+
+
+def read_run(work: Path, name: str) -> Run:
+    return Run(
+        name,
+        (work / f"steps_{name}").read_text().strip(),
+        int((work / f"train_{name}.seconds").read_text()) / 60,
+        json.loads((work / f"eval_{name}.json").read_text()),
+    )
+
+
 def summary(work: Path, runs: list[str]) -> str:
     rows = [
         "| run | steps | training | TSR | 95 % interval | GSR | PSR | 6DPE position, mean / median "
         "| plans not parsed |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    for run in runs:
-        result = json.loads((work / f"eval_{run}.json").read_text())
+    for run in (read_run(work, name) for name in runs):
+        result = run.result
         wins = sum(bool(r["success"]) for r in result["runs"])
         lo, hi = result["success_ci95"]
         pe = result["pose_error_6d"]
@@ -60,10 +80,8 @@ def summary(work: Path, runs: list[str]) -> str:
         )
         info = result.get("plan_info")
         plans = "-" if info is None else f"{info['parse_failures']} of {info['generated']}"
-        steps = (work / f"steps_{run}").read_text().strip()
-        minutes = int((work / f"train_{run}.seconds").read_text()) / 60
         rows.append(
-            f"| {run} | {steps} | {minutes:.1f} min | {wins}/{result['episodes']} | {_pct(lo, 1)} to "
+            f"| {run.name} | {run.steps} | {run.minutes:.1f} min | {wins}/{result['episodes']} | {_pct(lo, 1)} to "
             f"{_pct(hi, 1)} | {_pct(result['gsr'])} | {_pct(result['psr'])} | {pose} | {plans} |"
         )
     return "\n".join(rows)
@@ -76,12 +94,10 @@ def plot(work: Path, out: Path, runs: list[str]) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows = []
-    for run in runs:
-        result = json.loads((work / f"eval_{run}.json").read_text())
-        minutes = int((work / f"train_{run}.seconds").read_text()) / 60
-        steps = (work / f"steps_{run}").read_text().strip()
-        rows.append((f"{run}\n{steps} steps, {minutes:.1f} min", result))
+    rows = [
+        (f"{r.name}\n{r.steps} steps, {r.minutes:.1f} min", r.result)
+        for r in (read_run(work, n) for n in runs)
+    ]
     fig, ax = plt.subplots(figsize=(7, 0.6 * len(rows) + 1.2), dpi=120)
     for i, (label, result) in enumerate(reversed(rows)):
         p, (lo, hi) = result["success_rate"], result["success_ci95"]

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+import sys
 from pathlib import Path
 
 import pytest
@@ -12,6 +13,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 spec = importlib.util.spec_from_file_location("train_budget", ROOT / "recipes" / "train_budget.py")
 train_budget = importlib.util.module_from_spec(spec)
+sys.modules["train_budget"] = train_budget  # dataclasses look their module up there
 spec.loader.exec_module(train_budget)
 
 LOG = """Training:   0%|          | 0/300 [00:00<?, ?step/s]

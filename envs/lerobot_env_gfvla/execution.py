@@ -120,7 +120,7 @@ def execute_plan(
                     break
                 if status == Status.SUCCESS:
                     limit = min(limit, env.steps + settle)
-                    if getattr(skills, "retreat_after", False):
+                    if skills.retreat_after:
                         retreat = [
                             move(
                                 ex.cmds,

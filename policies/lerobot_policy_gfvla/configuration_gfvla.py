@@ -14,6 +14,7 @@ from lerobot_policy_gfvla.scheduler_gfvla import HoldThenAnnealSchedulerConfig
 
 HEAD_SCHEDULES = ("alternate", "joint")
 PLAN_FIELDS = ("compact", "core", "full")
+ACTION_FRAMES = ("world", "object")
 
 
 @PreTrainedConfig.register_subclass("gfvla")
@@ -52,6 +53,10 @@ class GfvlaConfig(PreTrainedConfig):
             gfvla_dataset/stats_guard.py). 0.01 is 1 cm / 10 mrad, ten times the physical resolution of gfvla
             datasets (SI units), so a component that is constant in the dataset cannot explode at evaluation;
             0 keeps LeRobot's statistics as they are.
+        action_frame: `world` (default: the action head predicts each arm's absolute target) or `object` (it
+            predicts, per arm and step, which frame the target is in, one of the environment state's objects or
+            the world, and the target in that frame; see action_frames.py). `object` needs
+            `observation.environment_state` and a dataset converted by gfvla (its subtasks give the frames).
         optimizer_lr / scheduler_warmup_steps / scheduler_anneal_fraction: the preset's peak learning rate
             (AdamW), its linear warm-up, and the last part of the run (of lerobot-train's --steps) over which it
             anneals to zero (cosine).
@@ -105,6 +110,9 @@ class GfvlaConfig(PreTrainedConfig):
     max_instruction_len: int = 128
     max_plan_len: int = 384
     plan_fields: str = "compact"
+
+    # What the action head's targets are relative to.
+    action_frame: str = "world"
 
     # Normalization: a floor on the inputs' scale (0 = LeRobot's statistics unchanged).
     input_std_floor: float = 0.01
@@ -179,6 +187,10 @@ class GfvlaConfig(PreTrainedConfig):
             raise GfvlaPolicyError(
                 f"--policy.input_std_floor={self.input_std_floor}: must be 0 (off) or positive"
             )
+        if self.action_frame not in ACTION_FRAMES:
+            raise GfvlaPolicyError(
+                f"--policy.action_frame={self.action_frame!r}: use one of {list(ACTION_FRAMES)}"
+            )
         if self.plan_fields not in PLAN_FIELDS:
             raise GfvlaPolicyError(
                 f"--policy.plan_fields={self.plan_fields!r}: use one of {list(PLAN_FIELDS)}"
@@ -215,6 +227,19 @@ class GfvlaConfig(PreTrainedConfig):
                 f"--policy.use_graph=true needs {SCENE_GRAPH_KEY} (a dataset converted by gfvla "
                 "has it); convert with gfvla or pass --policy.use_graph=false"
             )
+        if self.action_frame == "object":
+            env = self.env_state_dim()
+            if not env or env % 6:
+                raise GfvlaPolicyError(
+                    "--policy.action_frame=object needs observation.environment_state (6 numbers per object: "
+                    "x y z roll pitch yaw); train on a gfvla dataset with it, or use --policy.action_frame=world"
+                )
+            dims = (self.input_features[OBS_STATE].shape[0], self.output_features[ACTION].shape[0])
+            if dims != (14, 14):
+                raise GfvlaPolicyError(
+                    f"--policy.action_frame=object needs the dual-arm 14-D state and action (7 per arm); "
+                    f"the dataset has {dims[0]} and {dims[1]}; use --policy.action_frame=world"
+                )
         for key, ft in self.image_features.items():
             if len(ft.shape) != 3 or ft.shape[0] != 3:
                 raise GfvlaPolicyError(

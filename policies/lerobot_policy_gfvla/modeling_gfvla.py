@@ -27,7 +27,8 @@ from lerobot.utils.constants import (
 )
 from torch import Tensor, nn
 
-from lerobot_policy_gfvla import byte_tokens
+from gfvla_dataset.stats_guard import GUARDED_INPUTS, guard_stats
+from lerobot_policy_gfvla import action_frames, byte_tokens
 from lerobot_policy_gfvla.backbone_gfvla import ACTION_ADAPTER, PLAN_ADAPTER, SHARED_ADAPTER, Backbone
 from lerobot_policy_gfvla.configuration_gfvla import GfvlaConfig
 from lerobot_policy_gfvla.errors import GfvlaPolicyError
@@ -76,6 +77,9 @@ class GfvlaPolicy(PreTrainedPolicy):
         self.camera_embed = nn.Parameter(torch.zeros(len(self.cameras), h)) if self.cameras else None
         self.action_queries = nn.Parameter(torch.randn(config.chunk_size, h) * 0.02)
         self.action_out = nn.Linear(h, config.output_features[ACTION].shape[0])
+        self.object_frames = config.action_frame == "object"
+        if self.object_frames:
+            self._init_object_frames(config, dataset_meta, h)
         # Counts optimizer steps; saved with the weights so that --resume continues the head schedule.
         self.register_buffer("train_step", torch.zeros((), dtype=torch.long), persistent=True)
         self.plans: dict[int, list[int]] = {}
@@ -83,6 +87,55 @@ class GfvlaPolicy(PreTrainedPolicy):
             self.plans = self._plan_ids(read_episode_plans(dataset_meta.root, config.plan_fields))
         self.plan_stats = PlanParseStats()
         self.reset()
+
+    def _init_object_frames(self, config: GfvlaConfig, dataset_meta, h: int) -> None:
+        """Object tokens, the frame head, the statistics that turn normalized inputs back into metres (the
+        normalizer's own, guarded the same way; saved with the weights) and, for training, each frame's labels."""
+        k = config.env_state_dim() // action_frames.POSE_DIMS
+        self.num_objects = k
+        self.object_proj = nn.Linear(action_frames.OBJECT_TOKEN_DIMS, h)
+        self.object_embed = nn.Parameter(torch.zeros(k, h))
+        self.frame_out = nn.Linear(h, 2 * (k + 1))
+        dims = {OBS_STATE: 14, OBS_ENV_STATE: config.env_state_dim(), ACTION: 14}
+        stats = getattr(dataset_meta, "stats", None) if dataset_meta is not None else None
+        if stats is not None and config.input_std_floor:
+            keys = [key for key in GUARDED_INPUTS if key in config.input_features]
+            stats, _ = guard_stats(stats, floor=config.input_std_floor, keys=keys)
+        for key, n in dims.items():
+            mean, std = torch.zeros(n), torch.ones(n)
+            if stats is not None and key in stats:
+                mean = torch.as_tensor(stats[key]["mean"], dtype=torch.float32).reshape(n)
+                std = torch.as_tensor(stats[key]["std"], dtype=torch.float32).reshape(n)
+            name = key.replace(".", "_")
+            self.register_buffer(f"{name}_mean", mean, persistent=True)
+            self.register_buffer(f"{name}_std", std, persistent=True)
+        self.focus: Tensor | None = None
+        if dataset_meta is not None:
+            features = dataset_meta.features
+            objects = [
+                n.rsplit(".", 1)[0] for n in features[OBS_ENV_STATE]["names"][:: action_frames.POSE_DIMS]
+            ]
+            arms = [n.split("_", 1)[0] for n in features[OBS_STATE]["names"][:: action_frames.ARM_DIMS]]
+            index, labels = action_frames.read_focus_labels(dataset_meta.root, objects, arms)
+            dense = torch.full((int(index.max()) + 1, 2), -100, dtype=torch.long)
+            dense[torch.as_tensor(index)] = torch.as_tensor(labels)
+            self.focus = dense
+
+    def _unnormalized(self, batch: dict[str, Tensor], key: str) -> Tensor:
+        name = key.replace(".", "_")
+        mean, std = getattr(self, f"{name}_mean"), getattr(self, f"{name}_std")
+        return batch[key].float() * (std + action_frames.EPS) + mean
+
+    def _frames(self, batch: dict[str, Tensor]) -> action_frames.Frames:
+        objects = self._unnormalized(batch, OBS_ENV_STATE).reshape(
+            -1, self.num_objects, action_frames.POSE_DIMS
+        )
+        return action_frames.Frames.build(objects, self.action_mean, self.action_std)
+
+    def _frame_logits(self, hidden: Tensor) -> Tensor:
+        """(B, chunk, 2, K + 1): per predicted step and arm, which frame its target is in."""
+        q = hidden[:, -self.config.chunk_size :]
+        return self.frame_out(q).reshape(q.shape[0], q.shape[1], 2, self.num_objects + 1)
 
     # ------------------------------------------------------------------------------------------------------
     # LeRobot's interface.
@@ -128,7 +181,7 @@ class GfvlaPolicy(PreTrainedPolicy):
             # One shared adapter: one pass gives both sub-losses.
             hidden = self._run(SHARED_ADAPTER, ctx, ctx_mask, plan_ids, plan_mask, with_queries=True)
             losses["plan"] = self._plan_loss(hidden, ctx.shape[1], plan_ids, plan_mask)
-            losses["action"] = self._action_loss(hidden, batch)
+            losses.update(self._action_loss(hidden, batch))
         else:
             if "plan" in heads:
                 hidden = self._run(
@@ -139,7 +192,7 @@ class GfvlaPolicy(PreTrainedPolicy):
                 hidden = self._run(
                     self._adapter(ACTION_ADAPTER), ctx, ctx_mask, plan_ids, plan_mask, with_queries=True
                 )
-                losses["action"] = self._action_loss(hidden, batch)
+                losses.update(self._action_loss(hidden, batch))
         loss = sum(losses.values())
         out = {f"{k}_loss": float(v.detach()) for k, v in losses.items()}
         out["train_step"] = int(self.train_step)
@@ -157,7 +210,10 @@ class GfvlaPolicy(PreTrainedPolicy):
         hidden = self._run(
             self._adapter(ACTION_ADAPTER), ctx, ctx_mask, plan_ids, plan_mask, with_queries=True
         )
-        return self.action_out(hidden[:, -self.config.chunk_size :])
+        pred = self.action_out(hidden[:, -self.config.chunk_size :])
+        if self.object_frames:
+            pred = self._frames(batch).to_world(pred, self._frame_logits(hidden).argmax(-1))
+        return pred
 
     @torch.no_grad()
     def select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
@@ -236,6 +292,11 @@ class GfvlaPolicy(PreTrainedPolicy):
         if self.env_state_proj is not None:
             parts.append(self.env_state_proj(batch[OBS_ENV_STATE].float())[:, None])
             masks.append(torch.ones((b, 1), dtype=torch.bool, device=dev))
+        if self.object_frames:
+            objects = self._unnormalized(batch, OBS_ENV_STATE).reshape(b, self.num_objects, -1)
+            feats = action_frames.object_tokens_input(objects, self._unnormalized(batch, OBS_STATE))
+            parts.append(self.object_proj(feats) + self.object_embed)
+            masks.append(torch.ones((b, self.num_objects), dtype=torch.bool, device=dev))
         if self.graph is not None:
             if SCENE_GRAPH_KEY not in batch:
                 raise GfvlaPolicyError(
@@ -317,14 +378,37 @@ class GfvlaPolicy(PreTrainedPolicy):
             logits.reshape(-1, logits.shape[-1]).float(), labels.reshape(-1), ignore_index=-100
         )
 
-    def _action_loss(self, hidden: Tensor, batch: dict[str, Tensor]) -> Tensor:
+    def _action_loss(self, hidden: Tensor, batch: dict[str, Tensor]) -> dict[str, Tensor]:
+        """L1 on the action chunk (in each arm's labelled frame with object frames, plus the frame head's
+        cross-entropy), padded steps left out."""
         pred = self.action_out(hidden[:, -self.config.chunk_size :])
         target = batch[ACTION]
         if target.dim() == 2:
             target = target[:, None]
-        l1 = (pred - target).abs().mean(-1)
         pad = batch.get(f"{ACTION}_is_pad")
-        if pad is None:
-            return l1.mean()
-        keep = (~pad.bool()).float()
-        return (l1 * keep).sum() / keep.sum().clamp(min=1.0)
+        keep = torch.ones(pred.shape[:2], device=pred.device) if pad is None else (~pad.bool()).float()
+        losses = {}
+        if self.object_frames:
+            labels = self._focus_labels(batch, pred.shape[1])
+            keep = keep * (labels >= 0).all(-1).float()
+            frame = labels.clamp(min=0)
+            target = self._frames(batch).to_frame(target, frame)
+            ce = F.cross_entropy(self._frame_logits(hidden).flatten(0, 2), frame.flatten(), reduction="none")
+            losses["frame"] = (ce.reshape(keep.shape[0], -1, 2).mean(-1) * keep).sum() / keep.sum().clamp(
+                min=1.0
+            )
+        l1 = (pred - target).abs().mean(-1)
+        losses["action"] = (l1 * keep).sum() / keep.sum().clamp(min=1.0)
+        return losses
+
+    def _focus_labels(self, batch: dict[str, Tensor], steps: int) -> Tensor:
+        """(B, steps, 2) frame labels of the chunk's frames, from the dataset's global frame `index`."""
+        if self.focus is None or "index" not in batch:
+            raise GfvlaPolicyError(
+                "--policy.action_frame=object trains on labels read from the training dataset, which this "
+                "policy was built without (make_policy passes its metadata); or use --policy.action_frame=world"
+            )
+        stride = self.config.action_stride
+        index = batch["index"].reshape(-1, 1).long().cpu() + torch.arange(steps)[None] * stride
+        labels = self.focus[index.clamp(max=self.focus.shape[0] - 1)]
+        return labels.to(batch["index"].device)

@@ -2,7 +2,8 @@
 trial of single_hand_move, converted the documented way, no cameras):
 
 - a tiny GF-VLA with its plan head (use_cot, the default schedule) trained on that one episode moves the block on
-  that episode's seed, with the plan it generated itself from the first observation;
+  that episode's seed, with the plan it generated itself from the first observation; the same with the action
+  head's targets relative to the block (`--policy.action_frame=object`);
 - the input guard: the dataset's roll and pitch are constant up to simulator noise (std ~1e-4 rad), and a 1 mrad tilt
   or a 1 mm shift of the block moves the trained policy's normalized inputs by at most 0.1 and its actions by less
   than a millimetre, where LeRobot's raw statistics turn the same tilt into several standard deviations.
@@ -45,10 +46,7 @@ def one_episode(tmp_path_factory, worker_id) -> Path:
     return built_once(tmp_path_factory, worker_id, "gfvla_one_episode", build) / "data"
 
 
-@pytest.fixture(scope="module")
-def acting(one_episode, tmp_path_factory, worker_id) -> Path:
-    """The checkpoint of a tiny GF-VLA trained on the one episode (about a minute on one core)."""
-
+def _train_on(one_episode: Path, tmp_path_factory, worker_id, name: str, extra: list[str]) -> Path:
     def build(folder: Path) -> None:
         run(
             [
@@ -56,6 +54,7 @@ def acting(one_episode, tmp_path_factory, worker_id) -> Path:
                 f"--dataset.repo_id=local/{TASK}",
                 f"--dataset.root={one_episode}",
                 *ACT_FLAGS,
+                *extra,
                 f"--steps={STEPS}",
                 "--batch_size=8",
                 "--num_workers=0",
@@ -68,18 +67,44 @@ def acting(one_episode, tmp_path_factory, worker_id) -> Path:
             timeout=800,
         )
 
-    folder = built_once(tmp_path_factory, worker_id, "gfvla_one_episode_trained", build)
+    folder = built_once(tmp_path_factory, worker_id, name, build)
     return folder / "run" / "checkpoints" / "last" / "pretrained_model"
 
 
-def test_a_gfvla_trained_on_one_episode_moves_the_block_on_its_seed(one_episode, acting):
+@pytest.fixture(scope="module")
+def acting(one_episode, tmp_path_factory, worker_id) -> Path:
+    """The checkpoint of a tiny GF-VLA trained on the one episode (about a minute on one core)."""
+    return _train_on(one_episode, tmp_path_factory, worker_id, "gfvla_one_episode_trained", [])
+
+
+@pytest.fixture(scope="module")
+def acting_in_object_frames(one_episode, tmp_path_factory, worker_id) -> Path:
+    """The same with the action head's targets relative to the block its step names."""
+    extra = ["--policy.action_frame=object"]
+    return _train_on(one_episode, tmp_path_factory, worker_id, "gfvla_one_episode_object_frames", extra)
+
+
+def _eval_on_its_seed(policy_path: Path, dataset: Path) -> dict:
     from lerobot_env_gfvla.evaluate_policy import PolicyEvalOptions, eval_policy
 
-    result = eval_policy(
+    return eval_policy(
         PolicyEvalOptions(
-            policy_path=acting, task=TASK, episodes=1, seed=SEED, dataset_root=one_episode, progress=False
+            policy_path=policy_path, task=TASK, episodes=1, seed=SEED, dataset_root=dataset, progress=False
         )
     )
+
+
+def test_a_gfvla_trained_on_one_episode_moves_the_block_on_its_seed(one_episode, acting):
+    result = _eval_on_its_seed(acting, one_episode)
+    run0 = result["runs"][0]
+    assert run0["success"], run0
+    assert result["grasps"] >= 1 and result["places"] >= 1
+
+
+def test_a_gfvla_with_object_relative_targets_moves_the_block_on_its_seed(
+    one_episode, acting_in_object_frames
+):
+    result = _eval_on_its_seed(acting_in_object_frames, one_episode)
     run0 = result["runs"][0]
     assert run0["success"], run0
     assert result["grasps"] >= 1 and result["places"] >= 1

@@ -6,7 +6,9 @@
 
 `steps` reads the time stamps lerobot-train logs at steps 100 and 300 of a calibration run (log_freq 100) and
 scales: wall time per step as measured, data loading and logging included (lerobot-train's own updt_s + data_s
-leave part of the loop out). `summary` reads WORKDIR/eval_RUN.json (gfvla sim eval-policy), steps_RUN and
+leave part of the loop out). "blocks in their slot" counts, over all episodes,
+the blocks that end within the task's tolerance of their goal (a multi-step task's partial progress; TSR is the
+strict figure). `summary` reads WORKDIR/eval_RUN.json (gfvla sim eval-policy), steps_RUN and
 train_RUN.seconds.
 """
 
@@ -65,8 +67,8 @@ def read_run(work: Path, name: str) -> Run:
 def summary(work: Path, runs: list[str]) -> str:
     rows = [
         "| run | steps | training | TSR | 95 % interval | GSR | PSR | 6DPE position, mean / median "
-        "| plans not parsed |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| blocks in their slot | plans not parsed |",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for run in (read_run(work, name) for name in runs):
         result = run.result
@@ -78,11 +80,17 @@ def summary(work: Path, runs: list[str]) -> str:
             if pe["pos_m_mean"] is None
             else f"{1000 * pe['pos_m_mean']:.0f} / {1000 * pe['pos_m_median']:.1f} mm"
         )
+        placed = [
+            (sum(bool(p["ok"]) for p in r["pose_error_6d"]), len(r["pose_error_6d"]))
+            for r in result["runs"]
+            if r.get("pose_error_6d")
+        ]
+        slots = "-" if not placed else f"{sum(a for a, _ in placed)} of {sum(n for _, n in placed)}"
         info = result.get("plan_info")
         plans = "-" if info is None else f"{info['parse_failures']} of {info['generated']}"
         rows.append(
             f"| {run.name} | {run.steps} | {run.minutes:.1f} min | {wins}/{result['episodes']} | {_pct(lo, 1)} to "
-            f"{_pct(hi, 1)} | {_pct(result['gsr'])} | {_pct(result['psr'])} | {pose} | {plans} |"
+            f"{_pct(hi, 1)} | {_pct(result['gsr'])} | {_pct(result['psr'])} | {pose} | {slots} | {plans} |"
         )
     return "\n".join(rows)
 

@@ -33,7 +33,10 @@ def test_steps_come_from_the_logged_wall_time_not_from_updt_and_data_seconds():
 
 
 def test_summary_has_one_row_per_run_with_its_interval(tmp_path):
-    runs = [{"seed": 1000 + i, "success": i < 9} for i in range(10)]
+    runs = [
+        {"seed": 1000 + i, "success": i < 9, "pose_error_6d": [{"object": "red_cube", "ok": i < 9}]}
+        for i in range(10)
+    ]
     result = {
         "episodes": 10,
         "runs": runs,
@@ -50,5 +53,5 @@ def test_summary_has_one_row_per_run_with_its_interval(tmp_path):
     assert len(table) == 3
     assert (
         table[2]
-        == "| gfvla | 7500 | 17.5 min | 9/10 | 59.6 % to 98.2 % | 90 % | 100 % | 12 / 5.0 mm | 1 of 10 |"
+        == "| gfvla | 7500 | 17.5 min | 9/10 | 59.6 % to 98.2 % | 90 % | 100 % | 12 / 5.0 mm | 9 of 10 | 1 of 10 |"
     )

@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# Every policy table of docs/policy.md in one command: the one-block comparison (GF-VLA, ACT, diffusion) and the
+# dual-arm multi-step tasks (GF-VLA with object-relative targets), each task into WORKDIR/<task>:
+#
+#   recipes/gfvla_policy_tables.sh WORKDIR
+#
+# Each task runs recipes/gfvla_single_hand_move.sh (record, convert at 5 fps, train each run for TRAIN_MINUTES of
+# wall time on one core, evaluate on EVAL_EPISODES held-out seeds from 1000, table and picture). Knobs: TASKS
+# ("single_hand_move tower_square letter_L"), TRAIN_MINUTES (17.5 for one block, MULTI_MINUTES = 25 for the others),
+# MULTI_EPISODES (300 tower_square trials, 200 letter_L trials as in docs/policy.md), CPU (0).
+set -euo pipefail
+WORK=${1:?usage: $0 WORKDIR}
+HERE=$(cd "$(dirname "$0")" && pwd)
+TASKS=${TASKS:-single_hand_move tower_square letter_L}
+mkdir "$WORK"
+for T in $TASKS; do
+  if [ "$T" = single_hand_move ]; then
+    TASK=$T TRAIN_MINUTES=${TRAIN_MINUTES:-17.5} bash "$HERE/gfvla_single_hand_move.sh" "$WORK/$T"
+  else
+    default_episodes=300; [ "$T" = letter_L ] && default_episodes=200
+    TASK=$T EPISODES=${MULTI_EPISODES:-$default_episodes} TRAIN_MINUTES=${MULTI_MINUTES:-25} RUNS=gfvla \
+      GFVLA_FLAGS="--policy.action_frame=object ${GFVLA_FLAGS:-}" bash "$HERE/gfvla_single_hand_move.sh" "$WORK/$T"
+  fi
+done
+for T in $TASKS; do echo "## $T"; cat "$WORK/$T/summary.md"; done | tee "$WORK/tables.md"

@@ -96,7 +96,8 @@ def summary(work: Path, runs: list[str]) -> str:
 
 
 def plot(work: Path, out: Path, runs: list[str]) -> None:
-    """Task success per run (bars, 95 % Wilson intervals as whiskers), each labelled with its steps and wall time."""
+    """Task success per run (bars, 95 % Wilson intervals as whiskers), each labelled with its steps and wall time;
+    for tasks of several blocks also the share of blocks that ended in their slot (diamonds)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -107,6 +108,7 @@ def plot(work: Path, out: Path, runs: list[str]) -> None:
         for r in (read_run(work, n) for n in runs)
     ]
     fig, ax = plt.subplots(figsize=(7, 0.6 * len(rows) + 1.2), dpi=120)
+    drew_slots = False
     for i, (label, result) in enumerate(reversed(rows)):
         p, (lo, hi) = result["success_rate"], result["success_ci95"]
         ax.barh(i, 100 * p, color="tab:blue" if "gfvla" in label else "tab:gray", alpha=0.8)
@@ -114,11 +116,18 @@ def plot(work: Path, out: Path, runs: list[str]) -> None:
             100 * p, i, xerr=[[100 * (p - lo)], [100 * (hi - p)]], fmt="none", ecolor="black", capsize=4
         )
         ax.text(min(100 * hi + 2, 101), i, f"{round(100 * p)} %", va="center", fontsize=8)
+        placed = [q["ok"] for r in result["runs"] for q in r.get("pose_error_6d") or []]
+        if placed and len(placed) > len(result["runs"]):  # several blocks per episode: partial progress too
+            ax.plot(100 * sum(map(bool, placed)) / len(placed), i, "D", color="tab:orange", ms=6)
+            drew_slots = True
     ax.set_yticks(range(len(rows)), [label for label, _ in reversed(rows)], fontsize=8)
     ax.set_xlim(0, 110)
     ax.set_xlabel(f"task success on {rows[0][1]['episodes']} held-out seeds (%), 95 % interval")
     ax.set_title(f"{rows[0][1]['task']}: same data, same training time on one CPU core", fontsize=10)
     ax.grid(axis="x", alpha=0.3)
+    if drew_slots:
+        ax.plot([], [], "D", color="tab:orange", label="blocks in their slot (%)")
+        ax.legend(loc="lower right", fontsize=8)
     fig.tight_layout()
     fig.savefig(out)
 

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from gfvla_conversion.common.schema import DEFAULT_VCODEC
+from gfvla_conversion.readers.stamps import DEFAULT_STAMP_TOLERANCE_S
 from gfvla_conversion.write.encoding import (
     DEFAULT_DEPTH_CTU,
     DEFAULT_DEPTH_PRESET,
@@ -172,6 +173,17 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "block world's 5 Hz control (the training path: frames at the command instants, engine "
         "features still from the source rate); default: the map's dataset_fps, else its fps",
     )
+    t.add_argument(
+        "--stamp-tolerance",
+        type=float,
+        default=DEFAULT_STAMP_TOLERANCE_S,
+        metavar="SECONDS",
+        dest="stamp_tolerance_s",
+        help="how far a header stamp may lie behind one logged before it in the same stream (driver jitter, "
+        "several publishing threads); such messages are put in stamp order and counted in the report and "
+        f"the episode's provenance, further back the bag is refused (default {DEFAULT_STAMP_TOLERANCE_S:g} "
+        "s; 0: refuse any message out of order)",
+    )
     _common(t)
     t.set_defaults(func=run_convert, kind="trials")
 
@@ -235,6 +247,7 @@ def options_from_args(args: argparse.Namespace):
         backend=getattr(args, "backend", "aruco"),
         backend_options=_backend_options(getattr(args, "backend_options", None)),
         topic_map=getattr(args, "topic_map", None),
+        stamp_tolerance_s=getattr(args, "stamp_tolerance_s", DEFAULT_STAMP_TOLERANCE_S),
         fps=getattr(args, "fps", None),
         config=args.config,
         entities=args.entities,

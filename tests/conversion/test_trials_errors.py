@@ -104,8 +104,8 @@ def test_nan_pose(tmp_path):
 
 def test_non_monotonic_stamps(tmp_path):
     def back(k, t, msg):
-        if k == 30:  # the header stamp goes back, the log time does not
-            h = t - 30_000_000
+        if k == 30:  # the header stamp goes back beyond the stamp tolerance, the log time does not
+            h = t - 300_000_000
             msg["header"]["stamp"] = {"sec": h // 10**9, "nanosec": h % 10**9}
         return t, msg
 
@@ -115,8 +115,9 @@ def test_non_monotonic_stamps(tmp_path):
         str(bag),
         "/right_arm/ee_pose",
         "message 30",
-        "is not after",
-        "increase",
+        "is not after message 29",
+        "beyond the stamp tolerance",
+        "--stamp-tolerance",
     )
 
 

@@ -282,7 +282,8 @@ class BagFrames:
     """`FrameSource` of one image topic on the episode grid: frame i is image message `indices[i]` of that
     topic (its index in log-time order). Iterating decodes each needed message once: from `kept` (that topic's
     `(file, decoded CompressedImage)` pairs in log-time order, kept by the reader's pass) when given,
-    otherwise from a new pass over the bag."""
+    otherwise from a new pass over the bag. The indices need not increase (a stream put in stamp order picks
+    messages slightly out of log order): an image needed by a later frame is held until that frame."""
 
     def __init__(
         self, bag: Bag, topic: str, indices: np.ndarray, height: int, width: int, kept: list | None = None
@@ -305,12 +306,16 @@ class BagFrames:
             yield m.file, m.type, m.decode
 
     def __iter__(self) -> Iterator[np.ndarray]:
-        wanted = self.indices
+        wanted = [int(k) for k in self.indices]
         i, n = 0, len(wanted)
+        uses: dict[int, int] = {}  # message index -> frames still to take it
+        for k in wanted:
+            uses[k] = uses.get(k, 0) + 1
+        held: dict[int, np.ndarray] = {}
         for k, (f, type_, decode) in enumerate(self._messages()):
             if i >= n:
                 return
-            if k < wanted[i]:
+            if k not in uses:
                 continue
             where = f"{f}: {self.topic} message {k}"
             img = decode_image(decode(), type_, where)
@@ -319,8 +324,13 @@ class BagFrames:
                     f"{where} is {img.shape[1]}x{img.shape[0]}, the stream started at "
                     f"{self.width}x{self.height}; a camera stream must keep one size"
                 )
-            while i < n and wanted[i] == k:
-                yield img
+            held[k] = img
+            while i < n and wanted[i] in held:
+                m = wanted[i]
+                yield held[m]
+                uses[m] -= 1
+                if not uses[m]:
+                    del held[m]
                 i += 1
         if i < n:
             raise ConversionError(

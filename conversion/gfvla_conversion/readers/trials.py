@@ -4,7 +4,9 @@ One streaming pass collects timestamps and the small numeric streams (poses, joi
 camera messages (up to `KEEP_COMPRESSED_BYTES`); `BagFrames` decodes a camera's images from those, or reads
 them from the bag again (raw images, or a bag over the cap). Times are header stamps (sensor
 time); a stream whose header stamps are all zero falls back to log time and is listed in
-`metadata["log_time_topics"]`.
+`metadata["log_time_topics"]`. A stream's messages are put in stamp order when their stamps step back by at most
+`stamp_tolerance_s` (see `stamps`; what was reordered is listed in `metadata["stamp_order"]`); further back is
+refused.
 
 Alignment (see `alignment`): the episode grid is frame_index / fps from the span start. Cameras take the
 nearest image; state poses take linear positions and slerped orientations (-> roll pitch yaw, extrinsic xyz);
@@ -34,6 +36,7 @@ from gfvla_conversion.readers.bags import (
     decode_image,
     open_bag,
 )
+from gfvla_conversion.readers.stamps import DEFAULT_STAMP_TOLERANCE_S, StampOrder, StepBack, stamp_order
 from gfvla_conversion.readers.topic_map import (
     JointStream,
     ObjectStream,
@@ -73,14 +76,25 @@ class _Samples:
     messages: list = field(default_factory=list)  # every decoded message of a static-transform topic
     times_s: np.ndarray | None = None  # chosen stamps, s from the episode base
     used_log_time: bool = False
+    # Set when the messages were put in stamp order: sample k above is message `order.keep[k]` of the topic in
+    # log-time order (`images` and `frame_ids` stay in log-time order).
+    order: StampOrder | None = None
+
+    def message_index(self, k: int) -> int:
+        """The topic's message index in log-time order of sample `k` (as the user's tools count them)."""
+        return int(self.order.keep[k]) if self.order is not None else k
 
 
 def read_trial(
-    path: str | Path, topic_map: TopicMap | str | Path, dataset_fps: float | None = None
+    path: str | Path,
+    topic_map: TopicMap | str | Path,
+    dataset_fps: float | None = None,
+    stamp_tolerance_s: float = DEFAULT_STAMP_TOLERANCE_S,
 ) -> SourceEpisode:
     """Read one trial bag (a .mcap file or a rosbag2 folder) into a `SourceEpisode` on the map's fps grid, or,
     with `dataset_fps` (default: the map's `dataset_fps`) below the map's fps, at the command instants (see
-    `gfvla_conversion.readers.timebase`): tracks on the fps grid for the engine, everything else at dataset_fps."""
+    `gfvla_conversion.readers.timebase`): tracks on the fps grid for the engine, everything else at dataset_fps.
+    A stream whose header stamps step back by at most `stamp_tolerance_s` is put in stamp order (`stamps`)."""
     tm = topic_map if isinstance(topic_map, TopicMap) else load_topic_map(topic_map)
     bag = open_bag(path)
     src = str(bag.path)
@@ -89,7 +103,7 @@ def read_trial(
     channels, objects = topics.channels, topics.objects
     samples = _collect(bag, tm, topics.kinds, channels)
     for s in samples.values():
-        _choose_times(src, s)
+        _choose_times(src, s, stamp_tolerance_s)
 
     t0_ns, t1_ns, ref = _span(src, tm, samples)
     out_fps = tm.fps / stride
@@ -126,7 +140,8 @@ def read_trial(
         _require(src, tm, s, a, frames, cam.max_gap_s)
         note(cam.topic, "nearest", a)
         h, w = s.first
-        cameras[cam.name] = BagFrames(bag, cam.topic, a.values, h, w, kept=s.images)
+        messages = s.order.keep[a.values] if s.order is not None else a.values  # log-time indices
+        cameras[cam.name] = BagFrames(bag, cam.topic, messages, h, w, kept=s.images)
         if cam.info_topic and cam.info_topic in samples:
             calibration[cam.name] = _calibration(
                 src, cam, samples[cam.info_topic], _world_frame(tm, samples), _static_transforms(samples)
@@ -139,6 +154,9 @@ def read_trial(
     metadata["topic_map"] = tm.source
     metadata["log_time_topics"] = sorted(t for t, s in samples.items() if s.used_log_time)
     metadata["objects_absent"] = [o.id for o in objects if o.topic not in samples]
+    reordered = {t: s.order.to_dict(stamp_tolerance_s) for t, s in sorted(samples.items()) if s.order}
+    if reordered:  # only then: an episode from a bag in stamp order keeps its provenance as it was
+        metadata["stamp_order"] = reordered
     n_out = len(frames)
     if stride > 1:
         metadata["time_base"] = timebase.TimeBase(
@@ -315,7 +333,7 @@ def _joint_row(m: BagMessage, msg: object, names: list[str], k: int) -> list[flo
     return row
 
 
-def _choose_times(src: str, s: _Samples) -> None:
+def _choose_times(src: str, s: _Samples, tolerance_s: float) -> None:
     if s.type in STRING + INFO + extrinsics.TF_TYPES:
         return  # not aligned: only the first message is used
     zero = sum(1 for t in s.header_ns if t == 0)
@@ -328,14 +346,25 @@ def _choose_times(src: str, s: _Samples) -> None:
             "others are set; fix the publisher's stamps (sensor time) and re-record"
         )
     times = np.asarray(s.log_ns if s.used_log_time else s.header_ns, dtype=np.int64)
-    bad = alignment.check_monotonic(times)
-    if bad is not None:
+    order = stamp_order(times, tolerance_s)
+    if isinstance(order, StepBack):
         which = "log" if s.used_log_time else "header"
+        i, j = order.index, order.ahead
+        reset = " (a clock reset?)" if order.step_back_s >= 1.0 else ""
         raise ConversionError(
-            f"{src}: {s.topic}: {which} stamp of message {bad} ({times[bad] / 1e9:.6f} s) is not "
-            f"after message {bad - 1} ({times[bad - 1] / 1e9:.6f} s); stamps within a stream must "
-            "increase: fix the publisher's clock or drop the bag"
+            f"{src}: {s.topic}: {which} stamp of message {i} ({times[i] / 1e9:.6f} s) is not after "
+            f"message {j} ({times[j] / 1e9:.6f} s) but {order.step_back_s:.6f} s before it{reset}, beyond "
+            f"the stamp tolerance of {tolerance_s:g} s: fix the publisher's clock, pass a larger "
+            "--stamp-tolerance if its messages are logged that far out of order, or drop the bag"
         )
+    if not order.changed:
+        return
+    keep = order.keep
+    s.order = order
+    s.header_ns = [s.header_ns[k] for k in keep]
+    s.log_ns = [s.log_ns[k] for k in keep]
+    if s.rows:
+        s.rows = [s.rows[k] for k in keep]
 
 
 def _first_command_ns(
@@ -487,7 +516,7 @@ def _check_finite(src: str, s: _Samples, rows: np.ndarray, what: str) -> None:
     if bad.any():
         k = int(np.flatnonzero(bad)[0])
         raise ConversionError(
-            f"{src}: {s.topic} message {k} (t={s.times_s[k]:.3f} s) has a NaN/inf {what}; "
+            f"{src}: {s.topic} message {s.message_index(k)} (t={s.times_s[k]:.3f} s) has a NaN/inf {what}; "
             "the robot's state must be finite: fix the publisher or cut the bag before it"
         )
 
@@ -500,7 +529,7 @@ def _check_metres(src: str, tm: TopicMap, s: _Samples, pos: np.ndarray) -> None:
     if far.any():
         k = int(np.flatnonzero(far)[0])
         raise ConversionError(
-            f"{src}: {s.topic} message {k} is {np.abs(pos[k]).max():.1f} m from the origin; if "
+            f"{src}: {s.topic} message {s.message_index(k)} is {np.abs(pos[k]).max():.1f} m from the origin; if "
             f"the stream is in millimetres set position_unit: mm for it in {tm.source}"
         )
 
@@ -511,7 +540,7 @@ def _unit_quats(src: str, s: _Samples, q: np.ndarray) -> np.ndarray:
     if bad.any():
         k = int(np.flatnonzero(bad)[0])
         raise ConversionError(
-            f"{src}: {s.topic} message {k} has a zero quaternion; publish a valid orientation "
+            f"{src}: {s.topic} message {s.message_index(k)} has a zero quaternion; publish a valid orientation "
             "(identity is 0 0 0 1)"
         )
     return q / norm[:, None]

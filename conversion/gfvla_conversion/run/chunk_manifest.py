@@ -31,6 +31,7 @@ class SourceResult:
     seconds: float = 0.0
     error: str | None = None
     detection_rate: dict = field(default_factory=dict)  # per entity, fraction of frames detected
+    stamp_order: dict = field(default_factory=dict)  # trials: per reordered topic, `StampOrder.to_dict`
 
 
 @dataclass
@@ -41,7 +42,8 @@ class ChunkManifest:
     sources: list[int] = field(default_factory=list)
     episodes: int = 0
     frames: int = 0
-    converted: list[dict] = field(default_factory=list)  # {index, source, frames, detection_rate}
+    # {index, source, frames, detection_rate[, stamp_order]}
+    converted: list[dict] = field(default_factory=list)
     skipped: list[dict] = field(default_factory=list)  # {index, source, stage, error}
 
     @classmethod
@@ -53,7 +55,13 @@ class ChunkManifest:
             episodes=len(converted),
             frames=sum(r.frames for r in converted),
             converted=[
-                {"index": r.index, "source": r.source, "frames": r.frames, "detection_rate": r.detection_rate}
+                {
+                    "index": r.index,
+                    "source": r.source,
+                    "frames": r.frames,
+                    "detection_rate": r.detection_rate,
+                    **({"stamp_order": r.stamp_order} if r.stamp_order else {}),
+                }
                 for r in converted
             ],
             skipped=[

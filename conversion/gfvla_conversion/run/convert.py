@@ -83,7 +83,11 @@ def build_run_spec(opts: ConvertOptions, write_here: bool = False) -> RunSpec:
     cfg = EngineConfig.from_file(opts.config) if opts.config else EngineConfig()
     cfg.validate()
     reader = reader_options(
-        opts.kind, topic_map=opts.topic_map, backend=opts.backend, backend_options=opts.backend_options
+        opts.kind,
+        topic_map=opts.topic_map,
+        backend=opts.backend,
+        backend_options=opts.backend_options,
+        stamp_tolerance_s=opts.stamp_tolerance_s,
     )
     time_base = run_time_base(opts.kind, reader, opts.fps)
     paths = expand_sources(opts.kind, opts.sources)
@@ -209,6 +213,7 @@ def _convert(opts: ConvertOptions) -> RunSummary:
                 0,
                 opts.report_path,
                 rep.get("low_detection", []),
+                rep.get("stamp_order", []),
             )
         except GfvlaError:
             raise
@@ -263,4 +268,5 @@ def _convert(opts: ConvertOptions) -> RunSummary:
         sum(r.status == "converted" for r in results),
         opts.report_path,
         report.get("low_detection", []),
+        report.get("stamp_order", []),
     )

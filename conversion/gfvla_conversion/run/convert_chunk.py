@@ -82,6 +82,7 @@ def convert_chunk(spec: RunSpec, c: int, on_source=None) -> list[SourceResult]:
                         episode.num_frames,
                         time.perf_counter() - t0,
                         detection_rate=dict(episode.detection_rate),
+                        stamp_order=dict(episode.metadata.get("stamp_order") or {}),
                     )
                 except (WriteFailure, EncoderUnreadable):  # not this source's fault: the run stops
                     raise

@@ -13,6 +13,7 @@ from pathlib import Path
 
 from gfvla_conversion.common import atomic_json
 from gfvla_conversion.common import schema as S
+from gfvla_conversion.readers.stamps import DEFAULT_STAMP_TOLERANCE_S
 from gfvla_conversion.readers.timebase import RunTimeBase
 from gfvla_conversion.write.encoding import EncodingOptions
 from gfvla_data.errors import GfvlaError
@@ -34,6 +35,7 @@ class ConvertOptions:
     backend: str = "aruco"  # demos
     backend_options: dict = field(default_factory=dict)  # demos: {backend name: {option: value}}
     topic_map: Path | None = None  # trials
+    stamp_tolerance_s: float = DEFAULT_STAMP_TOLERANCE_S  # trials: how far header stamps may step back
     fps: float | None = None  # --fps: the dataset's fps (`RunTimeBase` works out the default once)
     config: Path | None = None  # engine config file
     entities: Path | None = None  # roster file
@@ -60,6 +62,11 @@ class ConvertOptions:
             raise GfvlaError(f"--chunk-episodes {self.chunk_episodes}: must be at least 1")
         if self.tasks is not None and self.tasks < 1:
             raise GfvlaError(f"--tasks {self.tasks}: must be at least 1")
+        if not self.stamp_tolerance_s >= 0:  # NaN too
+            raise GfvlaError(
+                f"--stamp-tolerance {self.stamp_tolerance_s}: must be 0 or more seconds "
+                f"(default {DEFAULT_STAMP_TOLERANCE_S:g}; 0 refuses any stamp out of order)"
+            )
         if self.kind == "trials" and self.topic_map is None:
             raise GfvlaError(
                 "convert trials: no topic map; pass --map recipes/<robot>.yaml "
@@ -88,10 +95,12 @@ class PlannedSource:
 
 @dataclass(frozen=True)
 class ReaderOptions:
-    """How every source of a run is read, besides its time base: trials, the topic map; demos, the perception
-    back-end and its options."""
+    """How every source of a run is read, besides its time base: trials, the topic map and the stamp tolerance;
+    demos, the perception back-end and its options."""
 
     topic_map: str | None = None  # trials: the resolved path of the topic map
+    # trials: how far (s) a header stamp may lie behind an earlier-logged one and be put in stamp order
+    stamp_tolerance_s: float | None = None
     backend: str | None = None  # demos: the perception back-end (`a+b` joins several)
     backend_options: dict = field(default_factory=dict)  # demos: {back-end name: {option: value}}
 

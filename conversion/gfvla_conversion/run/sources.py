@@ -75,14 +75,23 @@ def source_key(path: Path) -> str:
 
 
 def reader_options(
-    kind: str, *, topic_map: Path | None, backend: str, backend_options: dict
+    kind: str,
+    *,
+    topic_map: Path | None,
+    backend: str,
+    backend_options: dict,
+    stamp_tolerance_s: float | None = None,
 ) -> ReaderOptions:
     """The reader's options as stored in the run spec, after refusing a bad recipe or back-end up front."""
     if kind == "trials":
+        from gfvla_conversion.readers.stamps import DEFAULT_STAMP_TOLERANCE_S
         from gfvla_conversion.readers.topic_map import load_topic_map
 
         load_topic_map(topic_map)
-        return ReaderOptions(topic_map=str(Path(topic_map).resolve()))
+        return ReaderOptions(
+            topic_map=str(Path(topic_map).resolve()),
+            stamp_tolerance_s=DEFAULT_STAMP_TOLERANCE_S if stamp_tolerance_s is None else stamp_tolerance_s,
+        )
     from gfvla_conversion.perception import create_backend
 
     create_backend(backend, backend_options)  # an unknown back-end or option
@@ -121,7 +130,10 @@ def read_source(kind: str, path: str | Path, reader: ReaderOptions, time_base: R
         from gfvla_conversion.readers.trials import read_trial
 
         wait_for_torch()
-        return decode_cameras_now(read_trial(path, reader.topic_map, time_base.dataset_fps))
+        tolerance = (
+            {} if reader.stamp_tolerance_s is None else {"stamp_tolerance_s": reader.stamp_tolerance_s}
+        )
+        return decode_cameras_now(read_trial(path, reader.topic_map, time_base.dataset_fps, **tolerance))
     from gfvla_conversion.readers.demos import read_demo
 
     episode = read_demo(

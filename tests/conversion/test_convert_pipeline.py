@@ -198,6 +198,8 @@ def test_slurm_scripts_and_payload(bags, tmp_path, monkeypatch):
         "5",
         "--workers",
         "8",
+        "--stamp-tolerance",
+        "0.02",
         "--no-progress",
     )
     jobs = {}  # job name -> first submission (each executor also submits a merge-stats job of the same name)
@@ -218,6 +220,8 @@ def test_slurm_scripts_and_payload(bags, tmp_path, monkeypatch):
     assert f"--dependency=afterok:{shard_id}" in agg_args
     assert not out.exists()
     partial = out.with_name("s.partial")
+    # every array task reads the reader's options from the run spec
+    assert json.loads((partial / "run.json").read_text())["reader"]["stamp_tolerance_s"] == 0.02
     monkeypatch.setenv("SLURM_NODELIST", "node1")  # what a slurm array task sees (no scontrol here)
     monkeypatch.setattr(slurm, "expand_slurm_nodelist", lambda nodelist: [nodelist])
     for sub, ranks in (("shards", [1, 0]), ("aggregate", [0])):

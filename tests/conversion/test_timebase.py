@@ -143,10 +143,12 @@ def test_the_run_spec_carries_the_time_base_and_typed_reader_options(bag, tmp_pa
     from gfvla_conversion.run.run_spec import ConvertOptions, ReaderOptions, RunSpec
 
     spec = build_run_spec(
-        ConvertOptions("trials", [bag], tmp_path / "out", topic_map=RECIPE, fps=5, progress=False)
+        ConvertOptions(
+            "trials", [bag], tmp_path / "out", topic_map=RECIPE, fps=5, stamp_tolerance_s=0.02, progress=False
+        )
     )
     assert spec.time_base == RunTimeBase(5, 30.0) and spec.dataset_spec().fps == 5
-    assert spec.reader == ReaderOptions(topic_map=str(RECIPE.resolve()))
+    assert spec.reader == ReaderOptions(topic_map=str(RECIPE.resolve()), stamp_tolerance_s=0.02)
     again = RunSpec.from_dict(spec.to_dict())
     assert (
         again.time_base == spec.time_base

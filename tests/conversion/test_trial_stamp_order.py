@@ -244,16 +244,22 @@ def test_converting_a_jittered_bag_gives_the_sorted_bags_dataset_and_a_warning(t
 
 
 def test_a_bag_in_stamp_order_converts_as_without_reordering(tmp_path):
-    """The reordering never touches a bag whose stamps increase: its dataset equals the one converted with
-    --stamp-tolerance 0 (which reorders nothing), provenance and all."""
+    """The reordering never touches a bag whose stamps increase: every file of its dataset is byte for byte the
+    one converted with --stamp-tolerance 0 (which reorders nothing), and its provenance has no stamp_order."""
     sorted_bag, _ = _bags(tmp_path / "src")
     rep = _convert(sorted_bag, tmp_path / "ds")
     rep0 = _convert(sorted_bag, tmp_path / "ds0", "--stamp-tolerance", "0")
     assert rep["stamp_order"] == rep0["stamp_order"] == []
-    assert _table(tmp_path / "ds").equals(_table(tmp_path / "ds0"))
+    files = sorted(f.relative_to(tmp_path / "ds") for f in (tmp_path / "ds").rglob("*") if f.is_file())
+    assert files == sorted(
+        f.relative_to(tmp_path / "ds0") for f in (tmp_path / "ds0").rglob("*") if f.is_file()
+    )
+    for f in files:
+        assert (tmp_path / "ds" / f).read_bytes() == (tmp_path / "ds0" / f).read_bytes(), f
     assert "stamp_order" not in _provenance(tmp_path / "ds")["metadata"]
 
 
+@pytest.mark.slow
 def test_the_tolerance_reaches_the_workers_and_a_skip_is_warned_about(tmp_path, capsys):
     """Two workers (datatrove's local executor: each reads the run spec) and a tolerance of 0.1 s: the bag 70 ms
     behind converts; with the default it is skipped, and the last line says how many sources were lost."""

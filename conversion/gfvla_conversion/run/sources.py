@@ -130,10 +130,12 @@ def read_source(kind: str, path: str | Path, reader: ReaderOptions, time_base: R
         from gfvla_conversion.readers.trials import read_trial
 
         wait_for_torch()
+        from gfvla_conversion.readers.stamps import DEFAULT_STAMP_TOLERANCE_S
+
         tolerance = (
-            {} if reader.stamp_tolerance_s is None else {"stamp_tolerance_s": reader.stamp_tolerance_s}
+            DEFAULT_STAMP_TOLERANCE_S if reader.stamp_tolerance_s is None else reader.stamp_tolerance_s
         )
-        return decode_cameras_now(read_trial(path, reader.topic_map, time_base.dataset_fps, **tolerance))
+        return decode_cameras_now(read_trial(path, reader.topic_map, time_base.dataset_fps, tolerance))
     from gfvla_conversion.readers.demos import read_demo
 
     episode = read_demo(

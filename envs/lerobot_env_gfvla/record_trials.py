@@ -2,6 +2,9 @@
 
 Each stream gets its own clock: a start offset of tens of ms and per-message jitter, applied to the header
 stamps (sensor time), so a converter must align the streams; log_time is the stamp plus a small transport delay.
+The jitter is Gaussian, as on real robots, so a stamp now and then lies a millisecond or two behind the one
+logged before it (in a few of every hundred long trials); `gfvla convert trials` puts such messages back in
+stamp order within its `--stamp-tolerance` (docs/raw_formats.md).
 """
 
 from __future__ import annotations

@@ -79,9 +79,3 @@ def test_coverage_rule_inside_and_at_the_edges():
 def test_empty_stream_covers_nothing():
     a = alignment.linear(np.zeros(0), np.zeros((0, 3)), np.arange(3) / 30, 0.1)
     assert not a.ok.any() and a.values.shape == (3, 3)
-
-
-def test_check_monotonic():
-    assert alignment.check_monotonic(np.array([1, 2, 3])) is None
-    assert alignment.check_monotonic(np.array([1, 2, 2, 3])) == 2
-    assert alignment.check_monotonic(np.array([1, 3, 2])) == 2

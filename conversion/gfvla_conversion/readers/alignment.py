@@ -34,12 +34,6 @@ def frame_grid(duration_s: float, fps: float) -> np.ndarray:
     return np.arange(max(n, 0), dtype=np.float64) / fps
 
 
-def check_monotonic(ts: np.ndarray) -> int | None:
-    """Index of the first sample whose time is not after the previous one, or None."""
-    bad = np.flatnonzero(np.diff(ts) <= 0)
-    return int(bad[0]) + 1 if len(bad) else None
-
-
 def _bracket(ts: np.ndarray, grid: np.ndarray, max_gap_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per grid time: index of the sample at or before it (lo), at or after it (hi), and coverage."""
     if len(ts) == 0:

@@ -90,6 +90,17 @@ class EngineConfig:
     docs/engine.md, "Placement partner"."""
     min_segment_s: float = 0.0
     """Interaction primitives shorter than this are dropped from the segmentation."""
+    online: bool = False
+    """The bounded-latency online engine (`gfvla_data.online`): each frame's relations are decided from the
+    samples up to that frame (and at most `lookahead_frames` after it), with onset, stop, reach and approach
+    detectors on the instantaneous signals deciding when a relation changes; the windowed measures (trailing
+    windows: needs `window_mode: causal`) still give every edge its MI and the dataset its information columns.
+    The offline-only rules (`refine_boundaries`, `confirm_eoo_by_release`, `eoo_partner_stays`) do not apply.
+    See docs/engine.md, "Online"."""
+    lookahead_frames: int = 0
+    """Online only: how many frames after a frame may still change its relations (a motion onset or stop found
+    a few frames late is dated back by at most this many frames); the graph of frame t is final once frame
+    t + lookahead_frames has been seen. 0 = decided at the frame itself."""
 
     def window_samples(self, fps: float) -> int:
         return max(2, int(round(fps * self.window_s)))
@@ -130,6 +141,7 @@ class EngineConfig:
             "deadband_m": self.deadband_m >= 0,
             "rigid_ratio": self.rigid_ratio >= 0,
             "min_segment_s": self.min_segment_s >= 0,
+            "lookahead_frames": self.lookahead_frames >= 0,
         }
         for name, ok in checks.items():
             if not ok:
@@ -146,6 +158,11 @@ class EngineConfig:
             allowed = lit.__args__
             if getattr(self, name) not in allowed:
                 raise ConfigError(f"{source}: {name}={getattr(self, name)!r} is not one of {list(allowed)}")
+        if self.online and self.window_mode != "causal":
+            raise ConfigError(
+                f"{source}: online: true needs window_mode: causal (the online engine sees no sample after a "
+                "frame); set window_mode: causal or online: false"
+            )
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)

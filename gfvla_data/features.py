@@ -6,8 +6,8 @@ first. All signals of one kind go through one kernel call (columns stacked), see
 Rules (the paper's, with its open choices fixed by `EngineConfig`):
 
 * Positions use the axes x, y, z, or x, y when `config.planar`. With `config.smoothing_samples > 1` each axis is
-  first replaced by its centred moving average over that many samples (masked samples are left out of the
-  average and stay masked).
+  first replaced by its centred moving average over that many samples (trailing with `config.online`; masked
+  samples are left out of the average and stay masked).
 * Entropy of an entity: per-axis windowed entropy of its quantized position (`config.quantum_m`); `entropy_total`
   sums the axes.
 * Hand-object MI: per-axis windowed MI between the hand's and the object's quantized coordinate, summed over the
@@ -79,7 +79,9 @@ def _position_rows(tracks: Tracks, config: EngineConfig) -> tuple[np.ndarray, tu
     t_count, e_count, a_count = pos.shape
     rows = np.ascontiguousarray(pos.transpose(1, 2, 0))
     if config.smoothing_samples > 1 and pos.size:
-        rows = mean_of_rows(rows.reshape(e_count * a_count, t_count), config.smoothing_samples, "centered")
+        # Online the average trails (it may not read a sample after the frame); offline it is centred.
+        mode = "causal" if config.online else "centered"
+        rows = mean_of_rows(rows.reshape(e_count * a_count, t_count), config.smoothing_samples, mode)
         rows = rows.reshape(e_count, a_count, t_count)
         rows[np.broadcast_to(~valid.T[:, None, :], rows.shape)] = np.nan  # the average bridges nothing
     return rows, axes

@@ -14,7 +14,7 @@ import numpy as np
 from gfvla_data.features import InfoFeatures
 from gfvla_data.interactions import NONE, RELATION_NAMES, FrameLabels
 from gfvla_data.scene_graph import Edge, Node, SceneGraph
-from gfvla_data.tracks import Tracks
+from gfvla_data.tracks import Entity, Tracks
 
 
 class FrameGraphs(Sequence):
@@ -46,35 +46,61 @@ class FrameGraphs(Sequence):
         tracks, labels, features = self._tracks, self._labels, self._features
         if self._pose is None:
             self._pose = np.concatenate([tracks.position, tracks.orientation], axis=2).tolist()  # (T, E, 6)
-        names = tracks.names
-        pose, valid = self._pose[t], tracks.valid[t]
-        nodes = [
-            Node(id=e.name, kind=e.kind, label=e.label, pose=tuple(pose[j]) if valid[j] else None)
-            for j, e in enumerate(tracks.entities)
-        ]
-        edges: list[Edge] = []
-        seen: set[tuple[str, str, str]] = set()
-        for k, h in enumerate(labels.hands):
-            rel = int(labels.ho_relation[t, k])
-            if rel == NONE:
-                continue
-            slot = int(labels.ho_object[t, k])
-            obj = labels.objects[slot]
-            mi = float(features.ho_mi[t, k, slot]) if features is not None else None
-            edges.append(Edge(names[h], names[obj], RELATION_NAMES[rel], mi))
-            oo = int(labels.oo_relation[t, k])
-            if oo != NONE:
-                other = labels.objects[int(labels.oo_object[t, k])]
-                key = (names[obj], names[other], RELATION_NAMES[oo])
-                if key not in seen:  # both hands can hold the same pair
-                    seen.add(key)
-                    edges.append(Edge(*key, None))
-        return SceneGraph(
-            frame_index=int(tracks.frame_index[t]),
-            timestamp=float(tracks.timestamp[t]),
-            nodes=nodes,
-            edges=edges,
+        return frame_graph(
+            tracks.entities,
+            int(tracks.frame_index[t]),
+            float(tracks.timestamp[t]),
+            self._pose[t],
+            tracks.valid[t],
+            labels.hands,
+            labels.objects,
+            labels.ho_relation[t],
+            labels.ho_object[t],
+            labels.oo_relation[t],
+            labels.oo_object[t],
+            features.ho_mi[t] if features is not None else None,
         )
+
+
+def frame_graph(
+    entities: Sequence[Entity],
+    frame_index: int,
+    timestamp: float,
+    pose: Sequence[Sequence[float]],
+    valid: np.ndarray,
+    hands: Sequence[int],
+    objects: Sequence[int],
+    ho_relation: np.ndarray,
+    ho_object: np.ndarray,
+    oo_relation: np.ndarray,
+    oo_object: np.ndarray,
+    ho_mi: np.ndarray | None,
+) -> SceneGraph:
+    """One frame's `SceneGraph` from its poses (E x 6), validity and label rows (one entry per hand; object
+    slots index `objects`); `ho_mi` (H, O) gives the HO edges their MI."""
+    names = [e.name for e in entities]
+    nodes = [
+        Node(id=e.name, kind=e.kind, label=e.label, pose=tuple(pose[j]) if valid[j] else None)
+        for j, e in enumerate(entities)
+    ]
+    edges: list[Edge] = []
+    seen: set[tuple[str, str, str]] = set()
+    for k, h in enumerate(hands):
+        rel = int(ho_relation[k])
+        if rel == NONE:
+            continue
+        slot = int(ho_object[k])
+        obj = objects[slot]
+        mi = float(ho_mi[k, slot]) if ho_mi is not None else None
+        edges.append(Edge(names[h], names[obj], RELATION_NAMES[rel], mi))
+        oo = int(oo_relation[k])
+        if oo != NONE:
+            other = objects[int(oo_object[k])]
+            key = (names[obj], names[other], RELATION_NAMES[oo])
+            if key not in seen:  # both hands can hold the same pair
+                seen.add(key)
+                edges.append(Edge(*key, None))
+    return SceneGraph(frame_index=frame_index, timestamp=timestamp, nodes=nodes, edges=edges)
 
 
 def build_graphs(

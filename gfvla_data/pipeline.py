@@ -10,6 +10,7 @@ from gfvla_data.config import EngineConfig
 from gfvla_data.features import InfoFeatures, compute_features
 from gfvla_data.graphs import FrameGraphs
 from gfvla_data.interactions import FrameLabels, label_interactions
+from gfvla_data.online import label_online
 from gfvla_data.plan import Plan, make_plan
 from gfvla_data.scene_graph import SceneGraph
 from gfvla_data.segmentation import Segmentation, segment
@@ -31,8 +32,11 @@ def analyze(tracks: Tracks, config: EngineConfig | None = None, instruction: str
     cfg = config or EngineConfig()
     cfg.validate()
     features = compute_features(tracks, cfg)
-    labels = label_interactions(features, cfg)
-    if cfg.refine_boundaries and cfg.window_mode == "centered":
+    if cfg.online:
+        labels = label_online(tracks, cfg)
+    else:
+        labels = label_interactions(features, cfg)
+    if cfg.refine_boundaries and cfg.window_mode == "centered" and not cfg.online:
         refine_boundaries(labels, tracks, features, cfg)
     graphs = FrameGraphs(tracks, labels, features)
     seg = segment(labels, tracks, cfg)

@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from gfvla_data.config import EngineConfig
-from gfvla_data.interactions import E_OO, NONE, RELATION_NAMES, FrameLabels, runs_of
+from gfvla_data.interactions import DOCKED, E_OO, NONE, RELATION_NAMES, FrameLabels, runs_of
 from gfvla_data.tracks import Tracks
 
 SEGMENTS_SCHEMA = "gfvla.segments/1"
@@ -130,6 +130,9 @@ def segment(labels: FrameLabels, tracks: Tracks, config: EngineConfig) -> Segmen
             -1,
         )
         eoo = labels.oo_relation[:, k] == E_OO
+        # Online an approach is E-OO before it is known to end in a placement (a pass-by comes close too):
+        # a subtask's target is the E-OO partner of its Docked frames, where the block was put down.
+        placed = eoo & (labels.ho_relation[:, k] == DOCKED) if config.online else eoo
         oo_key = np.where(eoo, labels.ho_object[:, k].astype(np.int64) * 4096 + labels.oo_object[:, k], -1)
         hand_prims: list[tuple[int, Primitive]] = []
         for s, e, key in _runs_of(ho_key):
@@ -156,7 +159,7 @@ def segment(labels: FrameLabels, tracks: Tracks, config: EngineConfig) -> Segmen
                     subtasks.append(current)
                 current = Subtask(s, e, hand, obj_name[m], None)
             current.end_frame = e
-            targets = labels.oo_object[s:e, k][eoo[s:e]]
+            targets = labels.oo_object[s:e, k][placed[s:e]]
             if len(targets):
                 current.target = obj_name[int(np.bincount(targets, minlength=o_count).argmax())]
             nxt = spans[i + 1] if i + 1 < len(spans) else None

@@ -1,0 +1,382 @@
+"""The online engine's per-frame rules: one compiled step that decides a frame's relations from the past.
+
+The windowed measures (1 s of samples) say reliably *that* a hand moves a block, but a trailing window says it
+about half a window late. These rules decide *when* from the instantaneous signals, one frame at a time, with a
+constant amount of state per entity (`OnlineState`); the same step runs in the batch labeller
+(`gfvla_data.online.label_online`) and in the stream (`gfvla_data.online.OnlineEngine`).
+
+Per object (smoothed positions, the trailing average of `smoothing_samples`):
+  * **onset**: an object at rest starts moving when it is more than `ONSET_QUANTA` quanta from its rest
+    position (the mean of its samples since it stopped); a smooth start from rest grows as (t - t0)^3, so the
+    onset is dated `CUBIC_BACK` times the frames since it passed a third of that before, plus the smoothing's
+    lag;
+  * **stop**: a moving object stops when its last `STOP_SAMPLES` positions all lie within `STOP_QUANTA` quanta
+    of their mean; the stop is dated at the middle one.
+Per hand (instantaneous, unsmoothed distances: a hand leaving crosses `ho_distance_m` in one or two frames):
+  * **Coupled-Motion** with a moving object within `ho_distance_m` whose displacement over the last
+    `RIGID_SAMPLES` frames the hand shares (the paper's X = R Y + T: the hand-object offset changes by at most
+    `RIGID_QUANTA` quanta plus half the object's displacement); of two hands, the one that shares it best;
+  * **Docked** after Coupled-Motion with the object once it stops, while the hand stays within reach; a hand's
+    HO relation ends when it leaves reach, or when another hand moves the block (a handover);
+  * OO only with an HO relation, between the manipulated object and the others within `oo_distance_m`: the
+    E-OO partner is the block a hand let go of most recently in range, else the nearest; **E-OO** with it when
+    the hand is Docked or while the blocks approach (the distance fell by `APPROACH_QUANTA` quanta over the last
+    `APPROACH_SAMPLES` frames), and it stays E-OO until they separate or move apart again; otherwise
+    **T-OO** with the nearest.
+With `lookahead_frames` L, a change found at frame s whose onset or stop is dated k frames back relabels the
+last min(k, L) frames (not yet final).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from gfvla_data.interactions import COUPLED_MOTION, DOCKED, E_OO, NONE, T_OO
+
+ONSET_QUANTA = 0.45  # 4.5 mm at the 1 cm quantum: 5 times the smoothed noise of a 2 mm tracker
+STOP_QUANTA = 0.15
+STOP_SAMPLES = 5
+RIGID_SAMPLES = 6
+RIGID_QUANTA = 0.4
+APPROACH_SAMPLES = 5
+APPROACH_QUANTA = 0.2
+RECEDE_QUANTA = 0.5
+CUBIC_BACK = 1.0 / (1.0 - 3.0 ** (-1.0 / 3.0))  # 3.26
+RING = 16  # smoothed positions kept per entity: the longest look back of any rule above
+
+# fp: float parameters; ip: integer parameters (indices below).
+FP_D_HO, FP_D_OO, FP_ONSET, FP_STOP, FP_RIGID, FP_APPROACH, FP_RECEDE = range(7)
+IP_LOOKAHEAD, IP_LAG = range(2)
+
+
+@dataclass
+class OnlineState:
+    """Everything the step keeps between frames: O(entities) arrays, independent of the episode's length."""
+
+    last_raw: np.ndarray  # (E, A) last valid instantaneous position (NaN before any)
+    ring: np.ndarray  # (RING, E, A) smoothed positions of the last RING frames (NaN = masked)
+    anchor_sum: np.ndarray  # (O, A) sum of the rest samples of each object
+    anchor_n: np.ndarray  # (O,) int64 their count
+    moving: np.ndarray  # (O,) int64 1 while the object moves
+    changed_at: np.ndarray  # (O,) int64 the frame its last onset / stop is dated at
+    prev: np.ndarray  # (H, 4) int64 previous frame's ho_rel, ho_obj, oo_rel, oo_obj
+    released: np.ndarray  # (O,) int64 the frame a hand last let go of each object (-1: never)
+    oo_ref: np.ndarray  # (H,) smallest distance to the E-OO partner during the current E-OO run
+
+    @classmethod
+    def new(cls, e_count: int, a_count: int, h_count: int, o_count: int) -> OnlineState:
+        prev = np.zeros((h_count, 4), dtype=np.int64)
+        prev[:, 1] = prev[:, 3] = -1
+        return cls(
+            last_raw=np.full((e_count, a_count), np.nan),
+            ring=np.full((RING, e_count, a_count), np.nan),
+            anchor_sum=np.zeros((o_count, a_count)),
+            anchor_n=np.zeros(o_count, dtype=np.int64),
+            moving=np.zeros(o_count, dtype=np.int64),
+            changed_at=np.zeros(o_count, dtype=np.int64),
+            prev=prev,
+            released=np.full(o_count, -1, dtype=np.int64),
+            oo_ref=np.full(h_count, np.inf),
+        )
+
+    def arrays(self) -> tuple:
+        return (
+            self.last_raw,
+            self.ring,
+            self.anchor_sum,
+            self.anchor_n,
+            self.moving,
+            self.changed_at,
+            self.prev,
+            self.released,
+            self.oo_ref,
+        )
+
+
+def parameters(config, fps: float) -> tuple[np.ndarray, np.ndarray]:
+    """The step's parameter arrays from an `EngineConfig` (thresholds in metres, lags in frames)."""
+    q = config.quantum_m
+    fp = np.array(
+        [
+            config.ho_distance_m,
+            config.oo_distance_m,
+            ONSET_QUANTA * q,
+            STOP_QUANTA * q,
+            RIGID_QUANTA * q,
+            APPROACH_QUANTA * q,
+            RECEDE_QUANTA * q,
+        ]
+    )
+    lag = (config.smoothing_samples - 1) // 2  # a trailing average of n samples lags by (n - 1) / 2 frames
+    ip = np.array([config.lookahead_frames, lag], dtype=np.int64)
+    return fp, ip
+
+
+@njit(cache=True, inline="always")
+def _dist(a, b):
+    s = 0.0
+    for x in range(a.shape[0]):
+        d = a[x] - b[x]
+        s += d * d
+    return np.sqrt(s)
+
+
+@njit(cache=True)
+def online_step(
+    s,
+    raw,
+    sm,
+    hands,
+    objs,
+    fp,
+    ip,
+    last_raw,
+    ring,
+    anchor_sum,
+    anchor_n,
+    moving,
+    changed_at,
+    prev,
+    released,
+    oo_ref,
+    out,
+):  # pragma: no cover - compiled
+    """Decide frame s from raw (E, A) and smoothed (E, A) positions (NaN = masked). Writes out[h] = (ho_rel,
+    ho_obj, oo_rel, oo_obj, back): back = how many frames before s the HO change is dated (0 = at s)."""
+    e_count, a_count = raw.shape
+    h_count, o_count = hands.shape[0], objs.shape[0]
+    d_ho, d_oo = fp[FP_D_HO], fp[FP_D_OO]
+    lag = ip[IP_LAG]
+    for e in range(e_count):
+        ok = True
+        for x in range(a_count):
+            if not np.isfinite(raw[e, x]):
+                ok = False
+        if ok:
+            for x in range(a_count):
+                last_raw[e, x] = raw[e, x]
+    slot = s % RING
+    for e in range(e_count):
+        for x in range(a_count):
+            ring[slot, e, x] = sm[e, x]
+    filled = min(s + 1, RING)
+
+    # Objects: onset and stop.
+    for o in range(o_count):
+        p = sm[objs[o]]
+        if not np.isfinite(p[0]):
+            continue
+        if moving[o] == 0:
+            if anchor_n[o] == 0:
+                for x in range(a_count):
+                    anchor_sum[o, x] = p[x]
+                anchor_n[o] = 1
+                continue
+            dev = 0.0
+            for x in range(a_count):
+                d = p[x] - anchor_sum[o, x] / anchor_n[o]
+                dev += d * d
+            if np.sqrt(dev) > fp[FP_ONSET]:
+                moving[o] = 1
+                # A smooth start from rest grows as (t - t0)^3: from the frames since it passed a third of the
+                # threshold, t0 lies CUBIC_BACK times as many frames back; less the smoothing's lag.
+                k = 1
+                while k < filled:
+                    q = ring[(s - k) % RING, objs[o]]
+                    if np.isfinite(q[0]):
+                        dev = 0.0
+                        for x in range(a_count):
+                            d = q[x] - anchor_sum[o, x] / anchor_n[o]
+                            dev += d * d
+                        if np.sqrt(dev) <= fp[FP_ONSET] / 3.0:
+                            break
+                    k += 1
+                changed_at[o] = s - int(round(CUBIC_BACK * (k - 0.5))) - lag
+            else:
+                for x in range(a_count):
+                    anchor_sum[o, x] += p[x]
+                anchor_n[o] += 1
+        elif filled >= STOP_SAMPLES:
+            mean = np.zeros(a_count)
+            ok = True
+            for k in range(STOP_SAMPLES):
+                q = ring[(s - k) % RING, objs[o]]
+                if not np.isfinite(q[0]):
+                    ok = False
+                    break
+                for x in range(a_count):
+                    mean[x] += q[x] / STOP_SAMPLES
+            if ok:
+                spread = 0.0
+                for k in range(STOP_SAMPLES):
+                    spread = max(spread, _dist(ring[(s - k) % RING, objs[o]], mean))
+                if spread <= fp[FP_STOP]:
+                    moving[o] = 0
+                    for x in range(a_count):
+                        anchor_sum[o, x] = mean[x] * STOP_SAMPLES
+                    anchor_n[o] = STOP_SAMPLES
+                    changed_at[o] = s - (STOP_SAMPLES - 1) // 2  # the settled samples straddle the stop
+
+    # Hands: which moving object in reach does each one move rigidly (the smallest mismatch wins).
+    best = np.full(h_count, -1, dtype=np.int64)
+    best_err = np.full(h_count, np.inf)
+    back_slot = (s - RIGID_SAMPLES) % RING
+    for h in range(h_count):
+        he = hands[h]
+        if s < RIGID_SAMPLES or not np.isfinite(sm[he, 0]) or not np.isfinite(ring[back_slot, he, 0]):
+            continue
+        for o in range(o_count):
+            oe = objs[o]
+            if moving[o] == 0 or not _dist(last_raw[he], last_raw[oe]) <= d_ho:
+                continue
+            if not (np.isfinite(sm[oe, 0]) and np.isfinite(ring[back_slot, oe, 0])):
+                continue
+            err = 0.0
+            own = 0.0
+            for x in range(a_count):
+                dh = sm[he, x] - ring[back_slot, he, x]
+                do = sm[oe, x] - ring[back_slot, oe, x]
+                err += (dh - do) * (dh - do)
+                own += do * do
+            err, own, mine = np.sqrt(err), np.sqrt(own), _dist(sm[he], ring[back_slot, he])
+            # A new coupling needs both to move (a resting hand next to a block whose track jumps is not one).
+            kept = prev[h, 0] == COUPLED_MOTION and prev[h, 1] == o
+            moved = kept or (own >= 0.5 * fp[FP_ONSET] and mine >= 0.5 * fp[FP_ONSET])
+            if moved and err <= fp[FP_RIGID] + 0.5 * own and err < best_err[h]:
+                best[h], best_err[h] = o, err
+    for h in range(h_count):  # one mover per object: the hand that shares its motion best
+        for g in range(h_count):
+            if g != h and best[h] >= 0 and best[g] == best[h] and best_err[g] < best_err[h]:
+                best[h] = -1
+    for h in range(h_count):
+        he = hands[h]
+        p_rel, p_obj, p_oo, p_oo_obj = prev[h, 0], prev[h, 1], prev[h, 2], prev[h, 3]
+        rel, obj, back = NONE, -1, 0
+        if best[h] >= 0:
+            rel, obj = COUPLED_MOTION, best[h]
+            if not (p_rel == COUPLED_MOTION and p_obj == obj):
+                back = s - changed_at[obj] if moving[obj] == 1 else 0
+        elif p_rel != NONE and _dist(last_raw[he], last_raw[objs[p_obj]]) <= d_ho:
+            taken = False
+            for g in range(h_count):
+                if g != h and best[g] == p_obj:
+                    taken = True
+            if not taken:
+                if moving[p_obj] == 0:
+                    rel, obj = DOCKED, p_obj
+                    if p_rel == COUPLED_MOTION:
+                        back = s - changed_at[p_obj]
+                else:
+                    rel, obj = p_rel, p_obj  # moving, but this frame's match is noisy: keep the relation
+        if p_rel != NONE and (rel == NONE or obj != p_obj):
+            released[p_obj] = s
+        # OO: the manipulated object against the others in range.
+        r_oo, b_oo = NONE, -1
+        if rel != NONE:
+            m = objs[obj]
+            near, near_d, last, when = -1, np.inf, -1, -1
+            for j in range(o_count):
+                if j == obj:
+                    continue
+                d = _dist(last_raw[m], last_raw[objs[j]])
+                if d <= d_oo:
+                    if d < near_d:
+                        near, near_d = j, d
+                    if released[j] > when:
+                        last, when = j, released[j]
+            if near >= 0:
+                cand = last if last >= 0 else near
+                ds_now = _dist(sm[m], sm[objs[cand]])
+                a_slot = (s - APPROACH_SAMPLES) % RING
+                ds_ago = _dist(ring[a_slot, m], ring[a_slot, objs[cand]]) if s >= APPROACH_SAMPLES else np.nan
+                sticky = p_oo == E_OO and p_oo_obj == cand and p_obj == obj
+                if sticky and not ds_now > oo_ref[h] + fp[FP_RECEDE]:
+                    r_oo, b_oo = E_OO, cand
+                elif rel == DOCKED or ds_now < ds_ago - fp[FP_APPROACH]:
+                    r_oo, b_oo = E_OO, cand
+                else:
+                    r_oo, b_oo = T_OO, near
+                if r_oo == E_OO:
+                    if sticky and np.isfinite(ds_now):
+                        oo_ref[h] = min(oo_ref[h], ds_now)
+                    elif not sticky:
+                        oo_ref[h] = ds_now if np.isfinite(ds_now) else np.inf
+        out[h, 0], out[h, 1], out[h, 2], out[h, 3], out[h, 4] = (
+            rel,
+            obj,
+            r_oo,
+            b_oo,
+            min(back, ip[IP_LOOKAHEAD]),
+        )
+        prev[h, 0], prev[h, 1], prev[h, 2], prev[h, 3] = rel, obj, r_oo, b_oo
+
+
+@njit(cache=True)
+def label_frames(
+    raw_tea,
+    sm_tea,
+    hands,
+    objs,
+    fp,
+    ip,
+    last_raw,
+    ring,
+    anchor_sum,
+    anchor_n,
+    moving,
+    changed_at,
+    prev,
+    released,
+    oo_ref,
+    ho_rel,
+    ho_obj,
+    oo_rel,
+    oo_obj,
+):  # pragma: no cover - compiled
+    """The step over every frame of (T, E, A) raw and smoothed positions, into (T, H) label arrays; a change
+    dated back relabels up to `lookahead_frames` frames before it."""
+    t_count = raw_tea.shape[0]
+    h_count = hands.shape[0]
+    out = np.zeros((h_count, 5), dtype=np.int64)
+    for s in range(t_count):
+        online_step(
+            s,
+            raw_tea[s],
+            sm_tea[s],
+            hands,
+            objs,
+            fp,
+            ip,
+            last_raw,
+            ring,
+            anchor_sum,
+            anchor_n,
+            moving,
+            changed_at,
+            prev,
+            released,
+            oo_ref,
+            out,
+        )
+        write_frame(s, out, ho_rel, ho_obj, oo_rel, oo_obj)
+
+
+@njit(cache=True)
+def write_frame(s, out, ho_rel, ho_obj, oo_rel, oo_obj):  # pragma: no cover - compiled
+    """Row s of the label arrays from the step's output, and the rows its dated-back change relabels.
+    `ho_rel` etc. may be a ring (the stream's pending frames): row s lives at s % len."""
+    n = ho_rel.shape[0]
+    for h in range(out.shape[0]):
+        for k in range(out[h, 4] + 1):
+            if s - k < 0:
+                break
+            r = (s - k) % n
+            ho_rel[r, h], ho_obj[r, h], oo_rel[r, h], oo_obj[r, h] = (
+                out[h, 0],
+                out[h, 1],
+                out[h, 2],
+                out[h, 3],
+            )

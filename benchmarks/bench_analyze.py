@@ -9,7 +9,11 @@ noise and 2 % of entity-frames masked; 1 s window. Prints
 reference; (3) the time ratio of `analyze` with and without boundary refinement (`refine_boundaries=False`) and with and
     without the rigid-coupling check, measured in the same process;
 (4) `compute_features` alone on the same tracks and its share of `analyze` (a ratio that load from other processes
-    barely changes, to compare with `bench_infotheory.py`'s absolute figure).
+    barely changes, to compare with `bench_infotheory.py`'s absolute figure);
+(5) the online engine as a stream (`gfvla_data.online.OnlineEngine.push`, one frame in, that frame's relations
+    and edge MI out), frames/s, target >= 30,000, and the same with each frame's `SceneGraph` built; the per-frame
+    cost of the stream's last 600 frames over its first 600 (1.0: independent of the episode's length); and
+    `analyze` with the online engine (the batch causal run).
 Medians of several rounds (each times every measurement once, so that load from other processes hits all
 alike) after a warm-up round (numba compilation excluded). Exits 1 if the target is missed.
 
@@ -33,6 +37,7 @@ import time
 
 from gfvla_data.config import EngineConfig  # noqa: E402
 from gfvla_data.features import compute_features  # noqa: E402
+from gfvla_data.online import OnlineEngine, online_config  # noqa: E402
 from gfvla_data.pipeline import analyze  # noqa: E402
 from gfvla_reproduce.synthetic import make_demo  # noqa: E402
 
@@ -77,6 +82,30 @@ def main(argv: list[str] | None = None) -> int:
         "no_rigid": run(dataclasses.replace(cfg, rigid_coupling=False)),
         "features": lambda: compute_features(tracks, cfg),
     }
+    online = online_config()
+
+    def stream(graphs: bool = False, spans: list | None = None):
+        def call():
+            engine = OnlineEngine(tracks.entities, tracks.fps, online)
+            pos, rot, valid = tracks.position, tracks.orientation, tracks.valid
+            marks = [0, 600, frames - 600, frames]
+            stamps = []
+            for t in range(frames):
+                if t in marks:
+                    stamps.append(time.perf_counter())
+                f = engine.push(pos[t], rot[t], valid[t])
+                if graphs:
+                    engine.graph(f)
+            stamps.append(time.perf_counter())
+            if spans is not None:
+                spans.append((stamps[1] - stamps[0]) and (stamps[3] - stamps[2]) / (stamps[1] - stamps[0]))
+
+        return call
+
+    spans: list[float] = []
+    calls["stream"] = stream(spans=spans)
+    calls["stream_graphs"] = stream(graphs=True)
+    calls["online_batch"] = run(online)
     medians = time_rounds(calls, args.repeats)
     t_default, t_graphs, t_unrefined, t_no_rigid, t_features = (
         medians[k] for k in ("default", "graphs", "unrefined", "no_rigid", "features")
@@ -95,8 +124,13 @@ def main(argv: list[str] | None = None) -> int:
         f"(4) compute_features alone:             {frames / t_features:12,.0f} frames/s, "
         f"{t_features / t_default:.0%} of analyze"
     )
-    ok = fps >= TARGET_FPS
-    print("target met" if ok else "TARGET MISSED")
+    stream_fps = frames / medians["stream"]
+    print(f"(5) online stream, push per frame:      {stream_fps:12,.0f} frames/s  (target >= {TARGET_FPS:,})")
+    print(f"    + each frame's SceneGraph built:    {frames / medians['stream_graphs']:12,.0f} frames/s")
+    print(f"    last 600 / first 600 frames' time:  {statistics.median(spans):12.2f}x")
+    print(f"    analyze with the online engine:     {frames / medians['online_batch']:12,.0f} frames/s")
+    ok = fps >= TARGET_FPS and stream_fps >= TARGET_FPS
+    print("targets met" if ok else "TARGET MISSED")
     record(
         "`analyze`, defaults, busy_table (2 hands x 10 blocks), one core",
         f"{fps:,.0f} frames/s",
@@ -105,6 +139,13 @@ def main(argv: list[str] | None = None) -> int:
     )
     record("time with / without boundary refinement", f"{t_default / t_unrefined:.2f}x")
     record("`analyze` + every scene graph built", f"{frames / t_graphs:,.0f} frames/s")
+    record(
+        "online engine as a stream (`OnlineEngine.push`), busy_table, one core",
+        f"{stream_fps:,.0f} frames/s",
+        f">= {TARGET_FPS:,}",
+        stream_fps >= TARGET_FPS,
+    )
+    record("stream: last 600 / first 600 frames' time", f"{statistics.median(spans):.2f}x")
     return 0 if ok else 1
 
 

@@ -13,11 +13,13 @@ Both give the same labels and edge MI frame for frame (`tests/engine/test_online
 
 from __future__ import annotations
 
+import dataclasses
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from gfvla_data.config import EngineConfig
 from gfvla_data.errors import GfvlaError
@@ -26,8 +28,22 @@ from gfvla_data.graphs import frame_graph
 from gfvla_data.interactions import FrameLabels
 from gfvla_data.online_rules import OnlineState, label_frames, online_step, parameters, write_frame
 from gfvla_data.scene_graph import SceneGraph
-from gfvla_data.streaming import StreamSignals
+from gfvla_data.streaming import StreamSignals, signals_step
 from gfvla_data.tracks import Entity, Tracks
+
+
+def online_config(base: EngineConfig | None = None, lookahead_frames: int = 0) -> EngineConfig:
+    """`base` (default: the defaults) as the online engine runs it: trailing windows, the offline-only rules
+    off (what `recipes/engine_online.yaml` gives)."""
+    return dataclasses.replace(
+        base or EngineConfig(),
+        window_mode="causal",
+        online=True,
+        lookahead_frames=lookahead_frames,
+        refine_boundaries=False,
+        confirm_eoo_by_release=False,
+        eoo_partner_stays=False,
+    )
 
 
 def _check(config: EngineConfig) -> None:
@@ -66,18 +82,101 @@ def label_online(tracks: Tracks, config: EngineConfig) -> FrameLabels:
 
 
 @dataclass(frozen=True)
+class FrameLayout:
+    """Where each part of a frame lies in `OnlineFrame.data`: pose, validity, the four label rows, the MI."""
+
+    entities: int
+    hands: int
+    objects: int
+
+    @property
+    def offsets(self) -> tuple[int, int, int, int]:
+        """Start of the validity, the labels (4 rows of `hands`), the MI (hands x objects), and the length."""
+        e, h, o = self.entities, self.hands, self.objects
+        return 6 * e, 7 * e, 7 * e + 4 * h, 7 * e + 4 * h + h * o
+
+
+@dataclass(frozen=True)
 class OnlineFrame:
-    """One frame's final relations, as the stream gives it. Object slots index `OnlineEngine.objects`."""
+    """One frame's final relations, as the stream gives it (one packed row: a frame costs one copy).
+    Object slots index `OnlineEngine.objects`."""
 
     frame_index: int
     timestamp: float
-    pose: np.ndarray  # (E, 6) x y z roll pitch yaw
-    valid: np.ndarray  # (E,) bool
-    ho_relation: np.ndarray  # (H,) NONE | COUPLED_MOTION | DOCKED
-    ho_object: np.ndarray  # (H,) slot, -1 = none
-    oo_relation: np.ndarray  # (H,) NONE | E_OO | T_OO
-    oo_object: np.ndarray  # (H,) slot of the background object, -1 = none
-    ho_mi: np.ndarray  # (H, O) windowed hand-object MI, nats
+    data: np.ndarray  # (layout length,) float64
+    layout: FrameLayout
+
+    @property
+    def pose(self) -> np.ndarray:
+        """(E, 6) x y z roll pitch yaw."""
+        return self.data[: 6 * self.layout.entities].reshape(self.layout.entities, 6)
+
+    @property
+    def valid(self) -> np.ndarray:
+        """(E,) bool."""
+        ok, labels, _, _ = self.layout.offsets
+        return self.data[ok:labels] > 0.5
+
+    def _labels(self, row: int) -> np.ndarray:
+        start = self.layout.offsets[1] + row * self.layout.hands
+        return self.data[start : start + self.layout.hands].astype(np.int64)
+
+    @property
+    def ho_relation(self) -> np.ndarray:
+        """(H,) NONE | COUPLED_MOTION | DOCKED."""
+        return self._labels(0)
+
+    @property
+    def ho_object(self) -> np.ndarray:
+        """(H,) object slot, -1 = none."""
+        return self._labels(1)
+
+    @property
+    def oo_relation(self) -> np.ndarray:
+        """(H,) NONE | E_OO | T_OO."""
+        return self._labels(2)
+
+    @property
+    def oo_object(self) -> np.ndarray:
+        """(H,) slot of the background object, -1 = none."""
+        return self._labels(3)
+
+    @property
+    def ho_mi(self) -> np.ndarray:
+        """(H, O) windowed hand-object MI, nats."""
+        _, _, start, end = self.layout.offsets
+        return self.data[start:end].reshape(self.layout.hands, self.layout.objects)
+
+
+@njit(cache=True)
+def _push(t, pos, rot, valid, a_count, rings, sig, rules, steps):  # pragma: no cover - compiled
+    """One frame through the stream: signals, the rules' step, the pending frames' packed rows (`FrameLayout`).
+    Arrays travel in tuples: one argument each costs a call more than the whole tuple does."""
+    rows, raw, ho_rel, ho_obj, oo_rel, oo_obj = rings
+    hands, objs, fp, ip, out = steps
+    e_count = pos.shape[0]
+    slot = t % rows.shape[0]
+    row = rows[slot]
+    for e in range(e_count):
+        ok = valid[e]
+        for x in range(3):
+            ok = ok and np.isfinite(pos[e, x])
+        row[6 * e_count + e] = 1.0 if ok else 0.0
+        for x in range(3):
+            row[6 * e + x] = pos[e, x]
+            row[6 * e + 3 + x] = rot[e, x]
+        for x in range(a_count):
+            raw[e * a_count + x] = pos[e, x] if ok else np.nan
+    (n_smooth, window, quantum, margin, mm, xi, yi, clnc) = sig[:8]
+    signals_step(raw, t, n_smooth, window, quantum, margin, mm, xi, yi, clnc, *sig[8:])
+    sm, mi = sig[10], sig[20]
+    online_step(
+        t, raw.reshape(e_count, a_count), sm.reshape(e_count, a_count), hands, objs, fp, ip, *rules, out
+    )
+    write_frame(t, out, ho_rel, ho_obj, oo_rel, oo_obj)
+    start = rows.shape[1] - mi.shape[0]
+    for p in range(mi.shape[0]):
+        row[start + p] = mi[p]
 
 
 class OnlineEngine:
@@ -92,22 +191,26 @@ class OnlineEngine:
         self.config = config
         self.hands = [i for i, e in enumerate(self.entities) if e.kind == "hand"]
         self.objects = [i for i, e in enumerate(self.entities) if e.kind == "object"]
-        self._names = [e.name for e in self.entities]
         self._axes = len(AXES_PLANAR if config.planar else AXES_3D)
-        e_count = len(self.entities)
-        self._signals = StreamSignals(self.hands, self.objects, e_count, self._axes, fps, config)
+        e_count, h_count, o_count = len(self.entities), len(self.hands), len(self.objects)
+        self._sig = StreamSignals(self.hands, self.objects, e_count, self._axes, fps, config).arrays()
         self._fp, self._ip = parameters(config, fps)
         self._hands = np.array(self.hands, dtype=np.int64)
         self._objs = np.array(self.objects, dtype=np.int64)
-        self._state = OnlineState.new(e_count, self._axes, len(self.hands), len(self.objects))
-        self._out = np.zeros((len(self.hands), 5), dtype=np.int64)
-        n = config.lookahead_frames + 1  # the frames not yet final, as a ring
-        h_count = len(self.hands)
-        self._ho_rel = np.zeros((n, h_count), dtype=np.int8)
-        self._ho_obj = np.full((n, h_count), -1, dtype=np.int16)
-        self._oo_rel = np.zeros((n, h_count), dtype=np.int8)
-        self._oo_obj = np.full((n, h_count), -1, dtype=np.int16)
-        self._pending: deque[tuple[int, float, np.ndarray, np.ndarray, np.ndarray]] = deque()
+        self._rules = OnlineState.new(e_count, self._axes, h_count, o_count).arrays()
+        self._out = np.zeros((h_count, 5), dtype=np.int64)
+        n = config.lookahead_frames + 1  # the frames not yet final, as a ring of packed rows
+        self.layout = FrameLayout(e_count, h_count, o_count)
+        _, labels, _, length = self.layout.offsets
+        self._rows = np.zeros((n, length))
+        label_rows = [self._rows[:, labels + k * h_count : labels + (k + 1) * h_count] for k in range(4)]
+        label_rows[1][:] = label_rows[3][:] = -1
+        self._raw = np.empty(e_count * self._axes)
+        self._stamps: deque[tuple[int, float]] = deque()
+        self._all_valid = np.ones(e_count, dtype=np.bool_)
+        self._no_rotation = np.zeros((e_count, 3))
+        self._rings = (self._rows, self._raw, *label_rows)
+        self._steps = (self._hands, self._objs, self._fp, self._ip, self._out)
         self._t = 0
 
     def push(
@@ -121,48 +224,30 @@ class OnlineEngine:
         """One frame: position (E, 3) metres, orientation (E, 3) rad (optional), valid (E,) (optional; NaN
         positions count as masked). Returns the frame that became final, or None while the first
         `lookahead_frames` frames are pending."""
-        e_count = len(self.entities)
         pos = np.asarray(position, dtype=np.float64)
-        if pos.shape != (e_count, 3):
+        if pos.shape != self._no_rotation.shape:
             raise GfvlaError(
-                f"push: position has shape {pos.shape}; expected ({e_count}, 3), one row per entity"
+                f"push: position has shape {pos.shape}; expected {self._no_rotation.shape}, one row per entity"
             )
-        ok = np.all(np.isfinite(pos), axis=1)
-        if valid is not None:
-            ok &= np.asarray(valid, dtype=bool)
-        rot = np.zeros((e_count, 3)) if orientation is None else np.asarray(orientation, dtype=np.float64)
-        raw = np.where(ok[:, None], pos[:, : self._axes], np.nan)
-        sm, mi = self._signals.push(raw)
+        rot = self._no_rotation if orientation is None else np.asarray(orientation, dtype=np.float64)
+        ok = self._all_valid if valid is None else np.asarray(valid, dtype=np.bool_)
         t = self._t
-        online_step(t, raw, sm, self._hands, self._objs, self._fp, self._ip, *self._state.arrays(), self._out)
-        write_frame(t, self._out, self._ho_rel, self._ho_obj, self._oo_rel, self._oo_obj)
+        _push(t, pos, rot, ok, self._axes, self._rings, self._sig, self._rules, self._steps)
         index = t if frame_index is None else int(frame_index)
-        stamp = t / self.fps if timestamp is None else float(timestamp)
-        self._pending.append((index, stamp, np.concatenate([pos, rot], axis=1), ok, mi))
+        self._stamps.append((index, t / self.fps if timestamp is None else float(timestamp)))
         self._t += 1
-        if len(self._pending) > self.config.lookahead_frames:
+        if len(self._stamps) > self.config.lookahead_frames:
             return self._emit(t - self.config.lookahead_frames)
         return None
 
     def finish(self) -> list[OnlineFrame]:
         """The frames still pending (the last `lookahead_frames`), as they stand at the end of the stream."""
-        first = self._t - len(self._pending)
-        return [self._emit(first + k) for k in range(len(self._pending))]
+        first = self._t - len(self._stamps)
+        return [self._emit(first + k) for k in range(len(self._stamps))]
 
     def _emit(self, t: int) -> OnlineFrame:
-        index, stamp, pose, ok, mi = self._pending.popleft()
-        r = t % self._ho_rel.shape[0]
-        return OnlineFrame(
-            frame_index=index,
-            timestamp=stamp,
-            pose=pose,
-            valid=ok,
-            ho_relation=self._ho_rel[r].copy(),
-            ho_object=self._ho_obj[r].copy(),
-            oo_relation=self._oo_rel[r].copy(),
-            oo_object=self._oo_obj[r].copy(),
-            ho_mi=mi,
-        )
+        index, stamp = self._stamps.popleft()
+        return OnlineFrame(index, stamp, self._rows[t % self._rows.shape[0]].copy(), self.layout)
 
     def graph(self, frame: OnlineFrame) -> SceneGraph:
         """The `SceneGraph` of a frame the stream gave (the same graph `analyze` builds for that frame)."""

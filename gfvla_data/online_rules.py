@@ -44,6 +44,9 @@ RIGID_QUANTA = 0.4
 APPROACH_SAMPLES = 5
 APPROACH_QUANTA = 0.2
 RECEDE_QUANTA = 0.5
+NOISE_SAMPLES = 15  # rest samples before an object's noise level replaces the default thresholds
+ONSET_SIGMAS, ONSET_MIN = 3.0, 0.0005
+STOP_SIGMAS, STOP_MIN = 1.0, 0.0003
 CUBIC_BACK = 1.0 / (1.0 - 3.0 ** (-1.0 / 3.0))  # 3.26
 RING = 16  # smoothed positions kept per entity: the longest look back of any rule above
 
@@ -60,6 +63,8 @@ class OnlineState:
     ring: np.ndarray  # (RING, E, A) smoothed positions of the last RING frames (NaN = masked)
     anchor_sum: np.ndarray  # (O, A) sum of the rest samples of each object
     anchor_n: np.ndarray  # (O,) int64 their count
+    noise: np.ndarray  # (O, 2): sum of squared deviations of the rest samples from their mean; the noise
+    # level (3D rms of a smoothed rest sample) last measured over NOISE_SAMPLES or more of them, -1 before
     moving: np.ndarray  # (O,) int64 1 while the object moves
     changed_at: np.ndarray  # (O,) int64 the frame its last onset / stop is dated at
     prev: np.ndarray  # (H, 4) int64 previous frame's ho_rel, ho_obj, oo_rel, oo_obj
@@ -75,6 +80,7 @@ class OnlineState:
             ring=np.full((RING, e_count, a_count), np.nan),
             anchor_sum=np.zeros((o_count, a_count)),
             anchor_n=np.zeros(o_count, dtype=np.int64),
+            noise=np.tile(np.array([0.0, -1.0]), (o_count, 1)),
             moving=np.zeros(o_count, dtype=np.int64),
             changed_at=np.zeros(o_count, dtype=np.int64),
             prev=prev,
@@ -88,6 +94,7 @@ class OnlineState:
             self.ring,
             self.anchor_sum,
             self.anchor_n,
+            self.noise,
             self.moving,
             self.changed_at,
             self.prev,
@@ -124,6 +131,15 @@ def _dist(a, b):
     return np.sqrt(s)
 
 
+@njit(cache=True, inline="always")
+def _thresholds(noise, o, fp):
+    """Onset and stop thresholds of object o: from its measured noise level, the defaults before it is known."""
+    if noise[o, 1] >= 0.0:
+        onset = min(max(ONSET_SIGMAS * noise[o, 1], ONSET_MIN), fp[FP_ONSET])
+        return onset, min(max(STOP_SIGMAS * noise[o, 1], STOP_MIN), fp[FP_STOP])
+    return fp[FP_ONSET], fp[FP_STOP]
+
+
 @njit(cache=True)
 def online_step(
     s,
@@ -137,6 +153,7 @@ def online_step(
     ring,
     anchor_sum,
     anchor_n,
+    noise,
     moving,
     changed_at,
     prev,
@@ -169,17 +186,20 @@ def online_step(
         p = sm[objs[o]]
         if not np.isfinite(p[0]):
             continue
+        # Thresholds from the object's own measured noise (a tracker's jitter), the defaults before it is known.
+        onset, stop = _thresholds(noise, o, fp)
         if moving[o] == 0:
             if anchor_n[o] == 0:
                 for x in range(a_count):
                     anchor_sum[o, x] = p[x]
                 anchor_n[o] = 1
+                noise[o, 0] = 0.0
                 continue
             dev = 0.0
             for x in range(a_count):
                 d = p[x] - anchor_sum[o, x] / anchor_n[o]
                 dev += d * d
-            if np.sqrt(dev) > fp[FP_ONSET]:
+            if np.sqrt(dev) > onset:
                 moving[o] = 1
                 # A smooth start from rest grows as (t - t0)^3: from the frames since it passed a third of the
                 # threshold, t0 lies CUBIC_BACK times as many frames back; less the smoothing's lag.
@@ -191,14 +211,19 @@ def online_step(
                         for x in range(a_count):
                             d = q[x] - anchor_sum[o, x] / anchor_n[o]
                             dev += d * d
-                        if np.sqrt(dev) <= fp[FP_ONSET] / 3.0:
+                        if np.sqrt(dev) <= onset / 3.0:
                             break
                     k += 1
                 changed_at[o] = s - int(round(CUBIC_BACK * (k - 0.5))) - lag
             else:
-                for x in range(a_count):
+                n = anchor_n[o]
+                for x in range(a_count):  # Welford: the squared deviations from the running mean
+                    before = anchor_sum[o, x] / n
                     anchor_sum[o, x] += p[x]
-                anchor_n[o] += 1
+                    noise[o, 0] += (p[x] - before) * (p[x] - anchor_sum[o, x] / (n + 1))
+                anchor_n[o] = n + 1
+                if n + 1 >= NOISE_SAMPLES:
+                    noise[o, 1] = np.sqrt(noise[o, 0] / n)
         elif filled >= STOP_SAMPLES:
             mean = np.zeros(a_count)
             ok = True
@@ -211,13 +236,17 @@ def online_step(
                     mean[x] += q[x] / STOP_SAMPLES
             if ok:
                 spread = 0.0
+                m2 = 0.0
                 for k in range(STOP_SAMPLES):
-                    spread = max(spread, _dist(ring[(s - k) % RING, objs[o]], mean))
-                if spread <= fp[FP_STOP]:
+                    d = _dist(ring[(s - k) % RING, objs[o]], mean)
+                    spread = max(spread, d)
+                    m2 += d * d
+                if spread <= stop:
                     moving[o] = 0
                     for x in range(a_count):
                         anchor_sum[o, x] = mean[x] * STOP_SAMPLES
                     anchor_n[o] = STOP_SAMPLES
+                    noise[o, 0] = m2
                     changed_at[o] = s - (STOP_SAMPLES - 1) // 2  # the settled samples straddle the stop
 
     # Hands: which moving object in reach does each one move rigidly (the smallest mismatch wins).
@@ -244,7 +273,8 @@ def online_step(
             err, own, mine = np.sqrt(err), np.sqrt(own), _dist(sm[he], ring[back_slot, he])
             # A new coupling needs both to move (a resting hand next to a block whose track jumps is not one).
             kept = prev[h, 0] == COUPLED_MOTION and prev[h, 1] == o
-            moved = kept or (own >= 0.5 * fp[FP_ONSET] and mine >= 0.5 * fp[FP_ONSET])
+            half = 0.5 * _thresholds(noise, o, fp)[0]
+            moved = kept or (own >= half and mine >= half)
             if moved and err <= fp[FP_RIGID] + 0.5 * own and err < best_err[h]:
                 best[h], best_err[h] = o, err
     for h in range(h_count):  # one mover per object: the hand that shares its motion best
@@ -326,6 +356,7 @@ def label_frames(
     ring,
     anchor_sum,
     anchor_n,
+    noise,
     moving,
     changed_at,
     prev,
@@ -354,6 +385,7 @@ def label_frames(
             ring,
             anchor_sum,
             anchor_n,
+            noise,
             moving,
             changed_at,
             prev,

@@ -1,10 +1,12 @@
 """The windowed signals of the online engine, one frame at a time: O(1) per frame and entity, no history kept.
 
-`StreamSignals.push(raw)` takes one frame's positions (E, A), NaN where masked, and gives that frame's smoothed
-positions (the trailing average the features use with `config.online`) and hand-object MI (H, O), equal to
-what `gfvla_data.features.compute_features` gives for the same frame of the whole recording: the same
-operations in the same order (a sample leaves the window before the next one enters, Neumaier sums, the
-c ln c table), on histograms keyed by symbol instead of dense ids. `tests/engine/test_online.py` compares them
+`signals_step` takes one frame's positions (E x A), NaN where masked, and gives that frame's smoothed
+positions (the trailing average the features use with `config.online`), bit for bit what
+`gfvla_data.features.compute_features` gives for the same frame of the whole recording, and hand-object MI
+(H, O), equal to it within rounding (1e-12 nats): the same operations in the same order (a sample leaves the
+window before the next one enters, Neumaier sums, the c ln c table) on histograms keyed by symbol instead of
+dense ids, except that a frame whose entering symbol pair is the one leaving changes nothing (no update at
+all, where the batch kernel adds and takes off the same amount). `tests/engine/test_online.py` compares them
 frame by frame.
 """
 
@@ -98,21 +100,26 @@ def _mi(
     for r in range(xs.shape[0]):
         total, comp, n = acc[r, 0], acc[r, 1], int(acc[r, 2])
         occ_xy, occ_j = int(acc[r, 3]), int(acc[r, 4])
+        slot = t % window
+        vx, vy = xs[r], ys[r]
+        usable = np.isfinite(vx) and np.isfinite(vy)
+        ex = np.int64(math.floor(vx / quantum)) if usable else np.int64(0)
+        ey = np.int64(math.floor(vy / quantum)) if usable else np.int64(0)
+        leaving = t >= window and ring[slot, r, 2] == 1
+        if leaving and usable and ring[slot, r, 0] == ex and ring[slot, r, 1] == ey:
+            # The same symbol pair leaves and enters (a block at rest, a slow hand): the histograms, and with
+            # them the MI, stay as they are; the batch kernel's two updates cancel to within rounding.
+            continue
         for phase in range(2):
             if phase == 0:
-                if t < window:
-                    continue
-                slot = t % window
-                if ring[slot, r, 2] == 0:
+                if not leaving:
                     continue
                 sx, sy, step = ring[slot, r, 0], ring[slot, r, 1], -1
             else:
-                vx, vy = xs[r], ys[r]
-                slot = t % window
-                if not (np.isfinite(vx) and np.isfinite(vy)):
+                if not usable:
                     ring[slot, r, 2] = 0
                     continue
-                sx, sy, step = np.int64(math.floor(vx / quantum)), np.int64(math.floor(vy / quantum)), 1
+                sx, sy, step = ex, ey, 1
                 ring[slot, r, 0], ring[slot, r, 1], ring[slot, r, 2] = sx, sy, 1
             da, oa = _tally(keys, keys2, counts, size, 3 * r, sx, 0, step, clnc)
             db, ob = _tally(keys, keys2, counts, size, 3 * r + 1, sy, 0, step, clnc)
@@ -131,74 +138,113 @@ def _mi(
         acc[r, 0], acc[r, 1], acc[r, 2], acc[r, 3], acc[r, 4] = total, comp, n, occ_xy, occ_j
 
 
+@njit(cache=True)
+def signals_step(
+    raw,
+    t,
+    n_smooth,
+    window,
+    quantum,
+    margin,
+    mm,
+    xi,
+    yi,
+    clnc,
+    sm_ring,
+    sm_state,
+    sm_out,
+    have,
+    sym,
+    snapped,
+    mi_ring,
+    tables,
+    counts,
+    size,
+    acc,
+    mi_axes,
+    mi_out,
+):  # pragma: no cover - compiled
+    """One frame: raw (E*A,) positions (NaN = masked) -> smoothed (E*A,) into sm_out and MI summed over the
+    A axes per hand-object pair into mi_out (pairs,)."""
+    if n_smooth > 1:
+        _smooth(raw, sm_ring, sm_state, sm_out, t, n_smooth)
+        for r in range(raw.shape[0]):
+            if not np.isfinite(raw[r]):
+                sm_out[r] = np.nan  # the average bridges nothing
+    else:
+        sm_out[:] = raw
+    if margin > 0:
+        _deadband(sm_out, quantum, margin, have, sym, snapped)
+    else:
+        snapped[:] = sm_out
+    xs = np.empty(xi.shape[0])
+    ys = np.empty(xi.shape[0])
+    for r in range(xi.shape[0]):
+        xs[r], ys[r] = snapped[xi[r]], snapped[yi[r]]
+    _mi(xs, ys, t, window, quantum, mm, clnc, mi_ring, tables, counts, size, acc, mi_axes)
+    a_count = xi.shape[0] // max(mi_out.shape[0], 1) if mi_out.shape[0] else 1
+    for p in range(mi_out.shape[0]):
+        total = 0.0  # summed in axis order, as the batch features do
+        for k in range(a_count):
+            total += mi_axes[p * a_count + k]
+        mi_out[p] = total
+
+
 class StreamSignals:
-    """Per-frame smoothed positions and hand-object MI of a stream of E entities on A axes."""
+    """The state of the per-frame smoothed positions and hand-object MI of a stream of E entities on A axes."""
 
     def __init__(self, hands: list[int], objects: list[int], e_count: int, a_count: int, fps: float, config):
         cfg: EngineConfig = config
-        self._n_smooth = cfg.smoothing_samples
-        self._window = cfg.window_samples(fps)
-        self._quantum = cfg.quantum_m
-        self._margin = cfg.deadband_m
-        self._mm = cfg.estimator == "miller_madow"
-        self._shape = (e_count, a_count)
+        self.n_smooth = cfg.smoothing_samples
+        self.window = cfg.window_samples(fps)
+        self.quantum = cfg.quantum_m
+        self.margin = cfg.deadband_m
+        self.mm = cfg.estimator == "miller_madow"
         s = e_count * a_count
-        self._sm_ring = np.full((max(self._n_smooth, 1), s), np.nan)
-        self._sm_state = np.zeros((s, 3))
-        self._sm = np.empty(s)
-        self._have = np.zeros(s, dtype=np.bool_)
-        self._sym = np.zeros(s)
-        self._snapped = np.empty(s)
         ph = np.array([h for h in hands for _ in objects], dtype=np.int64)
         po = np.array([o for _ in hands for o in objects], dtype=np.int64)
         axes = np.arange(a_count)
-        self._xi = (ph[:, None] * a_count + axes[None, :]).ravel()  # pair-major, axis-minor
-        self._yi = (po[:, None] * a_count + axes[None, :]).ravel()
-        pairs = len(self._xi)
-        w = self._window
-        self._clnc = _clnc_table(w)
-        self._mi_ring = np.zeros((w, pairs, 3), dtype=np.int64)
-        self._tables = np.zeros((2, 3 * pairs, w + 1), dtype=np.int64)
-        self._counts = np.zeros((3 * pairs, w + 1), dtype=np.int64)
-        self._size = np.zeros(3 * pairs, dtype=np.int64)
-        self._acc = np.zeros((pairs, 5))
-        self._mi = np.empty(pairs)
-        self._ho = (len(hands), len(objects))
-        self._t = 0
+        self.xi = (ph[:, None] * a_count + axes[None, :]).ravel()  # pair-major, axis-minor
+        self.yi = (po[:, None] * a_count + axes[None, :]).ravel()
+        pairs = len(self.xi)
+        w = self.window
+        self.clnc = _clnc_table(w)
+        self.sm_ring = np.full((max(self.n_smooth, 1), s), np.nan)
+        self.sm_state = np.zeros((s, 3))
+        self.sm = np.empty(s)
+        self.have = np.zeros(s, dtype=np.bool_)
+        self.sym = np.zeros(s)
+        self.snapped = np.empty(s)
+        self.mi_ring = np.zeros((w, pairs, 3), dtype=np.int64)
+        self.tables = np.zeros((2, 3 * pairs, w + 1), dtype=np.int64)
+        self.counts = np.zeros((3 * pairs, w + 1), dtype=np.int64)
+        self.size = np.zeros(3 * pairs, dtype=np.int64)
+        self.acc = np.zeros((pairs, 5))
+        self.mi_axes = np.empty(pairs)
+        self.mi = np.empty(len(hands) * len(objects))
 
-    def push(self, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """raw (E, A) float64, NaN where masked -> smoothed (E, A) and MI (H, O), both new arrays."""
-        flat = raw.reshape(-1)
-        t = self._t
-        if self._n_smooth > 1:
-            _smooth(flat, self._sm_ring, self._sm_state, self._sm, t, self._n_smooth)
-            sm = np.where(np.isfinite(flat), self._sm, np.nan)  # the average bridges nothing
-        else:
-            sm = flat.copy()
-        if self._margin > 0:
-            _deadband(sm, self._quantum, self._margin, self._have, self._sym, self._snapped)
-            sym = self._snapped
-        else:
-            sym = sm
-        _mi(
-            sym[self._xi],
-            sym[self._yi],
-            t,
-            self._window,
-            self._quantum,
-            self._mm,
-            self._clnc,
-            self._mi_ring,
-            self._tables,
-            self._counts,
-            self._size,
-            self._acc,
-            self._mi,
+    def arrays(self) -> tuple:
+        """Everything `signals_step` takes after the frame and its index, in order."""
+        return (
+            self.n_smooth,
+            self.window,
+            self.quantum,
+            self.margin,
+            self.mm,
+            self.xi,
+            self.yi,
+            self.clnc,
+            self.sm_ring,
+            self.sm_state,
+            self.sm,
+            self.have,
+            self.sym,
+            self.snapped,
+            self.mi_ring,
+            self.tables,
+            self.counts,
+            self.size,
+            self.acc,
+            self.mi_axes,
+            self.mi,
         )
-        a = self._shape[1]
-        per_axis = self._mi.reshape(-1, a)
-        mi = np.zeros(per_axis.shape[0])
-        for k in range(a):  # summed in axis order, as the batch features do
-            mi += per_axis[:, k]
-        self._t += 1
-        return sm.reshape(self._shape), mi.reshape(self._ho)

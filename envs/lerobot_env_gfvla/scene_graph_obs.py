@@ -7,26 +7,23 @@ records them) and the blocks (as `/objects/<id>/pose` records them), sampled at 
 trials' object-pose rate) inside the physics loop, never at the 5 Hz control rate: the engine's 1 s window
 then holds 30 samples, as in the dataset.
 
-Causal: after every env step the engine runs over the history observed so far (window_mode `causal`, the
-offline-only rules off) and the vector is the graph of the latest sample, so nothing after that instant is
-used. The engine's interaction state machine needs the history (Docked follows Coupled-Motion), so the whole
-episode is kept; its cost grows with the episode (a few ms per step for single-block tasks).
+Online: every sample goes into the engine's stream (`gfvla_data.online.OnlineEngine`, the dataset's settings
+as `online_config` turns them online, lookahead 0) and the vector is the graph of the latest sample, decided
+from the samples up to it: what a dataset converted with `recipes/engine_online.yaml` holds for that frame. The
+stream keeps a constant amount of state, so a step costs the same at the end of an episode as at its start.
 """
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from gfvla_data.config import EngineConfig
 from gfvla_data.errors import GfvlaError
-from gfvla_data.features import compute_features
-from gfvla_data.graphs import build_graphs
-from gfvla_data.interactions import label_interactions
+from gfvla_data.online import OnlineEngine, online_config
 from gfvla_data.scene_graph import encode_graph, make_encoding
-from gfvla_data.tracks import Entity, make_tracks
+from gfvla_data.tracks import Entity
 
 SAMPLE_HZ = 30.0
 
@@ -59,21 +56,8 @@ def hand_arm(name: str) -> str:
 
 
 def causal_config(config: EngineConfig) -> EngineConfig:
-    """The dataset's engine settings with the online window and without the rules that look ahead."""
-    return dataclasses.replace(
-        config, window_mode="causal", confirm_eoo_by_release=False, refine_boundaries=False
-    )
-
-
-def _last_frame(obj, count: int):
-    changes = {
-        f.name: getattr(obj, f.name)[-1:]
-        for f in dataclasses.fields(obj)
-        if isinstance(getattr(obj, f.name), np.ndarray)
-        and getattr(obj, f.name).ndim >= 1
-        and getattr(obj, f.name).shape[0] == count
-    }
-    return dataclasses.replace(obj, **changes)
+    """The dataset's engine settings as the online engine runs them while acting (lookahead 0)."""
+    return online_config(config, lookahead_frames=0)
 
 
 @dataclass
@@ -86,7 +70,7 @@ class SceneGraphObserver:
     sample_hz: float = SAMPLE_HZ
     _arms: list[str] = field(default_factory=list)
     _objects: list[str] = field(default_factory=list)
-    _rows: list[np.ndarray] = field(default_factory=list)
+    _count: int = 0
     _next_t: float = 0.0
     _t0: float = 0.0
 
@@ -107,27 +91,25 @@ class SceneGraphObserver:
         )
 
     def reset(self, world) -> None:
-        self._rows = []
+        self._engine = OnlineEngine(self._entities, self.sample_hz, self.config)
+        self._latest = None
+        self._count = 0
         self._t0 = world.time
         self._next_t = 0.0
         self.sample(world)
 
     def sample(self, world) -> None:
-        """Record the poses when the next sample instant has come (call after each physics step)."""
+        """Feed the poses to the stream when the next sample instant has come (call after each physics step)."""
         t = world.time - self._t0
         if t + 1e-9 < self._next_t:
             return
         row = [np.r_[world.tcp_pose(a).pos, world.tcp_pose(a).rpy] for a in self._arms]
         row += [np.r_[world.block_pose(b).pos, world.block_pose(b).rpy] for b in self._objects]
-        self._rows.append(np.asarray(row, dtype=np.float64))
-        self._next_t = len(self._rows) / self.sample_hz
+        pose = np.asarray(row, dtype=np.float64)
+        self._latest = self._engine.push(pose[:, :3], pose[:, 3:])
+        self._count += 1
+        self._next_t = self._count / self.sample_hz
 
     def encode(self) -> np.ndarray:
-        """The GraphEncoding vector of the latest sample, from the samples up to it."""
-        pose = np.stack(self._rows)  # (T, E, 6)
-        tracks = make_tracks(self._entities, pose[:, :, :3], self.sample_hz, orientation=pose[:, :, 3:])
-        features = compute_features(tracks, self.config)
-        labels = label_interactions(features, self.config)
-        n = tracks.num_frames
-        graph = build_graphs(_last_frame(tracks, n), _last_frame(labels, n), _last_frame(features, n))[0]
-        return encode_graph(graph, self._encoding)
+        """The GraphEncoding vector of the latest sample, decided from the samples up to it."""
+        return encode_graph(self._engine.graph(self._latest), self._encoding)

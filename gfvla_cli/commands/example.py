@@ -197,11 +197,12 @@ def run_engine_stage(out: Path, seeds: int) -> dict:
         f"{EXAMPLE_DROP_RATE:.0%} dropped frames",
         file=sys.stderr,
     )
-    rows, shifts = [], []
+    rows, shifts, demos = [], [], []
     for scenario in SCENARIOS:
         scores = []
         for seed in range(seeds):
             demo = make_demo(scenario, seed=seed, noise_m=EXAMPLE_NOISE_M, drop_rate=EXAMPLE_DROP_RATE)
+            demos.append(demo)
             analysis = analyze(demo.tracks, instruction=demo.instruction)
             truth = build_graphs(demo.truth_tracks, demo.truth_labels)
             scores.append(evaluate(analysis, truth, demo.truth_subtasks, demo.truth_plan).to_dict())
@@ -224,6 +225,7 @@ def run_engine_stage(out: Path, seeds: int) -> dict:
     pooled = merge_shifts(shifts)
     print("\nwhere frame-exact errors are: boundary shifts against the ground truth, all synthetic demos")
     print(format_shift_table(pooled))
+    online = run_online_comparison(demos)
     return {
         "noise_m": EXAMPLE_NOISE_M,
         "drop_rate": EXAMPLE_DROP_RATE,
@@ -231,7 +233,22 @@ def run_engine_stage(out: Path, seeds: int) -> dict:
         "scenarios": rows,
         "mean": overall,
         "boundary_shifts": shift_summary(pooled),
+        "online": online,
     }
+
+
+def run_online_comparison(demos: list) -> list[dict]:
+    """The same demos through the online engine (what a policy or robot sees while acting) beside the offline
+    one, and the windowed causal baseline: frame-exact GRA per scenario, TSA, plans, latency."""
+    from gfvla_reproduce.online_study import format_latency, format_settings, score_settings, settings
+
+    scored = score_settings(demos, settings())
+    print("\nonline against offline: frame-exact GRA on the same demos (online = each frame decided from")
+    print("the samples up to it; +N = decided N frames later; latency of every transition, frames, + = late)")
+    print(format_settings(scored))
+    print("\nonline engine (lookahead 0), per transition (signed shift against the ground truth, frames)")
+    print(format_latency(scored[1]))
+    return [s.to_dict() for s in scored]
 
 
 def _print_table(rows: list[dict], overall: dict) -> None:

@@ -34,8 +34,9 @@ def test_open_choice_defaults():
     assert c.rigid_coupling is True and c.rigid_ratio == pytest.approx(0.5)
     assert c.refine_boundaries is True  # offline only
     assert c.eoo_partner == "last_placed" and c.eoo_partner_stays is True  # offline only
+    assert c.online is False and c.lookahead_frames == 0  # offline; online: decided at the frame itself
     names = [f.name for f in dataclasses.fields(EngineConfig)]
-    assert len(names) == 19, "a new option needs its default checked here"
+    assert len(names) == 21, "a new option needs its default checked here"
     c.validate()
 
 

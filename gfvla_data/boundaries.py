@@ -29,7 +29,8 @@ moved, searching only within half a window of where it was detected, to the fram
   distance bridges) lose the relation, and an E-OO run with such a gap starts at the last entry into range: what
   came before was a pass-by (T-OO), the approach that ends in the placement is the last one. An E-OO run that
   follows a T-OO run with another block without a break (the block started near that one and was placed next to
-  this one) starts where this block comes within `oo_distance_m`, taking those frames from the T-OO.
+  this one) starts where this block comes within `oo_distance_m`, taking those frames from the T-OO; where it was
+  within range all along that T-OO run (a crowded table), the whole run is its approach.
 
 A boundary without a clear signal in its search range (no fit better than rest alone, no crossing) stays where
 it was detected. Apart from the rests inside a motion, refinement never adds or removes a relation, and it
@@ -291,6 +292,10 @@ def _refine_oo(
     for i, (s, e, kk) in enumerate(runs):
         r, m, b = kk // 65536**2, (kk // 65536) % 65536, kk % 65536
         lo, hi = max(0, s - 2 * half), min(t_count, e + 2 * half)  # everything below happens in [lo, hi)
+        pk = runs[i - 1][2] if i > 0 and runs[i - 1][1] == s else -1
+        follows_pass = r == E_OO and pk // 65536**2 == T_OO and (pk // 65536) % 65536 == m and pk % 65536 != b
+        if follows_pass:
+            lo = min(lo, runs[i - 1][0])  # that T-OO run may turn out to be this placement's approach
         d = _distances(smooth[lo:hi, labels.objects[m]], smooth[lo:hi, labels.objects[b]])
         holds = ho_obj[lo:hi] == m
         after_prev = (
@@ -299,12 +304,17 @@ def _refine_oo(
         before_next = i + 1 < len(runs) and runs[i + 1][0] == e
         a2, b2 = s, e
         takes_over = False  # a placement whose approach the windows left to a T-OO with another block
-        if after_prev and r == E_OO:
-            pk = runs[i - 1][2]
-            if pk // 65536**2 == T_OO and (pk // 65536) % 65536 == m and pk % 65536 != b:
-                f = _crossing(d, thr, s - lo, half, 1, e - 1 - lo, rising=False)
-                if f is not None and f + lo < s:
-                    a2, takes_over = f + lo, True
+        if follows_pass:
+            f = _crossing(d, thr, s - lo, half, 1, e - 1 - lo, rising=False)
+            if f is not None and f + lo < s:
+                a2, takes_over = f + lo, True
+            elif f is None:
+                # No entry near the detected start: on a crowded table the block may have been within range
+                # of this one all along the T-OO run (a row 6 cm apart), which is then the approach.
+                ps = runs[i - 1][0]
+                with np.errstate(invalid="ignore"):
+                    if s > ps and not np.any(d[ps - lo : s - lo] > thr):
+                        a2, takes_over = ps, True
         if not after_prev:
             if (
                 s == 0 or old_ho_obj[s - 1] != m

@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from gfvla_data.config import EngineConfig
-from gfvla_data.interactions import DOCKED, E_OO, NONE, RELATION_NAMES, FrameLabels, runs_of
+from gfvla_data.interactions import COUPLED_MOTION, DOCKED, E_OO, NONE, RELATION_NAMES, FrameLabels, runs_of
 from gfvla_data.tracks import Tracks
 
 SEGMENTS_SCHEMA = "gfvla.segments/1"
@@ -176,6 +176,19 @@ def segment(labels: FrameLabels, tracks: Tracks, config: EngineConfig) -> Segmen
                     if p.start_frame >= sub.start_frame and p.end_frame <= sub.end_frame
                 ]
 
+    if config.online:
+        # The plan is made once the demonstration is over, from the online labels: a target that a hand takes
+        # up later was a block waiting to be used, not what the placement was made against (offline the
+        # labels themselves say so: `eoo_partner_stays`).
+        moved_after = np.full(o_count, -1, dtype=np.int64)
+        for k in range(len(hand_names)):
+            frames = np.flatnonzero(labels.ho_relation[:, k] == COUPLED_MOTION)
+            if len(frames):
+                np.maximum.at(moved_after, labels.ho_object[frames, k].astype(np.int64), frames)
+        slot = {name: i for i, name in enumerate(obj_name)}
+        for sub in subtasks:
+            if sub.target is not None and moved_after[slot[sub.target]] >= sub.end_frame:
+                sub.target = None
     subtasks.sort(key=lambda s: (s.start_frame, s.hand))
     return Segmentation(
         fps=float(tracks.fps),

@@ -44,6 +44,7 @@ class SettingScores:
 
     name: str
     per_scenario: dict[str, dict[str, float]]  # scenario -> gra_exact, gra, tsa, plan_right (fractions)
+    # plan_right: the plan's steps (node, side, object) and every subtask's hand, block and target as the truth
     mean: dict[str, float]
     shifts: dict[str, TransitionShifts]
 
@@ -65,6 +66,14 @@ class SettingScores:
         }
 
 
+def _targets(analysis) -> list[tuple[str, str, str | None]]:
+    return sorted((s.hand, s.object, s.target or "") for s in analysis.segmentation.subtasks)
+
+
+def _truth_targets(demo: SyntheticDemo) -> list[tuple[str, str, str | None]]:
+    return sorted((s["hand"], s["object"], s["target"] or "") for s in demo.truth_subtasks)
+
+
 def score_settings(
     demos: Sequence[SyntheticDemo], chosen: Sequence[tuple[str, EngineConfig]]
 ) -> list[SettingScores]:
@@ -77,7 +86,7 @@ def score_settings(
         for demo, truth in zip(demos, truths):
             a = analyze(demo.tracks, cfg, demo.instruction)
             s = evaluate(a, truth, demo.truth_subtasks, demo.truth_plan)
-            right = float(a.plan.step_keys() == list(demo.truth_plan))
+            right = float(a.plan.step_keys() == list(demo.truth_plan) and _targets(a) == _truth_targets(demo))
             per.setdefault(demo.name, []).append((s.gra_exact, s.gra, s.tsa, right))
             shifts.append(boundary_shifts(a.graphs, truth, a.features.window))
         keys = ("gra_exact", "gra", "tsa", "plan_right")

@@ -51,6 +51,10 @@ SCENARIOS = (
     "push",
     "letter_chain",
 )
+CROWDED_SCENARIOS = ("crowded_row", "letter_tight", "two_hands_crowded")
+"""Crowded tables and two hands at once: blocks 6 cm apart (`crowded_row`), a letter built block against block
+(`letter_tight`), both hands moving blocks of one cluster at the same time (`two_hands_crowded`). Not in the
+example set: measured beside it (docs/engine.md, "Crowded tables")."""
 
 
 def min_jerk(s: np.ndarray) -> np.ndarray:
@@ -419,6 +423,88 @@ def _scene(name: str, rng: np.random.Generator) -> _Scene:
             },
             instruction="push the red cube towards the blue cuboid",
         )
+    if name == "crowded_row":
+        # Five cubes in a row 6 cm apart; the right hand takes the middle one out and sets it 6 cm in front of
+        # the row's right end, the left hand then takes the left end one and sets it against the first.
+        row = [(-0.12 + 0.06 * i + j(0.003), 0.15 + j(0.003), _z()) for i in range(5)]
+        names = [f"cube_{i}" for i in range(5)]
+        first_to = (row[4][0], row[4][1] - 0.06, _z())
+        second_to = (first_to[0] - 0.06, first_to[1], _z())
+        return _Scene(
+            blocks={n: ("cube", p) for n, p in zip(names, row)},
+            scripts={
+                "right_hand": [Hold(0.5)]
+                + _pick_and_carry(
+                    row[2], "cube_2", first_to, place_near="cube_4", leave_to=(0.35, -0.25, 0.15)
+                )
+                + [Hold(3.6)],
+                "left_hand": [Hold(3.6)]
+                + _pick_and_carry(
+                    row[0], "cube_0", second_to, place_near="cube_2", leave_to=(-0.35, -0.25, 0.15)
+                )
+                + [Hold(0.5)],
+            },
+            instruction="take the middle cube out of the row and put the first one next to it",
+        )
+    if name == "letter_tight":
+        # A letter L of four cubes, each set against the one before (6 cm centre to centre, 1 cm gap), by one
+        # hand, from a start row 6 cm apart.
+        start = [(0.10 + 0.06 * i + j(0.003), -0.05 + j(0.003), _z()) for i in range(4)]
+        names = [f"cube_{i}" for i in range(4)]
+        slots = [(-0.15, 0.25, _z()), (-0.15, 0.19, _z()), (-0.15, 0.13, _z()), (-0.09, 0.13, _z())]
+        steps: list = [Hold(0.5)]
+        for i in range(4):
+            steps += _pick_and_carry(
+                start[i],
+                names[i],
+                slots[i],
+                place_near=names[i - 1] if i else None,
+                dock=0.5,
+                leave_to=(0.30, -0.20, 0.15),
+            )
+        return _Scene(
+            blocks={n: ("cube", p) for n, p in zip(names, start)},
+            scripts={
+                "right_hand": steps + [Hold(0.5)],
+                "left_hand": [Hold(sum(x.duration for x in steps) + 0.5)],
+            },
+            instruction="build the letter L, each cube against the one before",
+        )
+    if name == "two_hands_crowded":
+        # Both hands at once, on blocks 6 cm apart: each takes a block from the same cluster and sets it beside
+        # its own target block, starting and stopping together.
+        cluster = [(-0.06 + 0.06 * i + j(0.003), 0.05 + j(0.003), _z()) for i in range(3)]
+        left_t, right_t = (-0.30, 0.28, _z()), (0.30, 0.28, _z())
+        blocks = {
+            "cube_l": ("cube", cluster[0]),
+            "cube_m": ("cube", cluster[1]),
+            "cube_r": ("cube", cluster[2]),
+        }
+        blocks.update({"target_l": ("cuboid", left_t), "target_r": ("cuboid", right_t)})
+        return _Scene(
+            blocks=blocks,
+            scripts={
+                "left_hand": [Hold(0.5)]
+                + _pick_and_carry(
+                    cluster[0],
+                    "cube_l",
+                    (left_t[0] + 0.07, left_t[1], _z()),
+                    place_near="target_l",
+                    leave_to=(-0.35, -0.25, 0.15),
+                )
+                + [Hold(0.5)],
+                "right_hand": [Hold(0.5)]
+                + _pick_and_carry(
+                    cluster[2],
+                    "cube_r",
+                    (right_t[0] - 0.07, right_t[1], _z()),
+                    place_near="target_r",
+                    leave_to=(0.35, -0.25, 0.15),
+                )
+                + [Hold(0.5)],
+            },
+            instruction="with both hands at once, put the outer cubes by the blocks behind them",
+        )
     if name == "busy_table":
         # Ten blocks in two rows; for two minutes each hand keeps moving its own five between their spot and a
         # free spot in front, next to a neighbour (for benchmarks: many interactions on a full table).
@@ -443,7 +529,9 @@ def _scene(name: str, rng: np.random.Generator) -> _Scene:
                 at[n], k = to, k + 1
             scripts[hand] = steps
         return _Scene(blocks=blocks, scripts=scripts, instruction="move the blocks back and forth")
-    raise GfvlaError(f"unknown synthetic scenario {name!r}; choose one of {list(SCENARIOS)}")
+    raise GfvlaError(
+        f"unknown synthetic scenario {name!r}; choose one of {list(SCENARIOS + CROWDED_SCENARIOS)}"
+    )
 
 
 def make_demo(

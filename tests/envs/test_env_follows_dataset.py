@@ -14,6 +14,7 @@ import pytest
 from conftest import REPO, one_line_error
 
 from gfvla_data.errors import GfvlaError
+from gfvla_data.scene_graph import encode_graph
 
 pytestmark = [pytest.mark.timeout(900), pytest.mark.slow]
 TASK = "single_hand_move"
@@ -161,22 +162,32 @@ def replay_graphs(dataset: Path):
     return env, env.graph_observer.roster.max_entities, ds_graph, env_graph
 
 
-def test_env_scene_graph_is_causal_and_gains_the_grasp_edge(trial_dataset):
+def test_env_scene_graph_is_causal_and_gains_the_grasp_edge(trial_dataset, monkeypatch):
     """Replaying the trial, the env's graph gets the gripper->block edge the dataset has, a little later
-    (causal window), and a graph once emitted never changes with what happens after it."""
+    (online engine), and a graph once emitted is the one a stream of the samples up to it alone gives."""
+    from gfvla_data.online import OnlineEngine
+
+    samples = []
+    push = OnlineEngine.push
+
+    def recording(self, position, orientation=None, *args, **kwargs):
+        samples.append((np.array(position), np.array(orientation)))
+        return push(self, position, orientation, *args, **kwargs)
+
+    monkeypatch.setattr(OnlineEngine, "push", recording)
     env, n, ds_graph, env_graph = replay_graphs(trial_dataset)
     env_edges = np.array([g[8 * n :].sum() for g in env_graph])
     ds_edges = ds_graph[: len(env_edges), 8 * n :].sum(axis=1)
     first_env, first_ds = int(np.argmax(env_edges > 0)), int(np.argmax(ds_edges > 0))
     assert env_edges.any() and ds_edges.any()
     assert first_ds <= first_env <= first_ds + 6  # within ~1 s (5 Hz frames) of the offline graph
-    # causality: recompute the graph at an earlier step from the samples up to it only
-    obs_hist = env.graph_observer
+    # causality: a fresh stream of the 30 Hz samples up to step k (sample 0 at reset) gives step k's graph
+    observer = env.graph_observer
     k = first_env
-    samples = obs_hist._rows
-    obs_hist._rows = samples[: 1 + 6 * k]  # 30 Hz samples up to step k (sample 0 at reset)
-    np.testing.assert_array_equal(obs_hist.encode(), env_graph[k])
-    obs_hist._rows = samples
+    fresh = OnlineEngine(observer._entities, observer.sample_hz, observer.config)
+    for position, orientation in samples[: 1 + 6 * k]:
+        frame = push(fresh, position, orientation)
+    np.testing.assert_array_equal(encode_graph(fresh.graph(frame), observer._encoding), env_graph[k])
     env.close()
 
 

@@ -225,7 +225,7 @@ def run_engine_stage(out: Path, seeds: int) -> dict:
     pooled = merge_shifts(shifts)
     print("\nwhere frame-exact errors are: boundary shifts against the ground truth, all synthetic demos")
     print(format_shift_table(pooled))
-    online = run_online_comparison(demos)
+    online = run_online_comparison(demos, seeds)
     return {
         "noise_m": EXAMPLE_NOISE_M,
         "drop_rate": EXAMPLE_DROP_RATE,
@@ -237,10 +237,12 @@ def run_engine_stage(out: Path, seeds: int) -> dict:
     }
 
 
-def run_online_comparison(demos: list) -> list[dict]:
+def run_online_comparison(demos: list, seeds: int) -> dict:
     """The same demos through the online engine (what a policy or robot sees while acting) beside the offline
-    one, and the windowed causal baseline: frame-exact GRA per scenario, TSA, plans, latency."""
+    one, and the windowed causal baseline: frame-exact GRA per scenario, TSA, plans, latency; then the crowded
+    and simultaneous scenarios the same way."""
     from gfvla_reproduce.online_study import format_latency, format_settings, score_settings, settings
+    from gfvla_reproduce.synthetic import CROWDED_SCENARIOS, make_demo
 
     scored = score_settings(demos, settings())
     print("\nonline against offline: frame-exact GRA on the same demos (online = each frame decided from")
@@ -248,7 +250,18 @@ def run_online_comparison(demos: list) -> list[dict]:
     print(format_settings(scored))
     print("\nonline engine (lookahead 0), per transition (signed shift against the ground truth, frames)")
     print(format_latency(scored[1]))
-    return [s.to_dict() for s in scored]
+    crowded = [
+        make_demo(sc, seed=seed, noise_m=EXAMPLE_NOISE_M, drop_rate=EXAMPLE_DROP_RATE)
+        for sc in CROWDED_SCENARIOS
+        for seed in range(seeds)
+    ]
+    crowded_scored = score_settings(crowded, settings())
+    print("\ncrowded tables and two hands at once (blocks 6 cm apart), same noise, frame-exact GRA")
+    print(format_settings(crowded_scored))
+    return {
+        "example_set": [s.to_dict() for s in scored],
+        "crowded": [s.to_dict() for s in crowded_scored],
+    }
 
 
 def _print_table(rows: list[dict], overall: dict) -> None:

@@ -310,6 +310,15 @@ def test_example_engine_accuracy(tmp_path, capsys):
         assert json.loads((d / "plan.json").read_text())["schema"] == PLAN_SCHEMA
     printed = capsys.readouterr().out
     assert "mean" in printed and "ho:coupled_motion->docked" in printed
+    # The online engine beside the offline one, on the same demos, and the crowded scenarios.
+    assert "online against offline" in printed and "crowded tables" in printed
+    settings = {s["name"]: s for s in engine["online"]["example_set"]}
+    assert settings["offline"]["mean"]["gra_exact"] == pytest.approx(mean["gra_exact"])
+    online = settings["online"]
+    assert online["mean"]["gra_exact"] >= 0.88 and online["mean"]["plan_right"] == 1.0, online["mean"]
+    assert online["mean"]["gra_exact"] > settings["causal windows"]["mean"]["gra_exact"] + 0.2
+    assert online["transitions"]["ho:docked->none"]["median"] == 0
+    assert [s["name"] for s in engine["online"]["crowded"]] == list(settings)
 
 
 def test_example_sim_stage_records_converts_validates_and_scores(tmp_path, capsys):

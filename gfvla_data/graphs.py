@@ -14,7 +14,7 @@ import numpy as np
 from gfvla_data.features import InfoFeatures
 from gfvla_data.interactions import NONE, RELATION_NAMES, FrameLabels
 from gfvla_data.scene_graph import Edge, Node, SceneGraph
-from gfvla_data.tracks import Entity, Tracks
+from gfvla_data.tracks import Entity, Tracks, make_tracks
 
 
 class FrameGraphs(Sequence):
@@ -108,3 +108,24 @@ def build_graphs(
 ) -> list[SceneGraph]:
     """Every frame's scene graph (see `FrameGraphs`), as a list."""
     return list(FrameGraphs(tracks, labels, features))
+
+
+def tracks_from_graphs(graphs: Sequence[SceneGraph], fps: float, source: str = "<graphs>") -> Tracks:
+    """The tracks a sequence of scene graphs carries in its nodes (entities of the first graph; a node without
+    a pose is masked): what a converted dataset's stored graphs let the engine be re-run on."""
+    if not graphs:
+        raise ValueError("tracks_from_graphs: no graphs")
+    entities = [Entity(n.id, n.kind, n.label) for n in graphs[0].nodes]
+    pose = np.full((len(graphs), len(entities), 6), np.nan)
+    index = {e.name: j for j, e in enumerate(entities)}
+    for t, g in enumerate(graphs):
+        for n in g.nodes:
+            if n.pose is not None and n.id in index:
+                pose[t, index[n.id]] = n.pose
+    valid = np.all(np.isfinite(pose), axis=2)
+    tracks = make_tracks(
+        entities, pose[:, :, :3], fps, orientation=pose[:, :, 3:], valid=valid, source=source
+    )
+    tracks.frame_index = np.array([g.frame_index for g in graphs], dtype=np.int64)
+    tracks.timestamp = np.array([g.timestamp for g in graphs], dtype=np.float64)
+    return tracks

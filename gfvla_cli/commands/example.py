@@ -94,6 +94,7 @@ def _gfvla(*argv: str) -> None:
 
 def run_sim_stage(out: Path, task: str, episodes: int) -> dict:
     from gfvla_conversion.check.quality import print_table, score_dataset
+    from gfvla_data.online import online_config
 
     out.mkdir(parents=True)
     w, h = SIM_SIZE
@@ -156,6 +157,9 @@ def run_sim_stage(out: Path, task: str, episodes: int) -> dict:
     print("\nconverted demos against the recordings' ground truth:")
     rows = score_dataset(out / "demos_dataset")
     print_table(rows)
+    print("\nthe same converted demos, the online engine (lookahead 0) re-run on their tracks:")
+    online_rows = score_dataset(out / "demos_dataset", engine=online_config())
+    print_table(online_rows)
     return {
         "task": task,
         "episodes": episodes,
@@ -167,6 +171,12 @@ def run_sim_stage(out: Path, task: str, episodes: int) -> dict:
         },
         "demos": [r.to_dict() for r in rows],
         "mean": {k: float(np.mean([getattr(r, k) for r in rows])) for k in ("gra", "gra_exact", "tsa")},
+        "online": {
+            "demos": [r.to_dict() for r in online_rows],
+            "mean": {
+                k: float(np.mean([getattr(r, k) for r in online_rows])) for k in ("gra", "gra_exact", "tsa")
+            },
+        },
     }
 
 

@@ -18,9 +18,12 @@ import pyarrow.parquet as pq
 
 from gfvla_conversion.common import schema as S
 from gfvla_conversion.perception.perception_quality import detection_scores
+from gfvla_data.config import EngineConfig
 from gfvla_data.errors import GfvlaError
 from gfvla_data.evaluation import boundary_shifts, compare, format_shift_table, merge_shifts, shift_summary
 from gfvla_data.fileio import read_document
+from gfvla_data.graphs import tracks_from_graphs
+from gfvla_data.pipeline import analyze
 from gfvla_data.plan import Plan
 from gfvla_data.scene_graph import SceneGraph, read_graphs_jsonl
 from gfvla_data.text_table import Column, render_table
@@ -71,7 +74,12 @@ def _episode_columns(root: Path) -> dict[int, dict]:
     return out
 
 
-def score_dataset(root: str | Path, fps: float | None = None) -> list[EpisodeQuality]:
+def score_dataset(
+    root: str | Path, fps: float | None = None, engine: EngineConfig | None = None
+) -> list[EpisodeQuality]:
+    """Per episode, the stored graphs, subtasks and plan against the ground truth; with `engine`, those the
+    engine gives with that config re-run on the tracks the stored graphs carry (the converted perception:
+    e.g. the online engine on the same demos)."""
     root = Path(root)
     info = root / "meta" / "info.json"
     if not info.exists():
@@ -101,6 +109,10 @@ def score_dataset(root: str | Path, fps: float | None = None) -> list[EpisodeQua
         gt_tracks = read_tracks(truth_dir / "tracks.parquet")
         det, err = _perception(pred, gt_tracks)
         seg = json.loads(cols["segments"])
+        plan = Plan.from_dict(json.loads(cols["plan"]))
+        if engine is not None:
+            a = analyze(tracks_from_graphs(pred, fps, source=str(source)), engine)
+            pred, seg, plan = list(a.graphs), a.segmentation.to_dict(), a.plan
         truth_seg = read_document(truth_dir / "segments.json", "json")
         plan_file = truth_dir / "plan.json"
         truth_plan = (
@@ -112,7 +124,7 @@ def score_dataset(root: str | Path, fps: float | None = None) -> list[EpisodeQua
         scores = compare(
             pred,
             seg["subtasks"],
-            Plan.from_dict(json.loads(cols["plan"])).step_keys(),
+            plan.step_keys(),
             truth,
             truth_seg["subtasks"],
             truth_plan,

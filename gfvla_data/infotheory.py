@@ -626,3 +626,9 @@ def _decreasing_of(rows, samples, rule) -> np.ndarray:
         else:
             _slope_rows(rows, ok, samples, out)
     return out
+
+
+# The incremental kernels' building blocks, for the stream that keeps the same sums one frame at a time
+# (`gfvla_data.streaming`): the same table and the same compensated addition give the same values.
+clnc_table = _clnc_table
+neumaier_add = _neumaier

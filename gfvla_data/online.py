@@ -148,13 +148,82 @@ class OnlineFrame:
         return self.data[start:end].reshape(self.layout.hands, self.layout.objects)
 
 
+def _pack(arrays: list[np.ndarray], dtype) -> tuple[np.ndarray, np.ndarray, list[np.ndarray]]:
+    """One buffer holding every array (copied in), the layout (offset, then up to 3 dims, per array) and the
+    arrays again as views into the buffer: the stream's state crosses into compiled code as two arguments."""
+    layout = np.zeros((len(arrays), 4), dtype=np.int64)
+    offset = 0
+    for k, a in enumerate(arrays):
+        layout[k, 0] = offset
+        layout[k, 1 : 1 + a.ndim] = a.shape
+        offset += a.size
+    buffer = np.empty(max(offset, 1), dtype=dtype)
+    views = []
+    for k, a in enumerate(arrays):
+        v = buffer[layout[k, 0] : layout[k, 0] + a.size].reshape(a.shape)
+        v[...] = a
+        views.append(v)
+    return buffer, layout, views
+
+
+@njit(cache=True, inline="always")
+def _v1(b, lay, k):
+    o = lay[k, 0]
+    return b[o : o + lay[k, 1]]
+
+
+@njit(cache=True, inline="always")
+def _v2(b, lay, k):
+    o, n1, n2 = lay[k, 0], lay[k, 1], lay[k, 2]
+    return b[o : o + n1 * n2].reshape((n1, n2))
+
+
+@njit(cache=True, inline="always")
+def _v3(b, lay, k):
+    o, n1, n2, n3 = lay[k, 0], lay[k, 1], lay[k, 2], lay[k, 3]
+    return b[o : o + n1 * n2 * n3].reshape((n1, n2, n3))
+
+
+# The order of the arrays in the two buffers (`OnlineEngine.__init__` packs them; `_push` unpacks them).
+FLOATS = (
+    "clnc sm_ring sm_state sm sym snapped acc mi_axes mi last_raw ring anchor_sum noise oo_ref fp rows raw sf"
+).split()
+INTS = "xi yi have mi_ring tables counts size anchor_n moving changed_at prev released hands objs ip out si".split()
+
+
 @njit(cache=True)
-def _push(t, pos, rot, valid, a_count, rings, sig, rules, steps):  # pragma: no cover - compiled
+def _push(t, pos, rot, valid, fb, fl, ib, il):  # pragma: no cover - compiled
     """One frame through the stream: signals, the rules' step, the pending frames' packed rows (`FrameLayout`).
-    Arrays travel in tuples: one argument each costs a call more than the whole tuple does."""
-    rows, raw, ho_rel, ho_obj, oo_rel, oo_obj = rings
-    hands, objs, fp, ip, out = steps
-    e_count = pos.shape[0]
+    The state is two buffers with their layouts (see `FLOATS`, `INTS`)."""
+    clnc, sm_ring, sm_state, sm, sym = (
+        _v1(fb, fl, 0),
+        _v2(fb, fl, 1),
+        _v2(fb, fl, 2),
+        _v1(fb, fl, 3),
+        _v1(fb, fl, 4),
+    )
+    snapped, acc, mi_axes, mi = _v1(fb, fl, 5), _v2(fb, fl, 6), _v1(fb, fl, 7), _v1(fb, fl, 8)
+    last_raw, ring, anchor_sum, noise = _v2(fb, fl, 9), _v3(fb, fl, 10), _v2(fb, fl, 11), _v2(fb, fl, 12)
+    oo_ref, fp, rows, raw, sf = (
+        _v1(fb, fl, 13),
+        _v1(fb, fl, 14),
+        _v2(fb, fl, 15),
+        _v1(fb, fl, 16),
+        _v1(fb, fl, 17),
+    )
+    xi, yi, have, mi_ring, tables = (
+        _v1(ib, il, 0),
+        _v1(ib, il, 1),
+        _v1(ib, il, 2),
+        _v3(ib, il, 3),
+        _v3(ib, il, 4),
+    )
+    counts, size, anchor_n, moving = _v2(ib, il, 5), _v1(ib, il, 6), _v1(ib, il, 7), _v1(ib, il, 8)
+    changed_at, prev, released, hands = _v1(ib, il, 9), _v2(ib, il, 10), _v1(ib, il, 11), _v1(ib, il, 12)
+    objs, ip, out, si = _v1(ib, il, 13), _v1(ib, il, 14), _v2(ib, il, 15), _v1(ib, il, 16)
+    n_smooth, window, mm, a_count, labels = si[0], si[1], si[2] == 1, si[3], si[4]
+    quantum, margin = sf[0], sf[1]
+    e_count, h_count = pos.shape[0], hands.shape[0]
     slot = t % rows.shape[0]
     row = rows[slot]
     for e in range(e_count):
@@ -167,12 +236,18 @@ def _push(t, pos, rot, valid, a_count, rings, sig, rules, steps):  # pragma: no 
             row[6 * e + 3 + x] = rot[e, x]
         for x in range(a_count):
             raw[e * a_count + x] = pos[e, x] if ok else np.nan
-    (n_smooth, window, quantum, margin, mm, xi, yi, clnc) = sig[:8]
-    signals_step(raw, t, n_smooth, window, quantum, margin, mm, xi, yi, clnc, *sig[8:])
-    sm, mi = sig[10], sig[20]
+    signals_step(
+        raw, t, n_smooth, window, quantum, margin, mm, xi, yi, clnc, sm_ring, sm_state, sm, have, sym, snapped,
+        mi_ring, tables, counts, size, acc, mi_axes, mi,
+    )  # fmt: skip
     online_step(
-        t, raw.reshape(e_count, a_count), sm.reshape(e_count, a_count), hands, objs, fp, ip, *rules, out
-    )
+        t, raw.reshape(e_count, a_count), sm.reshape(e_count, a_count), hands, objs, fp, ip, last_raw, ring,
+        anchor_sum, anchor_n, noise, moving, changed_at, prev, released, oo_ref, out,
+    )  # fmt: skip
+    ho_rel = rows[:, labels : labels + h_count]
+    ho_obj = rows[:, labels + h_count : labels + 2 * h_count]
+    oo_rel = rows[:, labels + 2 * h_count : labels + 3 * h_count]
+    oo_obj = rows[:, labels + 3 * h_count : labels + 4 * h_count]
     write_frame(t, out, ho_rel, ho_obj, oo_rel, oo_obj)
     start = rows.shape[1] - mi.shape[0]
     for p in range(mi.shape[0]):
@@ -193,24 +268,33 @@ class OnlineEngine:
         self.objects = [i for i, e in enumerate(self.entities) if e.kind == "object"]
         self._axes = len(AXES_PLANAR if config.planar else AXES_3D)
         e_count, h_count, o_count = len(self.entities), len(self.hands), len(self.objects)
-        self._sig = StreamSignals(self.hands, self.objects, e_count, self._axes, fps, config).arrays()
-        self._fp, self._ip = parameters(config, fps)
-        self._hands = np.array(self.hands, dtype=np.int64)
-        self._objs = np.array(self.objects, dtype=np.int64)
-        self._rules = OnlineState.new(e_count, self._axes, h_count, o_count).arrays()
-        self._out = np.zeros((h_count, 5), dtype=np.int64)
+        sig = StreamSignals(self.hands, self.objects, e_count, self._axes, fps, config)
+        fp, ip = parameters(config, fps)
+        rules = OnlineState.new(e_count, self._axes, h_count, o_count)
         n = config.lookahead_frames + 1  # the frames not yet final, as a ring of packed rows
         self.layout = FrameLayout(e_count, h_count, o_count)
         _, labels, _, length = self.layout.offsets
-        self._rows = np.zeros((n, length))
-        label_rows = [self._rows[:, labels + k * h_count : labels + (k + 1) * h_count] for k in range(4)]
-        label_rows[1][:] = label_rows[3][:] = -1
-        self._raw = np.empty(e_count * self._axes)
+        rows = np.zeros((n, length))
+        rows[:, labels + h_count : labels + 2 * h_count] = -1  # no object
+        rows[:, labels + 3 * h_count : labels + 4 * h_count] = -1
+        arrays = dict(vars(sig), **vars(rules))
+        arrays.update(
+            fp=fp,
+            ip=ip,
+            rows=rows,
+            raw=np.empty(e_count * self._axes),
+            hands=np.array(self.hands, dtype=np.int64),
+            objs=np.array(self.objects, dtype=np.int64),
+            out=np.zeros((h_count, 5), dtype=np.int64),
+            sf=np.array([sig.quantum, sig.margin]),
+            si=np.array([sig.n_smooth, sig.window, int(sig.mm), self._axes, labels], dtype=np.int64),
+        )
+        self._fb, self._fl, floats = _pack([arrays[k] for k in FLOATS], np.float64)
+        self._ib, self._il, _ = _pack([arrays[k] for k in INTS], np.int64)
+        self._rows = floats[FLOATS.index("rows")]
         self._stamps: deque[tuple[int, float]] = deque()
         self._all_valid = np.ones(e_count, dtype=np.bool_)
         self._no_rotation = np.zeros((e_count, 3))
-        self._rings = (self._rows, self._raw, *label_rows)
-        self._steps = (self._hands, self._objs, self._fp, self._ip, self._out)
         self._t = 0
 
     def push(
@@ -232,7 +316,7 @@ class OnlineEngine:
         rot = self._no_rotation if orientation is None else np.asarray(orientation, dtype=np.float64)
         ok = self._all_valid if valid is None else np.asarray(valid, dtype=np.bool_)
         t = self._t
-        _push(t, pos, rot, ok, self._axes, self._rings, self._sig, self._rules, self._steps)
+        _push(t, pos, rot, ok, self._fb, self._fl, self._ib, self._il)
         index = t if frame_index is None else int(frame_index)
         self._stamps.append((index, t / self.fps if timestamp is None else float(timestamp)))
         self._t += 1

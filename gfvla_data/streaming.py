@@ -18,7 +18,7 @@ import numpy as np
 from numba import njit
 
 from gfvla_data.config import EngineConfig
-from gfvla_data.infotheory import _clnc_table, _neumaier
+from gfvla_data.infotheory import clnc_table, neumaier_add
 
 
 @njit(cache=True)
@@ -30,12 +30,12 @@ def _smooth(raw, ring, state, out, t, n):  # pragma: no cover - compiled
         if t >= n:
             v = ring[t % n, r]
             if np.isfinite(v):
-                total, comp = _neumaier(total, comp, -1 * v)
+                total, comp = neumaier_add(total, comp, -1 * v)
                 cnt -= 1
         v = raw[r]
         ring[t % n, r] = v
         if np.isfinite(v):
-            total, comp = _neumaier(total, comp, 1 * v)
+            total, comp = neumaier_add(total, comp, 1 * v)
             cnt += 1
         if cnt == 0:
             total, comp = 0.0, 0.0
@@ -56,7 +56,7 @@ def _deadband(x, quantum, margin, have, sym, out):  # pragma: no cover - compile
         c = np.floor(v / quantum)
         if not have[r]:
             sym[r] = c
-            have[r] = True
+            have[r] = 1
         elif c > sym[r]:
             if v >= (sym[r] + 1.0) * quantum + margin:
                 sym[r] = np.floor((v - margin) / quantum)
@@ -124,7 +124,7 @@ def _mi(
             da, oa = _tally(keys, keys2, counts, size, 3 * r, sx, 0, step, clnc)
             db, ob = _tally(keys, keys2, counts, size, 3 * r + 1, sy, 0, step, clnc)
             dc, oc = _tally(keys, keys2, counts, size, 3 * r + 2, sx, sy, step, clnc)
-            total, comp = _neumaier(total, comp, dc - da - db)
+            total, comp = neumaier_add(total, comp, dc - da - db)
             occ_xy += oa + ob
             occ_j += oc
             n += step
@@ -208,11 +208,11 @@ class StreamSignals:
         self.yi = (po[:, None] * a_count + axes[None, :]).ravel()
         pairs = len(self.xi)
         w = self.window
-        self.clnc = _clnc_table(w)
+        self.clnc = clnc_table(w)
         self.sm_ring = np.full((max(self.n_smooth, 1), s), np.nan)
         self.sm_state = np.zeros((s, 3))
         self.sm = np.empty(s)
-        self.have = np.zeros(s, dtype=np.bool_)
+        self.have = np.zeros(s, dtype=np.int64)  # 0/1: kept with the other integers (one buffer)
         self.sym = np.zeros(s)
         self.snapped = np.empty(s)
         self.mi_ring = np.zeros((w, pairs, 3), dtype=np.int64)
@@ -222,29 +222,3 @@ class StreamSignals:
         self.acc = np.zeros((pairs, 5))
         self.mi_axes = np.empty(pairs)
         self.mi = np.empty(len(hands) * len(objects))
-
-    def arrays(self) -> tuple:
-        """Everything `signals_step` takes after the frame and its index, in order."""
-        return (
-            self.n_smooth,
-            self.window,
-            self.quantum,
-            self.margin,
-            self.mm,
-            self.xi,
-            self.yi,
-            self.clnc,
-            self.sm_ring,
-            self.sm_state,
-            self.sm,
-            self.have,
-            self.sym,
-            self.snapped,
-            self.mi_ring,
-            self.tables,
-            self.counts,
-            self.size,
-            self.acc,
-            self.mi_axes,
-            self.mi,
-        )

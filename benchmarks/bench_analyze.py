@@ -126,6 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     stream_fps = frames / medians["stream"]
     print(f"(5) online stream, push per frame:      {stream_fps:12,.0f} frames/s  (target >= {TARGET_FPS:,})")
+    print(f"    its rate / analyze's (same run):     {stream_fps / fps:12.2f}x")
     print(f"    + each frame's SceneGraph built:    {frames / medians['stream_graphs']:12,.0f} frames/s")
     print(f"    last 600 / first 600 frames' time:  {statistics.median(spans):12.2f}x")
     print(f"    analyze with the online engine:     {frames / medians['online_batch']:12,.0f} frames/s")
@@ -145,6 +146,7 @@ def main(argv: list[str] | None = None) -> int:
         f">= {TARGET_FPS:,}",
         stream_fps >= TARGET_FPS,
     )
+    record("stream's rate / `analyze`'s, same run", f"{stream_fps / fps:.2f}x")
     record("stream: last 600 / first 600 frames' time", f"{statistics.median(spans):.2f}x")
     return 0 if ok else 1
 

@@ -315,6 +315,11 @@ class OnlineEngine:
             )
         rot = self._no_rotation if orientation is None else np.asarray(orientation, dtype=np.float64)
         ok = self._all_valid if valid is None else np.asarray(valid, dtype=np.bool_)
+        if rot.shape != pos.shape or ok.shape != pos.shape[:1]:
+            raise GfvlaError(
+                f"push: orientation {rot.shape} and valid {ok.shape} must be ({pos.shape[0]}, 3) and "
+                f"({pos.shape[0]},), one row per entity like the position"
+            )
         t = self._t
         _push(t, pos, rot, ok, self._fb, self._fl, self._ib, self._il)
         index = t if frame_index is None else int(frame_index)

@@ -126,3 +126,5 @@ def test_push_refuses_a_frame_of_the_wrong_shape():
     engine = OnlineEngine(demo.tracks.entities, 30.0, online())
     with pytest.raises(GfvlaError, match=r"expected \(5, 3\)"):
         engine.push(np.zeros((4, 3)))
+    with pytest.raises(GfvlaError, match="one row per entity"):
+        engine.push(np.zeros((5, 3)), valid=np.ones(4, dtype=bool))

@@ -11,19 +11,27 @@ Online: every sample goes into the engine's stream (`gfvla_data.online.OnlineEng
 as `online_config` turns them online, lookahead 0) and the vector is the graph of the latest sample, decided
 from the samples up to it: what a dataset converted with `recipes/engine_online.yaml` holds for that frame. The
 stream keeps a constant amount of state, so a step costs the same at the end of an episode as at its start.
+A dataset converted with the paper's state machine on trailing windows (`window_mode: causal` without
+`online`, `recipes/engine_causal_window.yaml`) gets that machine instead, run over the samples observed so far
+(its state machine needs the history; a few ms per step for single-block tasks), so that a policy trained on it
+sees what it was trained on.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from gfvla_data.config import EngineConfig
 from gfvla_data.errors import GfvlaError
+from gfvla_data.features import compute_features
+from gfvla_data.graphs import build_graphs
+from gfvla_data.interactions import label_interactions
 from gfvla_data.online import OnlineEngine, online_config
 from gfvla_data.scene_graph import encode_graph, make_encoding
-from gfvla_data.tracks import Entity
+from gfvla_data.tracks import Entity, make_tracks
 
 SAMPLE_HZ = 30.0
 
@@ -56,8 +64,22 @@ def hand_arm(name: str) -> str:
 
 
 def causal_config(config: EngineConfig) -> EngineConfig:
-    """The dataset's engine settings as the online engine runs them while acting (lookahead 0)."""
+    """The dataset's engine settings as the env runs them while acting: the online engine (lookahead 0), or,
+    for a dataset made with the windowed causal machine, that machine without the rules that look ahead."""
+    if config.window_mode == "causal" and not config.online:
+        return dataclasses.replace(config, confirm_eoo_by_release=False, refine_boundaries=False)
     return online_config(config, lookahead_frames=0)
+
+
+def _last_frame(obj, count: int):
+    changes = {
+        f.name: getattr(obj, f.name)[-1:]
+        for f in dataclasses.fields(obj)
+        if isinstance(getattr(obj, f.name), np.ndarray)
+        and getattr(obj, f.name).ndim >= 1
+        and getattr(obj, f.name).shape[0] == count
+    }
+    return dataclasses.replace(obj, **changes)
 
 
 @dataclass
@@ -71,6 +93,7 @@ class SceneGraphObserver:
     _arms: list[str] = field(default_factory=list)
     _objects: list[str] = field(default_factory=list)
     _count: int = 0
+    _rows: list[np.ndarray] = field(default_factory=list)
     _next_t: float = 0.0
     _t0: float = 0.0
 
@@ -91,25 +114,39 @@ class SceneGraphObserver:
         )
 
     def reset(self, world) -> None:
-        self._engine = OnlineEngine(self._entities, self.sample_hz, self.config)
+        self._engine = (
+            OnlineEngine(self._entities, self.sample_hz, self.config) if self.config.online else None
+        )
         self._latest = None
+        self._rows = []
         self._count = 0
         self._t0 = world.time
         self._next_t = 0.0
         self.sample(world)
 
     def sample(self, world) -> None:
-        """Feed the poses to the stream when the next sample instant has come (call after each physics step)."""
+        """Take the poses when the next sample instant has come (call after each physics step)."""
         t = world.time - self._t0
         if t + 1e-9 < self._next_t:
             return
         row = [np.r_[world.tcp_pose(a).pos, world.tcp_pose(a).rpy] for a in self._arms]
         row += [np.r_[world.block_pose(b).pos, world.block_pose(b).rpy] for b in self._objects]
         pose = np.asarray(row, dtype=np.float64)
-        self._latest = self._engine.push(pose[:, :3], pose[:, 3:])
+        if self._engine is not None:
+            self._latest = self._engine.push(pose[:, :3], pose[:, 3:])
+        else:
+            self._rows.append(pose)
         self._count += 1
         self._next_t = self._count / self.sample_hz
 
     def encode(self) -> np.ndarray:
         """The GraphEncoding vector of the latest sample, decided from the samples up to it."""
-        return encode_graph(self._engine.graph(self._latest), self._encoding)
+        if self._engine is not None:
+            return encode_graph(self._engine.graph(self._latest), self._encoding)
+        pose = np.stack(self._rows)  # (T, E, 6): the windowed machine reruns over the history
+        tracks = make_tracks(self._entities, pose[:, :, :3], self.sample_hz, orientation=pose[:, :, 3:])
+        features = compute_features(tracks, self.config)
+        labels = label_interactions(features, self.config)
+        n = tracks.num_frames
+        graph = build_graphs(_last_frame(tracks, n), _last_frame(labels, n), _last_frame(features, n))[0]
+        return encode_graph(graph, self._encoding)

@@ -5,6 +5,7 @@ graph included, computed causally), and a dataset the env cannot serve is a one-
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 from pathlib import Path
@@ -422,3 +423,17 @@ def test_online_engine_config_gives_the_envs_graph(trials):
     differ = np.flatnonzero(np.abs(env_edges - ds_edges).sum(axis=1) > 0)
     assert env_edges.sum() > 0
     assert len(differ) <= 2, f"edges differ at frames {differ.tolist()} of {len(env_edges)}"  # sampling phase
+
+
+def test_the_env_runs_the_engine_the_dataset_was_converted_with_causally():
+    """An offline or online dataset: the online engine at lookahead 0; a dataset made with the windowed causal
+    machine: that machine, so that a policy trained on it sees what it was trained on."""
+    from gfvla_data.config import EngineConfig
+    from lerobot_env_gfvla.scene_graph_obs import causal_config
+
+    for recipe in ("engine_online.yaml", None):
+        cfg = EngineConfig.from_file(REPO / "recipes" / recipe) if recipe else EngineConfig()
+        online = causal_config(dataclasses.replace(cfg, lookahead_frames=4) if recipe else cfg)
+        assert online.online and online.window_mode == "causal" and online.lookahead_frames == 0
+    windowed = causal_config(EngineConfig.from_file(REPO / "recipes" / "engine_causal_window.yaml"))
+    assert not windowed.online and windowed.window_mode == "causal" and not windowed.refine_boundaries

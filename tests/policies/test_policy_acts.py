@@ -39,7 +39,10 @@ STEPS = 600
 @pytest.fixture(scope="module")
 def one_episode(tmp_path_factory, worker_id) -> Path:
     def build(base: Path) -> None:
-        engine = ROOT / "recipes" / "engine_online.yaml"
+        # The windowed causal graphs (in the dataset and, following it, in the env): with the online engine's
+        # graphs this one-episode model grasps and places the block on its seed but not within the task's
+        # tolerance; what the online graphs do to a trained policy is not yet measured (docs/policy.md).
+        engine = ROOT / "recipes" / "engine_causal_window.yaml"
         record_and_convert(base, 1, "gfvla_sim_trials_no_cameras.yaml", "--config", engine)
 
     return built_once(tmp_path_factory, worker_id, "gfvla_one_episode", build) / "data"

@@ -4,8 +4,9 @@
 #   recipes/gfvla_single_hand_move.sh WORKDIR            # everything below, into WORKDIR (must not exist)
 #
 # 1. record EPISODES expert trials (ROS 2 MCAP), convert them at the env's 5 Hz control rate (--fps 5: one dataset
-#    frame per env step) with the scene graphs computed the way the env computes them online
-#    (recipes/engine_online.yaml), without cameras unless CAMERAS=1;
+#    frame per env step) with the scene graphs of ENGINE_CONFIG (default recipes/engine_causal_window.yaml, the
+#    paper's machine on trailing windows, which the env then runs too; recipes/engine_online.yaml: the online
+#    engine), without cameras unless CAMERAS=1;
 # 2. `gfvla guard-stats` writes a view of the dataset whose statistics floor the scale of near-constant inputs
 #    (roll, pitch: std ~1e-4 rad), for the LeRobot policies' "guarded" runs; GF-VLA applies the same guard itself;
 # 3. each run (RUNS: gfvla, and act / diffusion on the raw or guarded statistics) is trained for TRAIN_MINUTES of
@@ -43,7 +44,7 @@ DATA=${DATASET:-$WORK/data}
 
 if [ -z "${DATASET:-}" ]; then
   "${G[@]}" sim record-trials --task "$TASK" --episodes "$EPISODES" --width 160 --height 120 --out "$WORK/trials"
-  "${G[@]}" convert trials "$WORK/trials" --map "$MAP" --fps 5 --config "$ROOT/recipes/engine_online.yaml" \
+  "${G[@]}" convert trials "$WORK/trials" --map "$MAP" --fps 5 --config "${ENGINE_CONFIG:-$ROOT/recipes/engine_causal_window.yaml}" \
     --out "$DATA" --repo-id "local/$TASK" --no-progress
 fi
 "${G[@]}" guard-stats "$DATA" --out "$WORK/data_guarded"

@@ -94,6 +94,7 @@ def _gfvla(*argv: str) -> None:
 
 def run_sim_stage(out: Path, task: str, episodes: int) -> dict:
     from gfvla_conversion.check.quality import print_table, score_dataset
+    from gfvla_data.online import online_config
 
     out.mkdir(parents=True)
     w, h = SIM_SIZE
@@ -156,6 +157,9 @@ def run_sim_stage(out: Path, task: str, episodes: int) -> dict:
     print("\nconverted demos against the recordings' ground truth:")
     rows = score_dataset(out / "demos_dataset")
     print_table(rows)
+    print("\nthe same converted demos, the online engine (lookahead 0) re-run on their tracks:")
+    online_rows = score_dataset(out / "demos_dataset", engine=online_config())
+    print_table(online_rows)
     return {
         "task": task,
         "episodes": episodes,
@@ -167,6 +171,12 @@ def run_sim_stage(out: Path, task: str, episodes: int) -> dict:
         },
         "demos": [r.to_dict() for r in rows],
         "mean": {k: float(np.mean([getattr(r, k) for r in rows])) for k in ("gra", "gra_exact", "tsa")},
+        "online": {
+            "demos": [r.to_dict() for r in online_rows],
+            "mean": {
+                k: float(np.mean([getattr(r, k) for r in online_rows])) for k in ("gra", "gra_exact", "tsa")
+            },
+        },
     }
 
 
@@ -197,11 +207,12 @@ def run_engine_stage(out: Path, seeds: int) -> dict:
         f"{EXAMPLE_DROP_RATE:.0%} dropped frames",
         file=sys.stderr,
     )
-    rows, shifts = [], []
+    rows, shifts, demos = [], [], []
     for scenario in SCENARIOS:
         scores = []
         for seed in range(seeds):
             demo = make_demo(scenario, seed=seed, noise_m=EXAMPLE_NOISE_M, drop_rate=EXAMPLE_DROP_RATE)
+            demos.append(demo)
             analysis = analyze(demo.tracks, instruction=demo.instruction)
             truth = build_graphs(demo.truth_tracks, demo.truth_labels)
             scores.append(evaluate(analysis, truth, demo.truth_subtasks, demo.truth_plan).to_dict())
@@ -224,6 +235,7 @@ def run_engine_stage(out: Path, seeds: int) -> dict:
     pooled = merge_shifts(shifts)
     print("\nwhere frame-exact errors are: boundary shifts against the ground truth, all synthetic demos")
     print(format_shift_table(pooled))
+    online = run_online_comparison(demos, seeds)
     return {
         "noise_m": EXAMPLE_NOISE_M,
         "drop_rate": EXAMPLE_DROP_RATE,
@@ -231,6 +243,34 @@ def run_engine_stage(out: Path, seeds: int) -> dict:
         "scenarios": rows,
         "mean": overall,
         "boundary_shifts": shift_summary(pooled),
+        "online": online,
+    }
+
+
+def run_online_comparison(demos: list, seeds: int) -> dict:
+    """The same demos through the online engine (what a policy or robot sees while acting) beside the offline
+    one, and the windowed causal baseline: frame-exact GRA per scenario, TSA, plans, latency; then the crowded
+    and simultaneous scenarios the same way."""
+    from gfvla_reproduce.online_study import format_latency, format_settings, score_settings, settings
+    from gfvla_reproduce.synthetic import CROWDED_SCENARIOS, make_demo
+
+    scored = score_settings(demos, settings())
+    print("\nonline against offline: frame-exact GRA on the same demos (online = each frame decided from")
+    print("the samples up to it; +N = decided N frames later; latency of every transition, frames, + = late)")
+    print(format_settings(scored))
+    print("\nonline engine (lookahead 0), per transition (signed shift against the ground truth, frames)")
+    print(format_latency(scored[1]))
+    crowded = [
+        make_demo(sc, seed=seed, noise_m=EXAMPLE_NOISE_M, drop_rate=EXAMPLE_DROP_RATE)
+        for sc in CROWDED_SCENARIOS
+        for seed in range(seeds)
+    ]
+    crowded_scored = score_settings(crowded, settings())
+    print("\ncrowded tables and two hands at once (blocks 6 cm apart), same noise, frame-exact GRA")
+    print(format_settings(crowded_scored))
+    return {
+        "example_set": [s.to_dict() for s in scored],
+        "crowded": [s.to_dict() for s in crowded_scored],
     }
 
 

@@ -132,7 +132,9 @@ def add_parser(subparsers: argparse._SubParsersAction) -> None:
         "sources", nargs="+", type=Path, metavar="SRC", help="demo folders, or folders holding several"
     )
     d.add_argument(
-        "--backend", default="aruco", help="perception back-end: aruco, mediapipe, sam2, tracks or a+b"
+        "--backend",
+        default="aruco",
+        help="perception back-end: aruco, mediapipe, sam2, rgbd_blocks, tracks or a+b",
     )
     d.add_argument(
         "--backend-options",

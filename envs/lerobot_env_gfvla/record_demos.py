@@ -20,7 +20,14 @@ from lerobot_env_gfvla.plan import plan_json
 from lerobot_env_gfvla.rendering import SceneRenderer
 from lerobot_env_gfvla.sim import BlockWorld
 from lerobot_env_gfvla.tasks import make_layout
-from lerobot_env_gfvla.writers import atomic_dir, calibration, write_depth_png, write_json, write_markers_yaml
+from lerobot_env_gfvla.writers import (
+    atomic_dir,
+    calibration,
+    write_depth_png,
+    write_json,
+    write_markers_yaml,
+    write_objects_yaml,
+)
 
 MAX_DEMO_S = 240.0
 
@@ -115,6 +122,7 @@ def record_demo(
     write_json(gt / "plan.json", plan_json(layout, [sl.step for sl in demo.log.steps]))
     write_json(gt / "hands.json", hands_json(demo.log))
     write_markers_yaml(out / "markers.yaml", world.markers)
+    write_objects_yaml(out / "objects.yaml", [p.block for p in layout.placements])
     (out / "instruction.txt").write_text(layout.task.instruction + "\n")
     write_json(
         out / "meta.json",

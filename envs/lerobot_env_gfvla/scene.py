@@ -98,6 +98,7 @@ class WorldSpec:
     agents: Literal["hands", "grippers"]
     cameras: tuple[CameraSpec, ...] = DEFAULT_CAMERAS
     shadowsize: int = 256  # the shadow pass dominates CPU rendering cost; 256 keeps soft, cheap shadows
+    block_markers: bool = True  # False: plain coloured blocks (the palms keep their markers)
     agent_start: dict[str, tuple[float, ...]] = field(
         default_factory=lambda: {
             "left": (-0.3, -0.31, 0.14, 0.0, 0.0, 0.0),
@@ -175,7 +176,7 @@ class _Builder:
         )
 
 
-def _block_xml(b: _Builder, p: BlockPlacement) -> str:
+def _block_xml(b: _Builder, p: BlockPlacement, markers: bool = True) -> str:
     shape = SHAPES[p.block.shape]
     rgba = (*COLORS[p.block.color], 1.0)
     name = p.block.id
@@ -187,7 +188,8 @@ def _block_xml(b: _Builder, p: BlockPlacement) -> str:
             b.assets.append(asset)
         geom = f'<geom name="{name}_geom" type="mesh" mesh="{shape.name}_mesh"'
     geom += f' rgba="{_v(rgba)}" mass="{shape.mass}" class="block"/>'
-    plates = "".join(b.marker_geom(name, "object", shape.name, f) for f in shape.faces)
+    # The plates are massless and never collide: without them the block moves exactly as with them.
+    plates = "".join(b.marker_geom(name, "object", shape.name, f) for f in shape.faces) if markers else ""
     return (
         f'<body name="{name}" pos="{_v(p.pos)}" quat="{_v(quat_from_rpy(p.rpy))}">'
         f'<freejoint name="{name}_free"/>{geom}{plates}</body>'
@@ -256,7 +258,7 @@ def _gripper_xml(arm: str, start) -> str:
 
 def build_xml(spec: WorldSpec) -> tuple[str, list[Marker]]:
     b = _Builder()
-    bodies = [_block_xml(b, p) for p in spec.blocks]
+    bodies = [_block_xml(b, p, spec.block_markers) for p in spec.blocks]
     cams = []
     for c in spec.cameras:
         x, y = c.axes()

@@ -29,7 +29,13 @@ class BlockWorld:
     def __init__(self, layout: Layout, agents: str, shadowsize: int = 256):
         self.layout = layout
         self.agents = agents
-        self.spec = WorldSpec(layout.placements, agents, cameras=layout.cameras, shadowsize=shadowsize)
+        self.spec = WorldSpec(
+            layout.placements,
+            agents,
+            cameras=layout.cameras,
+            shadowsize=shadowsize,
+            block_markers=layout.block_markers,
+        )
         self.model, self.markers = build_model(self.spec)
         self.data = mujoco.MjData(self.model)
         m = self.model

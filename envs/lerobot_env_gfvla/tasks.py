@@ -3,7 +3,8 @@
 A task name is `<base>[+<variation>...]`, e.g. `letter_L`, `tower_square+distractor`,
 `shape_prism+shifted_camera`. Variations: `distractor` (an extra block nobody needs), `shifted_camera`
 (cameras moved and tilted a few cm/deg), `fixed_init` (no per-seed randomization of the initial block poses;
-randomized is the default).
+randomized is the default), `no_markers` (blocks without ArUco plates, plain coloured, for marker-free perception;
+the palms keep theirs, the motions and the physics are those of the same seed with markers).
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from gfvla_data.errors import GfvlaError
 from lerobot_env_gfvla.blocks import SHAPE_WORDS, SHAPES, BlockSpec
 from lerobot_env_gfvla.scene import DEFAULT_CAMERAS, BlockPlacement, CameraSpec
 
-VARIATIONS = ("distractor", "shifted_camera", "fixed_init")
+VARIATIONS = ("distractor", "shifted_camera", "fixed_init", "no_markers")
 DEG = np.pi / 180
 
 
@@ -58,6 +59,11 @@ class Layout:
     slots: tuple[Slot, ...]
     cameras: tuple[CameraSpec, ...]
     distractor: str | None = None
+
+    @property
+    def block_markers(self) -> bool:
+        """Whether the blocks carry ArUco plates (every variation but `no_markers`)."""
+        return "no_markers" not in self.variations
 
     @property
     def name(self) -> str:

@@ -14,6 +14,7 @@ import numpy as np
 import yaml
 
 from gfvla_data.errors import GfvlaError
+from lerobot_env_gfvla.blocks import COLORS, SHAPES, BlockSpec
 from lerobot_env_gfvla.scene import ARUCO_DICT_NAME, CameraSpec, Marker
 
 
@@ -53,6 +54,25 @@ def write_markers_yaml(path: Path, markers: list[Marker]) -> None:
         ],
     }
     path.write_text(yaml.safe_dump(doc, sort_keys=False))
+
+
+def write_objects_yaml(path: Path, blocks: list[BlockSpec]) -> None:
+    """The object list of a marker-free perception back-end: each block's colour (its material's RGB), size and
+    yaw symmetry (docs/perception.md)."""
+    doc = {
+        "objects": [
+            {
+                "entity": b.id,
+                "label": b.shape,
+                "color": [int(round(255 * c)) for c in COLORS[b.color]],
+                "size_m": [round(2 * h, 6) for h in SHAPES[b.shape].half],
+                "symmetry": SHAPES[b.shape].symmetry,
+                "shape": "prism" if b.shape == "prism" else "box",
+            }
+            for b in blocks
+        ]
+    }
+    path.write_text(yaml.safe_dump(doc, sort_keys=False, default_flow_style=None))
 
 
 @contextmanager

@@ -7,7 +7,10 @@ summary table.
 Stage "sim" (when the simulated world, lerobot_env_gfvla, is installed): record a few human demonstrations and
 dual-arm robot trials in the MuJoCo block world, convert both into enriched LeRobot datasets (ArUco perception
 for the demos, the shipped topic map for the trials), validate them, and score the converted demos against the
-recordings' ground truth (detection, position error, GRA, TSA, PC, OA).
+recordings' ground truth (detection, position error, GRA, TSA, PC, OA). Then the first demo once more without
+block markers (`+no_markers`: the same seed, motions and physics, plain coloured blocks), converted with the
+marker-free back-end (`rgbd_blocks+aruco`: blocks from colour and depth, hands from their palm markers) and
+scored beside ArUco's on the marked recording.
 """
 
 from __future__ import annotations
@@ -156,6 +159,7 @@ def run_sim_stage(out: Path, task: str, episodes: int) -> dict:
     print("\nconverted demos against the recordings' ground truth:")
     rows = score_dataset(out / "demos_dataset")
     print_table(rows)
+    marker_free = run_marker_free_stage(out, task, rows[0])
     return {
         "task": task,
         "episodes": episodes,
@@ -167,7 +171,96 @@ def run_sim_stage(out: Path, task: str, episodes: int) -> dict:
         },
         "demos": [r.to_dict() for r in rows],
         "mean": {k: float(np.mean([getattr(r, k) for r in rows])) for k in ("gra", "gra_exact", "tsa")},
+        "marker_free": marker_free,
     }
+
+
+MARKER_FREE_BACKEND = "rgbd_blocks+aruco"
+
+
+def run_marker_free_stage(out: Path, task: str, aruco_row) -> dict:
+    """The first demo recorded again without block markers, converted with the marker-free back-end and scored
+    beside ArUco's row of the marked recording."""
+    from gfvla_conversion.check.quality import score_dataset
+    from gfvla_data.tracks import read_tracks
+
+    w, h = SIM_SIZE
+    t0 = time.perf_counter()
+    _gfvla(
+        "sim",
+        "record-demos",
+        "--task",
+        f"{task}+no_markers",
+        "--episodes",
+        "1",
+        "--out",
+        str(out / "demos_no_markers"),
+        "--width",
+        w,
+        "--height",
+        h,
+    )
+    _gfvla(
+        "convert",
+        "demos",
+        str(out / "demos_no_markers"),
+        "--out",
+        str(out / "demos_no_markers_dataset"),
+        "--repo-id",
+        "gfvla/example_demos_no_markers",
+        "--backend",
+        MARKER_FREE_BACKEND,
+        "--no-progress",
+    )
+    [row] = score_dataset(out / "demos_no_markers_dataset")
+    marked = read_tracks(Path(aruco_row.source) / "ground_truth" / "tracks.parquet")
+    plain = read_tracks(Path(row.source) / "ground_truth" / "tracks.parquet")
+    same = marked.position.shape == plain.position.shape
+    truth_gap = float(np.abs(marked.position - plain.position).max()) if same else float("inf")
+    print(
+        f"\nthe same demo with and without block markers (the two recordings' truth differs by at most "
+        f"{truth_gap * 1000:.2g} mm):"
+    )
+    _print_comparison([("aruco (markers)", aruco_row), (f"{MARKER_FREE_BACKEND} (no markers)", row)])
+    return {
+        "backend": MARKER_FREE_BACKEND,
+        "truth_max_difference_m": truth_gap,
+        "seconds": round(time.perf_counter() - t0, 1),
+        "aruco": _perception_figures(aruco_row),
+        "rgbd_blocks": _perception_figures(row),
+    }
+
+
+def _perception_figures(row) -> dict:
+    return {
+        "detection_rate": row.detection_rate,
+        "median_position_error_m": row.median_position_error_m,
+        "median_yaw_error_deg": float(np.degrees(row.median_yaw_error_rad)),
+        "gra": row.gra,
+        "gra_exact": row.gra_exact,
+        "tsa": row.tsa,
+    }
+
+
+def _print_comparison(rows: list[tuple[str, object]]) -> None:
+    from gfvla_data.text_table import Column, render_table
+
+    cols = [Column("perception", "<", 34)] + [
+        Column(c, ">", 8, gap=1) for c in ("detect", "pos err", "yaw err", "GRA", "GRA ex", "TSA")
+    ]
+    cells = [
+        [
+            name,
+            f"{r.detection_rate:.1%}",
+            f"{r.median_position_error_m * 1000:.1f}mm",
+            f"{np.degrees(r.median_yaw_error_rad):.1f}deg",
+            f"{r.gra:.3f}",
+            f"{r.gra_exact:.3f}",
+            f"{r.tsa:.2f}",
+        ]
+        for name, r in rows
+    ]
+    print("\n".join(render_table(cols, cells, rule="line", trim=True)))
 
 
 def _recipe(name: str) -> Path:

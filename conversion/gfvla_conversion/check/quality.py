@@ -1,10 +1,11 @@
 """Score a converted demo dataset against the ground truth its sources carry (`<demo>/ground_truth/`).
 
-Per episode: the detection rate and median position error of the perceived tracks (the poses in the stored
-scene graphs against `ground_truth/tracks.parquet`), GRA of the stored graphs against
+Per episode: the detection rate, median position error and the objects' median yaw error (folded by each
+object's yaw symmetry, from the source's `objects.yaml` where it has one) of the perceived tracks (the poses in
+the stored scene graphs against `ground_truth/tracks.parquet`), GRA of the stored graphs against
 `ground_truth/graphs.jsonl`, TSA of the stored subtasks against `ground_truth/segments.json`, and PC/OA of the
-stored plan against `ground_truth/plan.json`. Reads only the dataset's gf columns and the sources'
-ground-truth files, so it scores what a user actually has on disk. `gfvla score DATASET` prints the table.
+stored plan against `ground_truth/plan.json`. Reads only the dataset's gf columns, the sources' ground-truth
+files and object lists, so it scores what a user actually has on disk. `gfvla score DATASET` prints the table.
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ class EpisodeQuality:
     frames: int
     detection_rate: float  # fraction of the entity-frames with a pose, pooled over entities
     median_position_error_m: float  # over all detected entity-frames
+    median_yaw_error_rad: float  # objects' detected frames, folded by each object's symmetry (objects.yaml)
     gra: float
     gra_exact: float
     tsa: float
@@ -99,7 +101,7 @@ def score_dataset(root: str | Path, fps: float | None = None) -> list[EpisodeQua
         pred = [SceneGraph.from_json(g) for g in frames]
         truth = read_graphs_jsonl(truth_dir / "graphs.jsonl")
         gt_tracks = read_tracks(truth_dir / "tracks.parquet")
-        det, err = _perception(pred, gt_tracks)
+        det, err, yaw_err = _perception(pred, gt_tracks, _symmetries(source))
         seg = json.loads(cols["segments"])
         truth_seg = read_document(truth_dir / "segments.json", "json")
         plan_file = truth_dir / "plan.json"
@@ -124,20 +126,32 @@ def score_dataset(root: str | Path, fps: float | None = None) -> list[EpisodeQua
         gra, gra_exact, tsa, pc, oa = scores.gra, scores.gra_exact, scores.tsa, scores.pc, scores.oa
         shifts = boundary_shifts(pred, truth, 2 * int(round(GRA_TOLERANCE_S * fps)))
         results.append(
-            EpisodeQuality(index, str(source), len(pred), det, err, gra, gra_exact, tsa, pc, oa, shifts)
+            EpisodeQuality(
+                index, str(source), len(pred), det, err, yaw_err, gra, gra_exact, tsa, pc, oa, shifts
+            )
         )
     return results
 
 
-def _perception(pred: list[SceneGraph], gt) -> tuple[float, float]:
+def _symmetries(source: Path) -> dict[str, int]:
+    """Each object's yaw symmetry order from the source's object list, where it has one (else none: 1)."""
+    from gfvla_conversion.perception.objects import OBJECTS_FILE, read_objects
+
+    path = source / OBJECTS_FILE
+    return {o.entity: o.symmetry for o in read_objects(path).objects} if path.exists() else {}
+
+
+def _perception(pred: list[SceneGraph], gt, symmetry: dict[str, int]) -> tuple[float, float, float]:
     """Detection rate and median position error of the graph nodes against the truth tracks (same frames),
-    pooled over every entity-frame a graph holds a node for."""
+    pooled over every entity-frame a graph holds a node for; the median yaw error of the objects' detected
+    nodes, folded by each object's symmetry (a cube's yaw is known only modulo 90 degrees)."""
     names = gt.names
     graphs = [g for g in pred if 0 <= g.frame_index - int(gt.frame_index[0]) < gt.num_frames]
     counted = np.zeros((len(graphs), len(names)), bool)
     detected = np.zeros_like(counted)
     position = np.full((len(graphs), len(names), 3), np.nan)
     truth = np.zeros_like(position)
+    yaw_errors = []
     for r, g in enumerate(graphs):
         t = g.frame_index - int(gt.frame_index[0])
         truth[r] = gt.position[t]
@@ -147,8 +161,13 @@ def _perception(pred: list[SceneGraph], gt) -> tuple[float, float]:
                 counted[r, e], detected[r, e] = True, n.valid
                 if n.valid:
                     position[r, e] = n.pose[:3]
+                    if n.kind == "object":
+                        period = 2 * np.pi / symmetry.get(n.id, 1)
+                        d = (n.pose[5] - gt.orientation[t, e, 2] + period / 2) % period - period / 2
+                        yaw_errors.append(abs(d))
     [score] = detection_scores(counted, detected, position, truth, per_entity=False)
-    return score.detection_rate, score.median_position_error_m
+    yaw = float(np.median(yaw_errors)) if yaw_errors else float("nan")
+    return score.detection_rate, score.median_position_error_m, yaw
 
 
 SCORE_COLUMNS = [
@@ -156,6 +175,7 @@ SCORE_COLUMNS = [
     Column("frames", ">", 6, gap=1),
     Column("detect", ">", 7, gap=1),
     Column("pos err", ">", 8, gap=1),
+    Column("yaw err", ">", 7, gap=1),
     Column("GRA", ">", 6, gap=1),
     Column("GRA ex", ">", 6, gap=1),
     Column("TSA", ">", 5, gap=1),
@@ -175,6 +195,7 @@ def print_table(rows: list[EpisodeQuality]) -> None:
             str(r.frames),
             f"{r.detection_rate:.1%}",
             f"{r.median_position_error_m * 1000:.1f}mm",
+            f"{np.degrees(r.median_yaw_error_rad):.1f}deg",
             f"{r.gra:.3f}",
             f"{r.gra_exact:.3f}",
             f"{r.tsa:.2f}",
@@ -191,6 +212,7 @@ def print_table(rows: list[EpisodeQuality]) -> None:
                 str(sum(r.frames for r in rows)),
                 f"{np.mean([r.detection_rate for r in rows]):.1%}",
                 f"{np.nanmedian([r.median_position_error_m for r in rows]) * 1000:.1f}mm",
+                f"{np.degrees(np.nanmedian([r.median_yaw_error_rad for r in rows])):.1f}deg",
                 f"{np.mean([r.gra for r in rows]):.3f}",
                 f"{np.mean([r.gra_exact for r in rows]):.3f}",
                 f"{np.mean([r.tsa for r in rows]):.2f}",

@@ -6,6 +6,7 @@
 | `mediapipe` | left/right hand 6D pose + openness                        | scripts/setup_mediapipe.sh; calibration |
 | `sam2`      | object positions (mask centroids in 3D)                   | a local SAM2 checkpoint, depth, prompts |
 | `tracks`    | anything: imported tracks of another tracker              | a tracks .parquet/.csv                  |
+| `rgbd_blocks` | coloured blocks' 6D poses (yaw observed), no markers    | objects.yaml, depth, calibration        |
 
 Names join with `+` (e.g. `mediapipe+aruco`: hands from MediaPipe, objects from markers); an entity found by
 two back-ends keeps the first one's track. Options go to each back-end's constructor by name:
@@ -27,6 +28,7 @@ BACKENDS: dict[str, str] = {
     "mediapipe": "gfvla_conversion.perception.mediapipe_hands:MediaPipeHandsBackend",
     "sam2": "gfvla_conversion.perception.sam2_masks:Sam2Backend",
     "tracks": "gfvla_conversion.perception.imported:ImportedTracksBackend",
+    "rgbd_blocks": "gfvla_conversion.perception.rgbd_blocks:RgbdBlocksBackend",
 }
 
 

@@ -59,7 +59,6 @@ def block_pose(
     spec: ObjectSpec,
     camera: np.ndarray,
     tolerance_m: float = 0.012,
-    top_quantile: float = 0.98,
 ) -> BlockEstimate | None:
     """`points` (N, 3): the object's visible surface in the table frame; `camera` (3,): the camera's position
     in the same frame."""
@@ -92,7 +91,7 @@ def block_pose(
     whole = ext >= known - tolerance_m
     if not whole.any():
         return None  # no side seen whole: too little of it is visible to place it
-    top = float(np.quantile(points[:, 2], top_quantile))
+    top = surface_top(points[:, 2])
     camera = np.asarray(camera, dtype=np.float64)
     away = centre - camera[:2]
     distance = max(float(np.linalg.norm(away)), 1e-9)
@@ -111,6 +110,16 @@ def block_pose(
         bool((~whole).any()),
         confidence,
     )
+
+
+def surface_top(heights: np.ndarray, band_m: float = 0.003, share: float = 0.05) -> float:
+    """The top of a visible surface: the highest height with at least `share` of the points within `band_m`
+    below it. A few stray points above (a hand's edge taking the block's colour in a compressed video) do not
+    count; a face seen edge-on, its heights spread evenly, still gives its top edge."""
+    hs = np.sort(np.asarray(heights, dtype=np.float64))
+    count = np.arange(1, len(hs) + 1) - np.searchsorted(hs, hs - band_m, side="left")
+    dense = np.flatnonzero(count >= max(3, share * len(hs)))
+    return float(hs[dense[-1]]) if dense.size else float(hs[-1])
 
 
 def _ridge_angle(points: np.ndarray, height: float) -> float | None:

@@ -5,15 +5,17 @@
       - {entity: green_prism, label: prism, color: "#1aa633", size_m: [0.06, 0.06, 0.04], symmetry: 2,
          shape: prism}
 
-`color` is the object's colour as the camera sees it, RGB 0-255 (three numbers or "#rrggbb"); only its
-chromaticity (r, g, b divided by their sum) is compared, so shading changes brightness without changing the
-match. `size_m` is the full extent along the object's own x (its long side), y and z. `symmetry` is the order
-of the yaw symmetry about the vertical (4: a cube, 2: a cuboid or a prism, 1: none); yaws are reported folded
-onto the first of the equivalent ones. `shape` is `box` (default) or `prism` (a triangular prism whose ridge
-runs along x: its footprint is square, its yaw comes from the ridge).
+`color` is the object's colour as the camera sees it, RGB 0-255 (three numbers or "#rrggbb"). Colours are
+compared by hue and saturation (`colour_features`): the grey part of a colour (its smallest channel, which a
+specular highlight raises on every channel alike) is removed before the rest is normalised, so shading and
+highlights change brightness and saturation, not the hue. `size_m` is the full extent along the object's own x
+(its long side), y and z. `symmetry` is the order of the yaw symmetry about the vertical (4: a cube, 2: a
+cuboid or a prism, 1: none); yaws are known only modulo it. `shape` is `box` (default) or `prism` (a
+triangular prism whose ridge runs along x: its footprint is square, its yaw comes from the ridge).
 
-Two objects whose chromaticities lie closer than `min_separation` cannot be told apart by colour: reading the
-list fails with one line naming both.
+Two objects whose hues lie closer than `min_separation` with saturations closer than `SATURATION_TOLERANCE`
+cannot be told apart by colour: reading the list fails with one line naming both; so does a grey, white or
+black object (no hue to match).
 """
 
 from __future__ import annotations
@@ -28,7 +30,9 @@ from gfvla_data.fileio import read_document
 
 OBJECTS_FILE = "objects.yaml"
 SHAPES = ("box", "prism")
-MIN_SEPARATION = 0.05  # chromaticity distance below which two listed colours count as one colour
+MIN_SEPARATION = 0.12  # hue distance below which two listed colours of like saturation count as one colour
+MIN_SATURATION = 0.25  # greyer pixels (table, skin in shade, white) have no hue worth matching
+SATURATION_TOLERANCE = 0.3  # saturations further apart than this tell two colours of one hue apart
 
 
 @dataclass(frozen=True)
@@ -41,8 +45,12 @@ class ObjectSpec:
     shape: str  # box | prism
 
     @property
-    def chroma(self) -> np.ndarray:
-        return chromaticity(np.asarray(self.rgb, dtype=np.float64))
+    def hue(self) -> np.ndarray:
+        return colour_features(np.asarray(self.rgb, dtype=np.float64))[0]
+
+    @property
+    def saturation(self) -> float:
+        return float(colour_features(np.asarray(self.rgb, dtype=np.float64))[1])
 
     @property
     def hex(self) -> str:
@@ -59,11 +67,15 @@ class ObjectList:
         return [(o.entity, "object", o.label) for o in self.objects]
 
 
-def chromaticity(rgb: np.ndarray) -> np.ndarray:
-    """(r, g, b) / (r + g + b) over the last axis; (1/3, 1/3, 1/3) for black."""
-    rgb = np.asarray(rgb, dtype=np.float32 if np.asarray(rgb).dtype == np.uint8 else np.float64)
-    total = rgb.sum(axis=-1, keepdims=True)
-    return np.where(total > 0, rgb / np.maximum(total, 1e-9), 1.0 / 3.0)
+def colour_features(rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Hue vector and saturation of RGB colours (last axis): hue = (rgb - min) / sum(rgb - min), one of its
+    channels 0 (zeros for a grey); saturation = (max - min) / max (0 for black)."""
+    rgb = np.asarray(rgb)
+    rgb = rgb.astype(np.float32) if rgb.dtype == np.uint8 else rgb.astype(np.float64)
+    low, high = rgb.min(axis=-1, keepdims=True), rgb.max(axis=-1, keepdims=True)
+    chroma = rgb - low
+    hue = chroma / np.maximum(chroma.sum(axis=-1, keepdims=True), 1e-6)
+    return hue, ((high - low) / np.maximum(high, 1e-6))[..., 0]
 
 
 def _rgb(value, where: str) -> tuple[int, int, int]:
@@ -82,6 +94,13 @@ def _rgb(value, where: str) -> tuple[int, int, int]:
         if len(rgb) == 3 and all(0 <= c <= 255 for c in rgb):
             return rgb  # type: ignore[return-value]
     raise GfvlaError(f"{where}: color {value!r}; give RGB 0-255 as three numbers or '#rrggbb'")
+
+
+def same_colour(a: ObjectSpec, b: ObjectSpec, min_separation: float = MIN_SEPARATION) -> bool:
+    return bool(
+        np.linalg.norm(a.hue - b.hue) < min_separation
+        and abs(a.saturation - b.saturation) < SATURATION_TOLERANCE
+    )
 
 
 def read_objects(path: str | Path, min_separation: float = MIN_SEPARATION) -> ObjectList:
@@ -121,12 +140,16 @@ def read_objects(path: str | Path, min_separation: float = MIN_SEPARATION) -> Ob
         entity = str(o["entity"])
         if entity in {s.entity for s in objects}:
             raise GfvlaError(f"{where}: entity {entity!r} appears twice; list each object once")
-        objects.append(
-            ObjectSpec(entity, str(o.get("label", entity)), _rgb(o["color"], where), size, symmetry, shape)  # type: ignore[arg-type]
-        )
+        spec = ObjectSpec(entity, str(o.get("label", entity)), _rgb(o["color"], where), size, symmetry, shape)  # type: ignore[arg-type]
+        if spec.saturation < MIN_SATURATION:
+            raise GfvlaError(
+                f"{where}: color {spec.hex} is grey (saturation {spec.saturation:.2f} < {MIN_SATURATION}); the "
+                "rgbd_blocks back-end matches hues: only coloured objects can be found"
+            )
+        objects.append(spec)
     for i, a in enumerate(objects):
         for b in objects[i + 1 :]:
-            if np.linalg.norm(a.chroma - b.chroma) < min_separation:
+            if same_colour(a, b, min_separation):
                 raise GfvlaError(
                     f"{path}: {a.entity} ({a.hex}) and {b.entity} ({b.hex}) have one colour; the rgbd_blocks "
                     "back-end tells objects apart by colour: give each object its own colour (or use markers)"

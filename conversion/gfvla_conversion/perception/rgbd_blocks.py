@@ -4,8 +4,8 @@ Per depth camera (registered to its RGB camera, with calibration.json):
 1. the table plane from the first depth frame (RANSAC, `table_plane.py`); a camera that sees no dominant plane
    stops the demo with one line;
 2. per frame, the pixels higher than `min_height_m` above the plane are matched to the colours of the object
-   list (`objects.yaml`, `objects.py`) by chromaticity, within `color_tolerance`; anything else above the table
-   (hands, skin, palm markers, shadows of nothing listed) matches no object;
+   list (`objects.yaml`, `objects.py`) by hue (within `color_tolerance`) and saturation (within
+   `saturation_tolerance`); anything else above the table (hands, skin, palm markers, grey) matches no object;
 3. per object, the connected regions of its colour (8-connected, on every `stride`-th pixel): the region
    nearest the object's previous position in that camera (association by position and colour; the largest when
    there is none), joined by the regions of its colour within the object's diagonal of it (one block split by
@@ -37,7 +37,14 @@ from gfvla_conversion.common.episode import CameraCalibration
 from gfvla_conversion.perception.base import Detections, PerceptionInput, detections_from_arrays
 from gfvla_conversion.perception.block_pose import BlockEstimate, block_pose
 from gfvla_conversion.perception.geometry import EULER, invert, undistort_pixels
-from gfvla_conversion.perception.objects import OBJECTS_FILE, ObjectList, read_objects
+from gfvla_conversion.perception.objects import (
+    MIN_SATURATION,
+    OBJECTS_FILE,
+    SATURATION_TOLERANCE,
+    ObjectList,
+    colour_features,
+    read_objects,
+)
 from gfvla_conversion.perception.table_plane import TablePlane, fit_table_plane
 from gfvla_data.errors import GfvlaError
 from gfvla_data.tracks import Entity
@@ -69,8 +76,10 @@ class RgbdBlocksBackend:
     stride: int = 2  # every stride-th pixel of rows and columns is used
     min_height_m: float = 0.006  # points at most this high above the plane are the table
     max_height_m: float = 0.4
-    color_tolerance: float = 0.06  # largest chromaticity distance of a pixel to its object's colour
-    min_brightness: int = 60  # r + g + b below this (0-765) is too dark to judge its colour
+    color_tolerance: float = 0.1  # largest hue distance of a pixel to its object's colour
+    saturation_tolerance: float = SATURATION_TOLERANCE  # largest saturation difference
+    min_saturation: float = MIN_SATURATION  # greyer pixels match nothing
+    min_brightness: int = 40  # a pixel whose brightest channel is below this (0-255) is too dark to judge
     min_pixels: int = 12  # sampled pixels an object's region needs
     tolerance_m: float = 0.012  # an extent within this of the known one counts as seen whole
     memory_frames: int = 30  # how long an object's last pose is trusted for association and gating
@@ -151,7 +160,8 @@ class RgbdBlocksBackend:
     ) -> tuple[list[list[BlockEstimate | None]], np.ndarray, CameraGeometry]:
         """Per frame of camera `cam`, each object's estimate (None where not seen); which colours it saw."""
         calib = inp.calibration[cam]
-        chroma = np.stack([o.chroma for o in objects.objects]).astype(np.float32)
+        hue = np.stack([o.hue for o in objects.objects]).astype(np.float32)
+        sat = np.array([o.saturation for o in objects.objects], np.float32)
         colour_seen = np.zeros(len(objects.objects), bool)
         last: dict[int, tuple[int, np.ndarray]] = {}  # object -> (frame, table-frame xy)
         out: list[list[BlockEstimate | None]] = []
@@ -166,7 +176,7 @@ class RgbdBlocksBackend:
                 continue
             if geom is None:
                 geom = self.camera_geometry(inp.source, cam, calib, depth)
-            regions = self.colour_regions(rgb, depth, calib.depth_scale_m, geom, chroma)
+            regions = self.colour_regions(rgb, depth, calib.depth_scale_m, geom, hue, sat)
             frame: list[BlockEstimate | None] = []
             for j, spec in enumerate(objects.objects):
                 pts = regions.parts.get(j)
@@ -226,7 +236,13 @@ class RgbdBlocksBackend:
         )
 
     def colour_regions(
-        self, rgb: np.ndarray, depth: np.ndarray, scale: float, geom: CameraGeometry, chroma: np.ndarray
+        self,
+        rgb: np.ndarray,
+        depth: np.ndarray,
+        scale: float,
+        geom: CameraGeometry,
+        hue: np.ndarray,
+        saturation: np.ndarray,
     ) -> Regions:
         """Per object with enough pixels of its colour above the table: its connected regions (table-frame
         points and sampled-pixel indices), largest first."""
@@ -238,13 +254,16 @@ class RgbdBlocksBackend:
         above = np.flatnonzero((z > 0) & (height > self.min_height_m) & (height < self.max_height_m))
         if above.size == 0:
             return Regions(z, {})
-        colour = rgb[::s, ::s].reshape(-1, 3)[above].astype(np.float32)
-        total = colour.sum(axis=1)
-        ch = colour / np.maximum(total, 1.0)[:, None]
-        dist2 = ((ch[:, None, :] - chroma[None]) ** 2).sum(axis=2)
+        colour = rgb[::s, ::s].reshape(-1, 3)[above]
+        h, sat = colour_features(colour)
+        dist2 = ((h[:, None, :] - hue[None]) ** 2).sum(axis=2)
+        # Objects whose saturation is too far off do not compete (skin has the hue of orange, not its saturation).
+        dist2[np.abs(sat[:, None] - saturation[None]) > self.saturation_tolerance] = np.inf
         nearest = np.argmin(dist2, axis=1)
-        match = (dist2[np.arange(len(above)), nearest] < self.color_tolerance**2) & (
-            total >= self.min_brightness
+        match = (
+            (dist2[np.arange(len(above)), nearest] < self.color_tolerance**2)
+            & (sat >= self.min_saturation)
+            & (colour.max(axis=1) >= self.min_brightness)
         )
         width = z.shape[1]
         regions: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}

@@ -64,7 +64,7 @@ def render(calib: CameraCalibration, boxes: list[tuple]) -> tuple[np.ndarray, np
         shade = np.where(axis == 2, 1.0, 0.7)[..., None]
         rgb = np.where(hit[..., None], shade * np.asarray(colour, float), rgb)
         t_best = np.where(hit, t_near, t_best)
-    depth = np.where(np.isfinite(t_best), t_best * 1000.0, 0)  # t along camera-z = 1 rays is the depth
+    depth = np.nan_to_num(t_best * 1000.0, nan=0.0, posinf=0.0)  # t along camera-z = 1 rays is the depth
     return np.clip(rgb, 0, 255).astype(np.uint8), np.round(depth).astype(np.uint16)
 
 
@@ -121,25 +121,25 @@ def test_poses_of_resting_blocks_match_the_truth(tmp_path):
 
 
 def test_a_block_covered_by_a_hand_is_masked_not_invented(tmp_path):
-    """A skin-coloured slab over the cube in frames 2-3: those frames are masked; where it covers half of the
-    cuboid across the top camera's line of sight, the cuboid is masked too, not placed from its visible half."""
+    """A skin-coloured slab over the cube: those frames are masked; where it covers the half of the
+    cuboid nearer the camera, the cuboid is masked too, not placed from its far half (completing it away from
+    the camera would put it 5 cm off)."""
     write_objects(tmp_path, [CUBE, CUBOID])
     cube = ((0.06, 0.03, 0.025), (0.05,) * 3, 0.0, RED)
     cuboid = ((-0.08, -0.05, 0.025), (0.1, 0.05, 0.05), 0.0, BLUE)
     over_cube = ((0.06, 0.03, 0.07), (0.07, 0.07, 0.02), 0.0, SKIN)
-    over_half_cuboid = ((-0.11, -0.05, 0.07), (0.06, 0.08, 0.02), 0.0, SKIN)
+    over_half_cuboid = ((-0.05, -0.05, 0.07), (0.06, 0.08, 0.02), 0.0, SKIN)  # its half nearer the camera
     calib = top_camera()
-    scenes = (
-        [[cube, cuboid], [cube, cuboid], [cube, cuboid, over_cube, over_half_cuboid]]
-        + [[cube, cuboid, over_cube, over_half_cuboid]]
-        + [[cube, cuboid]]
-    )
+    covered = [cube, cuboid, over_cube, over_half_cuboid]
+    # Covered first: no earlier pose to gate against, so only the occlusion rules can mask them.
+    scenes = [covered, covered, [cube, cuboid], [cube, cuboid], covered]
     det = detect(tmp_path, {"top": [render(calib, s) for s in scenes]}, {"top": calib})
     valid = det.tracks.valid
-    assert valid[:, 0].tolist() == [True, True, False, False, True]
-    assert valid[:, 1].tolist() == [True, True, False, False, True]
-    assert (det.tracks.confidence[2:4] == 0).all()
-    assert np.linalg.norm(det.tracks.position[4, 0] - cube[0]) < 0.005
+    assert valid[:, 0].tolist() == [False, False, True, True, False]
+    assert valid[:, 1].tolist() == [False, False, True, True, False]
+    assert (det.tracks.confidence[~valid] == 0).all()
+    assert np.linalg.norm(det.tracks.position[2, 0] - cube[0]) < 0.005
+    assert np.linalg.norm(det.tracks.position[2, 1] - cuboid[0]) < 0.005
 
 
 def test_a_block_whose_top_is_hidden_is_placed_from_its_front_face(tmp_path):

@@ -321,9 +321,18 @@ def test_example_sim_stage_records_converts_validates_and_scores(tmp_path, capsy
     demo = sim["demos"][0]
     assert demo["detection_rate"] > 0.95 and demo["median_position_error_m"] < 0.005
     assert sim["mean"]["gra"] >= 0.9 and sim["mean"]["tsa"] == 1.0, sim["mean"]
-    for name in ("demos_dataset", "trials_dataset"):
+    for name in ("demos_dataset", "trials_dataset", "demos_no_markers_dataset"):
         assert (out / "sim" / name / "meta" / "info.json").exists()
-    assert "converted demos against the recordings' ground truth" in capsys.readouterr().out
+    # The first demo once more without block markers: the same truth, read by rgbd_blocks+aruco, beside ArUco.
+    free = sim["marker_free"]
+    assert free["truth_max_difference_m"] < 1e-6
+    plain, marked = free["rgbd_blocks"], free["aruco"]
+    assert marked["detection_rate"] == demo["detection_rate"]
+    assert plain["detection_rate"] >= 0.95 and plain["median_position_error_m"] <= 0.01, plain
+    assert abs(plain["gra_exact"] - marked["gra_exact"]) <= 0.03 and plain["tsa"] == 1.0, free
+    printed = capsys.readouterr().out
+    assert "converted demos against the recordings' ground truth" in printed
+    assert "rgbd_blocks+aruco (no markers)" in printed
 
 
 def test_example_refuses_a_foreign_folder_and_bad_seeds(tmp_path, capsys):

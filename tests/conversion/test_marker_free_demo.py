@@ -79,3 +79,22 @@ def test_the_converted_marker_free_plan_executes_in_the_block_world(marker_free)
     plan = Plan.from_dict(json.loads(pq.read_table(data, columns=["gf.plan"])["gf.plan"][0].as_py()))
     run = execute_plan(plan, f"{TASK}+no_markers", SEED)
     assert run.success, run.failed
+
+
+@pytest.mark.slow
+def test_an_object_list_it_cannot_use_stops_the_conversion_in_one_line(marker_free, tmp_path, capsys):
+    import shutil
+
+    from gfvla_cli.main import main
+
+    demo = tmp_path / "demo_000000"
+    shutil.copytree(marker_free / "demos" / "demo_000000", demo)
+    doc = yaml.safe_load((demo / "objects.yaml").read_text())
+    doc["objects"][1]["color"] = doc["objects"][0]["color"]  # two objects of one colour
+    (demo / "objects.yaml").write_text(yaml.safe_dump(doc))
+    argv = ["convert", "demos", str(demo), "--out", str(tmp_path / "ds"), "--repo-id", "t/x"]
+    rc = main([*argv, "--backend", "rgbd_blocks+aruco", "--on-error", "fail", "--no-progress"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc != 0
+    assert any("objects.yaml" in line and "have one colour" in line for line in err), err
+    assert not (tmp_path / "ds").exists()

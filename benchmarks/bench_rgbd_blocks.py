@@ -4,7 +4,8 @@ Records `--episodes` demos of `--task` twice with the same seeds: with block mar
 motions and physics are the same; only the blocks' plates differ). Per repeat, alternating: `read_demo` of the
 marked demos with `aruco` and of the marker-free demos with `rgbd_blocks+aruco` (decoding both RGB-D cameras,
 perception, fusion), wall and process CPU time per frame; then, once each, a whole `convert()` of each set
-(perception, the engine, LeRobot's writer and video encoding) in frames per second. Against the recordings'
+(perception, the engine, LeRobot's writer and video encoding) in frames per second, scored by `gfvla score`
+(GRA, frame-exact GRA, TSA). Against the recordings'
 ground truth: detection rate, position error and the objects' yaw error (folded by each object's symmetry) over
 every object entity-frame. Prints the machine's load before and after; the ratios are the figures that survive
 a loaded machine.
@@ -26,6 +27,7 @@ from pathlib import Path
 
 import numpy as np
 from _report import record
+from bench_conversion import quiet_native_logs
 
 
 def uptime() -> str:
@@ -83,8 +85,11 @@ def main() -> int:
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args()
 
+    from gfvla_conversion.check.quality import score_dataset
     from gfvla_conversion.readers.demos import read_demo
     from gfvla_conversion.run.convert import ConvertOptions, convert
+
+    quiet_native_logs()
 
     tmp = Path(tempfile.mkdtemp(prefix="bench_rgbd_"))
     print(f"before: {uptime()}", flush=True)
@@ -113,9 +118,10 @@ def main() -> int:
             times = ", ".join(f"{k} {wall[k][-1]:.1f} s wall / {cpu[k][-1]:.1f} s CPU" for k in sets)
             print(f"repeat {r}: {times} ({uptime()})", flush=True)
         conversion: dict[str, float] = {}
+        scores: dict[str, list] = {}
         for name, (demos, backend) in sets.items():
             t0 = time.perf_counter()
-            convert(
+            done = convert(
                 ConvertOptions(
                     kind="demos",
                     sources=demos,
@@ -126,6 +132,7 @@ def main() -> int:
                 )
             )
             conversion[name] = frames / (time.perf_counter() - t0)
+            scores[name] = score_dataset(done.out)
         print(
             f"\n{args.task}: {len(sets['aruco'][0])} demos, {frames} frames, two 640x480 RGB-D cameras; "
             f"read_demo medians of {args.repeats}; objects' entity-frames only"
@@ -136,7 +143,9 @@ def main() -> int:
                 f"{name:18s}: {1000 * w / frames:6.1f} ms/frame wall, {1000 * c / frames:6.1f} ms/frame CPU; "
                 f"whole conversion {conversion[name]:5.1f} frames/s; detected {q['detected']}/{q['frames']} "
                 f"({q['detected'] / q['frames']:.2%}), position error median {q['pos_median_mm']:.2f} / "
-                f"p90 {q['pos_p90_mm']:.2f} mm, yaw error median {q['yaw_median_deg']:.2f} deg"
+                f"p90 {q['pos_p90_mm']:.2f} mm, yaw error median {q['yaw_median_deg']:.2f} deg; "
+                f"GRA {np.mean([r.gra for r in scores[name]]):.3f}, frame-exact "
+                f"{np.mean([r.gra_exact for r in scores[name]]):.3f}, TSA {np.mean([r.tsa for r in scores[name]]):.2f}"
             )
         ratio_wall = statistics.median(wall["aruco"]) / statistics.median(wall["rgbd_blocks+aruco"])
         ratio_cpu = statistics.median(cpu["aruco"]) / statistics.median(cpu["rgbd_blocks+aruco"])

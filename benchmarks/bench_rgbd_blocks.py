@@ -5,10 +5,10 @@ motions and physics are the same; only the blocks' plates differ). Per repeat, a
 marked demos with `aruco` and of the marker-free demos with `rgbd_blocks+aruco` (decoding both RGB-D cameras,
 perception, fusion), wall and process CPU time per frame; then, once each, a whole `convert()` of each set
 (perception, the engine, LeRobot's writer and video encoding) in frames per second, scored by `gfvla score`
-(GRA, frame-exact GRA, TSA). Against the recordings'
-ground truth: detection rate, position error and the objects' yaw error (folded by each object's symmetry) over
-every object entity-frame. Prints the machine's load before and after; the ratios are the figures that survive
-a loaded machine.
+(GRA, frame-exact GRA, TSA). Against the recordings' ground truth: detection rate, position error and the
+objects' yaw error (folded by each object's symmetry) over every object entity-frame. `rgbd_blocks` alone
+(objects only) is timed too. Prints the machine's load before and after; the ratios are the figures that
+survive a loaded machine.
 
     .venv/bin/python benchmarks/bench_rgbd_blocks.py [--task spatial_next_to] [--episodes 2] [--repeats 3]
 """
@@ -101,21 +101,23 @@ def main() -> int:
                 "rgbd_blocks+aruco",
             ),
         }
-        for demos, backend in sets.values():  # warm-up: imports, OpenCV's dictionaries
+        # The objects alone (no hand back-end): what the marker-free part itself costs.
+        timed = {**sets, "rgbd_blocks": (sets["rgbd_blocks+aruco"][0], "rgbd_blocks")}
+        for demos, backend in timed.values():  # warm-up: imports, OpenCV's dictionaries
             read_demo(demos[0], backend)
-        wall: dict[str, list[float]] = {k: [] for k in sets}
-        cpu: dict[str, list[float]] = {k: [] for k in sets}
+        wall: dict[str, list[float]] = {k: [] for k in timed}
+        cpu: dict[str, list[float]] = {k: [] for k in timed}
         quality: dict[str, dict] = {}
         frames = 0
         for r in range(args.repeats):
-            for name, (demos, backend) in sets.items():
+            for name, (demos, backend) in timed.items():
                 t0, c0 = time.perf_counter(), time.process_time()
                 episodes = [read_demo(d, backend) for d in demos]
                 wall[name].append(time.perf_counter() - t0)
                 cpu[name].append(time.process_time() - c0)
                 frames = sum(ep.num_frames for ep in episodes)
                 quality[name] = object_errors(episodes, demos)
-            times = ", ".join(f"{k} {wall[k][-1]:.1f} s wall / {cpu[k][-1]:.1f} s CPU" for k in sets)
+            times = ", ".join(f"{k} {wall[k][-1]:.1f} s wall / {cpu[k][-1]:.1f} s CPU" for k in timed)
             print(f"repeat {r}: {times} ({uptime()})", flush=True)
         conversion: dict[str, float] = {}
         scores: dict[str, list] = {}
@@ -147,6 +149,11 @@ def main() -> int:
                 f"GRA {np.mean([r.gra for r in scores[name]]):.3f}, frame-exact "
                 f"{np.mean([r.gra_exact for r in scores[name]]):.3f}, TSA {np.mean([r.tsa for r in scores[name]]):.2f}"
             )
+        w, c = statistics.median(wall["rgbd_blocks"]), statistics.median(cpu["rgbd_blocks"])
+        print(
+            f"{'rgbd_blocks':18s}: {1000 * w / frames:6.1f} ms/frame wall, {1000 * c / frames:6.1f} ms/frame CPU "
+            "(objects only; the hands' aruco not run)"
+        )
         ratio_wall = statistics.median(wall["aruco"]) / statistics.median(wall["rgbd_blocks+aruco"])
         ratio_cpu = statistics.median(cpu["aruco"]) / statistics.median(cpu["rgbd_blocks+aruco"])
         print(f"rgbd_blocks+aruco against aruco: {ratio_wall:.2f}x wall, {ratio_cpu:.2f}x CPU (>1: faster)")

@@ -158,18 +158,21 @@ def main() -> int:
         ratio_cpu = statistics.median(cpu["aruco"]) / statistics.median(cpu["rgbd_blocks+aruco"])
         print(f"rgbd_blocks+aruco against aruco: {ratio_wall:.2f}x wall, {ratio_cpu:.2f}x CPU (>1: faster)")
         q = quality["rgbd_blocks+aruco"]
+        met = (
+            conversion["rgbd_blocks+aruco"] >= 30
+            and q["detected"] / q["frames"] >= 0.95
+            and q["pos_median_mm"] <= 10
+        )
         record(
             f"Marker-free perception (`rgbd_blocks+aruco`) of {frames} frames against ArUco on the marked demos",
             f"{ratio_cpu:.2f}x ArUco's CPU speed, conversion {conversion['rgbd_blocks+aruco']:.0f} frames/s "
             f"(ArUco {conversion['aruco']:.0f}); detection {q['detected'] / q['frames']:.1%}, "
             f"position median {q['pos_median_mm']:.1f} mm",
             "conversion >= 30 frames/s, detection >= 95 %, position <= 10 mm",
-            conversion["rgbd_blocks+aruco"] >= 30
-            and q["detected"] / q["frames"] >= 0.95
-            and q["pos_median_mm"] <= 10,
+            met,
         )
         print(f"after: {uptime()}")
-        return 0
+        return 0 if met else 1
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
 

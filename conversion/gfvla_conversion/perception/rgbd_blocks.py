@@ -15,7 +15,11 @@ Per depth camera (registered to its RGB camera, with calibration.json):
    not explain the object (a hand hides it across the line of sight, too little is visible) is masked, never
    filled in.
 
-The cameras' estimates of a frame are fused: estimates whose every side was seen whole outrank completed ones;
+A view completed from the known size is masked where something nearer the camera borders the region (the part
+not seen may be hidden by that, not by the block itself). An estimate that moved or turned faster than a hand
+can (`max_speed_m_s`, `max_turn_deg_s`) since the object's last pose is dropped: pieces of a block cut by a hand
+can fit its size at a wrong angle. The cameras' estimates of a frame are fused: estimates whose every side was
+seen whole outrank completed ones;
 positions are averaged with the confidences, the yaw is the most confident estimate's. Over the frames the yaw
 stays continuous: among its symmetric equivalents it takes the one nearest the object's previous yaw.
 

@@ -210,3 +210,21 @@ def test_no_object_list_is_one_line(tmp_path):
     one_line_error(
         GfvlaError, lambda: create_backend("rgbd_blocks").entities(tmp_path), "objects.yaml", "no object list"
     )
+
+
+def test_joins_a_hand_back_end(tmp_path):
+    """Objects from rgbd_blocks, hands from the palm markers of markers.yaml."""
+    write_objects(tmp_path, [CUBE, CUBOID])
+    hand = {"entity": "left_hand", "kind": "hand", "label": "hand", "size_m": 0.036}
+    doc = {
+        "dictionary": "DICT_4X4_100",
+        "markers": [{"id": 0, **hand}, {"id": 1, **hand, "entity": "right_hand"}],
+    }
+    (tmp_path / "markers.yaml").write_text(yaml.safe_dump(doc))
+    ents = create_backend("rgbd_blocks+aruco").entities(tmp_path)
+    assert [(e.name, e.kind) for e in ents] == [
+        ("red_cube", "object"),
+        ("blue_cuboid", "object"),
+        ("left_hand", "hand"),
+        ("right_hand", "hand"),
+    ]

@@ -34,3 +34,11 @@ def one_line_error(kind: type[Exception], call, *needles: str) -> str:
     for n in needles:
         assert n in msg, f"{n!r} not in {msg!r}"
     return msg
+
+
+def pytest_sessionfinish(session):
+    """The run's controller (not an xdist worker): a SLURM cluster the tests started is stopped."""
+    if not hasattr(session.config, "workerinput"):
+        from fixtures.slurm import stop_if_started
+
+        stop_if_started()

@@ -115,6 +115,12 @@ def _common(p: argparse.ArgumentParser) -> None:
     g.add_argument("--qos", default="normal")
     g.add_argument("--venv-path", default=None, help="activate script sourced in each slurm task")
     g.add_argument("--job-name", default="gfvla_convert")
+    g.add_argument(
+        "--wait",
+        action="store_true",
+        help="slurm: stay until the jobs end (progress bar), then print the result, or which shard failed "
+        "and why (exit 1)",
+    )
 
 
 def add_parser(subparsers: argparse._SubParsersAction) -> None:
@@ -305,11 +311,70 @@ def submit_slurm(opts, args: argparse.Namespace, launch: bool = True):
     )
     if not launch:
         return spec, shards, aggregate
-    aggregate.run()
+    jobs = submit(shards, aggregate, args.partition)
     print(
         f"submitted {shards.job_name} (job {shards.job_id}, {shards.tasks} task(s)) and {aggregate.job_name} "
         f"(job {aggregate.job_id}); the dataset appears at {spec.out}; rerun with --resume after a failure",
         file=sys.stderr,
+    )
+    if not args.wait:
+        return 0
+    return wait_and_report(jobs, spec, opts)
+
+
+def submit(shards, aggregate, partition: str):
+    """Submit the shard array and the finishing job (datatrove's logging quieted); a submission that fails
+    half-way cancels what it had submitted."""
+    from gfvla_conversion.run.scaleout import _quiet_datatrove
+    from gfvla_conversion.run.slurm_jobs import SubmittedRun, cancel, submission_failure
+
+    _quiet_datatrove()
+    try:
+        aggregate.run()  # submits the shards first (the finishing job depends on them)
+    except Exception as exc:  # noqa: BLE001 -- sbatch's failures, told in one line
+        cancel(tuple(str(j) for j in (shards.job_id, shards.merge_stats_job_id, aggregate.job_id) if j))
+        raise submission_failure(exc, partition) from None
+    return SubmittedRun(
+        shards=str(shards.job_id),
+        shard_tasks=shards.tasks,
+        finish=str(aggregate.job_id),
+        others=tuple(str(j) for j in (shards.merge_stats_job_id, aggregate.merge_stats_job_id) if j),
+        shard_logs=Path(shards.slurm_logs_folder),
+        finish_logs=Path(aggregate.slurm_logs_folder),
+    )
+
+
+def wait_and_report(jobs, spec, opts) -> int:
+    """--wait: block until the run's jobs end; the result table, or one line naming the failed shard."""
+    import time
+
+    from gfvla_conversion.run.report import RunSummary, print_run
+    from gfvla_conversion.run.slurm_jobs import wait_for
+
+    t0 = time.perf_counter()
+    try:
+        verdict = wait_for(jobs, spec, progress=opts.progress)
+    except KeyboardInterrupt:
+        print(
+            f"gfvla convert: stopped waiting; the jobs go on (squeue --jobs={','.join(jobs.ids)})",
+            file=sys.stderr,
+        )
+        return 130
+    if not verdict.ok:
+        raise GfvlaError(verdict.message)
+    rep = json.loads(opts.report_path.read_text())
+    print_run(
+        RunSummary(
+            Path(spec.out),
+            rep["sources"],
+            rep["episodes"],
+            rep["frames"],
+            rep["skipped"],
+            time.perf_counter() - t0,
+            rep["episodes"],
+            opts.report_path,
+            rep.get("low_detection", []),
+        )
     )
     return 0
 

@@ -20,6 +20,7 @@ differently, and a rank whose chunks are all complete returns at once. Each step
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from pathlib import Path
@@ -60,13 +61,23 @@ class ConvertChunks(PipelineStep):
             conversion_only_process()
         start_writer_imports()  # while the first source is read
         spec = RunSpec.load(self.partial)
-        # a worker's part of the run: LeRobot's parts replaced as convert() has them
-        with lerobot_changes.installed(_changes(spec), now=False):
-            for c in rank_chunks(spec, rank, world_size):
-                with self.track_time():
-                    results = convert_chunk(spec, c)
-                for r in results:
-                    self._count(r)
+        chunks = rank_chunks(spec, rank, world_size)
+        try:
+            # a worker's part of the run: LeRobot's parts replaced as convert() has them
+            with lerobot_changes.installed(_changes(spec), now=False):
+                for c in chunks:
+                    with self.track_time():
+                        results = convert_chunk(spec, c)
+                    for r in results:
+                        self._count(r)
+        except Exception as exc:
+            if (
+                "SLURM_ARRAY_TASK_ID" in os.environ
+            ):  # a slurm task: `gfvla convert --wait` reads why it failed
+                from gfvla_conversion.run.slurm_jobs import write_rank_failure
+
+                write_rank_failure(spec, rank, chunks, exc)
+            raise
         return iter(())
 
     def _count(self, r: SourceResult) -> None:
@@ -373,8 +384,9 @@ def slurm_executors(
 ):
     """(chunks executor, finishing executor): run `aggregate.run()` to submit both (the finishing job depends
     on the chunk array). `tasks` defaults to one array task per chunk (the spec's chunk count)."""
-    from datatrove.executor import SlurmPipelineExecutor
+    from gfvla_conversion.run.slurm_jobs import TrackedSlurmExecutor, clear_rank_failures
 
+    clear_rank_failures(spec)
     # Outside <out>.partial: the aggregation job removes that, and datatrove writes its completions and stats
     # after the step returns. `<out>.slurm/` keeps the sbatch scripts, task logs and slurm output.
     logs = Path(spec.out).with_name(Path(spec.out).name + ".slurm")
@@ -383,10 +395,12 @@ def slurm_executors(
         partition=partition,
         qos=qos,
         venv_path=venv_path,
-        env_command=env_command,
-        sbatch_args=sbatch_args or {},
+        # without --venv-path the jobs run the Python (and datatrove's launch_pickled_pipeline) of this process
+        env_command=env_command or (None if venv_path else _path_command()),
+        # a job whose dependency failed or was cancelled is cancelled too, never left pending for ever
+        sbatch_args={"kill-on-invalid-dep": "yes", **(sbatch_args or {})},
     )
-    shards = SlurmPipelineExecutor(
+    shards = TrackedSlurmExecutor(
         pipeline=[ConvertChunks(spec.partial)],
         tasks=n,
         workers=workers,
@@ -399,7 +413,7 @@ def slurm_executors(
         slurm_logs_folder=slurm_logs_folder or str(logs / "slurm" / "shards"),
         **common,
     )
-    aggregate = SlurmPipelineExecutor(
+    aggregate = TrackedSlurmExecutor(
         pipeline=[FinishRun(spec.partial, report)],
         tasks=1,
         workers=1,
@@ -413,3 +427,12 @@ def slurm_executors(
         **common,
     )
     return shards, aggregate
+
+
+def _path_command() -> str:
+    """The shell line that puts this interpreter's bin folder (a venv's: its python, launch_pickled_pipeline)
+    first on a job's PATH."""
+    import shlex
+    import sys
+
+    return f"export PATH={shlex.quote(str(Path(sys.executable).parent))}:$PATH"

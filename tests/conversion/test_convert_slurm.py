@@ -130,6 +130,12 @@ def _task_states(job: str) -> dict[int, str]:
     return states
 
 
+def _counts(stats_file: Path) -> dict[str, int]:
+    """A rank's counts (`ConvertChunks.stat_update`) in datatrove's stats file of the rerun."""
+    [step] = json.loads(stats_file.read_text())
+    return {k: v["total"] if isinstance(v, dict) else v for k, v in step["stats"].items()}
+
+
 def test_scancel_a_running_rank_then_resume(slurm_partition, bags, local, tmp_path):
     out = tmp_path / "ds"
     chunks = tmp_path / "ds.partial" / "chunks"
@@ -137,7 +143,7 @@ def test_scancel_a_running_rank_then_resume(slurm_partition, bags, local, tmp_pa
     job = job_of(gfvla(*args).stderr, "gfvla_t_kill")
 
     def running_rank_with_a_chunk_done():  # rank r converts chunk r (one chunk per array task)
-        done = {c for c in range(3) if (chunks / f"c{c}.json").is_file()}
+        done = {c for c in range(3) if (chunks / f"c{c:05d}.json").is_file()}
         running = [r for r, s in _task_states(job).items() if s == "RUNNING" and r not in done]
         return (done, running[0]) if done and running else None
 
@@ -145,18 +151,16 @@ def test_scancel_a_running_rank_then_resume(slurm_partition, bags, local, tmp_pa
     subprocess.run(["scancel", f"{job}_{victim}"], check=True)
     wait_until(lambda: not queued("gfvla_t_kill"), 60, "the run's jobs gone after scancel")
     assert not out.exists()
-    kept = {c: (chunks / f"c{c}.json").stat().st_mtime_ns for c in done}
+    kept = {c: (chunks / f"c{c:05d}.json").stat().st_mtime_ns for c in done}
 
     r = gfvla(*args, "--resume", "--wait")
     assert "episodes" in r.stdout
     assert contents(out) == contents(local)
     stats = out.with_name("ds.slurm") / "shards" / "stats"
     for c in kept:  # the complete chunks were not converted again
-        s = json.loads((stats / f"{c:05d}.json").read_text())
-        counts = {k: v["total"] for k, v in s[0]["stats"].items()}
+        counts = _counts(stats / f"{c:05d}.json")
         assert counts.get("already_done") == 1 and "episodes" not in counts, counts
-    victim_stats = json.loads((stats / f"{victim:05d}.json").read_text())[0]["stats"]
-    assert victim_stats["episodes"]["total"] == 1
+    assert _counts(stats / f"{victim:05d}.json").get("episodes") == 1
     assert queued("gfvla_t_kill") == []
 
 

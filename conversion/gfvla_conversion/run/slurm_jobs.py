@@ -64,12 +64,13 @@ def clear_rank_failures(spec: RunSpec) -> None:
             f.unlink(missing_ok=True)
 
 
-def write_rank_failure(spec: RunSpec, rank: int, chunks: list[int], exc: BaseException) -> None:
-    """In a shard's task: why rank `rank` failed, for the submitter."""
+def write_rank_failure(spec: RunSpec, rank: int, chunks, exc: BaseException) -> None:
+    """In a shard's task: why rank `rank` failed, for the submitter (which falls back on the task's slurm
+    output where this file could not be written)."""
     d = _failures(spec)
     d.mkdir(parents=True, exist_ok=True)
     tmp = d / f".rank_{rank}.json.tmp"
-    tmp.write_text(json.dumps({"rank": rank, "chunks": chunks, "error": one_line(exc)}))
+    tmp.write_text(json.dumps({"rank": rank, "chunks": list(chunks), "error": one_line(exc)}))
     tmp.replace(d / f"rank_{rank}.json")
 
 
@@ -128,14 +129,18 @@ def cancel(ids: tuple[str, ...]) -> None:
 
 
 _EXCEPTION_LINE = re.compile(r"^[A-Za-z_][\w.]*(Error|Exception|Failure|Unavailable)\b: ")
+_SRUN_LABEL = re.compile(r"^\d+: ")  # srun -l puts the task number before each line
 
 
 def _why_from_log(log: Path) -> str | None:
-    """The exception line of a task's slurm output (the last one that names an exception), else its last line."""
+    """The exception line of a task's slurm output (the last one that names an exception), else its last line
+    that is not srun's own."""
     try:
-        lines = [ln.strip() for ln in log.read_text(errors="replace").splitlines() if ln.strip()]
+        text = log.read_text(errors="replace")
     except OSError:
         return None
+    lines = [_SRUN_LABEL.sub("", ln).strip() for ln in text.splitlines()]
+    lines = [ln for ln in lines if ln and not ln.startswith(("srun: ", "+ "))]
     exc = [ln for ln in lines if _EXCEPTION_LINE.match(ln)]
     if exc:
         return exc[-1].split(": ", 1)[1]

@@ -1,8 +1,9 @@
 """GF-VLA through LeRobot's own commands on a converted trials dataset of the block world (two expert trials of
 single_hand_move, 32x24 cameras, converted the documented way: at the env's 5 Hz control rate): lerobot-train
 (both sub-losses logged and falling), --resume (the head schedule continues), lerobot-eval on gfvla_blocks with the
-env following the dataset (cameras, block poses, the causal scene graph), and accelerate launch with two CPU
-processes."""
+env following the dataset (cameras, block poses, the causal scene graph), accelerate launch with two CPU
+processes, and both through SLURM (recipes/gfvla_train_slurm.sh on the real one-node cluster: two jobs, the second
+resuming the first's checkpoint)."""
 
 from __future__ import annotations
 
@@ -17,6 +18,8 @@ from pathlib import Path
 
 import pytest
 from filelock import FileLock
+
+from fixtures.slurm import cluster_partition, queued  # noqa: F401 (the fixture slurm_partition)
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
 ROOT = Path(__file__).resolve().parents[2]
@@ -266,3 +269,35 @@ def test_accelerate_launch_two_cpu_processes(dataset, tmp_path):
     assert "Effective batch size: 4 x 2 = 8" in log
     assert logged(log, "plan_loss") and logged(log, "action_loss")
     assert train_step_of(tmp_path / "run" / "checkpoints" / "last") == 4
+
+
+def test_train_and_resume_through_slurm(slurm_partition, dataset, tmp_path):
+    """The recipe as a user runs it: job 1 trains 4 steps (accelerate launch, two CPU processes) and checkpoints;
+    job 2 starts once job 1 completed and resumes from that checkpoint to step 6."""
+    work = tmp_path / "work"
+    policy = [f for f in TINY_FLAGS if not f.startswith(("--policy.device", "--policy.push_to_hub"))]
+    run(
+        ["bash", str(ROOT / "recipes" / "gfvla_train_slurm.sh"), str(work)],
+        env={
+            "PY": sys.executable,
+            "DATASET": str(dataset),
+            "REPO_ID": "local/single_hand_move",
+            "PARTITION": slurm_partition,
+            "STEPS": "4",
+            "RESUME_STEPS": "6",
+            "BATCH": "4",
+            "MEM": "4G",
+            "TIME": "00:15:00",
+            "WAIT": "1",
+            "POLICY_FLAGS": " ".join([stride_flag(dataset), *policy]),
+            "TRAIN_FLAGS": "--log_freq=1 --seed=0",
+        },
+    )
+    first, second = (work / "train_1.out").read_text(), (work / "train_2.out").read_text()
+    for log in (first, second):
+        assert "Effective batch size: 4 x 2 = 8" in log, log[-2000:]
+    assert re.search(r"\bstep:1\b", first) and re.search(r"\bstep:4\b", first)
+    steps = [int(n) for n in re.findall(r"\bstep:(\d+)\b", second)]
+    assert steps and min(steps) == 5 and max(steps) == 6, steps  # continued, not started over
+    assert train_step_of(work / "run" / "checkpoints" / "last") == 6
+    assert queued("gfvla_train") == []

@@ -97,9 +97,16 @@ start_munge() {
         dd if=/dev/urandom of="$DIR/munge/munge.key" bs=1024 count=1 status=none
         chmod 400 "$DIR/munge/munge.key"
     fi
+    # 9>&-: the daemons must not inherit (and so hold for ever) the lock of this script
     munged --force --socket="$MUNGE_SOCKET" --key-file="$DIR/munge/munge.key" \
-        --pid-file="$DIR/munge/munged.pid" --log-file="$DIR/log/munged.log" --seed-file="$DIR/munge/munged.seed" \
+        --pid-file="$DIR/munge/munged.pid" --log-file="$DIR/log/munged.log" --seed-file="$DIR/munge/munged.seed" 9>&- \
         || die "munged did not start; see $DIR/log/munged.log"
+}
+
+alive() {  # a zombie (exited, not yet reaped by its parent) is not alive
+    local stat
+    stat=$(ps -o stat= -p "$1" 2>/dev/null) || return 1
+    [[ $stat != Z* ]]
 }
 
 stop_pid() {  # the daemon whose pid file is $1
@@ -107,7 +114,7 @@ stop_pid() {  # the daemon whose pid file is $1
     [ -f "$f" ] || return 0
     pid=$(cat "$f")
     if kill "$pid" 2>/dev/null; then
-        for _ in $(seq 50); do kill -0 "$pid" 2>/dev/null || break; sleep 0.1; done
+        for _ in $(seq 50); do alive "$pid" || break; sleep 0.1; done
         kill -9 "$pid" 2>/dev/null || true
     fi
     rm -f "$f"
@@ -127,8 +134,8 @@ start() {
     write_conf
     start_munge
     export SLURM_CONF=$CONF
-    slurmctld -c -f "$CONF" || die "slurmctld did not start; see $DIR/log/slurmctld.log"
-    slurmd -f "$CONF" -N "$NODE" || die "slurmd did not start; see $DIR/log/slurmd.log"
+    slurmctld -c -f "$CONF" 9>&- || die "slurmctld did not start; see $DIR/log/slurmctld.log"
+    slurmd -f "$CONF" -N "$NODE" 9>&- || die "slurmd did not start; see $DIR/log/slurmd.log"
     for _ in $(seq 100); do
         if running; then
             say "one-node cluster up: partition '$PARTITION', $(nproc) CPUs; SLURM_CONF=$CONF"

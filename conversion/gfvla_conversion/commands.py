@@ -325,10 +325,10 @@ def submit_slurm(opts, args: argparse.Namespace, launch: bool = True):
 def submit(shards, aggregate, partition: str):
     """Submit the shard array and the finishing job (datatrove's logging quieted); a submission that fails
     half-way cancels what it had submitted."""
-    from gfvla_conversion.run.scaleout import _quiet_datatrove
+    from gfvla_conversion.run.scaleout import quiet_datatrove
     from gfvla_conversion.run.slurm_jobs import SubmittedRun, cancel, submission_failure
 
-    _quiet_datatrove()
+    quiet_datatrove()
     try:
         aggregate.run()  # submits the shards first (the finishing job depends on them)
     except Exception as exc:  # noqa: BLE001 -- sbatch's failures, told in one line

@@ -5,6 +5,8 @@ parent folder; the slurm executors' sbatch scripts (submission faked) and their 
 from __future__ import annotations
 
 import json
+import sys
+from pathlib import Path
 
 import pyarrow.parquet as pq
 import pytest
@@ -212,8 +214,11 @@ def test_slurm_scripts_and_payload(bags, tmp_path, monkeypatch):
         "#SBATCH --time=01:00:00",
         "#SBATCH --array=0-1%8",
         "#SBATCH --job-name=gfvla_convert",
+        "#SBATCH --kill-on-invalid-dep=yes",  # a failed shard cancels the jobs after it instead of leaving them
+        f"export PATH={Path(sys.executable).parent}:$PATH",  # the jobs run this interpreter's environment
     ):
         assert line in shard_script, line
+    assert "#SBATCH --kill-on-invalid-dep=yes" in agg_script
     assert "#SBATCH --array=0-0" in agg_script and "launch_pickled_pipeline" in agg_script
     assert f"--dependency=afterok:{shard_id}" in agg_args
     assert not out.exists()

@@ -113,7 +113,7 @@ class FinishRun(PipelineStep):
         return iter(())
 
 
-def _quiet_datatrove() -> None:
+def quiet_datatrove() -> None:
     """datatrove logs every task start/end at INFO to stderr; keep warnings and errors (the task logs keep all)."""
     import sys
 
@@ -194,7 +194,7 @@ def _run_other_ranks(partial: str, world: int, conn) -> None:
     _lead_own_group()
     conversion_only_process()
     _stderr_to(Path(partial) / "logs" / STDERR_LOG)
-    _quiet_datatrove()
+    quiet_datatrove()
     try:
         other_ranks_executor(partial, world).run()
     except BaseException as exc:  # noqa: BLE001 -- handed to the parent, which raises it

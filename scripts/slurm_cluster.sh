@@ -109,11 +109,11 @@ alive() {  # a zombie (exited, not yet reaped by its parent) is not alive
     [[ $stat != Z* ]]
 }
 
-stop_pid() {  # the daemon whose pid file is $1
-    local f=$1 pid
+stop_pid() {  # the daemon $2 whose pid file is $1 (a stale file's pid, reused by another program, is left alone)
+    local f=$1 name=$2 pid
     [ -f "$f" ] || return 0
     pid=$(cat "$f")
-    if kill "$pid" 2>/dev/null; then
+    if [ "$(ps -o comm= -p "$pid" 2>/dev/null)" = "$name" ] && kill "$pid" 2>/dev/null; then
         for _ in $(seq 50); do alive "$pid" || break; sleep 0.1; done
         kill -9 "$pid" 2>/dev/null || true
     fi
@@ -148,10 +148,10 @@ start() {
 }
 
 stop_daemons() {
-    stop_pid "$DIR/slurmd.pid"
-    stop_pid "$DIR/slurmctld.pid"
+    stop_pid "$DIR/slurmd.pid" slurmd
+    stop_pid "$DIR/slurmctld.pid" slurmctld
     if [ -S "$MUNGE_SOCKET" ]; then munged --stop --socket="$MUNGE_SOCKET" >/dev/null 2>&1 || true; fi
-    stop_pid "$DIR/munge/munged.pid"
+    stop_pid "$DIR/munge/munged.pid" munged
 }
 
 stop() {

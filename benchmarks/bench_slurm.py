@@ -1,8 +1,8 @@
 """What SLURM costs a conversion: `gfvla convert --executor slurm --wait` against `--executor local` on the same
-bags, with 1 and 3 workers, on the cluster sbatch reaches (SLURM_CONF; `bash scripts/slurm_cluster.sh start`
-makes a one-node one on this machine).
+bags, with 1 and 3 workers, on the cluster sbatch reaches (SLURM_CONF), else on the one-node cluster of
+`scripts/slurm_cluster.sh`, started for the run and stopped after it.
 
-Synthetic trial bags (tests/fixtures/bagmaker.py, default 32 bags x 2 s) converted without cameras
+Synthetic trial bags (tests/fixtures/bagmaker.py, default 32 bags x 1 s) converted without cameras
 (recipes/gfvla_sim_trials_no_cameras.yaml), each run a `gfvla` command in a fresh interpreter, as users run it;
 the four variants back to back inside each repeat; medians of `--repeats`. A slurm run submits one array task
 per chunk (1 worker: one chunk of up to 100 sources; 3 workers: three chunks), the finishing job (aggregation,
@@ -10,12 +10,13 @@ validation) and datatrove's two merge-stats jobs; each job pays its own interpre
 for the scheduler. Printed per worker count: both wall times, their ratio, and the cluster's overhead per job,
 (slurm - local) / jobs submitted. No target: it is the measurement behind the README's scale-out figure.
 
-    .venv/bin/python benchmarks/bench_slurm.py [--bags 32] [--seconds 2] [--repeats 3] [--partition cpu]
+    .venv/bin/python benchmarks/bench_slurm.py [--bags 32] [--seconds 1] [--repeats 3] [--partition cpu]
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import re
 import shutil
 import statistics
@@ -31,6 +32,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 MAP = ROOT / "recipes" / "gfvla_sim_trials_no_cameras.yaml"
 GFVLA = str(Path(sys.executable).with_name("gfvla"))
+CLUSTER = ROOT / "scripts" / "slurm_cluster.sh"
 
 
 def make_bags(folder: Path, n: int, seconds: float) -> Path:
@@ -64,15 +66,32 @@ def convert(bags: Path, out: Path, workers: int, slurm: str | None) -> tuple[flo
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--bags", type=int, default=32)
-    ap.add_argument("--seconds", type=float, default=2.0)
+    ap.add_argument("--seconds", type=float, default=1.0)
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--partition", default="cpu")
     args = ap.parse_args()
-    if shutil.which("sbatch") is None or subprocess.run(["sinfo", "-h"], capture_output=True).returncode != 0:
-        raise SystemExit(
-            "bench_slurm: no SLURM cluster answers; start one (bash scripts/slurm_cluster.sh start) and "
-            "export the SLURM_CONF it prints"
-        )
+    started = False
+    if not answers():  # none reachable: the one-node cluster on this machine, stopped again at the end
+        r = subprocess.run(["bash", str(CLUSTER), "start"], capture_output=True, text=True)
+        if r.returncode != 0:
+            why = (r.stderr.strip().splitlines() or ["scripts/slurm_cluster.sh start failed"])[-1]
+            raise SystemExit(f"bench_slurm: no SLURM cluster: {why}")
+        os.environ["SLURM_CONF"] = r.stdout.strip().split("=", 1)[1]
+        started = True
+    try:
+        return measure(args)
+    finally:
+        if started:
+            subprocess.run(["bash", str(CLUSTER), "stop"], capture_output=True)
+
+
+def answers() -> bool:
+    if shutil.which("sinfo") is None:
+        return False
+    return subprocess.run(["sinfo", "-h"], capture_output=True).returncode == 0
+
+
+def measure(args) -> int:
     nodes = subprocess.run(["sinfo", "-h", "-N", "-o", "%N %c %m"], capture_output=True, text=True).stdout
     print(f"cluster: partition {args.partition}; nodes (name, CPUs, MB): {nodes.strip()}")
     times: dict[tuple[int, str], list[float]] = {}

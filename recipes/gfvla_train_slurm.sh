@@ -10,7 +10,7 @@
 # a one-node one here). With WAIT=1 the recipe stays until both jobs end and exits 1 unless both completed.
 #
 # Knobs (environment variables): DATASET (required: a converted dataset), REPO_ID (local/<dataset folder name>),
-# PARTITION (cpu), PROCESSES (2), STEPS (1000), RESUME_STEPS (2 x STEPS), BATCH (8 per process), MEM (8G per job),
+# PARTITION (cpu), PROCESSES (2), CPUS (CPUs per job: PROCESSES), STEPS (1000), RESUME_STEPS (2 x STEPS), BATCH (8 per process), MEM (8G per job),
 # TIME (04:00:00), POLICY_FLAGS (extra --policy.* flags, e.g. the sizes), TRAIN_FLAGS (extra lerobot-train
 # flags), WAIT (0).
 set -euo pipefail
@@ -21,6 +21,7 @@ DATASET=$(cd "$DATASET" && pwd)
 REPO_ID=${REPO_ID:-local/$(basename "$DATASET")}
 PARTITION=${PARTITION:-cpu}
 PROCESSES=${PROCESSES:-2}
+CPUS=${CPUS:-$PROCESSES}
 STEPS=${STEPS:-1000}
 RESUME_STEPS=${RESUME_STEPS:-$((2 * STEPS))}
 BATCH=${BATCH:-8}
@@ -43,7 +44,7 @@ port=\$("$PY" -c 'import socket; s = socket.socket(); s.bind(("127.0.0.1", 0)); 
 exec "$BIN/accelerate" launch --multi_gpu --num_processes $PROCESSES --num_machines 1 --main_process_port "\$port" \\
   --mixed_precision no --dynamo_backend no "$BIN/lerobot-train" "\$@"
 EOF
-SBATCH=(sbatch --parsable --partition="$PARTITION" --nodes=1 --ntasks=1 --cpus-per-task="$PROCESSES"
+SBATCH=(sbatch --parsable --partition="$PARTITION" --nodes=1 --ntasks=1 --cpus-per-task="$CPUS"
         --mem="$MEM" --time="$TIME" --kill-on-invalid-dep=yes)
 
 first=$("${SBATCH[@]}" --job-name=gfvla_train_1 --output="$WORK/train_1.out" "$WORK/train.sbatch" \

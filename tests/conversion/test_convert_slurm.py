@@ -24,7 +24,7 @@ import pytest
 from fixtures.slurm import cluster_partition, queued, wait_until  # noqa: F401 (the fixture slurm_partition)
 from fixtures.sources import episode_set, make_bags
 
-pytestmark = [pytest.mark.slow, pytest.mark.timeout(420)]
+pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]  # a 1-CPU node runs every job in turn
 ROOT = Path(__file__).resolve().parents[2]
 MAP = ROOT / "recipes" / "gfvla_sim_trials_no_cameras.yaml"
 GFVLA = str(Path(sys.executable).with_name("gfvla"))

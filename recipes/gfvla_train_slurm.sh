@@ -10,9 +10,9 @@
 # a one-node one here). With WAIT=1 the recipe stays until both jobs end and exits 1 unless both completed.
 #
 # Knobs (environment variables): DATASET (required: a converted dataset), REPO_ID (local/<dataset folder name>),
-# PARTITION (cpu), PROCESSES (2), CPUS (CPUs per job: PROCESSES), STEPS (1000), RESUME_STEPS (2 x STEPS), BATCH (8 per process), MEM (8G per job),
-# TIME (04:00:00), POLICY_FLAGS (extra --policy.* flags, e.g. the sizes), TRAIN_FLAGS (extra lerobot-train
-# flags), WAIT (0).
+# PARTITION (cpu), PROCESSES (2), CPUS (CPUs per job: PROCESSES), STEPS (1000), RESUME_STEPS (2 x STEPS), BATCH
+# (8 per process), MEM (8G per job), TIME (04:00:00), POLICY_FLAGS (extra --policy.* flags, e.g. the sizes),
+# TRAIN_FLAGS (extra lerobot-train flags), WAIT (0).
 set -euo pipefail
 CPU=""  # no taskset: SLURM places the job
 source "$(dirname "$0")/recipe_setup.sh"

@@ -43,7 +43,8 @@ SLURM = [
 ]
 
 
-def gfvla(*argv, check: bool = True, timeout: float = 300) -> subprocess.CompletedProcess:
+def gfvla(*argv, check: bool = True, timeout: float = 800) -> subprocess.CompletedProcess:
+    # --wait may wait behind other tests' jobs (the training test's) on a small node
     r = subprocess.run([GFVLA, *map(str, argv)], capture_output=True, text=True, timeout=timeout)
     if check:
         assert r.returncode == 0, r.stderr[-3000:]

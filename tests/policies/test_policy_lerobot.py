@@ -271,11 +271,6 @@ def test_accelerate_launch_two_cpu_processes(dataset, tmp_path):
     assert train_step_of(tmp_path / "run" / "checkpoints" / "last") == 4
 
 
-def node_cpus() -> int:
-    out = subprocess.run(["sinfo", "-h", "-N", "-o", "%c"], capture_output=True, text=True, check=True).stdout
-    return int(out.split()[0])
-
-
 def test_train_and_resume_through_slurm(slurm_partition, dataset, tmp_path):
     """The recipe as a user runs it: job 1 trains 4 steps (accelerate launch, two CPU processes) and checkpoints;
     job 2 starts once job 1 completed and resumes from that checkpoint to step 6."""
@@ -285,7 +280,7 @@ def test_train_and_resume_through_slurm(slurm_partition, dataset, tmp_path):
         ["bash", str(ROOT / "recipes" / "gfvla_train_slurm.sh"), str(work)],
         env={
             "SLURM_CONF": os.environ["SLURM_CONF"],  # set by the fixture, after ENV was taken
-            "CPUS": str(min(2, node_cpus())),  # a 1-CPU node runs both processes on its one CPU
+            "CPUS": "1",  # both processes on one allocated CPU: the conversion tests' jobs keep the other
             "PY": sys.executable,
             "DATASET": str(dataset),
             "REPO_ID": "local/single_hand_move",

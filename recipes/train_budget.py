@@ -123,7 +123,7 @@ def plot(work: Path, out: Path, runs: list[str]) -> None:
     ax.set_yticks(range(len(rows)), [label for label, _ in reversed(rows)], fontsize=8)
     ax.set_xlim(0, 110)
     ax.set_xlabel(f"task success on {rows[0][1]['episodes']} held-out seeds (%), 95 % interval")
-    ax.set_title(f"{rows[0][1]['task']}: same data, same training time on one CPU core", fontsize=10)
+    ax.set_title(f"{rows[0][1]['task']}: same data and seeds, one CPU core per run", fontsize=10)
     ax.grid(axis="x", alpha=0.3)
     if drew_slots:
         ax.plot([], [], "D", color="tab:orange", label="blocks in their slot (%)")

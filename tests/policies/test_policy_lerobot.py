@@ -19,7 +19,7 @@ from pathlib import Path
 import pytest
 from filelock import FileLock
 
-from fixtures.slurm import cluster_partition, queued  # noqa: F401 (the fixture slurm_partition)
+from fixtures.slurm import cluster_partition, queued, wait_until  # noqa: F401 (the fixture slurm_partition)
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(600)]
 ROOT = Path(__file__).resolve().parents[2]
@@ -302,4 +302,5 @@ def test_train_and_resume_through_slurm(slurm_partition, dataset, tmp_path):
     steps = [int(n) for n in re.findall(r"\bstep:(\d+)\b", second)]
     assert steps and min(steps) == 5 and max(steps) == 6, steps  # continued, not started over
     assert train_step_of(work / "run" / "checkpoints" / "last") == 6
-    assert queued("gfvla_train") == []
+    # a job whose script has ended may show as RUNNING for a moment while SLURM completes it
+    wait_until(lambda: queued("gfvla_train") == [], 30, "the training jobs to leave the queue")

@@ -8,7 +8,7 @@ example: setup
 	.venv/bin/gfvla example --out example_output
 
 test: setup
-	.venv/bin/python -m pytest -n 2 -q
+	.venv/bin/python -m pytest -n 2 --dist loadgroup -q
 
 lint: setup
 	.venv/bin/ruff check .

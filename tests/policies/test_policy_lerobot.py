@@ -245,6 +245,12 @@ def test_lerobot_eval_on_gfvla_blocks_writes_eval_info(dataset, trained, tmp_pat
     assert "pc_success" in info["overall"]
 
 
+# Two runs of torch.distributed ranks at once on this 2-core machine (this test and the SLURM training job) have
+# left one launcher waiting for a rank that never arrived; xdist's loadgroup keeps them on one worker, one at a time.
+DISTRIBUTED = pytest.mark.xdist_group("distributed_training")
+
+
+@DISTRIBUTED
 def test_accelerate_launch_two_cpu_processes(dataset, tmp_path):
     # accelerate's --cpu flag selects its single-process launcher; --multi_gpu starts one process per rank
     # (torch.distributed, gloo on the CPU), which is what several GPUs get too.
@@ -271,6 +277,7 @@ def test_accelerate_launch_two_cpu_processes(dataset, tmp_path):
     assert train_step_of(tmp_path / "run" / "checkpoints" / "last") == 4
 
 
+@DISTRIBUTED
 def test_train_and_resume_through_slurm(slurm_partition, dataset, tmp_path):
     """The recipe as a user runs it: job 1 trains 4 steps (accelerate launch, two CPU processes) and checkpoints;
     job 2 starts once job 1 completed and resumes from that checkpoint to step 6."""

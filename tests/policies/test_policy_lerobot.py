@@ -245,8 +245,8 @@ def test_lerobot_eval_on_gfvla_blocks_writes_eval_info(dataset, trained, tmp_pat
     assert "pc_success" in info["overall"]
 
 
-# Two runs of torch.distributed ranks at once on this 2-core machine (this test and the SLURM training job) have
-# left one launcher waiting for a rank that never arrived; xdist's loadgroup keeps them on one worker, one at a time.
+# In the full suite on a 2-core machine this test's launcher was seen waiting for a rank that never arrived while
+# other distributed runs were on the machine; xdist's loadgroup keeps the two such tests on one worker, one at a time.
 DISTRIBUTED = pytest.mark.xdist_group("distributed_training")
 
 

@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import os
 import shutil
 import statistics
 import subprocess
@@ -25,15 +24,11 @@ from pathlib import Path
 
 import numpy as np
 from _report import record
+from bench_conversion import uptime
 
 ROOT = Path(__file__).resolve().parents[1]
 MODULES = ("geometry", "marker_depth", "aruco")  # in import order
 DEFAULT_BASELINE = "bec3a67"  # the last revision before the batched marker maths and the two-pass detector
-
-
-def uptime() -> str:
-    la = os.getloadavg()
-    return f"load average {la[0]:.2f} {la[1]:.2f} {la[2]:.2f} on {os.cpu_count()} CPU(s)"
 
 
 def baseline_backend(rev: str, folder: Path):

@@ -16,7 +16,6 @@ survive a loaded machine.
 from __future__ import annotations
 
 import argparse
-import os
 import shutil
 import statistics
 import subprocess
@@ -27,12 +26,7 @@ from pathlib import Path
 
 import numpy as np
 from _report import record
-from bench_conversion import quiet_native_logs
-
-
-def uptime() -> str:
-    la = os.getloadavg()
-    return f"load average {la[0]:.2f} {la[1]:.2f} {la[2]:.2f} on {os.cpu_count()} CPU(s)"
+from bench_conversion import quiet_native_logs, uptime
 
 
 def record_demos(out: Path, task: str, episodes: int) -> list[Path]:

@@ -7,6 +7,7 @@ resuming the first's checkpoint)."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -50,26 +51,63 @@ def exe(name: str) -> str:
     return str(Path(sys.executable).with_name(name))
 
 
-def run(cmd: list[str], timeout: int = 400, env: dict | None = None) -> subprocess.CompletedProcess:
-    """Runs `cmd` in its own process group, so that a timeout also ends the ranks a launcher started."""
+def run(
+    cmd: list[str], timeout: int = 400, env: dict | None = None, on_timeout=None
+) -> subprocess.CompletedProcess:
+    """Runs `cmd`; past `timeout` every process under it is stopped, and the failure shows where each was: its
+    Python stack (faulthandler, on SIGABRT) and, from `on_timeout()`, whatever else tells why (job logs)."""
     proc = subprocess.Popen(
         cmd,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
-        env={**ENV, **(env or {})},
+        env={**ENV, "PYTHONFAULTHANDLER": "1", **(env or {})},
         cwd=ROOT,
         start_new_session=True,
     )
     try:
         out, err = proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
-        os.killpg(proc.pid, signal.SIGKILL)
+        tree = stop_tree(proc.pid)
+        extra = on_timeout() if on_timeout else ""
         out, err = proc.communicate()
-        pytest.fail(f"{Path(cmd[0]).name} ran past {timeout} s: {err[-3000:]}")
+        pytest.fail(
+            f"{Path(cmd[0]).name} ran past {timeout} s\nprocesses:\n{tree}\n{extra}\n"
+            f"stdout: {out[-1500:]}\nstderr: {err[-8000:]}",
+            pytrace=False,
+        )
     r = subprocess.CompletedProcess(cmd, proc.returncode, out, err)
     assert r.returncode == 0, (r.stdout[-1500:], r.stderr[-3000:])
     return r
+
+
+def stop_tree(pid: int) -> str:
+    """SIGABRT (a stack dump, PYTHONFAULTHANDLER) then SIGKILL to `pid` and all its descendants, also those in
+    sessions of their own (torch's elastic agent starts each rank in a new session, out of the group's reach).
+    Returns the tree as it was: pid, status, command line."""
+    import time
+
+    import psutil
+
+    try:
+        root = psutil.Process(pid)
+        procs = [root, *root.children(recursive=True)]
+    except psutil.NoSuchProcess:
+        return "(gone)"
+    lines = []
+    for p in procs:
+        try:
+            lines.append(f"{p.pid} ppid={p.ppid()} {p.status()} {' '.join(p.cmdline())[:200]}")
+        except psutil.Error:
+            pass
+    for p in reversed(procs):  # the ranks first: their launcher must not kill them before they dump
+        with contextlib.suppress(psutil.Error):
+            p.send_signal(signal.SIGABRT)
+    time.sleep(3)
+    for p in procs:
+        with contextlib.suppress(psutil.Error):
+            p.kill()
+    return "\n".join(lines)
 
 
 def built_once(tmp_path_factory, worker_id: str, name: str, build) -> Path:
@@ -301,6 +339,7 @@ def test_train_and_resume_through_slurm(slurm_partition, dataset, tmp_path):
             "POLICY_FLAGS": " ".join([stride_flag(dataset), *policy]),
             "TRAIN_FLAGS": "--log_freq=1 --seed=0",
         },
+        on_timeout=lambda: slurm_state(work),
     )
     first, second = (work / "train_1.out").read_text(), (work / "train_2.out").read_text()
     for log in (first, second):
@@ -311,3 +350,22 @@ def test_train_and_resume_through_slurm(slurm_partition, dataset, tmp_path):
     assert train_step_of(work / "run" / "checkpoints" / "last") == 6
     # a job whose script has ended may show as RUNNING for a moment while SLURM completes it
     wait_until(lambda: queued("gfvla_train") == [], 30, "the training jobs to leave the queue")
+
+
+def slurm_state(work: Path) -> str:
+    """The queue, the node, both training jobs, and their logs after a SIGABRT (Python stacks): what a training
+    run through SLURM that never ended was doing."""
+    import time
+
+    def sh(*cmd: str) -> str:
+        r = subprocess.run(cmd, capture_output=True, text=True, timeout=30)
+        return f"$ {' '.join(cmd)}\n{r.stdout}{r.stderr}"
+
+    parts = [sh("sinfo", "-N", "-l"), sh("squeue", "-l"), sh("scontrol", "show", "job")]
+    subprocess.run(["scancel", "--full", "--signal=ABRT", "--name=gfvla_train_1,gfvla_train_2"], timeout=30)
+    time.sleep(3)
+    subprocess.run(["scancel", "--name=gfvla_train_1,gfvla_train_2"], timeout=30)
+    for name in ("train_1.out", "train_2.out"):
+        log = work / name
+        parts.append(f"{name}: " + (log.read_text(errors="replace")[-6000:] if log.exists() else "(absent)"))
+    return "\n".join(parts)

@@ -31,6 +31,7 @@ from gfvla_dataset.stats_guard import GUARDED_INPUTS, guard_stats
 from lerobot_policy_gfvla import action_frames, byte_tokens
 from lerobot_policy_gfvla.backbone_gfvla import ACTION_ADAPTER, PLAN_ADAPTER, SHARED_ADAPTER, Backbone
 from lerobot_policy_gfvla.configuration_gfvla import GfvlaConfig
+from lerobot_policy_gfvla.distributed_exit import hold_process_group_until_exit
 from lerobot_policy_gfvla.errors import GfvlaPolicyError
 from lerobot_policy_gfvla.graph_tokens import SCENE_GRAPH_KEY, GraphTokenizer
 from lerobot_policy_gfvla.image_stem import ImageStem
@@ -51,6 +52,7 @@ class GfvlaPolicy(PreTrainedPolicy):
         super().__init__(config)
         config.validate_features()
         self.config = config
+        hold_process_group_until_exit()  # a gloo rank must not hang on exit (see distributed_exit)
         if dataset_meta is not None:
             expected = config.control_fps * config.action_stride
             if int(dataset_meta.fps) != expected:

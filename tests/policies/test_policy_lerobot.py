@@ -362,7 +362,16 @@ def slurm_state(work: Path) -> str:
         return f"$ {' '.join(cmd)}\n{r.stdout}{r.stderr}"
 
     parts = [sh("sinfo", "-N", "-l"), sh("squeue", "-l"), sh("scontrol", "show", "job")]
-    subprocess.run(["scancel", "--full", "--signal=ABRT", "--name=gfvla_train_1,gfvla_train_2"], timeout=30)
+    jobs = subprocess.run(
+        ["squeue", "--noheader", "--me", "--name=gfvla_train_1,gfvla_train_2", "--format=%i"],
+        capture_output=True,
+        text=True,
+    ).stdout.split()
+    for job in jobs:  # the job's processes (scontrol listpids) dump their Python stacks into its log
+        listed = subprocess.run(["scontrol", "listpids", job], capture_output=True, text=True).stdout
+        for pid in (int(w[0]) for w in map(str.split, listed.splitlines()) if w and w[0].isdigit()):
+            with contextlib.suppress(OSError):
+                os.kill(pid, signal.SIGABRT)
     time.sleep(3)
     subprocess.run(["scancel", "--name=gfvla_train_1,gfvla_train_2"], timeout=30)
     for name in ("train_1.out", "train_2.out"):

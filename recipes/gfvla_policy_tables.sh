@@ -7,7 +7,8 @@
 # Each task runs recipes/gfvla_single_hand_move.sh (record, convert at 5 fps, train each run for TRAIN_MINUTES of
 # wall time on one core, evaluate on EVAL_EPISODES held-out seeds from 1000, table and picture). Knobs: TASKS
 # ("single_hand_move tower_square letter_L"), TRAIN_MINUTES (17.5 for one block, MULTI_MINUTES = 25 for the others),
-# MULTI_EPISODES (300 tower_square trials, 200 letter_L trials as in docs/policy.md), CPU (0).
+# MULTI_EPISODES (300 tower_square trials, 200 letter_L trials as in docs/policy.md), MULTI_CONTINUE_TIMES ("2 3":
+# each multi-step run resumed to twice, then three times its steps and evaluated again; "" for none), CPU (0).
 set -euo pipefail
 WORK=${1:?usage: $0 WORKDIR}
 HERE=$(cd "$(dirname "$0")" && pwd)
@@ -19,6 +20,7 @@ for T in $TASKS; do
   else
     default_episodes=300; [ "$T" = letter_L ] && default_episodes=200
     TASK=$T EPISODES=${MULTI_EPISODES:-$default_episodes} TRAIN_MINUTES=${MULTI_MINUTES:-25} RUNS=gfvla \
+      CONTINUE_TIMES_gfvla=${MULTI_CONTINUE_TIMES-2 3} \
       GFVLA_FLAGS="--policy.action_frame=object ${GFVLA_FLAGS:-}" bash "$HERE/gfvla_single_hand_move.sh" "$WORK/$T"
   fi
 done

@@ -21,7 +21,9 @@
 # EVAL_EPISODES (50), RUNS ("gfvla act_guarded diffusion_guarded act_raw diffusion_raw"), CAMERAS (0; 1 converts
 # both 160x120 cameras and the policies read them), BATCH (8), CPU (taskset core, 0), THREADS (torch threads, 1),
 # GFVLA_FLAGS (extra --policy.* flags for GF-VLA, e.g. "--policy.use_graph=false" for an ablation), ACT_LR (1e-4;
-# LeRobot's default 1e-5 under-fits these budgets), DIFFUSION_LR (1e-4, LeRobot's default).
+# LeRobot's default 1e-5 under-fits these budgets), DIFFUSION_LR (1e-4, LeRobot's default), CONTINUE_TIMES_<run>
+# (e.g. CONTINUE_TIMES_gfvla="2 3": resume that run to 2x, then 3x its steps and evaluate each; lerobot-train's
+# --resume restarts the rate schedule over the new total, so these are not fresh runs of that length).
 set -euo pipefail
 source "$(dirname "$0")/recipe_setup.sh"
 TASK=${TASK:-single_hand_move}
@@ -77,6 +79,7 @@ train() {  # train RUN OUT STEPS LOG_FREQ
     --steps="$3" --batch_size="$BATCH" --num_workers=0 --save_freq="$3" --log_freq="$4" --env_eval_freq=0 \
     --seed=0 --output_dir="$2"
 }
+TABLE=()
 for R in $RUNS; do
   var="STEPS_$R"; N=${!var:-}
   if [ -z "$N" ]; then
@@ -91,8 +94,23 @@ for R in $RUNS; do
   "${G[@]}" sim eval-policy --policy.path="$WORK/$R/checkpoints/last/pretrained_model" --task "$TASK" \
     --dataset-root "$(data_for "$R")" --episodes "$EVAL_EPISODES" --seed 1000 --out "$WORK/eval_$R.json" \
     | tee "$WORK/eval_$R.txt"
+  TABLE+=("$R")
+  var="CONTINUE_TIMES_$R"
+  for K in ${!var:-}; do  # resume the same run to K times its steps, then evaluate again: success against time
+    NK=$((K * N))
+    RK="${R}_${NK}_steps"
+    echo "$RK: resumed to $NK steps"
+    echo "$NK" > "$WORK/steps_$RK"
+    START=$SECONDS
+    "${PIN[@]}" "$BIN/lerobot-train" --config_path="$WORK/$R/checkpoints/last/pretrained_model/train_config.json" \
+      --resume=true --steps="$NK" --save_freq="$NK" --output_dir="$WORK/$R" > "$WORK/train_$RK.log" 2>&1
+    PREV=$(cat "$WORK/train_${TABLE[-1]}.seconds")
+    echo "$((PREV + SECONDS - START))" > "$WORK/train_$RK.seconds"  # wall time since the run began
+    "${G[@]}" sim eval-policy --policy.path="$WORK/$R/checkpoints/last/pretrained_model" --task "$TASK" \
+      --dataset-root "$(data_for "$R")" --episodes "$EVAL_EPISODES" --seed 1000 --out "$WORK/eval_$RK.json" \
+      | tee "$WORK/eval_$RK.txt"
+    TABLE+=("$RK")
+  done
 done
-# shellcheck disable=SC2086
-"$PY" "$ROOT/recipes/train_budget.py" summary "$WORK" $RUNS | tee "$WORK/summary.md"
-# shellcheck disable=SC2086
-"$PY" "$ROOT/recipes/train_budget.py" plot "$WORK" "$WORK/success.png" $RUNS
+"$PY" "$ROOT/recipes/train_budget.py" summary "$WORK" "${TABLE[@]}" | tee "$WORK/summary.md"
+"$PY" "$ROOT/recipes/train_budget.py" plot "$WORK" "$WORK/success.png" "${TABLE[@]}"

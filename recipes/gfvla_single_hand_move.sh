@@ -79,6 +79,11 @@ train() {  # train RUN OUT STEPS LOG_FREQ
     --steps="$3" --batch_size="$BATCH" --num_workers=0 --save_freq="$3" --log_freq="$4" --env_eval_freq=0 \
     --seed=0 --output_dir="$2"
 }
+evaluate() {  # evaluate RUN NAME: RUN's last checkpoint on the held-out seeds, into eval_NAME.json / .txt
+  "${G[@]}" sim eval-policy --policy.path="$WORK/$1/checkpoints/last/pretrained_model" --task "$TASK" \
+    --dataset-root "$(data_for "$1")" --episodes "$EVAL_EPISODES" --seed 1000 --out "$WORK/eval_$2.json" \
+    | tee "$WORK/eval_$2.txt"
+}
 TABLE=()
 for R in $RUNS; do
   var="STEPS_$R"; N=${!var:-}
@@ -91,9 +96,7 @@ for R in $RUNS; do
   START=$SECONDS
   train "$R" "$WORK/$R" "$N" 200 > "$WORK/train_$R.log" 2>&1
   echo "$((SECONDS - START))" > "$WORK/train_$R.seconds"
-  "${G[@]}" sim eval-policy --policy.path="$WORK/$R/checkpoints/last/pretrained_model" --task "$TASK" \
-    --dataset-root "$(data_for "$R")" --episodes "$EVAL_EPISODES" --seed 1000 --out "$WORK/eval_$R.json" \
-    | tee "$WORK/eval_$R.txt"
+  evaluate "$R" "$R"
   TABLE+=("$R")
   var="CONTINUE_TIMES_$R"
   for K in ${!var:-}; do  # resume the same run to K times its steps, then evaluate again: success against time
@@ -106,9 +109,7 @@ for R in $RUNS; do
       --resume=true --steps="$NK" --save_freq="$NK" --output_dir="$WORK/$R" > "$WORK/train_$RK.log" 2>&1
     PREV=$(cat "$WORK/train_${TABLE[-1]}.seconds")
     echo "$((PREV + SECONDS - START))" > "$WORK/train_$RK.seconds"  # wall time since the run began
-    "${G[@]}" sim eval-policy --policy.path="$WORK/$R/checkpoints/last/pretrained_model" --task "$TASK" \
-      --dataset-root "$(data_for "$R")" --episodes "$EVAL_EPISODES" --seed 1000 --out "$WORK/eval_$RK.json" \
-      | tee "$WORK/eval_$RK.txt"
+    evaluate "$R" "$RK"
     TABLE+=("$RK")
   done
 done

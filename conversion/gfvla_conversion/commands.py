@@ -120,7 +120,7 @@ def _common(p: argparse.ArgumentParser) -> None:
         "--wait",
         action="store_true",
         help="slurm: stay until the jobs end (progress bar), then print the result, or which shard failed "
-        "and why (exit 1)",
+        "and why (exit 2)",
     )
 
 

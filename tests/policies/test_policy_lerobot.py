@@ -15,6 +15,7 @@ import shutil
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -85,8 +86,6 @@ def stop_tree(pid: int) -> str:
     """SIGABRT (a stack dump, PYTHONFAULTHANDLER) then SIGKILL to `pid` and all its descendants, also those in
     sessions of their own (torch's elastic agent starts each rank in a new session, out of the group's reach).
     Returns the tree as it was: pid, status, command line."""
-    import time
-
     import psutil
 
     try:
@@ -283,8 +282,9 @@ def test_lerobot_eval_on_gfvla_blocks_writes_eval_info(dataset, trained, tmp_pat
     assert "pc_success" in info["overall"]
 
 
-# In the full suite on a 2-core machine this test's launcher was seen waiting for a rank that never arrived while
-# other distributed runs were on the machine; xdist's loadgroup keeps the two such tests on one worker, one at a time.
+# The two multi-process trainings run on one xdist worker, one at a time (--dist loadgroup), so that four ranks
+# never share the two cores. A rank that hung after training (torch's gloo teardown race) is what
+# lerobot_policy_gfvla.distributed_exit prevents; a hang here shows every process's stack (run, stop_tree).
 DISTRIBUTED = pytest.mark.xdist_group("distributed_training")
 
 
@@ -355,7 +355,6 @@ def test_train_and_resume_through_slurm(slurm_partition, dataset, tmp_path):
 def slurm_state(work: Path) -> str:
     """The queue, the node, both training jobs, and their logs after a SIGABRT (Python stacks): what a training
     run through SLURM that never ended was doing."""
-    import time
 
     def sh(*cmd: str) -> str:
         r = subprocess.run(cmd, capture_output=True, text=True, timeout=30)

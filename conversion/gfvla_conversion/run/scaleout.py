@@ -71,9 +71,8 @@ class ConvertChunks(PipelineStep):
                     for r in results:
                         self._count(r)
         except Exception as exc:
-            if (
-                "SLURM_ARRAY_TASK_ID" in os.environ
-            ):  # a slurm task: `gfvla convert --wait` reads why it failed
+            # a slurm task: `gfvla convert --wait` reads why it failed
+            if "SLURM_ARRAY_TASK_ID" in os.environ:
                 from gfvla_conversion.run.slurm_jobs import write_rank_failure
 
                 write_rank_failure(spec, rank, chunks, exc)

@@ -15,6 +15,7 @@ from lerobot_policy_gfvla.scheduler_gfvla import HoldThenAnnealSchedulerConfig
 HEAD_SCHEDULES = ("alternate", "joint")
 PLAN_FIELDS = ("compact", "core", "full")
 ACTION_FRAMES = ("world", "object")
+ACTION_PLANS = ("bytes", "steps")
 
 
 @PreTrainedConfig.register_subclass("gfvla")
@@ -48,6 +49,10 @@ class GfvlaConfig(PreTrainedConfig):
         plan_fields: `compact` (default: the plan's decisions, node, hand, object and poses, in the compact text of
             `compact_plan.py`, about 55 bytes for one block), `core` (the same decisions as JSON, `reason` and
             `verify` left empty, about 280 bytes) or `full` (the dataset's plan JSON as written, about 880 bytes).
+        action_plan: how the action head reads the plan (with `use_cot`): `bytes` (default: the plan text, one
+            position per byte, about 250 for three blocks) or `steps` (one token per node from the parsed plan:
+            node, and per hand object, target, pose and relative placement; see plan_steps.py). The plan head
+            writes text either way; `steps` makes an action step several times cheaper on long plans.
         input_std_floor: the smallest scale the normalizer divides `observation.state` and
             `observation.environment_state` by (their std, or half their min-max range, is raised to it; see
             gfvla_dataset/stats_guard.py). 0.01 is 1 cm / 10 mrad, ten times the physical resolution of gfvla
@@ -110,6 +115,9 @@ class GfvlaConfig(PreTrainedConfig):
     max_instruction_len: int = 128
     max_plan_len: int = 384
     plan_fields: str = "compact"
+    action_plan: str = "bytes"
+    # Filled from the training plans with action_plan=steps: the object names a node's one-hot is over.
+    plan_objects: list[str] = field(default_factory=list)
 
     # What the action head's targets are relative to.
     action_frame: str = "world"
@@ -190,6 +198,10 @@ class GfvlaConfig(PreTrainedConfig):
         if self.action_frame not in ACTION_FRAMES:
             raise GfvlaPolicyError(
                 f"--policy.action_frame={self.action_frame!r}: use one of {list(ACTION_FRAMES)}"
+            )
+        if self.action_plan not in ACTION_PLANS:
+            raise GfvlaPolicyError(
+                f"--policy.action_plan={self.action_plan!r}: use one of {list(ACTION_PLANS)}"
             )
         if self.plan_fields not in PLAN_FIELDS:
             raise GfvlaPolicyError(

@@ -5,6 +5,9 @@ One causal sequence per sample through one backbone:
     [state] [environment state] [graph tokens x N] [image tokens per camera] [instruction bytes] |
     [plan start] [plan bytes] [end] | [action queries x chunk_size]
 
+With `action_plan=steps` the action head's sequence has one token per plan node in place of the plan bytes
+(`plan_steps.py`); the plan head's is the same.
+
 The plan head (adapter `plan`) is a next-token loss on the plan part only; the action head (adapter `action`) reads
 the outputs at the action queries, which see everything before them: graph, images, state, instruction and the plan
 (the dataset's plan in training, the plan the head generated at evaluation). Padding may sit inside the sequence;
@@ -13,6 +16,7 @@ it is masked out of attention and does not count towards positions.
 
 from __future__ import annotations
 
+import logging
 from collections import deque
 
 import torch
@@ -35,7 +39,10 @@ from lerobot_policy_gfvla.distributed_exit import hold_process_group_until_exit
 from lerobot_policy_gfvla.errors import GfvlaPolicyError
 from lerobot_policy_gfvla.graph_tokens import SCENE_GRAPH_KEY, GraphTokenizer
 from lerobot_policy_gfvla.image_stem import ImageStem
-from lerobot_policy_gfvla.plan_targets import PLAN_COLUMN, PlanParseStats, read_episode_plans
+from lerobot_policy_gfvla.plan_steps import PlanStepFeatures, PlanStepTokens, pad_rows, plan_object_names
+from lerobot_policy_gfvla.plan_targets import PLAN_COLUMN, PlanParseStats, parse_plan, read_episode_plans
+
+log = logging.getLogger(__name__)
 
 PEFT_REFUSAL = (
     "--peft.* is not supported with --policy.type=gfvla: GF-VLA's heads carry their own LoRA adapters "
@@ -85,8 +92,13 @@ class GfvlaPolicy(PreTrainedPolicy):
         # Counts optimizer steps; saved with the weights so that --resume continues the head schedule.
         self.register_buffer("train_step", torch.zeros((), dtype=torch.long), persistent=True)
         self.plans: dict[int, list[int]] = {}
+        texts = {}
         if config.use_cot and dataset_meta is not None:
-            self.plans = self._plan_ids(read_episode_plans(dataset_meta.root, config.plan_fields))
+            texts = read_episode_plans(dataset_meta.root, config.plan_fields)
+            self.plans = self._plan_ids(texts)
+        self.plan_steps = config.use_cot and config.action_plan == "steps"
+        if self.plan_steps:
+            self._init_plan_steps(config, texts, h)
         self.plan_stats = PlanParseStats()
         self.reset()
 
@@ -123,6 +135,21 @@ class GfvlaPolicy(PreTrainedPolicy):
             dense[torch.as_tensor(index)] = torch.as_tensor(labels)
             self.focus = dense
 
+    def _init_plan_steps(self, config: GfvlaConfig, texts: dict[int, str], h: int) -> None:
+        """The node tokens' layer and, for training, each episode's node rows; the object vocabulary is the
+        training plans' names, kept in the config so that a checkpoint reads generated plans without its data."""
+        plans = {}
+        for ep, text in texts.items():
+            plan, err = parse_plan(text)
+            if plan is None:
+                raise GfvlaPolicyError(f"episode {ep}'s plan does not parse ({err}); reconvert the dataset")
+            plans[ep] = plan
+        if plans and not config.plan_objects:
+            config.plan_objects = plan_object_names(plans.values())
+        self.step_features = PlanStepFeatures(config.plan_objects)
+        self.step_tokens = PlanStepTokens(self.step_features.dim, h)
+        self.step_rows = {ep: self.step_features.rows(p, f"episode {ep}'s plan") for ep, p in plans.items()}
+
     def _unnormalized(self, batch: dict[str, Tensor], key: str) -> Tensor:
         name = key.replace(".", "_")
         mean, std = getattr(self, f"{name}_mean"), getattr(self, f"{name}_std")
@@ -147,8 +174,10 @@ class GfvlaPolicy(PreTrainedPolicy):
 
     def reset(self) -> None:
         self._action_queue: deque[Tensor] = deque(maxlen=self.config.n_action_steps)
-        self._episode_plan: tuple[Tensor, Tensor] | None = None  # generated once per episode
+        # Generated once per episode: the plan as the action head reads it (byte ids or node rows, and a mask).
+        self._episode_plan: tuple[Tensor, Tensor] | None = None
         self.last_generated_plans: list[str] = []
+        self.last_parsed_plans: list = []
 
     def update(self) -> None:
         self.train_step += 1
@@ -178,22 +207,21 @@ class GfvlaPolicy(PreTrainedPolicy):
         plan_ids = plan_mask = None
         if self.config.use_cot:
             plan_ids, plan_mask = self._plan_targets(batch, ctx.device)
+        plan = None if plan_ids is None else (self.backbone.embed(plan_ids), plan_mask)
         losses: dict[str, Tensor] = {}
-        if not self.config.dual_head and len(heads) == 2:
-            # One shared adapter: one pass gives both sub-losses.
-            hidden = self._run(SHARED_ADAPTER, ctx, ctx_mask, plan_ids, plan_mask, with_queries=True)
+        if not self.config.dual_head and len(heads) == 2 and not self.plan_steps:
+            # One shared adapter reading the plan bytes: one pass gives both sub-losses.
+            hidden = self._run(SHARED_ADAPTER, ctx, ctx_mask, plan, with_queries=True)
             losses["plan"] = self._plan_loss(hidden, ctx.shape[1], plan_ids, plan_mask)
             losses.update(self._action_loss(hidden, batch))
         else:
             if "plan" in heads:
-                hidden = self._run(
-                    self._adapter(PLAN_ADAPTER), ctx, ctx_mask, plan_ids, plan_mask, with_queries=False
-                )
+                hidden = self._run(self._adapter(PLAN_ADAPTER), ctx, ctx_mask, plan, with_queries=False)
                 losses["plan"] = self._plan_loss(hidden, ctx.shape[1], plan_ids, plan_mask)
             if "action" in heads:
-                hidden = self._run(
-                    self._adapter(ACTION_ADAPTER), ctx, ctx_mask, plan_ids, plan_mask, with_queries=True
-                )
+                if self.plan_steps:
+                    plan = self._step_tokens(self._training_step_rows(batch, ctx.device))
+                hidden = self._run(self._adapter(ACTION_ADAPTER), ctx, ctx_mask, plan, with_queries=True)
                 losses.update(self._action_loss(hidden, batch))
         loss = sum(losses.values())
         out = {f"{k}_loss": float(v.detach()) for k, v in losses.items()}
@@ -204,14 +232,17 @@ class GfvlaPolicy(PreTrainedPolicy):
     def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
         """(B, chunk_size, action_dim) normalized actions; the plan is generated on the first call of an episode."""
         ctx, ctx_mask = self._context(batch)
-        plan_ids = plan_mask = None
+        plan = None
         if self.config.use_cot:
             if self._episode_plan is None or self._episode_plan[0].shape[0] != ctx.shape[0]:
                 self._episode_plan = self.generate_plan(ctx, ctx_mask)
-            plan_ids, plan_mask = self._episode_plan
-        hidden = self._run(
-            self._adapter(ACTION_ADAPTER), ctx, ctx_mask, plan_ids, plan_mask, with_queries=True
-        )
+                if self.plan_steps:
+                    self._episode_plan = self._generated_step_rows(ctx.device)
+            if self.plan_steps:
+                plan = self._step_tokens(self._episode_plan)
+            else:
+                plan = (self.backbone.embed(self._episode_plan[0]), self._episode_plan[1])
+        hidden = self._run(self._adapter(ACTION_ADAPTER), ctx, ctx_mask, plan, with_queries=True)
         pred = self.action_out(hidden[:, -self.config.chunk_size :])
         if self.object_frames:
             pred = self._frames(batch).to_world(pred, self._frame_logits(hidden).argmax(-1))
@@ -269,13 +300,14 @@ class GfvlaPolicy(PreTrainedPolicy):
             )
             next_pos = next_pos + fed[:, None].long()
         ids = torch.stack(generated, dim=1).tolist()
-        segments, texts = [], []
+        segments, texts, parsed = [], [], []
         for row in ids:
             body = row[: row.index(byte_tokens.EOS_ID)] if byte_tokens.EOS_ID in row else row
             texts.append(byte_tokens.decode(body))
-            self.plan_stats.record(texts[-1])
+            parsed.append(self.plan_stats.record(texts[-1]))
             segments.append([byte_tokens.PLAN_START_ID, *body, byte_tokens.EOS_ID])
         self.last_generated_plans = texts
+        self.last_parsed_plans = parsed
         seg_ids, seg_mask = byte_tokens.pad_right(segments)
         return seg_ids.to(dev), seg_mask.to(dev)
 
@@ -350,20 +382,44 @@ class GfvlaPolicy(PreTrainedPolicy):
         ids, mask = byte_tokens.pad_right([self.plans[int(e)] for e in episodes])
         return ids.to(device), mask.to(device)
 
+    def _training_step_rows(self, batch: dict[str, Tensor], device) -> tuple[Tensor, Tensor]:
+        episodes = batch["episode_index"].reshape(-1).tolist()
+        rows, mask = pad_rows([self.step_rows[int(e)] for e in episodes], self.step_features.dim)
+        return rows.to(device), mask.to(device)
+
+    def _generated_step_rows(self, device) -> tuple[Tensor, Tensor]:
+        """Node rows of the plans just generated. A plan that did not parse (counted and warned by plan_stats),
+        or that has nodes the rows cannot hold (warned here), gives the action head no plan tokens."""
+        rows = []
+        for plan in self.last_parsed_plans:
+            try:
+                rows.append(self.step_features.rows(plan, "generated plan") if plan is not None else None)
+            except GfvlaPolicyError as exc:
+                log.warning("GF-VLA: the action head gets no plan tokens: %s", exc)
+                rows.append(None)
+        empty = torch.zeros(0, self.step_features.dim)
+        out, mask = pad_rows([empty if r is None else r for r in rows], self.step_features.dim)
+        return out.to(device), mask.to(device)
+
+    def _step_tokens(self, rows_mask: tuple[Tensor, Tensor]) -> tuple[Tensor, Tensor]:
+        rows, mask = rows_mask
+        return self.step_tokens(rows.to(self.step_tokens.proj.weight.dtype)), mask
+
     def _run(
         self,
         adapter: str,
         ctx: Tensor,
         ctx_mask: Tensor,
-        plan_ids: Tensor | None,
-        plan_mask: Tensor | None,
+        plan: tuple[Tensor, Tensor] | None,
         with_queries: bool,
     ) -> Tensor:
+        """The backbone over context, plan (embedded bytes or node tokens, with their mask) and, for the action
+        head, the action queries."""
         self.backbone.use(adapter)
         parts, masks = [ctx], [ctx_mask]
-        if plan_ids is not None:
-            parts.append(self.backbone.embed(plan_ids))
-            masks.append(plan_mask)
+        if plan is not None:
+            parts.append(plan[0].to(ctx.dtype))
+            masks.append(plan[1])
         if with_queries:
             b = ctx.shape[0]
             parts.append(self.action_queries[None].expand(b, -1, -1).to(ctx.dtype))

@@ -110,5 +110,8 @@ def tiny_policy(plan: dict | None = ONE_STEP_PLAN, seed: int = 0, **overrides):
     cfg = tiny_config(**overrides)
     policy = GfvlaPolicy(cfg)
     if plan is not None and cfg.use_cot:
-        policy.plans = policy._plan_ids({0: plan_target_text(json.loads(json.dumps(plan)), cfg.plan_fields)})
+        texts = {0: plan_target_text(json.loads(json.dumps(plan)), cfg.plan_fields)}
+        policy.plans = policy._plan_ids(texts)
+        if policy.plan_steps:  # the node rows a dataset's plans give
+            policy._init_plan_steps(cfg, texts, policy.backbone.hidden_size)
     return policy

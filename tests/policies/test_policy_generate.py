@@ -36,7 +36,9 @@ def _chunk_with_plan(policy, b, text: str) -> torch.Tensor:
         [[byte_tokens.PLAN_START_ID, *byte_tokens.encode(text), byte_tokens.EOS_ID]]
     )
     with torch.no_grad():
-        hidden = policy._run(ACTION_ADAPTER, ctx, mask, ids, ids_mask, with_queries=True)
+        hidden = policy._run(
+            ACTION_ADAPTER, ctx, mask, (policy.backbone.embed(ids), ids_mask), with_queries=True
+        )
         return policy.action_out(hidden[:, -policy.config.chunk_size :])
 
 
@@ -67,5 +69,5 @@ def test_without_cot_no_plan_is_generated_or_read():
     assert p.last_generated_plans == [] and p._episode_plan is None and p.plan_info["generated"] == 0
     ctx, mask = p._context(b)
     with torch.no_grad():
-        hidden = p._run(ACTION_ADAPTER, ctx, mask, None, None, with_queries=True)
+        hidden = p._run(ACTION_ADAPTER, ctx, mask, None, with_queries=True)
     torch.testing.assert_close(chunk, p.action_out(hidden[:, -p.config.chunk_size :]))

@@ -32,7 +32,13 @@ def _plan_loss(policy, b) -> float:
     with torch.no_grad():
         ctx, mask = policy._context(b)
         ids, ids_mask = policy._plan_targets(b, ctx.device)
-        hidden = policy._run(policy._adapter(PLAN_ADAPTER), ctx, mask, ids, ids_mask, with_queries=False)
+        hidden = policy._run(
+            policy._adapter(PLAN_ADAPTER),
+            ctx,
+            mask,
+            (policy.backbone.embed(ids), ids_mask),
+            with_queries=False,
+        )
         return float(policy._plan_loss(hidden, ctx.shape[1], ids, ids_mask))
 
 

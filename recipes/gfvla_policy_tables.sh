@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Every policy table of docs/policy.md in one command: the one-block comparison (GF-VLA, ACT, diffusion) and the
-# dual-arm multi-step tasks (GF-VLA with object-relative targets), each task into WORKDIR/<task>:
+# dual-arm multi-step tasks (GF-VLA with object-relative targets, the action head reading the plan as one token per
+# node), each task into WORKDIR/<task>:
 #
 #   recipes/gfvla_policy_tables.sh WORKDIR
 #
@@ -21,7 +22,7 @@ for T in $TASKS; do
     default_episodes=300; [ "$T" = letter_L ] && default_episodes=200
     TASK=$T EPISODES=${MULTI_EPISODES:-$default_episodes} TRAIN_MINUTES=${MULTI_MINUTES:-25} RUNS=gfvla \
       CONTINUE_TIMES_gfvla=${MULTI_CONTINUE_TIMES-2 3} \
-      GFVLA_FLAGS="--policy.action_frame=object ${GFVLA_FLAGS:-}" bash "$HERE/gfvla_single_hand_move.sh" "$WORK/$T"
+      GFVLA_FLAGS="--policy.action_frame=object --policy.action_plan=steps ${GFVLA_FLAGS:-}" bash "$HERE/gfvla_single_hand_move.sh" "$WORK/$T"
   fi
 done
 for T in $TASKS; do echo "## $T"; cat "$WORK/$T/summary.md"; done | tee "$WORK/tables.md"

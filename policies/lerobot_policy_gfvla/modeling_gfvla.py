@@ -207,7 +207,9 @@ class GfvlaPolicy(PreTrainedPolicy):
         plan_ids = plan_mask = None
         if self.config.use_cot:
             plan_ids, plan_mask = self._plan_targets(batch, ctx.device)
-        plan = None if plan_ids is None else (self.backbone.embed(plan_ids), plan_mask)
+        plan = None  # the plan bytes embedded, where a pass reads them
+        if plan_ids is not None and ("plan" in heads or not self.plan_steps):
+            plan = (self.backbone.embed(plan_ids), plan_mask)
         losses: dict[str, Tensor] = {}
         if not self.config.dual_head and len(heads) == 2 and not self.plan_steps:
             # One shared adapter reading the plan bytes: one pass gives both sub-losses.

@@ -9,19 +9,12 @@ from __future__ import annotations
 
 import functools
 import logging
-from importlib import metadata
+
+from gfvla_dataset.lerobot_version import TESTED_LEROBOT, installed_version
 
 log = logging.getLogger("gfvla_conversion.lerobot_changes")
 
-TESTED_LEROBOT = ("0.6.1",)
-
-
-@functools.cache
-def installed_version() -> str:
-    try:
-        return metadata.version("lerobot")
-    except metadata.PackageNotFoundError:
-        return "(not installed)"
+__all__ = ["TESTED_LEROBOT", "installed_version", "tested"]
 
 
 @functools.cache

@@ -13,24 +13,15 @@ says so. `GFVLA_LEROBOT_CHANGES=0` in the environment keeps LeRobot's own code a
 
 from __future__ import annotations
 
-import functools
 import logging
 import os
-from importlib import metadata
 
+from gfvla_dataset.lerobot_version import TESTED_LEROBOT, installed_version
 from lerobot_policy_gfvla.lerobot_changes import dataset_reads
 
 log = logging.getLogger(__name__)
 
-TESTED_LEROBOT = ("0.6.1",)
-
-
-@functools.cache
-def installed_version() -> str:
-    try:
-        return metadata.version("lerobot")
-    except metadata.PackageNotFoundError:
-        return "(not installed)"
+__all__ = ["TESTED_LEROBOT", "install", "installed_version", "uninstall"]
 
 
 def install() -> bool:

@@ -93,26 +93,28 @@ class PlanStepFeatures:
             for h, side in enumerate(SIDES):
                 v = step.param.get(side)
                 if v is not None:
-                    self._hand(
-                        out[s], len(NODES) + h * self.hand_dim, v if isinstance(v, dict) else {"object": v}
-                    )
+                    part = v if isinstance(v, dict) else {"object": v}
+                    self._hand(out[s], len(NODES) + h * self.hand_dim, part, f"{where}: step {s} {side}")
         return out
 
-    def _hand(self, row: Tensor, at: int, part: dict) -> None:
+    def _hand(self, row: Tensor, at: int, part: dict, where: str) -> None:
+        try:
+            pose = [float(x) for x in part.get("pose") or [0.0] * 6]
+            rel = part.get("relative")
+            off = [float(x) for x in rel["offset"]] + [float(rel["ref_yaw"])] if rel else []
+        except (TypeError, ValueError, KeyError) as exc:
+            raise GfvlaPolicyError(f"{where}: its numbers cannot be read ({exc})") from None
+        if len(pose) != 6 or (rel and len(off) != 5):
+            raise GfvlaPolicyError(f"{where}: a place needs a 6-number pose and a 4-number relative offset")
         row[at] = 1.0
         at = self._one_hot(row, at + 1, part.get("object"), with_none=False)
         at = self._one_hot(row, at, part.get("target"), with_none=True)
-        pose = [float(x) for x in part.get("pose") or [0.0] * 6]
         row[at : at + 6] = torch.tensor([*(x * METRES_TO_UNITS for x in pose[:3]), *pose[3:6]])
         at += 6
-        rel = part.get("relative")
         row[at] = 1.0 if rel else 0.0
-        at = self._one_hot(row, at + 1, rel["to"] if rel else None, with_none=True)
+        at = self._one_hot(row, at + 1, rel.get("to") if rel else None, with_none=True)
         if rel:
-            off = [float(x) for x in rel["offset"]]
-            row[at : at + 5] = torch.tensor(
-                [*(x * METRES_TO_UNITS for x in off[:3]), off[3], float(rel["ref_yaw"])]
-            )
+            row[at : at + 5] = torch.tensor([*(x * METRES_TO_UNITS for x in off[:3]), *off[3:]])
 
 
 def pad_rows(rows: list[Tensor], dim: int) -> tuple[Tensor, Tensor]:

@@ -84,6 +84,13 @@ def test_plans_the_rows_cannot_hold_are_refused_in_one_line():
     one_line_error(
         GfvlaPolicyError, lambda: f.rows(Plan.from_dict(other)), "HandoverDual", "action_plan=bytes"
     )
+    place = TWO_STEP_PLAN["steps"][1]
+    short_pose = {
+        **place,
+        "param": {"left": {**place["param"]["left"], "pose": [0.1, 0.2, 0.0]}, "right": None},
+    }
+    bad = {**TWO_STEP_PLAN, "steps": [short_pose]}
+    one_line_error(GfvlaPolicyError, lambda: f.rows(Plan.from_dict(bad)), "step 0 left", "6-number pose")
     long = {**TWO_STEP_PLAN, "steps": TWO_STEP_PLAN["steps"][:1] * (MAX_PLAN_STEPS + 1)}
     one_line_error(GfvlaPolicyError, lambda: f.rows(Plan.from_dict(long)), "33 steps", "action_plan=bytes")
 

@@ -52,7 +52,8 @@ class GfvlaConfig(PreTrainedConfig):
         action_plan: how the action head reads the plan (with `use_cot`): `bytes` (default: the plan text, one
             position per byte, about 250 for three blocks) or `steps` (one token per node from the parsed plan:
             node, and per hand object, target, pose and relative placement; see plan_steps.py). The plan head
-            writes text either way; `steps` makes an action step several times cheaper on long plans.
+            writes text either way; with `steps` a three-block plan is 6 positions of the action head's sequence
+            instead of about 250 (on tower_square, 1.55 times the training steps in the same wall time).
         input_std_floor: the smallest scale the normalizer divides `observation.state` and
             `observation.environment_state` by (their std, or half their min-max range, is raised to it; see
             gfvla_dataset/stats_guard.py). 0.01 is 1 cm / 10 mrad, ten times the physical resolution of gfvla

@@ -68,6 +68,10 @@ def main(argv: list[str] | None = None, own_process: bool = False) -> int:
     args.own_process = own_process
     configure_native_logs(args.verbose)
     try:
+        if args.command == "sim" and getattr(args, "view", None) is not None:
+            from gfvla_cli.commands.live_view import attach
+
+            attach(args)  # the env's live watcher into rerun: the command line joins the two packages
         return int(args.func(args) or 0)
     except GfvlaError as exc:
         print(f"gfvla {args.command}: error: {exc}", file=sys.stderr)

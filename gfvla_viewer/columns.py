@@ -305,24 +305,26 @@ LABEL_COLOR = (40, 40, 40)
 
 
 def _label_series(
-    ep: Episode, path: str, text: str, centers: np.ndarray, lengths: np.ndarray, kind: str
+    rows: np.ndarray, path: str, text: str, centers: np.ndarray, lengths: np.ndarray, kind: str
 ) -> Series:
     lift = np.array([0.0, 0.0, LABEL_LIFT_M[kind]])
     return Series(
         path,
         rr.Points3D,
-        _all_rows(ep),
+        rows,
         {"positions": centers + lift},
         lengths,
         [rr.Points3D.from_fields(labels=[text], radii=[0.001], colors=[LABEL_COLOR])],
     )
 
 
-def world_series(ep: Episode, ctx: GfContext, graphs: list[SceneGraph]) -> list[Series]:
+def world_series(
+    graphs: list[SceneGraph], colors: dict[str, tuple[int, int, int]], rows: np.ndarray
+) -> list[Series]:
     """Hands as spheres in their colour, blocks as their shapes and colours at their table poses, interactions
-    as lines in the relation's colour (unlabelled: the graph view names them); nothing drawn while masked."""
+    as lines in the relation's colour (unlabelled: the graph view names them); nothing drawn while masked.
+    `graphs[i]` is the graph of frame `rows[i]`; `colors` gives each entity's (`entity_colors`)."""
     out = []
-    colors = entity_colors(ctx)
     for node in graphs[0].nodes:
         poses = [next((n.pose for n in g.nodes if n.id == node.id and n.valid), None) for g in graphs]
         lengths = np.array([p is not None for p in poses], dtype=np.int64)
@@ -339,13 +341,13 @@ def world_series(ep: Episode, ctx: GfContext, graphs: list[SceneGraph]) -> list[
                 Series(
                     f"world/hands/{node.id}",
                     rr.Ellipsoids3D,
-                    _all_rows(ep),
+                    rows,
                     {"centers": centers},
                     lengths,
                     static,
                 )
             )
-            out.append(_label_series(ep, f"world/hands/{node.id}/label", node.id, centers, lengths, "hand"))
+            out.append(_label_series(rows, f"world/hands/{node.id}/label", node.id, centers, lengths, "hand"))
             continue
         look = object_look(node.id, node.label)
         path = f"world/objects/{node.id}"
@@ -357,7 +359,7 @@ def world_series(ep: Episode, ctx: GfContext, graphs: list[SceneGraph]) -> list[
                 Series(
                     path,
                     rr.Boxes3D,
-                    _all_rows(ep),
+                    rows,
                     {"centers": centers, "quaternions": quats},
                     lengths,
                     static,
@@ -368,11 +370,9 @@ def world_series(ep: Episode, ctx: GfContext, graphs: list[SceneGraph]) -> list[
             world = np.concatenate([r.apply(verts) + c for r, c in zip(rot, centers)]).reshape(-1, 3)
             static = [rr.Mesh3D.from_fields(triangle_indices=tris, albedo_factor=color)]
             out.append(
-                Series(
-                    path, rr.Mesh3D, _all_rows(ep), {"vertex_positions": world}, lengths * len(verts), static
-                )
+                Series(path, rr.Mesh3D, rows, {"vertex_positions": world}, lengths * len(verts), static)
             )
-        out.append(_label_series(ep, f"{path}/label", node.id, centers, lengths, "object"))
+        out.append(_label_series(rows, f"{path}/label", node.id, centers, lengths, "object"))
     strips, edge_colors, lengths = [], [], []
     for g in graphs:
         pos = {n.id: n.pose[:3] for n in g.nodes if n.valid}
@@ -384,7 +384,7 @@ def world_series(ep: Episode, ctx: GfContext, graphs: list[SceneGraph]) -> list[
         Series(
             "world/relations",
             rr.LineStrips3D,
-            _all_rows(ep),
+            rows,
             {"strips": strips, "colors": edge_colors},
             np.array(lengths, np.int64),
             [rr.LineStrips3D.from_fields(radii=[0.005])],
@@ -424,15 +424,17 @@ def graph_layout(hands: list[str], objects: list[str]) -> dict[str, tuple[float,
     return pos
 
 
-def graph_series(ep: Episode, ctx: GfContext, graphs: list[SceneGraph]) -> list[Series]:
+def graph_series(
+    graphs: list[SceneGraph], colors: dict[str, tuple[int, int, int]], rows: np.ndarray
+) -> list[Series]:
     """GraphEdges carry no label or colour, so each edge goes through a small relation node that does:
-    source -> (relation, coloured, with its MI) -> target. Nodes keep the places of `graph_layout`."""
+    source -> (relation, coloured, with its MI) -> target. Nodes keep the places of `graph_layout`.
+    `graphs[i]` is the graph of frame `rows[i]`."""
     node_ids = [n.id for n in graphs[0].nodes]
     kinds = {n.id: n.kind for n in graphs[0].nodes}
     layout = graph_layout(
         [n for n in node_ids if kinds[n] == "hand"], [n for n in node_ids if kinds[n] != "hand"]
     )
-    colors = entity_colors(ctx)
     ids, labels, node_colors, radii, positions, n_len = [], [], [], [], [], []
     edges, e_len = [], []
     for g in graphs:
@@ -463,7 +465,7 @@ def graph_series(ep: Episode, ctx: GfContext, graphs: list[SceneGraph]) -> list[
     nodes = Series(
         "graph",
         rr.GraphNodes,
-        _all_rows(ep),
+        rows,
         {"node_ids": ids, "labels": labels, "colors": node_colors, "radii": radii, "positions": positions},
         np.array(n_len, np.int64),
         [rr.GraphNodes.from_fields(show_labels=True)],
@@ -471,7 +473,7 @@ def graph_series(ep: Episode, ctx: GfContext, graphs: list[SceneGraph]) -> list[
     links = Series(
         "graph",
         rr.GraphEdges,
-        _all_rows(ep),
+        rows,
         {"edges": edges, "graph_type": ["directed"] * len(edges)},
         np.array(e_len, np.int64),
     )
@@ -485,5 +487,6 @@ def episode_series(ep: Episode) -> list[Series]:
         ctx = gf_context(ep)
         graphs = scene_graphs(ep)
         out += info_series(ep, ctx) + segmentation_series(ep, ctx) + [plan_series(ep, ctx)]
-        out += world_series(ep, ctx, graphs) + graph_series(ep, ctx, graphs)
+        colors, rows = entity_colors(ctx), _all_rows(ep)
+        out += world_series(graphs, colors, rows) + graph_series(graphs, colors, rows)
     return out

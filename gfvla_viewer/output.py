@@ -44,12 +44,12 @@ def save(recordings: list[tuple[rr.RecordingStream, LogFn]], path: Path) -> Path
         if len(parts) == 1:
             shutil.move(parts[0], tmp)
         else:
-            _merge(parts, tmp)
+            merge(parts, tmp)
     tmp.replace(path)
     return path
 
 
-def _merge(parts: list[Path], out: Path) -> None:
+def merge(parts: list[Path], out: Path) -> None:
     cmd = [sys.executable, "-m", "rerun", "rrd", "merge", *map(str, parts), "-o", str(out)]
     done = subprocess.run(cmd, capture_output=True, text=True)
     if done.returncode != 0:

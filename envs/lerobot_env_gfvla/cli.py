@@ -78,6 +78,15 @@ def add_parser(subparsers) -> None:
     q.add_argument(
         "--out", type=Path, default=None, help="write the metrics and per-episode runs as JSON here"
     )
+    q.add_argument(
+        "--view",
+        default=None,
+        metavar="spawn|serve|FILE.rrd",
+        help="watch the episodes while they run in rerun: each 30 Hz sample's online scene graph (the policy's "
+        "own observation where it reads one), the commands, grasps and places, the generated plan; one "
+        "recording per episode. spawn: a local viewer; serve: gRPC + web viewer (kept serving at the end "
+        "until Ctrl-C); FILE.rrd: written when the run ends",
+    )
     sub.add_parser("tasks", help="list task names, families and instructions")
     from lerobot_env_gfvla import plan_cli
 
@@ -159,21 +168,32 @@ def run(args: argparse.Namespace) -> int:
 
         if args.out is not None and args.out.exists():
             raise GfvlaError(f"{args.out}: already exists; choose a new --out")
-        result = eval_policy(
-            PolicyEvalOptions(
-                args.policy_path,
-                args.task,
-                args.episodes,
-                args.seed,
-                args.dataset_root,
-                args.device,
-                args.episode_length,
-                progress=sys.stderr.isatty(),
+        live = getattr(args, "live_view", None)  # set by the gfvla command (gfvla_cli) from --view
+        if args.view is not None and live is None:
+            raise GfvlaError("--view needs gfvla's viewer: run it as `gfvla sim eval-policy ... --view ...`")
+        try:
+            result = eval_policy(
+                PolicyEvalOptions(
+                    args.policy_path,
+                    args.task,
+                    args.episodes,
+                    args.seed,
+                    args.dataset_root,
+                    args.device,
+                    args.episode_length,
+                    progress=sys.stderr.isatty(),
+                    live_sink=live.sink if live is not None else None,
+                )
             )
-        )
+        except BaseException:
+            if live is not None:
+                live.abort()
+            raise
         print(table(result))
         if args.out is not None:
             write_json(result, args.out)
+        if live is not None:
+            live.close()  # a file is written now; serve keeps serving until Ctrl-C
         return 0
     if args.sim_command == "eval-expert":
         from lerobot_env_gfvla.evaluate import as_json_line, eval_expert

@@ -76,6 +76,9 @@ class GfvlaBlocksEnv(gym.Env):
         self.steps = 0
         self.last_episode: dict | None = None
         self.substep_callback = None  # called after every physics step (recorders hook in here)
+        # Watchers of the episodes (a live view: `live_graph.LiveGraphWatcher`): on_reset(env) after each reset,
+        # on_substep(env) after every physics step, on_step(env, action, info) after every env step.
+        self.watchers: list = []
         self.env_state_objects = (
             tuple(env_state_objects) if env_state_objects else tuple(self.world.block_ids)
         )
@@ -192,6 +195,8 @@ class GfvlaBlocksEnv(gym.Env):
             a: (self.world.target_pose(a).pos.copy(), self.world.target_pose(a).quat.copy()) for a in ARMS
         }
         self.steps = 0
+        for watcher in self.watchers:
+            watcher.on_reset(self)
         return self._obs(), self._info()
 
     def step(self, action):
@@ -212,6 +217,8 @@ class GfvlaBlocksEnv(gym.Env):
                 self.graph_observer.sample(w)
             if self.substep_callback is not None:
                 self.substep_callback()
+            for watcher in self.watchers:
+                watcher.on_substep(self)
             if k % TRACK_EVERY == 0:
                 self.tracker.update()
         self._last_cmd = {arm: (goals[arm][0].copy(), goals[arm][1].copy()) for arm in ARMS}
@@ -220,6 +227,8 @@ class GfvlaBlocksEnv(gym.Env):
         reward = float(np.mean([r.ok for r in res]))
         terminated = bool(self.tracker.success)
         info = self._info()
+        for watcher in self.watchers:
+            watcher.on_step(self, a, info)
         return self._obs(), reward, terminated, False, info
 
     def render(self):

@@ -10,8 +10,10 @@ policy works (ACT, diffusion, gfvla, ...).
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from gfvla_data.errors import GfvlaError
 from lerobot_env_gfvla.evaluate import summarize
@@ -27,6 +29,8 @@ class PolicyEvalOptions:
     device: str = "cpu"
     episode_length: int | None = None
     progress: bool = True
+    # A live view: called with the policy, returns a `live_graph.LiveSink` fed while the episodes run.
+    live_sink: Callable[[Any], Any] | None = None
 
 
 def _check(opts: PolicyEvalOptions) -> None:
@@ -94,6 +98,14 @@ def eval_policy(opts: PolicyEvalOptions) -> dict:
             preprocessor_overrides={"device_processor": {"device": str(policy.config.device)}},
         )
         env_pre, env_post = make_env_pre_post_processors(env_cfg=env_cfg, policy_cfg=policy_cfg)
+        watcher = None
+        if opts.live_sink is not None:
+            from lerobot_env_gfvla.live_graph import LiveGraphWatcher
+
+            watcher = LiveGraphWatcher(
+                opts.live_sink(policy), plan_source=lambda: getattr(policy, "last_generated_plans", None)
+            )
+            vec.envs[0].unwrapped.watchers.append(watcher)
         runs = []
         for i in tqdm(range(opts.episodes), desc=f"policy {opts.task}", disable=not opts.progress):
             with torch.no_grad():
@@ -102,6 +114,8 @@ def eval_policy(opts: PolicyEvalOptions) -> dict:
             # the vector env resets an episode within the step that ends it: the finished one is last_episode
             run = env.episode_summary() if env.steps > 0 else env.last_episode
             runs.append(dict(run, seed=opts.seed + i))
+        if watcher is not None:
+            watcher.finish(vec.envs[0].unwrapped)
         family = vec.envs[0].unwrapped.layout.task.family
         plan_info = getattr(policy, "plan_info", None)  # GF-VLA: generated plans and those that did not parse
     finally:

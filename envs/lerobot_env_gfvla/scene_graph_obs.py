@@ -30,7 +30,7 @@ from gfvla_data.features import compute_features
 from gfvla_data.graphs import build_graphs
 from gfvla_data.interactions import label_interactions
 from gfvla_data.online import OnlineEngine, online_config
-from gfvla_data.scene_graph import encode_graph, make_encoding
+from gfvla_data.scene_graph import SceneGraph, encode_graph, make_encoding
 from gfvla_data.tracks import Entity, make_tracks
 
 SAMPLE_HZ = 30.0
@@ -124,6 +124,15 @@ class SceneGraphObserver:
         self._next_t = 0.0
         self.sample(world)
 
+    @property
+    def samples(self) -> int:
+        """Samples taken since the reset (the reset's own included)."""
+        return self._count
+
+    @property
+    def entities(self) -> tuple[Entity, ...]:
+        return self._entities
+
     def sample(self, world) -> None:
         """Take the poses when the next sample instant has come (call after each physics step)."""
         t = world.time - self._t0
@@ -139,14 +148,18 @@ class SceneGraphObserver:
         self._count += 1
         self._next_t = self._count / self.sample_hz
 
-    def encode(self) -> np.ndarray:
-        """The GraphEncoding vector of the latest sample, decided from the samples up to it."""
+    def latest_graph(self) -> SceneGraph:
+        """The scene graph of the latest sample, decided from the samples up to it (its frame index is the
+        sample's, its timestamp seconds since the reset)."""
         if self._engine is not None:
-            return encode_graph(self._engine.graph(self._latest), self._encoding)
+            return self._engine.graph(self._latest)
         pose = np.stack(self._rows)  # (T, E, 6): the windowed machine reruns over the history
         tracks = make_tracks(self._entities, pose[:, :, :3], self.sample_hz, orientation=pose[:, :, 3:])
         features = compute_features(tracks, self.config)
         labels = label_interactions(features, self.config)
         n = tracks.num_frames
-        graph = build_graphs(_last_frame(tracks, n), _last_frame(labels, n), _last_frame(features, n))[0]
-        return encode_graph(graph, self._encoding)
+        return build_graphs(_last_frame(tracks, n), _last_frame(labels, n), _last_frame(features, n))[0]
+
+    def encode(self) -> np.ndarray:
+        """The GraphEncoding vector of the latest sample, decided from the samples up to it."""
+        return encode_graph(self.latest_graph(), self._encoding)

@@ -9,7 +9,8 @@ world) or raises `SkillFailed` with the reason (the tree's retry / fail logic ap
   env as `gfvla sim eval-policy` builds them (the env follows the policy's training dataset where given), go
   through LeRobot's env and policy processors and `select_action`, and the 14-D action commands both arms: the
   policy is a whole-robot controller, the tree only decides when a node is done. A side ends as soon as its own
-  verify condition holds, and fails when it does not within `node_steps` env steps.
+  verify condition holds, and fails when it does not within `node_steps` env steps. The policy also chooses the
+  arm: a pick that the other gripper makes counts for the node, whose place then waits on that arm.
 
 A third back-end implements the `SkillBackend` protocol.
 """
@@ -161,6 +162,7 @@ class PolicySkills:
         self.info = dict(info or {})
         self._obs: dict | None = None
         self._action: np.ndarray | None = None
+        self.arm_changes = 0  # picks made by the other arm than the tree chose (the policy's choice stands)
 
     def make_env(self, task: str) -> GfvlaBlocksEnv:
         from lerobot_env_gfvla.env import GfvlaBlocksEnv
@@ -182,6 +184,7 @@ class PolicySkills:
 
     def skill(self, ex: Execution, outcome: NodeOutcome, condition: Condition) -> Skill:
         for _ in range(self.node_steps):
+            self._follow_the_policys_arm(ex, outcome)
             if condition()[0]:
                 return
             a = self._act()
@@ -195,8 +198,25 @@ class PolicySkills:
                 f"steps ({self.node_steps * ex.dt:.0f} s): {why}"
             )
 
+    def _follow_the_policys_arm(self, ex: Execution, outcome: NodeOutcome) -> None:
+        """The policy chooses the arm itself (it learned the demonstrations' choice): a pick is done by whichever
+        gripper holds the block, and that block's place by the same arm. Without this, every layout where the
+        tree's arm choice differs from the policy's fails at a pick that the policy has made."""
+        if outcome.node != "PickObjDual":
+            return
+        holder = ex.world.held_by(outcome.object)
+        if holder and holder != outcome.arm:
+            outcome.arm = holder
+            ex.arm_of[outcome.object] = holder
+            self.arm_changes += 1
+
     def describe(self) -> dict:
-        return {"backend": self.name, **self.info, "node_steps": self.node_steps}
+        return {
+            "backend": self.name,
+            **self.info,
+            "node_steps": self.node_steps,
+            "picks_by_the_other_arm": self.arm_changes,
+        }
 
 
 PROCESSOR_FILES = ("policy_preprocessor.json", "policy_postprocessor.json")

@@ -356,6 +356,27 @@ def test_eval_policy_reports_the_papers_metrics(state_dataset, tiny_act, tmp_pat
     assert len(res["runs"][0]["pose_error_6d"]) == 1  # one goal block: its error at the end of the episode
 
 
+@pytest.mark.slow
+def test_eval_policy_live_view_writes_one_recording_per_episode(state_dataset, tiny_act, tmp_path):
+    """`--view FILE.rrd`: the run's episodes watched live, one recording each, the metrics unchanged."""
+    from rerun.experimental import RrdReader
+
+    out = tmp_path / "live.rrd"
+    base = [_exe("gfvla"), "sim", "eval-policy", f"--policy.path={tiny_act}", "--task", TASK]
+    base += ["--episodes", "2", "--dataset-root", str(state_dataset), "--episode-length", "3"]
+    r = _run([*base, "--view", str(out)], cwd=tmp_path)
+    assert "TSR (task success)" in r.stdout and f"live view: {out}" in r.stderr
+    reader = RrdReader(out)
+    assert len(reader.recordings()) == 2
+    paths = {ch.entity_path.lstrip("/") for ch in reader.stream(store=reader.recordings()[1])}
+    assert {"graph", "world/relations", "action/left/x", "episode"} <= paths
+    import subprocess
+
+    bad = subprocess.run([*base, "--view", str(tmp_path / "live.txt")], capture_output=True, text=True)
+    assert bad.returncode == 2 and "live.txt" in bad.stderr and ".rrd" in bad.stderr
+    assert len(bad.stderr.strip().splitlines()) == 1 and not (tmp_path / "live.txt").exists()
+
+
 def test_eval_policy_refuses_a_policy_the_env_cannot_feed(tiny_act, tmp_path):
     from lerobot_env_gfvla.evaluate_policy import PolicyEvalOptions, eval_policy
 

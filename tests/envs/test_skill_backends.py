@@ -35,9 +35,9 @@ class ScriptedReplay(torch.nn.Module):
     """A stand-in policy: `select_action` returns the scripted right-arm pick and place of red_cube, one command per
     call, computed on the env's world (what a perfect learned policy would output)."""
 
-    def __init__(self, env):
+    def __init__(self, env, arm: str = "right"):
         super().__init__()
-        self.env, self.calls = env, 0
+        self.env, self.calls, self.arm = env, 0, arm
 
     def reset(self) -> None:
         from lerobot_env_gfvla.skills import ArmCommands, Goal, pick, place
@@ -47,8 +47,8 @@ class ScriptedReplay(torch.nn.Module):
         goal = Goal(np.array(GOAL[:3]), 0.0)
 
         def both():
-            yield from pick(w, self.cmds, "right", "red_cube", goal, (), self.env.control_dt)
-            yield from place(w, self.cmds, "right", "red_cube", lambda: goal, (), self.env.control_dt)
+            yield from pick(w, self.cmds, self.arm, "red_cube", goal, (), self.env.control_dt)
+            yield from place(w, self.cmds, self.arm, "red_cube", lambda: goal, (), self.env.control_dt)
 
         self.motion = both()
 
@@ -59,13 +59,13 @@ class ScriptedReplay(torch.nn.Module):
         return torch.as_tensor(self.cmds.action())[None]
 
 
-def _replay_skills(node_steps: int = 60):
+def _replay_skills(node_steps: int = 60, arm: str = "right"):
     from lerobot_env_gfvla.env import GfvlaBlocksEnv
     from lerobot_env_gfvla.skill_backends import PolicyDriver, PolicySkills
 
     env = GfvlaBlocksEnv(TASK, obs_type="agent_pos")
     same = lambda x: x  # noqa: E731  (the stand-in needs no normalization)
-    policy = ScriptedReplay(env)
+    policy = ScriptedReplay(env, arm)
     skills = PolicySkills(
         PolicyDriver(policy, same, same, same, same, ""),
         {"obs_type": "agent_pos"},
@@ -89,8 +89,24 @@ def test_a_policy_that_replays_the_scripted_skills_succeeds_through_the_policy_p
         "held by the right gripper" in run.nodes[0]["reason"] and "mm from its goal" in run.nodes[1]["reason"]
     )
     assert run.gsr == 1.0 and run.psr == 1.0
-    assert run.skills == {"backend": "policy", "node_steps": 60}
+    assert run.skills == {"backend": "policy", "node_steps": 60, "picks_by_the_other_arm": 0}
     assert 10 < policy.calls < 120  # the policy drove the nodes, one call per env step while they ran
+
+
+def test_the_policy_chooses_the_arm_and_the_tree_follows_it():
+    """The plan names the right arm; the policy picks with the left: the pick counts, the place waits on the
+    left arm, and the result says how many picks the other arm made."""
+    from lerobot_env_gfvla.execution import ExecutionOptions, execute_plan
+
+    env, policy, skills = _replay_skills(arm="left")
+    try:
+        opts = ExecutionOptions(arm_choice="plan")
+        run = execute_plan(_plan(PICK, PLACE), TASK, SEED, opts, env=env, skills=skills)
+    finally:
+        env.close()
+    assert run.success and [n["arm"] for n in run.nodes] == ["left", "left"], run.nodes
+    assert "held by the left gripper" in run.nodes[0]["reason"]
+    assert run.skills["picks_by_the_other_arm"] == 1
 
 
 def test_a_policy_that_never_reaches_the_condition_fails_at_the_node_budget():
@@ -182,6 +198,7 @@ def test_cli_runs_a_gfvla_checkpoint_and_reports_the_failing_node(checkpoint, tm
         "policy_type": "gfvla",
         "dataset_root": None,
         "node_steps": 3,
+        "picks_by_the_other_arm": 0,
     }
     assert (out["failed"]["node"], out["failed"]["attempts"]) == ("PickObjDual", 2)
     assert out["failed"]["reason"].startswith(

@@ -172,6 +172,7 @@ class PolicySkills:
     def begin(self, env: GfvlaBlocksEnv, obs: dict) -> None:
         self.driver.task_description = env.task_description  # the instruction rollout gives the policy
         self.driver.reset()
+        self.arm_changes = 0  # counted per run
         self.observe(obs)
 
     def observe(self, obs: dict) -> None:

@@ -101,12 +101,13 @@ def test_the_policy_chooses_the_arm_and_the_tree_follows_it():
     env, policy, skills = _replay_skills(arm="left")
     try:
         opts = ExecutionOptions(arm_choice="plan")
-        run = execute_plan(_plan(PICK, PLACE), TASK, SEED, opts, env=env, skills=skills)
+        runs = [execute_plan(_plan(PICK, PLACE), TASK, SEED, opts, env=env, skills=skills) for _ in range(2)]
     finally:
         env.close()
-    assert run.success and [n["arm"] for n in run.nodes] == ["left", "left"], run.nodes
-    assert "held by the left gripper" in run.nodes[0]["reason"]
-    assert run.skills["picks_by_the_other_arm"] == 1
+    for run in runs:  # counted per run
+        assert run.success and [n["arm"] for n in run.nodes] == ["left", "left"], run.nodes
+        assert "held by the left gripper" in run.nodes[0]["reason"]
+        assert run.skills["picks_by_the_other_arm"] == 1
 
 
 def test_a_policy_that_never_reaches_the_condition_fails_at_the_node_budget():

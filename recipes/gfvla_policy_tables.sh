@@ -9,20 +9,33 @@
 # wall time on one core, evaluate on EVAL_EPISODES held-out seeds from 1000, table and picture). Knobs: TASKS
 # ("single_hand_move tower_square letter_L"), TRAIN_MINUTES (17.5 for one block, MULTI_MINUTES = 25 for the others),
 # MULTI_EPISODES (300 tower_square trials, 200 letter_L trials as in docs/policy.md), MULTI_CONTINUE_TIMES ("2 3":
-# each multi-step run resumed to twice, then three times its steps and evaluated again; "" for none), CPU (0).
+# each multi-step run resumed to twice, then three times its steps and evaluated again; "" for none), MULTI_RUNS
+# ("gfvla act_guarded diffusion_guarded": LeRobot's ACT and diffusion on the guarded statistics, same budget, not
+# resumed), MULTI_ABLATIONS ("use_graph use_cot dual_head": the paper's ablations of GF-VLA, each switch set to false
+# in its own run on the same converted data, budget and resumes, into WORKDIR/<task>_no_<switch>; "" for none),
+# CPU (0).
 set -euo pipefail
 WORK=${1:?usage: $0 WORKDIR}
 HERE=$(cd "$(dirname "$0")" && pwd)
 TASKS=${TASKS:-single_hand_move tower_square letter_L}
 mkdir "$WORK"
+SUMMARIES=()
 for T in $TASKS; do
+  SUMMARIES+=("$T")
   if [ "$T" = single_hand_move ]; then
     TASK=$T TRAIN_MINUTES=${TRAIN_MINUTES:-17.5} bash "$HERE/gfvla_single_hand_move.sh" "$WORK/$T"
   else
     default_episodes=300; [ "$T" = letter_L ] && default_episodes=200
-    TASK=$T EPISODES=${MULTI_EPISODES:-$default_episodes} TRAIN_MINUTES=${MULTI_MINUTES:-25} RUNS=gfvla \
-      CONTINUE_TIMES_gfvla=${MULTI_CONTINUE_TIMES-2 3} \
-      GFVLA_FLAGS="--policy.action_frame=object --policy.action_plan=steps ${GFVLA_FLAGS:-}" bash "$HERE/gfvla_single_hand_move.sh" "$WORK/$T"
+    MULTI_FLAGS="--policy.action_frame=object --policy.action_plan=steps ${GFVLA_FLAGS:-}"
+    TASK=$T EPISODES=${MULTI_EPISODES:-$default_episodes} TRAIN_MINUTES=${MULTI_MINUTES:-25} \
+      RUNS=${MULTI_RUNS:-gfvla act_guarded diffusion_guarded} CONTINUE_TIMES_gfvla=${MULTI_CONTINUE_TIMES-2 3} \
+      GFVLA_FLAGS="$MULTI_FLAGS" bash "$HERE/gfvla_single_hand_move.sh" "$WORK/$T"
+    for A in ${MULTI_ABLATIONS-use_graph use_cot dual_head}; do
+      TASK=$T DATASET="$WORK/$T/data" TRAIN_MINUTES=${MULTI_MINUTES:-25} RUNS=gfvla \
+        CONTINUE_TIMES_gfvla=${MULTI_CONTINUE_TIMES-2 3} GFVLA_FLAGS="$MULTI_FLAGS --policy.$A=false" \
+        bash "$HERE/gfvla_single_hand_move.sh" "$WORK/${T}_no_$A"
+      SUMMARIES+=("${T}_no_$A")
+    done
   fi
 done
-for T in $TASKS; do echo "## $T"; cat "$WORK/$T/summary.md"; done | tee "$WORK/tables.md"
+for T in "${SUMMARIES[@]}"; do echo "## $T"; cat "$WORK/$T/summary.md"; done | tee "$WORK/tables.md"

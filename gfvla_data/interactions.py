@@ -28,7 +28,10 @@ Pass-bys and approaches (`config.confirm_eoo_by_release`, offline only, i.e. cen
     becomes T-OO, which segmentation drops as non-essential;
   * conversely, a confirmed placement starts as T-OO (the distance entropy still rises while the block comes into
     range at speed); the T-OO run that leads, without a break, into a confirmed E-OO run of the same pair is the
-    placement's approach and becomes E-OO too.
+    placement's approach and becomes E-OO too;
+  * and its approach begins where the placement's partner came within `oo_distance_m` of the carried block for
+    the last time, even while a block passed on the way was nearer (a crowded row): those frames become E-OO
+    with the partner.
 Causal (online) labelling cannot look ahead and keeps the literal rule.
 """
 
@@ -138,6 +141,7 @@ def label_interactions(features: InfoFeatures, config: EngineConfig) -> FrameLab
     end_docked_at_handover(labels)
     if config.confirm_eoo_by_release and config.window_mode == "centered":
         demote_unconfirmed_eoo(labels)
+        extend_eoo_over_final_approach(labels, d_oo, d_oo_th, features.window // 2)
     if config.eoo_partner_stays and config.window_mode == "centered":
         demote_eoo_with_partner_moved_later(labels)
     return labels
@@ -286,6 +290,28 @@ def demote_unconfirmed_eoo(labels: FrameLabels) -> None:
                 elif prev_end == s and prev_key == k - (E_OO - T_OO) * 65536 * 65536:
                     rel[prev_start:s] = E_OO  # the approach of this placement
             prev_start, prev_end, prev_key = s, e, k
+
+
+def extend_eoo_over_final_approach(labels: FrameLabels, d_oo: np.ndarray, d_oo_th: float, reach: int) -> None:
+    """Offline, in place: a confirmed placement (E-OO of m with b) begins where b came within `d_oo_th` of the
+    carried m for the last time, even when another block was nearer then. The per-frame rule relates m to its
+    nearest neighbour, so in a crowded row the approach was T-OO with a block passed on the way; the frames just
+    before the run, while the same hand holds m and b stays in range, become E-OO with b. Only where that entry
+    lies more than `reach` frames (half a window) before the run: nearer ones are the boundary refinement's,
+    which places them on the instantaneous distance (`boundaries.py`)."""
+    for h in range(len(labels.hands)):
+        rel, obj = labels.oo_relation[:, h], labels.oo_object[:, h]
+        ho_obj = labels.ho_object[:, h]
+        key = np.where(rel == E_OO, ho_obj.astype(np.int64) * 65536 + obj, -1)
+        for s, _, k in runs_of(key):
+            if k < 0:
+                continue
+            m, b = int(ho_obj[s]), int(obj[s])
+            t = s - 1
+            while t >= 0 and ho_obj[t] == m and rel[t] != E_OO and d_oo[t, m, b] <= d_oo_th:
+                t -= 1
+            if s - (t + 1) > reach:
+                rel[t + 1 : s], obj[t + 1 : s] = E_OO, b
 
 
 def demote_eoo_with_partner_moved_later(labels: FrameLabels) -> None:

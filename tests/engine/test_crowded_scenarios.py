@@ -47,16 +47,16 @@ def test_two_hands_crowded_moves_two_blocks_of_one_cluster_at_the_same_time():
 
 
 def test_accuracy_on_the_crowded_scenarios_offline_and_online():
-    """2 mm noise, 1 % dropped frames, 2 seeds: frame-exact GRA offline >= 0.95 where a letter is built block
-    against block and where both hands move at once; the row 6 cm apart >= 0.9 offline (its remaining error:
-    the T-OO neighbour switch of the second placement, decided 10 to 15 frames late). Online (lookahead 0)
-    >= 0.9 on the first two; every plan right."""
+    """2 mm noise, 1 % dropped frames, 2 seeds: frame-exact GRA offline >= 0.95 on all three: the row 6 cm apart
+    (whose second placement's approach is a T-OO with a nearer block passed on the way until the partner's last
+    entry into range, more than half a window before the windows see the E-OO), a letter built block against
+    block, and both hands at once. Online (lookahead 0) >= 0.9 on the last two; every plan right."""
     demos = [
         make_demo(sc, seed=s, noise_m=0.002, drop_rate=0.01) for sc in CROWDED_SCENARIOS for s in range(2)
     ]
     offline, online = score_settings(demos, [("offline", EngineConfig()), ("online", online_config())])
-    for sc in ("letter_tight", "two_hands_crowded"):
+    for sc in CROWDED_SCENARIOS:
         assert offline.per_scenario[sc]["gra_exact"] >= 0.95, (sc, offline.per_scenario[sc])
+    for sc in ("letter_tight", "two_hands_crowded"):
         assert online.per_scenario[sc]["gra_exact"] >= 0.9, (sc, online.per_scenario[sc])
-    assert offline.per_scenario["crowded_row"]["gra_exact"] >= 0.9
     assert offline.mean["plan_right"] == 1.0 and online.mean["plan_right"] == 1.0

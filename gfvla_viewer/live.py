@@ -27,7 +27,7 @@ from gfvla_data.scene_graph import SceneGraph
 from gfvla_viewer.blueprint import scene_views
 from gfvla_viewer.columns import graph_series, world_series
 from gfvla_viewer.log_episode import world_eye
-from gfvla_viewer.output import check_output, merge
+from gfvla_viewer.output import check_output, merge, spawn_viewer
 from gfvla_viewer.shapes import object_look
 
 TARGETS = ("spawn", "serve")  # or a path ending in .rrd
@@ -62,12 +62,7 @@ class LiveRecordings:
     def new(self, recording_id: str, name: str) -> rr.RecordingStream:
         rec = rr.RecordingStream(application_id=self.application_id, recording_id=recording_id)
         if self.target == "spawn":
-            try:
-                rec.spawn()
-            except Exception as exc:  # no viewer binary / no display
-                raise GfvlaError(
-                    f"cannot start the rerun viewer ({exc}); use --view FILE.rrd and open it elsewhere"
-                ) from None
+            spawn_viewer(rec, "--view FILE.rrd")
         elif self.target == "serve":
             if self._url is None:
                 self._url = rec.serve_grpc()

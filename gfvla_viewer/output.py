@@ -60,14 +60,19 @@ def merge(parts: list[Path], out: Path) -> None:
         )
 
 
+def spawn_viewer(rec: rr.RecordingStream, file_option: str = "--save FILE.rrd") -> None:
+    """Stream `rec` into a rerun viewer started on this machine; one line naming `file_option` if none starts."""
+    try:
+        rec.spawn()
+    except Exception as exc:  # no viewer binary / no display
+        raise GfvlaError(
+            f"cannot start the rerun viewer ({exc}); use {file_option} and open it elsewhere"
+        ) from None
+
+
 def spawn(recordings: list[tuple[rr.RecordingStream, LogFn]]) -> None:
     for rec, log in recordings:
-        try:
-            rec.spawn()
-        except Exception as exc:  # no viewer binary / no display
-            raise GfvlaError(
-                f"cannot start the rerun viewer ({exc}); use --save FILE.rrd and open it elsewhere"
-            ) from None
+        spawn_viewer(rec)
         log(rec)
         rec.flush()
 

@@ -8,6 +8,7 @@ archetype for `rr.log` (the benchmark's frame-by-frame baseline logs exactly the
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -190,16 +191,22 @@ def present_objects(ctx: GfContext) -> list[int]:
     return [o for o, n in enumerate(ctx.objects) if n in ctx.present]
 
 
-def entity_colors(ctx: GfContext) -> dict[str, tuple[int, int, int]]:
-    """Every entity's own colour: hands their hue, objects their named colour."""
-    out = {ctx.hands[k]: rgb(hand_color(ctx.hands[k], rank)) for rank, k in enumerate(present_hands(ctx))}
-    out.update(
-        {
-            ctx.objects[o]: object_look(ctx.objects[o], ctx.labels.get(ctx.objects[o], "")).color
-            for o in present_objects(ctx)
-        }
-    )
+def entity_colors_of(
+    hands: Sequence[str], objects: Sequence[str], labels: Mapping[str, str] | None = None
+) -> dict[str, tuple[int, int, int]]:
+    """Every entity's own colour: hands their hue (by rank among `hands`), objects their named colour (or their
+    label's)."""
+    labels = labels or {}
+    out = {h: rgb(hand_color(h, rank)) for rank, h in enumerate(hands)}
+    out.update({o: object_look(o, labels.get(o, "")).color for o in objects})
     return out
+
+
+def entity_colors(ctx: GfContext) -> dict[str, tuple[int, int, int]]:
+    """The colours of an episode's present entities."""
+    return entity_colors_of(
+        [ctx.hands[k] for k in present_hands(ctx)], [ctx.objects[o] for o in present_objects(ctx)], ctx.labels
+    )
 
 
 def info_series(ep: Episode, ctx: GfContext) -> list[Series]:

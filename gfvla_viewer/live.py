@@ -22,13 +22,11 @@ import rerun as rr
 import rerun.blueprint as rrb
 
 from gfvla_data.errors import GfvlaError
-from gfvla_data.palette import hand_color, rgb
 from gfvla_data.scene_graph import SceneGraph
 from gfvla_viewer.blueprint import scene_views
-from gfvla_viewer.columns import graph_series, world_series
+from gfvla_viewer.columns import entity_colors_of, graph_series, world_series
 from gfvla_viewer.log_episode import world_eye
-from gfvla_viewer.output import check_output, merge, spawn_viewer
-from gfvla_viewer.shapes import object_look
+from gfvla_viewer.output import check_output, spawn_viewer, write_parts
 
 TARGETS = ("spawn", "serve")  # or a path ending in .rrd
 ONE_ROW = np.zeros(1, dtype=np.int64)
@@ -36,11 +34,11 @@ ARMS = ("left", "right")  # the 14-D action: left arm first, then right
 ARM_ACTION_NAMES = ("x", "y", "z", "roll", "pitch", "yaw", "gripper")
 
 
-def check_target(target: str, force: bool = False) -> None:
+def check_target(target: str) -> None:
     """One line for a target that is neither `spawn`, `serve` nor a writable new .rrd path."""
     if target in TARGETS:
         return
-    check_output(Path(target), force)
+    check_output(Path(target), force=False)
 
 
 class LiveRecordings:
@@ -81,7 +79,7 @@ class LiveRecordings:
         self._recordings.append(rec)
         return rec
 
-    def close(self, keep_serving: bool = True) -> Path | None:
+    def close(self) -> Path | None:
         """Flush every recording; a file target is written (and returned); `serve` keeps serving until Ctrl-C."""
         for rec in self._recordings:
             rec.flush()
@@ -89,20 +87,13 @@ class LiveRecordings:
             for rec in self._recordings:
                 rec.disconnect()  # closes the file sink: writes the footer
             path = Path(self.target)
-            tmp = path.with_name(f".{path.name}.partial")
             try:
                 if not self._parts:
                     raise GfvlaError(f"{path}: no episode ran, so there is nothing to write")
-                if len(self._parts) == 1:
-                    shutil.move(self._parts[0], tmp)
-                else:
-                    merge(self._parts, tmp)
-                tmp.replace(path)
+                return write_parts(self._parts, path, "write fewer episodes per file (--episodes)")
             finally:
                 shutil.rmtree(self._scratch, ignore_errors=True)
-                tmp.unlink(missing_ok=True)
-            return path
-        if self.target == "serve" and keep_serving and self._url is not None:
+        if self.target == "serve" and self._url is not None:
             print(f"live view: the run has ended; still serving {self._url}; Ctrl-C stops", file=sys.stderr)
             while True:
                 time.sleep(1.0)
@@ -114,13 +105,6 @@ class LiveRecordings:
             rec.disconnect()
         if self._scratch is not None:
             shutil.rmtree(self._scratch, ignore_errors=True)
-
-
-def entity_colors(hands: Sequence[str], objects: Sequence[str]) -> dict[str, tuple[int, int, int]]:
-    """The colours `gfvla view` gives the same entities: hands their hue, blocks their named colour."""
-    out = {h: rgb(hand_color(h, rank)) for rank, h in enumerate(hands)}
-    out.update({o: object_look(o).color for o in objects})
-    return out
 
 
 def live_blueprint(eye: rrb.EyeControls3D | None, following: bool) -> rrb.Blueprint:
@@ -167,7 +151,6 @@ class RerunLiveSink:
         self.recordings = recordings
         self.run_name = run_name
         self.rec: rr.RecordingStream | None = None
-        self.episodes = 0
         self._colors: dict[str, tuple[int, int, int]] = {}
         self._statics_sent = False
         self._header = ""
@@ -177,7 +160,7 @@ class RerunLiveSink:
         self.rec = self.recordings.new(
             f"{self.run_name}_{episode.task}_seed_{episode.seed}".replace(" ", "_"), name
         )
-        self._colors = entity_colors(episode.hands, episode.objects)
+        self._colors = entity_colors_of(episode.hands, episode.objects)
         self._statics_sent = False
         self._header = (
             f"**{episode.task}**, seed {episode.seed}: {episode.instruction}\n\nscene graph: "
@@ -191,7 +174,6 @@ class RerunLiveSink:
                     rr.SeriesLines(names=[f"{arm} {part}"], widths=[1.5]),
                     static=True,
                 )
-        self.episodes += 1
 
     def graph(self, sample: int, t: float, graph: SceneGraph) -> None:
         rec = self.rec

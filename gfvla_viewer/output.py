@@ -31,7 +31,6 @@ def check_output(path: Path, force: bool) -> None:
 def save(recordings: list[tuple[rr.RecordingStream, LogFn]], path: Path) -> Path:
     """Log every recording into `path`: one recording per episode; several are merged into one file (the
     viewer then offers them in its recording selector). Written under a temporary name and renamed at the end."""
-    tmp = path.with_name(f".{path.name}.partial")
     with tempfile.TemporaryDirectory(prefix="gfvla-view-", dir=path.parent) as scratch:
         parts = []
         for i, (rec, log) in enumerate(recordings):
@@ -41,23 +40,33 @@ def save(recordings: list[tuple[rr.RecordingStream, LogFn]], path: Path) -> Path
             rec.flush()
             rec.disconnect()  # closes the file sink: writes the footer
             parts.append(part)
+        return write_parts(parts, path)
+
+
+def write_parts(
+    parts: list[Path], path: Path, hint: str = "view the episodes one at a time with --episode N"
+) -> Path:
+    """One finished .rrd per recording into `path`: one part moved, several merged (`hint`: what to do when the
+    merge fails); under a temporary name, renamed at the end, so `path` is whole or absent."""
+    tmp = path.with_name(f".{path.name}.partial")
+    try:
         if len(parts) == 1:
             shutil.move(parts[0], tmp)
         else:
-            merge(parts, tmp)
-    tmp.replace(path)
+            merge(parts, tmp, hint)
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)
     return path
 
 
-def merge(parts: list[Path], out: Path) -> None:
+def merge(parts: list[Path], out: Path, hint: str) -> None:
     cmd = [sys.executable, "-m", "rerun", "rrd", "merge", *map(str, parts), "-o", str(out)]
     done = subprocess.run(cmd, capture_output=True, text=True)
     if done.returncode != 0:
         out.unlink(missing_ok=True)
         tail = (done.stderr or done.stdout).strip().splitlines()[-1:] or ["?"]
-        raise GfvlaError(
-            f"rerun rrd merge failed ({tail[0]}); view the episodes one at a time with --episode N"
-        )
+        raise GfvlaError(f"rerun rrd merge failed ({tail[0]}); {hint}")
 
 
 def spawn_viewer(rec: rr.RecordingStream, file_option: str = "--save FILE.rrd") -> None:

@@ -66,13 +66,13 @@ class GfvlaBlocksEnvConfig(EnvConfig):
         if self.dataset_root:
             self._follow_dataset(layout)
         elif self.scene_graph:
-            from lerobot_env_gfvla.scene import ARMS
+            from lerobot_env_gfvla.scene_graph_obs import GraphRoster
 
-            ids = [p.block.id for p in layout.placements]
+            roster = GraphRoster.of_grippers_and([p.block.id for p in layout.placements])
             self._scene_graph = {
-                "hands": [f"{a}_gripper" for a in ARMS],
-                "objects": ids,
-                "max_entities": 2 + len(ids),
+                "hands": list(roster.hands),
+                "objects": list(roster.objects),
+                "max_entities": roster.max_entities,
                 "engine": {},
             }
         self.features["agent_pos"] = PolicyFeature(type=FeatureType.STATE, shape=(14,))

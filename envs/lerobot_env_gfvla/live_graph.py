@@ -19,9 +19,7 @@ from typing import Protocol
 import numpy as np
 
 from gfvla_data.config import EngineConfig
-from gfvla_data.online import online_config
 from gfvla_data.scene_graph import SceneGraph
-from lerobot_env_gfvla.scene import ARMS
 from lerobot_env_gfvla.scene_graph_obs import GraphRoster, SceneGraphObserver
 
 POLICY_GRAPH = "the policy's observation.scene_graph (the env's online engine)"
@@ -81,10 +79,9 @@ class LiveGraphWatcher:
         env_observer = env.graph_observer
         self._own = env_observer is None or not env_observer.config.online
         if self._own:
-            hands = tuple(f"{arm}_gripper" for arm in ARMS)
-            objects = tuple(env.world.block_ids)
-            roster = GraphRoster(hands, objects, len(hands) + len(objects))
-            self._observer = SceneGraphObserver(roster, online_config(EngineConfig()), list(objects))
+            blocks = list(env.world.block_ids)
+            # the engine's defaults, which the observer runs online at lookahead 0
+            self._observer = SceneGraphObserver(GraphRoster.of_grippers_and(blocks), EngineConfig(), blocks)
             self._observer.reset(env.world)
         else:
             self._observer = env_observer

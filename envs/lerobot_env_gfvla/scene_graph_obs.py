@@ -20,6 +20,7 @@ sees what it was trained on.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -32,6 +33,7 @@ from gfvla_data.interactions import label_interactions
 from gfvla_data.online import OnlineEngine, online_config
 from gfvla_data.scene_graph import SceneGraph, encode_graph, make_encoding
 from gfvla_data.tracks import Entity, make_tracks
+from lerobot_env_gfvla.scene import ARMS
 
 SAMPLE_HZ = 30.0
 
@@ -51,6 +53,12 @@ class GraphRoster:
     @property
     def size(self) -> int:
         return 8 * self.max_entities + 4 * self.max_entities**2
+
+    @classmethod
+    def of_grippers_and(cls, blocks: Sequence[str]) -> GraphRoster:
+        """The env's two grippers and `blocks`: the roster of a graph that no training dataset fixes."""
+        hands = tuple(f"{arm}_gripper" for arm in ARMS)
+        return cls(hands, tuple(blocks), len(hands) + len(blocks))
 
 
 def hand_arm(name: str) -> str:
@@ -128,10 +136,6 @@ class SceneGraphObserver:
     def samples(self) -> int:
         """Samples taken since the reset (the reset's own included)."""
         return self._count
-
-    @property
-    def entities(self) -> tuple[Entity, ...]:
-        return self._entities
 
     def sample(self, world) -> None:
         """Take the poses when the next sample instant has come (call after each physics step)."""

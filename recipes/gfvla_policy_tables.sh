@@ -19,6 +19,10 @@ WORK=${1:?usage: $0 WORKDIR}
 HERE=$(cd "$(dirname "$0")" && pwd)
 TASKS=${TASKS:-single_hand_move tower_square letter_L}
 mkdir "$WORK"
+multi_step() {  # multi_step OUT: the inner recipe on task $T with the multi-step budget and resumes
+  TASK=$T TRAIN_MINUTES=${MULTI_MINUTES:-25} CONTINUE_TIMES_gfvla=${MULTI_CONTINUE_TIMES-2 3} \
+    bash "$HERE/gfvla_single_hand_move.sh" "$1"
+}
 SUMMARIES=()
 for T in $TASKS; do
   SUMMARIES+=("$T")
@@ -27,13 +31,10 @@ for T in $TASKS; do
   else
     default_episodes=300; [ "$T" = letter_L ] && default_episodes=200
     MULTI_FLAGS="--policy.action_frame=object --policy.action_plan=steps ${GFVLA_FLAGS:-}"
-    TASK=$T EPISODES=${MULTI_EPISODES:-$default_episodes} TRAIN_MINUTES=${MULTI_MINUTES:-25} \
-      RUNS=${MULTI_RUNS:-gfvla act_guarded diffusion_guarded} CONTINUE_TIMES_gfvla=${MULTI_CONTINUE_TIMES-2 3} \
-      GFVLA_FLAGS="$MULTI_FLAGS" bash "$HERE/gfvla_single_hand_move.sh" "$WORK/$T"
+    EPISODES=${MULTI_EPISODES:-$default_episodes} RUNS=${MULTI_RUNS:-gfvla act_guarded diffusion_guarded} \
+      GFVLA_FLAGS="$MULTI_FLAGS" multi_step "$WORK/$T"
     for A in ${MULTI_ABLATIONS-use_graph use_cot dual_head}; do
-      TASK=$T DATASET="$WORK/$T/data" TRAIN_MINUTES=${MULTI_MINUTES:-25} RUNS=gfvla \
-        CONTINUE_TIMES_gfvla=${MULTI_CONTINUE_TIMES-2 3} GFVLA_FLAGS="$MULTI_FLAGS --policy.$A=false" \
-        bash "$HERE/gfvla_single_hand_move.sh" "$WORK/${T}_no_$A"
+      DATASET="$WORK/$T/data" RUNS=gfvla GFVLA_FLAGS="$MULTI_FLAGS --policy.$A=false" multi_step "$WORK/${T}_no_$A"
       SUMMARIES+=("${T}_no_$A")
     done
   fi

@@ -39,6 +39,5 @@ def run_name(policy_path: Path) -> str:
 
 
 def attach(args: argparse.Namespace) -> None:
-    """Give a `gfvla sim` command with `--view` its live view."""
-    if getattr(args, "view", None) is not None:
-        args.live_view = LiveView(args.view, run_name(args.policy_path))
+    """Give a `gfvla sim eval-policy` command with `--view` its live view."""
+    args.live_view = LiveView(args.view, run_name(args.policy_path))

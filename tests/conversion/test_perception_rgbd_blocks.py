@@ -154,6 +154,21 @@ def test_a_block_whose_top_is_hidden_is_placed_from_its_front_face(tmp_path):
     assert np.linalg.norm(det.tracks.position[0, 0] - cube[0]) < 0.008
 
 
+def test_a_turned_block_whose_top_is_hidden_is_placed_from_its_two_side_faces(tmp_path):
+    """Turned 30 degrees under a palm, the cube shows the oblique camera two side faces and no top: an L whose
+    minimum-area rectangle lies across its diagonal (longer than the cube); the rectangle along its sides places
+    it and gives its yaw."""
+    write_objects(tmp_path, [CUBE])
+    yaw = np.radians(30.0)
+    cube = ((0.0, 0.05, 0.1), (0.05,) * 3, yaw, RED)
+    palm = ((0.0, 0.05, 0.14), (0.056, 0.056, 0.03), yaw, SKIN)
+    calib = oblique_camera()
+    det = detect(tmp_path, {"oblique": [render(calib, [cube, palm])]}, {"oblique": calib})
+    assert det.tracks.valid[0, 0]
+    assert np.linalg.norm(det.tracks.position[0, 0] - cube[0]) < 0.008
+    assert abs(fold_yaw(det.tracks.orientation[0, 0, 2] - yaw, 4)) < np.radians(3)
+
+
 def test_no_table_plane_is_one_line(tmp_path):
     write_objects(tmp_path, [CUBE])
     calib = top_camera()

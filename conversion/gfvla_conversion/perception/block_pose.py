@@ -1,7 +1,9 @@
 """One object's pose in the table frame from the 3D points of its visible surface and its known size.
 
-The footprint (the points dropped onto the table plane) gives a minimum-area rectangle; its sides are matched
-to the object's x and y extents (the longer side is x; a prism's square footprint takes x from its ridge, the
+The footprint (the points dropped onto the table plane) gives a minimum-area rectangle; where that does not fit
+the object (longer than it, or no side seen whole) the rectangle whose sides the points lie along is tried: a
+block whose top is hidden (a hand over it) shows only its side faces, an L of two edges, whose minimum-area
+rectangle lies across the L's diagonal. The rectangle's sides are matched to the object's x and y extents (the longer side is x; a prism's square footprint takes x from its ridge, the
 line of its highest points). An extent seen whole (within `tolerance_m`) fixes the centre along that axis. An
 extent seen short is completed from the known size only where the camera cannot see the far part: the missing
 part lies away from the camera (the block's own far side, e.g. only its front face is seen while a hand covers
@@ -50,6 +52,38 @@ def _rect(points2d: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
     return np.array([cx, cy]), np.array([w, h]), float(np.radians(deg))
 
 
+def _edge_rect(points2d: np.ndarray, coarse_deg: float = 2.0, fine_deg: float = 0.1, cap_m: float = 0.01):
+    """The rectangle whose sides the points lie along: over orientations in [0, 90) degrees, the bounding box
+    minimizing the mean distance of the points to its nearest side (each capped at `cap_m`, so points inside a
+    seen face weigh alike at every orientation); a coarse search, then a fine one around its best. Same return
+    as `_rect`."""
+    p = points2d - points2d.mean(axis=0)
+
+    def best(angles: np.ndarray) -> float:
+        c, s = np.cos(angles), np.sin(angles)
+        u = p[:, :1] * c + p[:, 1:] * s  # (N, A)
+        v = -p[:, :1] * s + p[:, 1:] * c
+        du = np.minimum(u - u.min(axis=0), u.max(axis=0) - u)
+        dv = np.minimum(v - v.min(axis=0), v.max(axis=0) - v)
+        score = np.minimum(np.minimum(du, dv), cap_m).mean(axis=0)
+        return float(angles[int(np.argmin(score))])
+
+    a = best(np.radians(np.arange(0.0, 90.0, coarse_deg)))
+    a = best(a + np.radians(np.arange(-coarse_deg, coarse_deg + fine_deg / 2, fine_deg)))
+    axes = np.stack([_axis(a), _axis(a + np.pi / 2)])
+    q = points2d @ axes.T
+    lo, hi = q.min(axis=0), q.max(axis=0)
+    return ((lo + hi) / 2) @ axes, hi - lo, a
+
+
+def _fits(ext: np.ndarray, known: np.ndarray, tolerance_m: float) -> bool:
+    """Some pairing of the rectangle's sides with the object's extents has nothing longer than the object and a
+    side seen whole."""
+    return any(
+        not np.any(e > known + tolerance_m) and np.any(e >= known - tolerance_m) for e in (ext, ext[::-1])
+    )
+
+
 def _axis(angle: float) -> np.ndarray:
     return np.array([np.cos(angle), np.sin(angle)])
 
@@ -64,9 +98,11 @@ def block_pose(
     in the same frame."""
     if len(points) < 8:
         return None
-    centre, ext, angle = _rect(points[:, :2])
     known_x, known_y, height = spec.size_m
     known = np.array([known_x, known_y])
+    centre, ext, angle = _rect(points[:, :2])
+    if not _fits(ext, known, tolerance_m):
+        centre, ext, angle = _edge_rect(points[:, :2])
     if spec.shape == "prism" or abs(known_x - known_y) < tolerance_m:
         # Sides alike: x is the ridge (a prism), else the longer side seen.
         ridge = _ridge_angle(points, height) if spec.shape == "prism" else None

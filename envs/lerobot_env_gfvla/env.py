@@ -75,9 +75,9 @@ class GfvlaBlocksEnv(gym.Env):
         self.tracker: SuccessTracker | None = None
         self.steps = 0
         self.last_episode: dict | None = None
-        self.substep_callback = None  # called after every physics step (recorders hook in here)
-        # Watchers of the episodes (a live view: `live_graph.LiveGraphWatcher`): on_reset(env) after each reset,
-        # on_substep(env) after every physics step, on_step(env, action, info) after every env step.
+        # Watchers of the episodes (a live view: `live_graph.LiveGraphWatcher`; a trial's bag recorder:
+        # `record_trials.PhysicsRecorder`): on_reset(env) after each reset, on_substep(env) after every physics
+        # step, on_step(env, action, info) after every env step.
         self.watchers: list = []
         self.env_state_objects = (
             tuple(env_state_objects) if env_state_objects else tuple(self.world.block_ids)
@@ -215,8 +215,6 @@ class GfvlaBlocksEnv(gym.Env):
             w.step()
             if self.graph_observer is not None:
                 self.graph_observer.sample(w)
-            if self.substep_callback is not None:
-                self.substep_callback()
             for watcher in self.watchers:
                 watcher.on_substep(self)
             if k % TRACK_EVERY == 0:

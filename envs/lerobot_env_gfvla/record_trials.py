@@ -10,6 +10,7 @@ stamp order within its `--stamp-tolerance` (docs/raw_formats.md).
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -49,6 +50,22 @@ class StreamClock:
         s = t + self.offset_s + self.rng.normal(0.0, self.jitter_s)
         stamp = EPOCH_NS + int(round(max(s, 0.0) * 1e9))
         return stamp, stamp + int(round((self.delay_s + abs(self.rng.normal(0, 0.001))) * 1e9))
+
+
+class PhysicsRecorder:
+    """An env watcher (`GfvlaBlocksEnv.watchers`) that records after every physics step."""
+
+    def __init__(self, record: Callable[[], None]):
+        self.record = record
+
+    def on_reset(self, env) -> None:
+        pass
+
+    def on_substep(self, env) -> None:
+        self.record()
+
+    def on_step(self, env, action, info) -> None:
+        pass
 
 
 def record_trial(
@@ -174,7 +191,7 @@ def record_trial(
                 camera_info(tf)
             counters["frame"] += 1
 
-    env.substep_callback = on_physics
+    env.watchers.append(PhysicsRecorder(on_physics))
     success_at = None
     info: dict = {}
     try:

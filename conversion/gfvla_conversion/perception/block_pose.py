@@ -3,8 +3,8 @@
 The footprint (the points dropped onto the table plane) gives a minimum-area rectangle; where that does not fit
 the object (longer than it, or no side seen whole) the rectangle whose sides the points lie along is tried: a
 block whose top is hidden (a hand over it) shows only its side faces, an L of two edges, whose minimum-area
-rectangle lies across the L's diagonal. The rectangle's sides are matched to the object's x and y extents (the longer side is x; a prism's square footprint takes x from its ridge, the
-line of its highest points). An extent seen whole (within `tolerance_m`) fixes the centre along that axis. An
+rectangle lies across the L's diagonal. The rectangle's sides are matched to the object's x and y extents (the
+longer side is x; a prism's square footprint takes x from its ridge, the line of its highest points). An extent seen whole (within `tolerance_m`) fixes the centre along that axis. An
 extent seen short is completed from the known size only where the camera cannot see the far part: the missing
 part lies away from the camera (the block's own far side, e.g. only its front face is seen while a hand covers
 its top); the centre moves by half the missing length away from the camera. Everything else is masked

@@ -1,18 +1,18 @@
 """One object's pose in the table frame from the 3D points of its visible surface and its known size.
 
-The footprint (the points dropped onto the table plane) gives a minimum-area rectangle; where that does not fit
-the object (longer than it, or no side seen whole) the rectangle whose sides the points lie along is tried: a
-block whose top is hidden (a hand over it) shows only its side faces, an L of two edges, whose minimum-area
-rectangle lies across the L's diagonal. The rectangle's sides are matched to the object's x and y extents (the
-longer side is x; a prism's square footprint takes x from its ridge, the line of its highest points). An extent seen whole (within `tolerance_m`) fixes the centre along that axis. An
-extent seen short is completed from the known size only where the camera cannot see the far part: the missing
-part lies away from the camera (the block's own far side, e.g. only its front face is seen while a hand covers
-its top); the centre moves by half the missing length away from the camera. Everything else is masked
-(`None`): no extent seen whole, an extent longer than the object (two things merged), a shortfall along an axis
-the camera looks across (an occluder, not the object's own far side). The centre's height is the top of the
-visible surface less half the object's height, so a block held in the air is placed where it is. Roll and pitch
-are not observed: the object is taken to stand upright on the table or in the hand. The yaw is folded by the
-object's symmetry onto [-pi/n, pi/n).
+The footprint (the points dropped onto the table plane) gives a minimum-area rectangle; where that does not fit the
+object (longer than it, or no side seen whole) the rectangle whose sides the points lie along is tried: a block
+whose top is hidden (a hand over it) shows only its side faces, an L of two edges, whose minimum-area rectangle lies
+across the L's diagonal. The rectangle's sides are matched to the object's x and y extents (the longer side is x; a
+prism's square footprint takes x from its ridge, the line of its highest points). An extent seen whole (within
+`tolerance_m`) fixes the centre along that axis. An extent seen short is completed from the known size only where
+the camera cannot see the far part: the missing part lies away from the camera (the block's own far side, e.g. only
+its front face is seen while a hand covers its top); the centre moves by half the missing length away from the
+camera. Everything else is masked (`None`): no extent seen whole, an extent longer than the object (two things
+merged), a shortfall along an axis the camera looks across (an occluder, not the object's own far side). The
+centre's height is the top of the visible surface less half the object's height, so a block held in the air is
+placed where it is. Roll and pitch are not observed: the object is taken to stand upright on the table or in the
+hand. The yaw is folded by the object's symmetry onto [-pi/n, pi/n).
 """
 
 from __future__ import annotations

@@ -28,7 +28,10 @@ _register_gym()
 # LeRobot's import costs seconds: pull the EnvConfig in only when LeRobot itself is loading us (or is loaded),
 # so `gfvla sim ...` stays fast.
 if "lerobot" in sys.modules:
+    from gfvla_data.errors import print_uncaught_user_errors_in_one_line  # noqa: E402
     from lerobot_env_gfvla import configuration  # noqa: F401,E402
+
+    print_uncaught_user_errors_in_one_line()  # an env error ending lerobot-eval: its one line, no traceback
 
 
 def require_mujoco():

@@ -40,7 +40,13 @@ from lerobot_policy_gfvla.errors import GfvlaPolicyError
 from lerobot_policy_gfvla.graph_tokens import SCENE_GRAPH_KEY, GraphTokenizer
 from lerobot_policy_gfvla.image_stem import ImageStem
 from lerobot_policy_gfvla.plan_steps import PlanStepFeatures, PlanStepTokens, pad_rows, plan_object_names
-from lerobot_policy_gfvla.plan_targets import PLAN_COLUMN, PlanParseStats, parse_plan, read_episode_plans
+from lerobot_policy_gfvla.plan_targets import (
+    PLAN_COLUMN,
+    PlanParseStats,
+    check_plan_lengths,
+    parse_plan,
+    read_episode_plans,
+)
 
 log = logging.getLogger(__name__)
 
@@ -95,6 +101,7 @@ class GfvlaPolicy(PreTrainedPolicy):
         texts = {}
         if config.use_cot and dataset_meta is not None:
             texts = read_episode_plans(dataset_meta.root, config.plan_fields)
+            check_plan_lengths(texts, config.max_plan_len)
             self.plans = self._plan_ids(texts)
         self.plan_steps = config.use_cot and config.action_plan == "steps"
         if self.plan_steps:
@@ -376,7 +383,7 @@ class GfvlaPolicy(PreTrainedPolicy):
                 "reconvert them with gfvla, or pass --policy.use_cot=false"
             )
         longest = max(len(self.plans[int(e)]) for e in episodes) - 2
-        if longest > self.config.max_plan_len:
+        if longest > self.config.max_plan_len:  # plans set after construction (tests, callers of _plan_ids)
             raise GfvlaPolicyError(
                 f"a plan in the dataset is {longest} bytes, over --policy.max_plan_len="
                 f"{self.config.max_plan_len}; raise it, or use --policy.plan_fields=compact"

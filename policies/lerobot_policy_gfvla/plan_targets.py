@@ -69,6 +69,20 @@ def read_episode_plans(root: Path, fields: str) -> dict[int, str]:
     return plans
 
 
+def check_plan_lengths(plans: dict[int, str], max_plan_len: int) -> None:
+    """Refuse, before any training step, a dataset whose plan targets do not fit the plan head's `max_plan_len`
+    bytes: the head could neither learn nor write their ends."""
+    sizes = {ep: len(text.encode("utf-8")) for ep, text in plans.items()}
+    over = sorted(ep for ep, n in sizes.items() if n > max_plan_len)
+    if over:
+        worst = max(over, key=sizes.__getitem__)
+        raise GfvlaPolicyError(
+            f"{len(over)} of the dataset's {len(plans)} plans are over --policy.max_plan_len={max_plan_len} bytes "
+            f"(episodes {over[:5]}; the longest, episode {worst}, is {sizes[worst]}); pass "
+            f"--policy.max_plan_len={sizes[worst]} or more, or drop those episodes with --dataset.episodes"
+        )
+
+
 def parse_plan(text: str) -> tuple[Plan | None, str | None]:
     """(plan, None) when `text` is a gfvla.plan/1 plan, as JSON or in the compact form (which never starts with
     `{`), else (None, why)."""

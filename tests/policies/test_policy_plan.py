@@ -11,7 +11,7 @@ import pyarrow.parquet as pq
 import pytest
 import torch
 from conftest import one_line_error
-from policy_helpers import ONE_STEP_PLAN, batch, tiny_policy
+from policy_helpers import ONE_STEP_PLAN, batch, tiny_config, tiny_policy
 
 from lerobot_policy_gfvla.errors import GfvlaPolicyError
 from lerobot_policy_gfvla.plan_targets import PlanParseStats, parse_plan, plan_target_text, read_episode_plans
@@ -68,6 +68,29 @@ def test_parse_failures_are_counted_and_logged(caplog):
     assert stats.to_dict()["parse_failure_rate"] == pytest.approx(2 / 3)
     assert "not JSON" in stats.last_error
     assert sum("does not parse" in r.message for r in caplog.records) == 2
+
+
+def test_a_dataset_plan_over_max_plan_len_is_refused_when_the_policy_is_built(tmp_path):
+    """Before the first training step, naming the episode and the length that would fit."""
+    from types import SimpleNamespace
+
+    from lerobot_policy_gfvla.modeling_gfvla import GfvlaPolicy
+
+    short = json.dumps(ONE_STEP_PLAN)
+    long = json.dumps({**ONE_STEP_PLAN, "steps": ONE_STEP_PLAN["steps"] * 8})
+    write_data(tmp_path, {"episode_index": [0, 1, 2], "gf.plan": [short, long, short]})
+    longest = len(read_episode_plans(tmp_path, "compact")[1])
+    assert longest > len(read_episode_plans(tmp_path, "compact")[0])
+    meta = SimpleNamespace(fps=5, root=tmp_path)
+    cap = longest - 1
+    one_line_error(
+        GfvlaPolicyError,
+        lambda: GfvlaPolicy(tiny_config(max_plan_len=cap), dataset_meta=meta),
+        "1 of the dataset's 3 plans",
+        "episode 1",
+        f"--policy.max_plan_len={longest} or more",
+    )
+    assert sorted(GfvlaPolicy(tiny_config(max_plan_len=longest), dataset_meta=meta).plans) == [0, 1, 2]
 
 
 def test_a_plan_longer_than_max_plan_len_is_one_line():

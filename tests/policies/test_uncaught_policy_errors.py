@@ -23,7 +23,10 @@ def test_a_plugin_error_reaching_the_top_is_one_line_and_exit_1():
     ours = run("ours")
     assert ours.returncode == 1
     last = ours.stderr.strip().splitlines()
-    assert last[-1] == "-c: error: a plan is 403 bytes, over --policy.max_plan_len=384; pass --policy.max_plan_len=403"
+    assert (
+        last[-1]
+        == "-c: error: a plan is 403 bytes, over --policy.max_plan_len=384; pass --policy.max_plan_len=403"
+    )
     assert "Traceback" not in ours.stderr
     other = run("other")
     assert other.returncode == 1 and "Traceback" in other.stderr and "KeyError: 'not ours'" in other.stderr

@@ -186,9 +186,12 @@ def _v3(b, lay, k):
 
 # The order of the arrays in the two buffers (`OnlineEngine.__init__` packs them; `_push` unpacks them).
 FLOATS = (
-    "clnc sm_ring sm_state sm sym snapped acc mi_axes mi last_raw ring anchor_sum noise oo_ref fp rows raw sf"
+    "clnc sm_ring sm_state sm sym snapped acc mi_axes mi last_raw ring anchor_sum noise oo_ref fp rows raw sf "
+    "hand_sum"
 ).split()
-INTS = "xi yi have mi_ring tables counts size anchor_n moving changed_at prev released hands objs ip out si".split()
+INTS = (
+    "xi yi have mi_ring tables counts size anchor_n moving changed_at prev released hands objs ip out si hand_n"
+).split()
 
 
 @njit(cache=True)
@@ -211,6 +214,7 @@ def _push(t, pos, rot, valid, fb, fl, ib, il):  # pragma: no cover - compiled
         _v1(fb, fl, 16),
         _v1(fb, fl, 17),
     )
+    hand_sum, hand_n = _v2(fb, fl, 18), _v1(ib, il, 17)
     xi, yi, have, mi_ring, tables = (
         _v1(ib, il, 0),
         _v1(ib, il, 1),
@@ -242,7 +246,7 @@ def _push(t, pos, rot, valid, fb, fl, ib, il):  # pragma: no cover - compiled
     )  # fmt: skip
     online_step(
         t, raw.reshape(e_count, a_count), sm.reshape(e_count, a_count), hands, objs, fp, ip, last_raw, ring,
-        anchor_sum, anchor_n, noise, moving, changed_at, prev, released, oo_ref, out,
+        anchor_sum, anchor_n, noise, moving, changed_at, prev, released, oo_ref, hand_sum, hand_n, out,
     )  # fmt: skip
     ho_rel = rows[:, labels : labels + h_count]
     ho_obj = rows[:, labels + h_count : labels + 2 * h_count]

@@ -7,17 +7,21 @@ constant amount of state per entity (`OnlineState`); the same step runs in the b
 
 Per object (smoothed positions, the trailing average of `smoothing_samples`):
   * **onset**: an object at rest starts moving when it is more than `ONSET_QUANTA` quanta from its rest
-    position (the mean of its samples since it stopped); a smooth start from rest grows as (t - t0)^3, so the
-    onset is dated `CUBIC_BACK` times the frames since it passed a third of that before, plus the smoothing's
-    lag;
+    position (the mean of its samples since it stopped), or when the mean of its displacement and that of a
+    settled hand within reach (from the hand's own rest position) is more than `JOINT_SCALE` times that and
+    the two displacements agree: a carry starts both together, and the mean of two has 1/sqrt(2) of the noise;
+    a smooth start from rest grows as (t - t0)^3, so the onset is dated `CUBIC_BACK` times the frames since the
+    statistic passed a third of its threshold before, plus the smoothing's lag;
   * **stop**: a moving object stops when its last `STOP_SAMPLES` positions all lie within `STOP_QUANTA` quanta
-    of their mean; the stop is dated at the middle one.
+    of their mean (with the hand carrying it, the mean of the two positions: less noise, the same threshold);
+    the stop is dated at the middle one.
 Per hand (instantaneous, unsmoothed distances: a hand leaving crosses `ho_distance_m` in one or two frames):
   * **Coupled-Motion** with a moving object within `ho_distance_m` whose displacement over the last
     `RIGID_SAMPLES` frames the hand shares (the paper's X = R Y + T: the hand-object offset changes by at most
     `RIGID_QUANTA` quanta plus half the object's displacement); of two hands, the one that shares it best;
   * **Docked** after Coupled-Motion with the object once it stops, while the hand stays within reach; a hand's
-    HO relation ends when it leaves reach, or when another hand moves the block (a handover);
+    HO relation ends when it leaves reach, or when another hand moves the block (a handover: dated where the
+    other hand's carry is);
   * OO only with an HO relation, between the manipulated object and the others within `oo_distance_m`: the
     E-OO partner is the block a hand let go of most recently in range, else the nearest; **E-OO** with it when
     the hand is Docked or while the blocks approach (the distance fell by `APPROACH_QUANTA` quanta over the last
@@ -47,6 +51,7 @@ RECEDE_QUANTA = 0.5
 NOISE_SAMPLES = 15  # rest samples before an object's noise level replaces the default thresholds
 ONSET_SIGMAS, ONSET_MIN = 3.0, 0.0005
 STOP_SIGMAS, STOP_MIN = 1.0, 0.0003
+JOINT_SCALE = 1.0 / np.sqrt(2.0)  # the mean of two independent displacements: 1/sqrt(2) of the noise
 CUBIC_BACK = 1.0 / (1.0 - 3.0 ** (-1.0 / 3.0))  # 3.26
 RING = 16  # smoothed positions kept per entity: the longest look back of any rule above
 
@@ -70,6 +75,8 @@ class OnlineState:
     prev: np.ndarray  # (H, 4) int64 previous frame's ho_rel, ho_obj, oo_rel, oo_obj
     released: np.ndarray  # (O,) int64 the frame a hand last let go of each object (-1: never)
     oo_ref: np.ndarray  # (H,) smallest distance to the E-OO partner during the current E-OO run
+    hand_sum: np.ndarray  # (H, A) sum of each hand's smoothed samples since it last settled
+    hand_n: np.ndarray  # (H,) int64 their count (0 while the hand moves)
 
     @classmethod
     def new(cls, e_count: int, a_count: int, h_count: int, o_count: int) -> OnlineState:
@@ -86,6 +93,8 @@ class OnlineState:
             prev=prev,
             released=np.full(o_count, -1, dtype=np.int64),
             oo_ref=np.full(h_count, np.inf),
+            hand_sum=np.zeros((h_count, a_count)),
+            hand_n=np.zeros(h_count, dtype=np.int64),
         )
 
     def arrays(self) -> tuple:
@@ -100,6 +109,8 @@ class OnlineState:
             self.prev,
             self.released,
             self.oo_ref,
+            self.hand_sum,
+            self.hand_n,
         )
 
 
@@ -132,6 +143,42 @@ def _dist(a, b):
 
 
 @njit(cache=True, inline="always")
+def _rest_dev(p, p_sum, p_n, q, q_sum, q_n):
+    """Length of the mean of p's and q's displacements from their rest positions (sum / count); p = q: p's."""
+    s = 0.0
+    for x in range(p.shape[0]):
+        d = 0.5 * ((p[x] - p_sum[x] / p_n) + (q[x] - q_sum[x] / q_n))
+        s += d * d
+    return np.sqrt(s)
+
+
+@njit(cache=True, inline="always")
+def _ring_mean(ring, s, e, mean):
+    """mean = entity e's last STOP_SAMPLES smoothed positions averaged; False if one of them is masked."""
+    for k in range(STOP_SAMPLES):
+        q = ring[(s - k) % RING, e]
+        if not np.isfinite(q[0]):
+            return False
+        for x in range(mean.shape[0]):
+            mean[x] += q[x] / STOP_SAMPLES
+    return True
+
+
+@njit(cache=True, inline="always")
+def _spread(ring, s, e, e_mean, f, f_mean):
+    """Of the mean of e's and f's last STOP_SAMPLES deviations from their means (e = f: e's own): the largest
+    length and the sum of squared lengths."""
+    spread, m2 = 0.0, 0.0
+    for k in range(STOP_SAMPLES):
+        d2 = 0.0
+        for x in range(e_mean.shape[0]):
+            d = 0.5 * ((ring[(s - k) % RING, e, x] - e_mean[x]) + (ring[(s - k) % RING, f, x] - f_mean[x]))
+            d2 += d * d
+        spread, m2 = max(spread, np.sqrt(d2)), m2 + d2
+    return spread, m2
+
+
+@njit(cache=True, inline="always")
 def _thresholds(noise, o, fp):
     """Onset and stop thresholds of object o: from its measured noise level, the defaults before it is known."""
     if noise[o, 1] >= 0.0:
@@ -159,6 +206,8 @@ def online_step(
     prev,
     released,
     oo_ref,
+    hand_sum,
+    hand_n,
     out,
 ):  # pragma: no cover - compiled
     """Decide frame s from raw (E, A) and smoothed (E, A) positions (NaN = masked). Writes out[h] = (ho_rel,
@@ -195,23 +244,42 @@ def online_step(
                 anchor_n[o] = 1
                 noise[o, 0] = 0.0
                 continue
-            dev = 0.0
-            for x in range(a_count):
-                d = p[x] - anchor_sum[o, x] / anchor_n[o]
-                dev += d * d
-            if np.sqrt(dev) > onset:
+            dev = _rest_dev(p, anchor_sum[o], anchor_n[o], p, anchor_sum[o], anchor_n[o])
+            # A carry starts the block and the hand holding it together: the mean of their two displacements
+            # from rest has half the noise variance, so a hand at rest beside the block that starts with it
+            # tells the onset at 1/sqrt(2) of the threshold (their displacements must agree: a hand leaving a
+            # block at rest, or a block's track jumping under a resting hand, is not one).
+            with_hand = -1
+            if not dev > onset:
+                for h in range(h_count):
+                    he = hands[h]
+                    if hand_n[h] < STOP_SAMPLES or not _dist(last_raw[he], last_raw[objs[o]]) <= d_ho:
+                        continue
+                    q = sm[he]
+                    if not np.isfinite(q[0]):
+                        continue
+                    joint = _rest_dev(p, anchor_sum[o], anchor_n[o], q, hand_sum[h], hand_n[h])
+                    apart = 0.0
+                    for x in range(a_count):
+                        d = (p[x] - anchor_sum[o, x] / anchor_n[o]) - (q[x] - hand_sum[h, x] / hand_n[h])
+                        apart += d * d
+                    if joint > onset * JOINT_SCALE and np.sqrt(apart) <= joint:
+                        with_hand = h
+                        break
+            if dev > onset or with_hand >= 0:
                 moving[o] = 1
                 # A smooth start from rest grows as (t - t0)^3: from the frames since it passed a third of the
                 # threshold, t0 lies CUBIC_BACK times as many frames back; less the smoothing's lag.
+                he = objs[o] if with_hand < 0 else hands[with_hand]
+                a_sum = anchor_sum[o] if with_hand < 0 else hand_sum[with_hand]
+                a_n = anchor_n[o] if with_hand < 0 else hand_n[with_hand]
+                third = (onset if with_hand < 0 else onset * JOINT_SCALE) / 3.0
                 k = 1
                 while k < filled:
                     q = ring[(s - k) % RING, objs[o]]
-                    if np.isfinite(q[0]):
-                        dev = 0.0
-                        for x in range(a_count):
-                            d = q[x] - anchor_sum[o, x] / anchor_n[o]
-                            dev += d * d
-                        if np.sqrt(dev) <= onset / 3.0:
+                    r = ring[(s - k) % RING, he]
+                    if np.isfinite(q[0]) and np.isfinite(r[0]):
+                        if _rest_dev(q, anchor_sum[o], anchor_n[o], r, a_sum, a_n) <= third:
                             break
                     k += 1
                 changed_at[o] = s - int(round(CUBIC_BACK * (k - 0.5))) - lag
@@ -226,21 +294,19 @@ def online_step(
                     noise[o, 1] = np.sqrt(noise[o, 0] / n)
         elif filled >= STOP_SAMPLES:
             mean = np.zeros(a_count)
-            ok = True
-            for k in range(STOP_SAMPLES):
-                q = ring[(s - k) % RING, objs[o]]
-                if not np.isfinite(q[0]):
-                    ok = False
-                    break
-                for x in range(a_count):
-                    mean[x] += q[x] / STOP_SAMPLES
-            if ok:
-                spread = 0.0
-                m2 = 0.0
-                for k in range(STOP_SAMPLES):
-                    d = _dist(ring[(s - k) % RING, objs[o]], mean)
-                    spread = max(spread, d)
-                    m2 += d * d
+            if _ring_mean(ring, s, objs[o], mean):
+                spread, m2 = _spread(ring, s, objs[o], mean, objs[o], mean)
+                # The hand carrying it stops with it: the mean of the two has half the noise variance, so noise
+                # breaks a settled run of samples less often (the same threshold: a creeping carry moves both).
+                hand_mean = np.zeros(a_count)
+                for h in range(h_count):
+                    hand_mean[:] = 0.0
+                    if (
+                        prev[h, 0] == COUPLED_MOTION
+                        and prev[h, 1] == o
+                        and _ring_mean(ring, s, hands[h], hand_mean)
+                    ):
+                        spread = _spread(ring, s, objs[o], mean, hands[h], hand_mean)[0]
                 if spread <= stop:
                     moving[o] = 0
                     for x in range(a_count):
@@ -248,6 +314,28 @@ def online_step(
                     anchor_n[o] = STOP_SAMPLES
                     noise[o, 0] = m2
                     changed_at[o] = s - (STOP_SAMPLES - 1) // 2  # the settled samples straddle the stop
+
+    # Hands at rest: the mean of their smoothed samples since they settled (the joint onset above); a hand
+    # settles as an object stops, and moves again once it is the default onset threshold from that mean.
+    for h in range(h_count):
+        p = sm[hands[h]]
+        if not np.isfinite(p[0]):
+            continue
+        if hand_n[h] > 0 and _rest_dev(p, hand_sum[h], hand_n[h], p, hand_sum[h], hand_n[h]) > fp[FP_ONSET]:
+            hand_n[h] = 0
+        if hand_n[h] > 0:
+            for x in range(a_count):
+                hand_sum[h, x] += p[x]
+            hand_n[h] += 1
+        elif filled >= STOP_SAMPLES:
+            mean = np.zeros(a_count)
+            if (
+                _ring_mean(ring, s, hands[h], mean)
+                and _spread(ring, s, hands[h], mean, hands[h], mean)[0] <= fp[FP_STOP]
+            ):
+                for x in range(a_count):
+                    hand_sum[h, x] = mean[x] * STOP_SAMPLES
+                hand_n[h] = STOP_SAMPLES
 
     # Hands: which moving object in reach does each one move rigidly (the smallest mismatch wins).
     best = np.full(h_count, -1, dtype=np.int64)
@@ -294,6 +382,9 @@ def online_step(
             for g in range(h_count):
                 if g != h and best[g] == p_obj:
                     taken = True
+                    if p_rel == DOCKED and moving[p_obj] == 1:
+                        # The other hand's carry is dated from the block's onset: this hand's hold ends there.
+                        back = s - changed_at[p_obj]
             if not taken:
                 if moving[p_obj] == 0:
                     rel, obj = DOCKED, p_obj
@@ -362,6 +453,8 @@ def label_frames(
     prev,
     released,
     oo_ref,
+    hand_sum,
+    hand_n,
     ho_rel,
     ho_obj,
     oo_rel,
@@ -391,6 +484,8 @@ def label_frames(
             prev,
             released,
             oo_ref,
+            hand_sum,
+            hand_n,
             out,
         )
         write_frame(s, out, ho_rel, ho_obj, oo_rel, oo_obj)

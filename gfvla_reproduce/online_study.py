@@ -2,8 +2,9 @@
 TSA, whether the plan is right, and per-transition latency (`gfvla example` prints it; docs/engine.md, "Online").
 
 Settings: the offline engine (centred windows, boundary refinement), the online engine at lookahead 0 (what
-the env shows a policy: `recipes/engine_online.yaml`) and at a lookahead of 0.2 s, and the paper's state
-machine on trailing windows (`recipes/engine_causal_window.yaml`), the windowed baseline.
+the env shows a policy: `recipes/engine_online.yaml`), at 0.1 s (the latency the online goal allows) and at
+0.2 s, and the paper's state machine on trailing windows (`recipes/engine_causal_window.yaml`), the windowed
+baseline.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from gfvla_data.pipeline import analyze
 from gfvla_data.text_table import Column, render_table
 from gfvla_reproduce.synthetic import SyntheticDemo
 
+GOAL_LOOKAHEAD_S = 0.1  # the online goal: frame-exact GRA >= 0.93 with a median latency of at most 0.1 s
 LOOKAHEAD_S = 0.2
 
 
@@ -29,10 +31,11 @@ def settings(fps: float = 30.0) -> list[tuple[str, EngineConfig]]:
     causal = dataclasses.replace(
         EngineConfig(), window_mode="causal", confirm_eoo_by_release=False, refine_boundaries=False
     )
-    ahead = int(round(LOOKAHEAD_S * fps))
+    goal, ahead = int(round(GOAL_LOOKAHEAD_S * fps)), int(round(LOOKAHEAD_S * fps))
     return [
         ("offline", EngineConfig()),
         ("online", online_config()),
+        (f"online +{goal}", online_config(lookahead_frames=goal)),
         (f"online +{ahead}", online_config(lookahead_frames=ahead)),
         ("causal windows", causal),
     ]

@@ -8,10 +8,11 @@ constant amount of state per entity (`OnlineState`); the same step runs in the b
 Per object (smoothed positions, the trailing average of `smoothing_samples`):
   * **onset**: an object at rest starts moving when it is more than `ONSET_QUANTA` quanta from its rest
     position (the mean of its samples since it stopped), or when the mean of its displacement and that of a
-    settled hand within reach (from the hand's own rest position) is more than `JOINT_SCALE` times that and
-    the two displacements agree: a carry starts both together, and the mean of two has 1/sqrt(2) of the noise;
-    a smooth start from rest grows as (t - t0)^3, so the onset is dated `CUBIC_BACK` times the frames since the
-    statistic passed a third of its threshold before, plus the smoothing's lag;
+    settled hand within reach (from the hand's own rest position) is more than `JOINT_SCALE` times that, its
+    own displacement along the hand's more than `ALONG_SCALE` times that and half the hand's (of several such
+    blocks, the one that follows the hand furthest): a carry starts both together, and the mean of two has
+    1/sqrt(2) of the noise; a smooth start from rest grows as (t - t0)^3, so the onset is dated `CUBIC_BACK`
+    times the frames since the statistic passed a third of its threshold before, plus the smoothing's lag;
   * **stop**: a moving object stops when its last `STOP_SAMPLES` positions all lie within `STOP_QUANTA` quanta
     of their mean (with the hand carrying it, the mean of the two positions: less noise, the same threshold);
     the stop is dated at the middle one.
@@ -52,6 +53,7 @@ NOISE_SAMPLES = 15  # rest samples before an object's noise level replaces the d
 ONSET_SIGMAS, ONSET_MIN = 3.0, 0.0005
 STOP_SIGMAS, STOP_MIN = 1.0, 0.0003
 JOINT_SCALE = 1.0 / np.sqrt(2.0)  # the mean of two independent displacements: 1/sqrt(2) of the noise
+ALONG_SCALE = 1.0 / np.sqrt(3.0)  # of the (3D) onset threshold: ONSET_SIGMAS times the noise on one axis
 CUBIC_BACK = 1.0 / (1.0 - 3.0 ** (-1.0 / 3.0))  # 3.26
 RING = 16  # smoothed positions kept per entity: the longest look back of any rule above
 
@@ -230,6 +232,40 @@ def online_step(
             ring[slot, e, x] = sm[e, x]
     filled = min(s + 1, RING)
 
+    # A carry starts the block and the hand holding it together, and the mean of their two displacements from rest
+    # has 1/sqrt(2) of the noise: a hand at rest beside a resting block that starts with it tells the onset at
+    # JOINT_SCALE of the threshold. The block must follow the hand on its own: its displacement along the hand's
+    # more than ONSET_SIGMAS times its noise on one axis, and more than half the hand's (nearer moving with the
+    # hand than staying: a hand leaving a block, or starting another beside it, is not a carry of this one); a
+    # hand starts one block, the one that follows it furthest.
+    pick = np.full(h_count, -1, dtype=np.int64)
+    for h in range(h_count):
+        q = sm[hands[h]]
+        if hand_n[h] < STOP_SAMPLES or not np.isfinite(q[0]):
+            continue
+        furthest = 0.0
+        for o in range(o_count):
+            p = sm[objs[o]]
+            if moving[o] == 1 or anchor_n[o] == 0 or not np.isfinite(p[0]):
+                continue
+            if not _dist(last_raw[hands[h]], last_raw[objs[o]]) <= d_ho:
+                continue
+            onset = _thresholds(noise, o, fp)[0]
+            joint = _rest_dev(p, anchor_sum[o], anchor_n[o], q, hand_sum[h], hand_n[h])
+            along, mine = 0.0, 0.0
+            for x in range(a_count):
+                dh = q[x] - hand_sum[h, x] / hand_n[h]
+                along += (p[x] - anchor_sum[o, x] / anchor_n[o]) * dh
+                mine += dh * dh
+            mine = np.sqrt(mine)
+            along /= max(mine, 1e-12)
+            if (
+                joint > onset * JOINT_SCALE
+                and along > max(onset * ALONG_SCALE, 0.5 * mine)
+                and along > furthest
+            ):
+                pick[h], furthest = o, along
+
     # Objects: onset and stop.
     for o in range(o_count):
         p = sm[objs[o]]
@@ -245,27 +281,11 @@ def online_step(
                 noise[o, 0] = 0.0
                 continue
             dev = _rest_dev(p, anchor_sum[o], anchor_n[o], p, anchor_sum[o], anchor_n[o])
-            # A carry starts the block and the hand holding it together: the mean of their two displacements
-            # from rest has half the noise variance, so a hand at rest beside the block that starts with it
-            # tells the onset at 1/sqrt(2) of the threshold (their displacements must agree: a hand leaving a
-            # block at rest, or a block's track jumping under a resting hand, is not one).
             with_hand = -1
             if not dev > onset:
                 for h in range(h_count):
-                    he = hands[h]
-                    if hand_n[h] < STOP_SAMPLES or not _dist(last_raw[he], last_raw[objs[o]]) <= d_ho:
-                        continue
-                    q = sm[he]
-                    if not np.isfinite(q[0]):
-                        continue
-                    joint = _rest_dev(p, anchor_sum[o], anchor_n[o], q, hand_sum[h], hand_n[h])
-                    apart = 0.0
-                    for x in range(a_count):
-                        d = (p[x] - anchor_sum[o, x] / anchor_n[o]) - (q[x] - hand_sum[h, x] / hand_n[h])
-                        apart += d * d
-                    if joint > onset * JOINT_SCALE and np.sqrt(apart) <= joint:
+                    if pick[h] == o:
                         with_hand = h
-                        break
             if dev > onset or with_hand >= 0:
                 moving[o] = 1
                 # A smooth start from rest grows as (t - t0)^3: from the frames since it passed a third of the

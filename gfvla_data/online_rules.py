@@ -3,7 +3,9 @@
 The windowed measures (1 s of samples) say reliably *that* a hand moves a block, but a trailing window says it
 about half a window late. These rules decide *when* from the instantaneous signals, one frame at a time, with a
 constant amount of state per entity (`OnlineState`); the same step runs in the batch labeller
-(`gfvla_data.online.label_online`) and in the stream (`gfvla_data.online.OnlineEngine`).
+(`gfvla_data.online.label_online`) and in the stream (`gfvla_data.online.OnlineEngine`). Numba caches the stream's
+compiled `online._push`, which inlines `online_step`, under online.py's own file stamp: after editing only this
+file, delete `gfvla_data/__pycache__/online.*.nb?` (or touch online.py), else the stream keeps the old rules.
 
 Per object (smoothed positions, the trailing average of `smoothing_samples`):
   * **onset**: an object at rest starts moving when it is more than `ONSET_QUANTA` quanta from its rest
@@ -14,7 +16,8 @@ Per object (smoothed positions, the trailing average of `smoothing_samples`):
     1/sqrt(2) of the noise; a smooth start from rest grows as (t - t0)^3, so the onset is dated `CUBIC_BACK`
     times the frames since the statistic passed a third of its threshold before, plus the smoothing's lag;
   * **stop**: a moving object stops when its last `STOP_SAMPLES` positions all lie within `STOP_QUANTA` quanta
-    of their mean (with the hand carrying it, the mean of the two positions: less noise, the same threshold);
+    of their mean (with the hand carrying it and their offset within `RIGID_QUANTA`, the mean of the two
+    positions: less noise, the same threshold);
     the stop is dated at the middle one.
 Per hand (instantaneous, unsmoothed distances: a hand leaving crosses `ho_distance_m` in one or two frames):
   * **Coupled-Motion** with a moving object within `ho_distance_m` whose displacement over the last
@@ -181,6 +184,17 @@ def _spread(ring, s, e, e_mean, f, f_mean):
 
 
 @njit(cache=True, inline="always")
+def _offset_change(ring, s, e, f):
+    """How far the offset f - e moved between the oldest and the newest of the last STOP_SAMPLES samples."""
+    old, new = (s - STOP_SAMPLES + 1) % RING, s % RING
+    d2 = 0.0
+    for x in range(ring.shape[2]):
+        d = (ring[new, f, x] - ring[new, e, x]) - (ring[old, f, x] - ring[old, e, x])
+        d2 += d * d
+    return np.sqrt(d2)
+
+
+@njit(cache=True, inline="always")
 def _thresholds(noise, o, fp):
     """Onset and stop thresholds of object o: from its measured noise level, the defaults before it is known."""
     if noise[o, 1] >= 0.0:
@@ -318,6 +332,8 @@ def online_step(
                 spread, m2 = _spread(ring, s, objs[o], mean, objs[o], mean)
                 # The hand carrying it stops with it: the mean of the two has half the noise variance, so noise
                 # breaks a settled run of samples less often (the same threshold: a creeping carry moves both).
+                # Only while the hand still holds it (their offset over those samples within the rigid
+                # tolerance): a hand that opens and withdraws from a block at rest says nothing of the block.
                 hand_mean = np.zeros(a_count)
                 for h in range(h_count):
                     hand_mean[:] = 0.0
@@ -325,6 +341,7 @@ def online_step(
                         prev[h, 0] == COUPLED_MOTION
                         and prev[h, 1] == o
                         and _ring_mean(ring, s, hands[h], hand_mean)
+                        and _offset_change(ring, s, objs[o], hands[h]) <= fp[FP_RIGID]
                     ):
                         spread = _spread(ring, s, objs[o], mean, hands[h], hand_mean)[0]
                 if spread <= stop:

@@ -3,6 +3,7 @@
     train_budget.py steps CALIBRATION_LOG MINUTES   # prints the step count that fits MINUTES of wall time
     train_budget.py summary WORKDIR RUN [RUN ...]   # prints the markdown table of the runs' evaluations
     train_budget.py plot WORKDIR PNG RUN [RUN ...]  # success with its 95 % interval per run, with its budget
+    train_budget.py plot-results RESULTS_JSON TASK PNG  # the same picture from docs/results' JSON, every run of TASK
 
 `steps` reads the time stamps lerobot-train logs at steps 100 and 300 of a calibration run (log_freq 100) and
 scales: wall time per step as measured, data loading and logging included (lerobot-train's own updt_s + data_s
@@ -95,41 +96,146 @@ def summary(work: Path, runs: list[str]) -> str:
     return "\n".join(rows)
 
 
-def plot(work: Path, out: Path, runs: list[str]) -> None:
+@dataclass(frozen=True)
+class Bar:
+    """One run as the picture draws it."""
+
+    label: str
+    success: float
+    ci95: tuple[float, float]
+    in_slot: float | None  # share of blocks that ended in their slot (tasks of several blocks), else None
+    ours: bool  # a GF-VLA run (coloured), not a baseline
+
+
+def bar_of_run(run: Run) -> Bar:
+    result = run.result
+    placed = [q["ok"] for r in result["runs"] for q in r.get("pose_error_6d") or []]
+    several = placed and len(placed) > len(result["runs"])
+    return Bar(
+        f"{run.name}\n{run.steps} steps, {run.minutes:.1f} min",
+        result["success_rate"],
+        tuple(result["success_ci95"]),
+        sum(map(bool, placed)) / len(placed) if several else None,
+        "gfvla" in run.name,
+    )
+
+
+def _entry_name(section: str, entry: dict) -> str:
+    """A short name for one entry of a results JSON (docs/results/policies_multistep.json)."""
+    if section == "baselines":
+        policy = {"act": "ACT", "diffusion": "diffusion"}.get(p := entry["policy"].split(" ", 1)[0], p)
+        lr = entry.get("learning_rate")
+        lr_text = "?" if lr is None else f"{lr:.0e}".replace("e-0", "e-")
+        return f"LeRobot's {policy}, {entry.get('statistics', '?')} statistics, lr {lr_text}"
+    plan = "node tokens" if entry.get("action_plan") == "steps" else "plan bytes"
+    name = f"GF-VLA, {plan}"
+    if entry.get("action_frame") == "world":
+        name += ", world frame"
+    if section == "ablations":
+        name = f"GF-VLA {entry['ablation']}"
+    elif section == "online_engine":
+        name += ", online-engine data"
+    elif section == "distractor":
+        name += ", +distractor"
+    resumed = entry.get("resumed_from_run") or entry.get("resumed")
+    if resumed:
+        name += ", resumed"
+    elif section in ("fresh_runs",) or entry.get("note", "").startswith("one fresh run"):
+        name += ", one fresh run"
+    return name
+
+
+def bars_of_results(results: dict, task: str) -> list[Bar]:
+    """Every run of `task` in a results JSON, in the file's order (GF-VLA's runs, then the baselines, the
+    ablations and the other sections)."""
+    bars = []
+    order = ["runs", "fresh_runs", "baselines", "ablations", "online_engine", "distractor"]
+    for section in order + [k for k in results if k not in order]:
+        entries = results.get(section)
+        if not isinstance(entries, list):
+            continue
+        for e in entries:
+            if not isinstance(e, dict) or e.get("task") != task or "tsr" not in e:
+                continue
+            blocks = e.get("blocks")
+            bars.append(
+                Bar(
+                    f"{_entry_name(section, e)}\n{e['steps']:,} steps, {e['training_minutes']:.1f} min",
+                    e["tsr"],
+                    tuple(e["tsr_ci95"]),
+                    e["blocks_in_slot"] / blocks if blocks and "blocks_in_slot" in e else None,
+                    section != "baselines",
+                )
+            )
+    if not bars:
+        raise SystemExit(f"train_budget: the results JSON has no run of task {task!r}")
+    return bars
+
+
+def plot_bars(bars: list[Bar], title: str, xlabel: str, out: Path) -> None:
     """Task success per run (bars, 95 % Wilson intervals as whiskers), each labelled with its steps and wall time;
     for tasks of several blocks also the share of blocks that ended in their slot (diamonds)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
 
-    rows = [
-        (f"{r.name}\n{r.steps} steps, {r.minutes:.1f} min", r.result)
-        for r in (read_run(work, n) for n in runs)
-    ]
-    fig, ax = plt.subplots(figsize=(7, 0.6 * len(rows) + 1.2), dpi=120)
+    fig, ax = plt.subplots(figsize=(7, 0.6 * len(bars) + 1.2), dpi=120)
     drew_slots = False
-    for i, (label, result) in enumerate(reversed(rows)):
-        p, (lo, hi) = result["success_rate"], result["success_ci95"]
-        ax.barh(i, 100 * p, color="tab:blue" if "gfvla" in label else "tab:gray", alpha=0.8)
+    for i, bar in enumerate(reversed(bars)):
+        p, (lo, hi) = bar.success, bar.ci95
+        ax.barh(i, 100 * p, color="tab:blue" if bar.ours else "tab:gray", alpha=0.8)
         ax.errorbar(
             100 * p, i, xerr=[[100 * (p - lo)], [100 * (hi - p)]], fmt="none", ecolor="black", capsize=4
         )
         ax.text(min(100 * hi + 2, 101), i, f"{round(100 * p)} %", va="center", fontsize=8)
-        placed = [q["ok"] for r in result["runs"] for q in r.get("pose_error_6d") or []]
-        if placed and len(placed) > len(result["runs"]):  # several blocks per episode: partial progress too
-            ax.plot(100 * sum(map(bool, placed)) / len(placed), i, "D", color="tab:orange", ms=6)
+        if bar.in_slot is not None:
+            ax.plot(100 * bar.in_slot, i, "D", color="tab:orange", ms=6)
             drew_slots = True
-    ax.set_yticks(range(len(rows)), [label for label, _ in reversed(rows)], fontsize=8)
+    ax.set_yticks(range(len(bars)), [bar.label for bar in reversed(bars)], fontsize=8)
     ax.set_xlim(0, 110)
-    ax.set_xlabel(f"task success on {rows[0][1]['episodes']} held-out seeds (%), 95 % interval")
-    ax.set_title(f"{rows[0][1]['task']}: same data and seeds, one CPU core per run", fontsize=10)
+    ax.set_xlabel(xlabel)
+    ax.set_title(title, fontsize=10)
     ax.grid(axis="x", alpha=0.3)
+    handles = []
+    if any(bar.ours for bar in bars) and not all(bar.ours for bar in bars):
+        handles += [
+            Patch(color="tab:blue", alpha=0.8, label="GF-VLA"),
+            Patch(color="tab:gray", alpha=0.8, label="LeRobot's policies"),
+        ]
     if drew_slots:
-        ax.plot([], [], "D", color="tab:orange", label="blocks in their slot (%)")
-        ax.legend(loc="lower right", fontsize=8)
+        handles.append(Line2D([], [], marker="D", ls="", color="tab:orange", label="blocks in their slot (%)"))
+    if handles:
+        ax.legend(handles=handles, loc="lower right", fontsize=8)
     fig.tight_layout()
     fig.savefig(out)
+    plt.close(fig)
+
+
+def plot(work: Path, out: Path, runs: list[str]) -> None:
+    read = [read_run(work, n) for n in runs]
+    first = read[0].result
+    plot_bars(
+        [bar_of_run(r) for r in read],
+        f"{first['task']}: same data and seeds, one CPU core per run",
+        f"task success on {first['episodes']} held-out seeds (%), 95 % interval",
+        out,
+    )
+
+
+def plot_results(results_json: Path, task: str, out: Path) -> None:
+    results = json.loads(results_json.read_text())
+    bars = bars_of_results(results, task)
+    seeds = {len(e["episodes"]) for s in results.values() if isinstance(s, list) for e in s
+             if isinstance(e, dict) and e.get("task") == task and "episodes" in e}
+    plot_bars(
+        bars,
+        f"{task}: same data and seeds, one CPU core per run",
+        f"task success on {'/'.join(map(str, sorted(seeds)))} held-out seeds (%), 95 % interval",
+        out,
+    )
 
 
 def main(argv: list[str]) -> int:
@@ -138,6 +244,9 @@ def main(argv: list[str]) -> int:
         return 0
     if len(argv) >= 3 and argv[0] == "summary":
         print(summary(Path(argv[1]), argv[2:]))
+        return 0
+    if len(argv) == 4 and argv[0] == "plot-results":
+        plot_results(Path(argv[1]), argv[2], Path(argv[3]))
         return 0
     if len(argv) >= 4 and argv[0] == "plot":
         plot(Path(argv[1]), Path(argv[2]), argv[3:])

@@ -55,3 +55,42 @@ def test_summary_has_one_row_per_run_with_its_interval(tmp_path):
         table[2]
         == "| gfvla | 7500 | 17.5 min | 9/10 | 59.6 % to 98.2 % | 90 % | 100 % | 12 / 5.0 mm | 9 of 10 | 1 of 10 |"
     )
+
+
+def _entry(task: str, tsr: float, **extra) -> dict:
+    return {
+        "task": task,
+        "steps": 1000,
+        "training_minutes": 10.0,
+        "tsr": tsr,
+        "tsr_ci95": [tsr / 2, min(1.0, tsr + 0.1)],
+        "blocks_in_slot": 30,
+        "blocks": 60,
+        "episodes": [{}] * 20,
+        **extra,
+    }
+
+
+def test_the_results_picture_draws_every_run_of_one_task_and_marks_the_baselines(tmp_path):
+    results = {
+        "machine": "a machine",
+        "runs": [_entry("letter_L", 0.8, action_plan="steps"), _entry("tower_square", 0.9)],
+        "baselines": [
+            _entry("letter_L", 0.0, policy="act (LeRobot's; raw)", statistics="raw", learning_rate=1e-5)
+        ],
+        "ablations": [_entry("letter_L", 0.5, ablation="use_graph=false", resumed=True)],
+    }
+    bars = train_budget.bars_of_results(results, "letter_L")
+    assert [b.label.splitlines()[0] for b in bars] == [
+        "GF-VLA, node tokens",
+        "LeRobot's ACT, raw statistics, lr 1e-5",
+        "GF-VLA use_graph=false, resumed",
+    ]
+    assert [b.ours for b in bars] == [True, False, True]
+    assert [b.success for b in bars] == [0.8, 0.0, 0.5] and bars[0].in_slot == 0.5
+    path = tmp_path / "results.json"
+    path.write_text(json.dumps(results))
+    assert train_budget.main(["plot-results", str(path), "letter_L", str(tmp_path / "p.png")]) == 0
+    assert (tmp_path / "p.png").read_bytes()[:4] == b"\x89PNG"
+    with pytest.raises(SystemExit, match="no run of task 'letter_M'"):
+        train_budget.bars_of_results(results, "letter_M")

@@ -206,7 +206,9 @@ def plot_bars(bars: list[Bar], title: str, xlabel: str, out: Path) -> None:
             Patch(color="tab:gray", alpha=0.8, label="LeRobot's policies"),
         ]
     if drew_slots:
-        handles.append(Line2D([], [], marker="D", ls="", color="tab:orange", label="blocks in their slot (%)"))
+        handles.append(
+            Line2D([], [], marker="D", ls="", color="tab:orange", label="blocks in their slot (%)")
+        )
     if handles:
         ax.legend(handles=handles, loc="lower right", fontsize=8)
     fig.tight_layout()
@@ -228,8 +230,13 @@ def plot(work: Path, out: Path, runs: list[str]) -> None:
 def plot_results(results_json: Path, task: str, out: Path) -> None:
     results = json.loads(results_json.read_text())
     bars = bars_of_results(results, task)
-    seeds = {len(e["episodes"]) for s in results.values() if isinstance(s, list) for e in s
-             if isinstance(e, dict) and e.get("task") == task and "episodes" in e}
+    seeds = {
+        len(e["episodes"])
+        for s in results.values()
+        if isinstance(s, list)
+        for e in s
+        if isinstance(e, dict) and e.get("task") == task and "episodes" in e
+    }
     plot_bars(
         bars,
         f"{task}: same data and seeds, one CPU core per run",

@@ -209,7 +209,8 @@ def plot_bars(bars: list[Bar], title: str, xlabel: str, out: Path) -> None:
         handles.append(
             Line2D([], [], marker="D", ls="", color="tab:orange", label="blocks in their slot (%)")
         )
-    if handles:
+    if handles:  # below the last bar, on room of its own
+        ax.set_ylim(-0.6 - 0.5 * len(handles), len(bars) - 0.4)
         ax.legend(handles=handles, loc="lower right", fontsize=8)
     fig.tight_layout()
     fig.savefig(out)

@@ -105,6 +105,7 @@ class Bar:
     ci95: tuple[float, float]
     in_slot: float | None  # share of blocks that ended in their slot (tasks of several blocks), else None
     ours: bool  # a GF-VLA run (coloured), not a baseline
+    episodes: int  # held-out seeds it was evaluated on
 
 
 def bar_of_run(run: Run) -> Bar:
@@ -117,6 +118,7 @@ def bar_of_run(run: Run) -> Bar:
         tuple(result["success_ci95"]),
         sum(map(bool, placed)) / len(placed) if several else None,
         "gfvla" in run.name,
+        result["episodes"],
     )
 
 
@@ -127,27 +129,23 @@ def _entry_name(section: str, entry: dict) -> str:
         lr = entry.get("learning_rate")
         lr_text = "?" if lr is None else f"{lr:.0e}".replace("e-0", "e-")
         return f"LeRobot's {policy}, {entry.get('statistics', '?')} statistics, lr {lr_text}"
-    plan = "node tokens" if entry.get("action_plan") == "steps" else "plan bytes"
-    name = f"GF-VLA, {plan}"
-    if entry.get("action_frame") == "world":
-        name += ", world frame"
     if section == "ablations":
         name = f"GF-VLA {entry['ablation']}"
-    elif section == "online_engine":
-        name += ", online-engine data"
-    elif section == "distractor":
-        name += ", +distractor"
-    resumed = entry.get("resumed_from_run") or entry.get("resumed")
-    if resumed:
+    else:
+        name = "GF-VLA, " + ("node tokens" if entry.get("action_plan") == "steps" else "plan bytes")
+        if entry.get("action_frame") == "world":
+            name += ", world frame"
+        name += {"online_engine": ", online-engine data", "distractor": ", +distractor"}.get(section, "")
+    if entry.get("resumed_from_run") or entry.get("resumed"):
         name += ", resumed"
-    elif section in ("fresh_runs",) or entry.get("note", "").startswith("one fresh run"):
+    elif section == "fresh_runs" or entry.get("note", "").startswith("one fresh run"):
         name += ", one fresh run"
     return name
 
 
 def bars_of_results(results: dict, task: str) -> list[Bar]:
-    """Every run of `task` in a results JSON, in the file's order (GF-VLA's runs, then the baselines, the
-    ablations and the other sections)."""
+    """Every run of `task` in a results JSON, section by section (GF-VLA's runs and fresh runs, the baselines, the
+    ablations, then the other sections), each section's runs in the file's order."""
     bars = []
     order = ["runs", "fresh_runs", "baselines", "ablations", "online_engine", "distractor"]
     for section in order + [k for k in results if k not in order]:
@@ -165,6 +163,7 @@ def bars_of_results(results: dict, task: str) -> list[Bar]:
                     tuple(e["tsr_ci95"]),
                     e["blocks_in_slot"] / blocks if blocks and "blocks_in_slot" in e else None,
                     section != "baselines",
+                    len(e["episodes"]),
                 )
             )
     if not bars:
@@ -172,7 +171,7 @@ def bars_of_results(results: dict, task: str) -> list[Bar]:
     return bars
 
 
-def plot_bars(bars: list[Bar], title: str, xlabel: str, out: Path) -> None:
+def plot_bars(bars: list[Bar], task: str, out: Path) -> None:
     """Task success per run (bars, 95 % Wilson intervals as whiskers), each labelled with its steps and wall time;
     for tasks of several blocks also the share of blocks that ended in their slot (diamonds)."""
     import matplotlib
@@ -196,8 +195,9 @@ def plot_bars(bars: list[Bar], title: str, xlabel: str, out: Path) -> None:
             drew_slots = True
     ax.set_yticks(range(len(bars)), [bar.label for bar in reversed(bars)], fontsize=8)
     ax.set_xlim(0, 110)
-    ax.set_xlabel(xlabel)
-    ax.set_title(title, fontsize=10)
+    seeds = "/".join(map(str, sorted({bar.episodes for bar in bars})))
+    ax.set_xlabel(f"task success on {seeds} held-out seeds (%), 95 % interval")
+    ax.set_title(f"{task}: same data and seeds, one CPU core per run", fontsize=10)
     ax.grid(axis="x", alpha=0.3)
     handles = []
     if any(bar.ours for bar in bars) and not all(bar.ours for bar in bars):
@@ -219,31 +219,11 @@ def plot_bars(bars: list[Bar], title: str, xlabel: str, out: Path) -> None:
 
 def plot(work: Path, out: Path, runs: list[str]) -> None:
     read = [read_run(work, n) for n in runs]
-    first = read[0].result
-    plot_bars(
-        [bar_of_run(r) for r in read],
-        f"{first['task']}: same data and seeds, one CPU core per run",
-        f"task success on {first['episodes']} held-out seeds (%), 95 % interval",
-        out,
-    )
+    plot_bars([bar_of_run(r) for r in read], read[0].result["task"], out)
 
 
 def plot_results(results_json: Path, task: str, out: Path) -> None:
-    results = json.loads(results_json.read_text())
-    bars = bars_of_results(results, task)
-    seeds = {
-        len(e["episodes"])
-        for s in results.values()
-        if isinstance(s, list)
-        for e in s
-        if isinstance(e, dict) and e.get("task") == task and "episodes" in e
-    }
-    plot_bars(
-        bars,
-        f"{task}: same data and seeds, one CPU core per run",
-        f"task success on {'/'.join(map(str, sorted(seeds)))} held-out seeds (%), 95 % interval",
-        out,
-    )
+    plot_bars(bars_of_results(json.loads(results_json.read_text()), task), task, out)
 
 
 def main(argv: list[str]) -> int:

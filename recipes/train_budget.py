@@ -223,7 +223,14 @@ def plot(work: Path, out: Path, runs: list[str]) -> None:
 
 
 def plot_results(results_json: Path, task: str, out: Path) -> None:
-    plot_bars(bars_of_results(json.loads(results_json.read_text()), task), task, out)
+    try:
+        results = json.loads(results_json.read_text())
+    except (OSError, ValueError) as exc:
+        raise SystemExit(
+            f"train_budget: {results_json}: not a readable results JSON ({exc}); give the path of one, "
+            "e.g. docs/results/policies_multistep.json"
+        ) from None
+    plot_bars(bars_of_results(results, task), task, out)
 
 
 def main(argv: list[str]) -> int:

@@ -94,3 +94,8 @@ def test_the_results_picture_draws_every_run_of_one_task_and_marks_the_baselines
     assert (tmp_path / "p.png").read_bytes()[:4] == b"\x89PNG"
     with pytest.raises(SystemExit, match="no run of task 'letter_M'"):
         train_budget.bars_of_results(results, "letter_M")
+    with pytest.raises(SystemExit, match="missing.json: not a readable results JSON"):
+        train_budget.main(
+            ["plot-results", str(tmp_path / "missing.json"), "letter_L", str(tmp_path / "q.png")]
+        )
+    assert not (tmp_path / "q.png").exists()

@@ -126,6 +126,27 @@ def test_nothing_is_kept_beyond_half_of_the_available_memory(monkeypatch):
     assert kept.kept
 
 
+def test_the_budget_is_a_quarter_of_the_memory_between_2_and_8_gib():
+    from gfvla_conversion.readers.demo_frames import frame_budget_bytes
+
+    gib = 1 << 30
+    assert frame_budget_bytes(24 * gib) == 6 * gib
+    assert frame_budget_bytes(4 * gib) == 2 * gib  # a small machine still keeps a 10 s demo
+    assert frame_budget_bytes(256 * gib) == 8 * gib
+    assert frame_budget_bytes(None) == 2 * gib  # memory not reported
+
+
+def test_two_24_second_two_camera_demos_are_kept_at_once_on_a_24_gib_machine(monkeypatch):
+    """Perception reads the next demo while the writer still holds the one before: a tower demo's four 640x480
+    RGB-D streams (712 frames) must fit twice, or each frame is decoded again for the writer."""
+    import gfvla_conversion.readers.demo_frames as demo_frames
+
+    monkeypatch.setattr(demo_frames, "available_memory", lambda: 20 << 30)
+    budget = FrameBudget(demo_frames.frame_budget_bytes(24 << 30))
+    rgb, depth = 480 * 640 * 3, 480 * 640 * 2
+    assert all(budget.reserve(712 * nbytes) for _ in range(2) for nbytes in (rgb, rgb, depth, depth))
+
+
 def test_keep_now_decodes_in_the_calling_thread_for_the_writer():
     src, budget = CountingSource(), FrameBudget(10 * FRAME)
     kept = KeptFrames(src, FRAME, budget)

@@ -7,8 +7,13 @@ frame count, bad depth PNG) raise a one-line `GfvlaError` naming the file.
 A demo's streams are read twice, by perception and then by the dataset writer; decoding them costs as much as
 the ArUco detection. `KeptFrames` keeps the frames of perception's pass and hands the same frames to the
 writer, so each frame is decoded once, within `FRAME_BUDGET` (decoded frames held at once by the whole
-process; at 640x480 RGB-D two cameras take 1.5 MB a frame, 46 MB a second of video). A stream that does not
-fit is decoded again, as before: what is written is the same either way.
+process; at 640x480 RGB-D two cameras take 3.1 MB a frame, 92 MB a second of video). A stream that does not
+fit is decoded again, as before: what is written is the same either way. The budget is a quarter of the
+machine's memory, between 2 and 8 GiB (`frame_budget_bytes`): perception reads the next demo while the writer
+still holds the frames of the one before, so two demos are held at once, and a fixed 2 GiB kept nothing of a
+24 s two-camera demo (2.2 GB) by the time the writer had the one before it: every frame of the tower demos was
+decoded twice and the oblique depth, read by two joined back-ends, three times (the conversion took 9 % more
+CPU).
 
 `KeptFrames.start_keeping` decodes a whole stream in a background thread at once, and perception takes the
 frames as they arrive. The first demo of a command is read that way: decoding (PyAV, OpenCV's imread) holds
@@ -231,19 +236,42 @@ class FrameBudget:
             self.used -= nbytes
 
 
-def available_memory() -> int | None:
-    """MemAvailable of /proc/meminfo in bytes; None where the system does not report it."""
+def _meminfo(key: str) -> int | None:
+    """A field of /proc/meminfo in bytes; None where the system does not report it."""
     try:
         with open("/proc/meminfo") as f:
             for line in f:
-                if line.startswith("MemAvailable:"):
+                if line.startswith(f"{key}:"):
                     return int(line.split()[1]) * 1024
     except OSError:
         pass
     return None
 
 
-FRAME_BUDGET = FrameBudget(2 << 30)  # 2 GiB: a 10 s two-camera RGB-D demo at 640x480 takes 0.9 GiB
+def available_memory() -> int | None:
+    """MemAvailable in bytes; None where the system does not report it."""
+    return _meminfo("MemAvailable")
+
+
+def total_memory() -> int | None:
+    """MemTotal in bytes; None where the system does not report it."""
+    return _meminfo("MemTotal")
+
+
+MIN_FRAME_BUDGET = 2 << 30  # a 10 s two-camera RGB-D demo at 640x480 takes 0.9 GiB
+MAX_FRAME_BUDGET = 8 << 30  # two 40 s demos of that kind
+
+
+def frame_budget_bytes(total: int | None) -> int:
+    """A quarter of the machine's memory `total` (bytes), between 2 and 8 GiB; 2 GiB where it is unknown. Each
+    conversion worker is a process with its own budget, and `FrameBudget` also refuses a stream that would take
+    more than half of the memory available when it starts, so a smaller machine keeps less, never more."""
+    if total is None:
+        return MIN_FRAME_BUDGET
+    return max(MIN_FRAME_BUDGET, min(MAX_FRAME_BUDGET, total // 4))
+
+
+FRAME_BUDGET = FrameBudget(frame_budget_bytes(total_memory()))
 
 
 class _Reservation:

@@ -10,10 +10,9 @@ writer, so each frame is decoded once, within `FRAME_BUDGET` (decoded frames hel
 process; at 640x480 RGB-D two cameras take 3.1 MB a frame, 92 MB a second of video). A stream that does not
 fit is decoded again, as before: what is written is the same either way. The budget is a quarter of the
 machine's memory, between 2 and 8 GiB (`frame_budget_bytes`): perception reads the next demo while the writer
-still holds the frames of the one before, so two demos are held at once, and a fixed 2 GiB kept nothing of a
-24 s two-camera demo (2.2 GB) by the time the writer had the one before it: every frame of the tower demos was
-decoded twice and the oblique depth, read by two joined back-ends, three times (the conversion took 9 % more
-CPU).
+still holds the frames of the one before, so two demos are held at once. A fixed 2 GiB could not hold two
+24 s two-camera demos (2.2 GB each): the writer decoded the tower demos' streams again, and the oblique depth,
+read by two joined back-ends, was decoded three times (the conversion took 9-18 % more CPU; docs/perception.md).
 
 `KeptFrames.start_keeping` decodes a whole stream in a background thread at once, and perception takes the
 frames as they arrive. The first demo of a command is read that way: decoding (PyAV, OpenCV's imread) holds

@@ -243,3 +243,38 @@ def test_joins_a_hand_back_end(tmp_path):
         ("left_hand", "hand"),
         ("right_hand", "hand"),
     ]
+
+
+def test_colour_features_match_their_definition():
+    """The channel-by-channel computation equals the definition's reductions over the colour axis, for the
+    frames' uint8 and the object list's float colours."""
+    from gfvla_conversion.perception.objects import colour_features
+
+    rng = np.random.default_rng(0)
+    for rgb in (rng.integers(0, 256, (500, 3), dtype=np.uint8), rng.uniform(0, 255, (50, 3))):
+        x = rgb.astype(np.float32) if rgb.dtype == np.uint8 else rgb
+        low, high = x.min(axis=-1, keepdims=True), x.max(axis=-1, keepdims=True)
+        hue = (x - low) / np.maximum((x - low).sum(axis=-1, keepdims=True), 1e-6)
+        got_hue, got_sat = colour_features(rgb)
+        np.testing.assert_array_equal(got_hue, hue)
+        np.testing.assert_array_equal(got_sat, ((high - low) / np.maximum(high, 1e-6))[..., 0])
+    assert colour_features(np.zeros(3, np.uint8))[1] == 0.0  # black: no saturation, no NaN
+
+
+@pytest.mark.parametrize("saturation, matched", [(0.25, True), (0.24, False)])
+def test_a_pixel_at_the_saturation_bound_is_judged_by_the_bound(tmp_path, saturation, matched):
+    """Pixels too grey to match are dropped before their hue is computed; the bound itself stays the exact
+    test: a block seen with exactly the least saturation is found, one seen just below it is not (the hue is
+    the listed colour's in both)."""
+    high = 200
+    colour = (high, round(high * (1 - saturation)), round(high * (1 - saturation)))
+    write_objects(tmp_path, [dict(CUBE, color=[200, 150, 150])])  # saturation 0.25, the least listed
+    calib = top_camera()
+    rgb, depth = render(calib, [((0.0, 0.0, 0.025), (0.05,) * 3, 0.0, colour)])
+    be = create_backend("rgbd_blocks")
+    objects = read_objects(tmp_path / "objects.yaml")
+    geom = be.camera_geometry(tmp_path, "top", calib, depth)
+    hue = np.stack([o.hue for o in objects.objects]).astype(np.float32)
+    sat = np.array([o.saturation for o in objects.objects], np.float32)
+    regions = be.colour_regions(rgb, depth, calib.depth_scale_m, geom, hue, sat)
+    assert (0 in regions.parts) is matched

@@ -72,10 +72,13 @@ def colour_features(rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     channels 0 (zeros for a grey); saturation = (max - min) / max (0 for black)."""
     rgb = np.asarray(rgb)
     rgb = rgb.astype(np.float32) if rgb.dtype == np.uint8 else rgb.astype(np.float64)
-    low, high = rgb.min(axis=-1, keepdims=True), rgb.max(axis=-1, keepdims=True)
-    chroma = rgb - low
-    hue = chroma / np.maximum(chroma.sum(axis=-1, keepdims=True), 1e-6)
-    return hue, ((high - low) / np.maximum(high, 1e-6))[..., 0]
+    # Channel by channel: NumPy's reductions over a last axis of length 3 cost several times more.
+    r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
+    low, high = np.minimum(np.minimum(r, g), b), np.maximum(np.maximum(r, g), b)
+    chroma = rgb - low[..., None]
+    total = chroma[..., 0] + chroma[..., 1] + chroma[..., 2]
+    hue = chroma / np.maximum(total, 1e-6)[..., None]
+    return hue, (high - low) / np.maximum(high, 1e-6)
 
 
 def _rgb(value, where: str) -> tuple[int, int, int]:

@@ -59,6 +59,7 @@ class CameraGeometry:
     """What one depth camera needs per frame: rays of the sampled pixels and the table frame."""
 
     rays: np.ndarray  # (h, w, 3) float32 camera-frame rays (z = 1) of the sampled pixels
+    pixel_index: np.ndarray  # (h * w,) each sampled pixel's index in the full image's flattened pixels
     ray_height: np.ndarray  # (h, w) float32: height above the table per metre of depth along each ray
     plane: TablePlane
     T_table_camera: np.ndarray
@@ -232,6 +233,7 @@ class RgbdBlocksBackend:
         T_table_camera = invert(T_camera_table)
         return CameraGeometry(
             rays.astype(np.float32),
+            (v * w + u).ravel(),
             (rays @ plane.normal).astype(np.float32),
             plane,
             T_table_camera,
@@ -258,16 +260,22 @@ class RgbdBlocksBackend:
         above = np.flatnonzero((z > 0) & (height > self.min_height_m) & (height < self.max_height_m))
         if above.size == 0:
             return Regions(z, {})
-        colour = rgb[::s, ::s].reshape(-1, 3)[above]
+        colour = rgb.reshape(-1, 3)[geom.pixel_index[above]]  # only the sampled pixels above the table
+        # Too dark or too grey matches nothing whatever its hue: dropped before the hue is computed (the
+        # saturation bound a little looser than the one below, which stays the exact test).
+        r, g, b = colour[:, 0], colour[:, 1], colour[:, 2]
+        high, low = np.maximum(np.maximum(r, g), b), np.minimum(np.minimum(r, g), b)
+        vivid = (high >= self.min_brightness) & (
+            (high - low).astype(np.float32) >= np.float32(0.999 * self.min_saturation) * high
+        )
+        above, colour = above[vivid], colour[vivid]
         h, sat = colour_features(colour)
-        dist2 = ((h[:, None, :] - hue[None]) ** 2).sum(axis=2)
+        dist2 = sum((h[:, None, c] - hue[None, :, c]) ** 2 for c in range(3))  # channel by channel, as above
         # Objects whose saturation is too far off do not compete (skin has the hue of orange, not its saturation).
         dist2[np.abs(sat[:, None] - saturation[None]) > self.saturation_tolerance] = np.inf
         nearest = np.argmin(dist2, axis=1)
-        match = (
-            (dist2[np.arange(len(above)), nearest] < self.color_tolerance**2)
-            & (sat >= self.min_saturation)
-            & (colour.max(axis=1) >= self.min_brightness)
+        match = (dist2[np.arange(len(above)), nearest] < self.color_tolerance**2) & (
+            sat >= self.min_saturation
         )
         width = z.shape[1]
         regions: dict[int, list[tuple[np.ndarray, np.ndarray]]] = {}

@@ -3,9 +3,10 @@
 Records `--episodes` demos of `--task` twice with the same seeds: with block markers and `+no_markers` (the
 motions and physics are the same; only the blocks' plates differ). Per repeat, alternating: `read_demo` of the
 marked demos with `aruco` and of the marker-free demos with `rgbd_blocks+aruco` (decoding both RGB-D cameras,
-perception, fusion), wall and process CPU time per frame; then, once each, a whole `convert()` of each set
-(perception, the engine, LeRobot's writer and video encoding) in frames per second, scored by `gfvla score`
-(GRA, frame-exact GRA, TSA). Against the recordings' ground truth: detection rate, position error and the
+perception, fusion), wall and process CPU time per frame. Then whole `convert()` runs of each set (perception,
+the engine, LeRobot's writer and video encoding), alternating the two sets `--repeats` times, in frames per
+second (medians; a single run moves with the machine by more than the difference measured), scored by `gfvla
+score` (GRA, frame-exact GRA, TSA). Against the recordings' ground truth: detection rate, position error and the
 objects' yaw error (folded by each object's symmetry) over every object entity-frame. `rgbd_blocks` alone
 (objects only) is timed too. Prints the machine's load before and after; the ratios are the figures that
 survive a loaded machine.
@@ -113,22 +114,29 @@ def main() -> int:
                 quality[name] = object_errors(episodes, demos)
             times = ", ".join(f"{k} {wall[k][-1]:.1f} s wall / {cpu[k][-1]:.1f} s CPU" for k in timed)
             print(f"repeat {r}: {times} ({uptime()})", flush=True)
-        conversion: dict[str, float] = {}
+        # Whole conversions, alternating the two sets `--repeats` times: a single run's rate moves with the
+        # machine by more than the difference being measured.
+        rates: dict[str, list[float]] = {k: [] for k in sets}
         scores: dict[str, list] = {}
-        for name, (demos, backend) in sets.items():
-            t0 = time.perf_counter()
-            done = convert(
-                ConvertOptions(
-                    kind="demos",
-                    sources=demos,
-                    out=tmp / f"ds_{name.replace('+', '_')}",
-                    backend=backend,
-                    on_error="fail",
-                    progress=False,
+        for r in range(args.repeats):
+            for name, (demos, backend) in sets.items():
+                out = tmp / f"ds_{name.replace('+', '_')}"
+                shutil.rmtree(out, ignore_errors=True)
+                t0 = time.perf_counter()
+                done = convert(
+                    ConvertOptions(
+                        kind="demos", sources=demos, out=out, backend=backend, on_error="fail", progress=False
+                    )
                 )
+                rates[name].append(frames / (time.perf_counter() - t0))
+                scores[name] = score_dataset(done.out)
+            print(
+                f"conversion {r}: "
+                + ", ".join(f"{k} {rates[k][-1]:.1f} frames/s" for k in sets)
+                + f" ({uptime()})",
+                flush=True,
             )
-            conversion[name] = frames / (time.perf_counter() - t0)
-            scores[name] = score_dataset(done.out)
+        conversion = {k: statistics.median(v) for k, v in rates.items()}
         print(
             f"\n{args.task}: {len(sets['aruco'][0])} demos, {frames} frames, two 640x480 RGB-D cameras; "
             f"read_demo medians of {args.repeats}; objects' entity-frames only"
@@ -137,7 +145,8 @@ def main() -> int:
             w, c, q = statistics.median(wall[name]), statistics.median(cpu[name]), quality[name]
             print(
                 f"{name:18s}: {1000 * w / frames:6.1f} ms/frame wall, {1000 * c / frames:6.1f} ms/frame CPU; "
-                f"whole conversion {conversion[name]:5.1f} frames/s; detected {q['detected']}/{q['frames']} "
+                f"whole conversion {conversion[name]:5.1f} frames/s (median of {args.repeats}, "
+                f"{min(rates[name]):.1f}-{max(rates[name]):.1f}); detected {q['detected']}/{q['frames']} "
                 f"({q['detected'] / q['frames']:.2%}), position error median {q['pos_median_mm']:.2f} / "
                 f"p90 {q['pos_p90_mm']:.2f} mm, yaw error median {q['yaw_median_deg']:.2f} deg; "
                 f"GRA {np.mean([r.gra for r in scores[name]]):.3f}, frame-exact "

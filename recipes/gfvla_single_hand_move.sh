@@ -23,7 +23,9 @@
 # GFVLA_FLAGS (extra --policy.* flags for GF-VLA, e.g. "--policy.use_graph=false" for an ablation), ACT_LR (1e-4;
 # LeRobot's default 1e-5 under-fits these budgets), DIFFUSION_LR (1e-4, LeRobot's default), CONTINUE_TIMES_<run>
 # (e.g. CONTINUE_TIMES_gfvla="2 3": resume that run to 2x, then 3x its steps and evaluate each; lerobot-train's
-# --resume restarts the rate schedule over the new total, so these are not fresh runs of that length).
+# --resume restarts the rate schedule over the new total, so these are not fresh runs of that length),
+# TRAIN_SEED (0: lerobot-train's --seed, which draws the initial weights and the batches; another seed is another
+# training run of the same data, budget and evaluation seeds).
 set -euo pipefail
 source "$(dirname "$0")/recipe_setup.sh"
 TASK=${TASK:-single_hand_move}
@@ -36,6 +38,7 @@ BATCH=${BATCH:-8}
 CPU=${CPU-0}
 THREADS=${THREADS:-1}
 ACT_LR=${ACT_LR:-1e-4}
+TRAIN_SEED=${TRAIN_SEED:-0}
 DIFFUSION_LR=${DIFFUSION_LR:-1e-4}
 read -r -a EXTRA <<< "${GFVLA_FLAGS:-}"
 MAP="$ROOT/recipes/gfvla_sim_trials_no_cameras.yaml"
@@ -77,7 +80,7 @@ train() {  # train RUN OUT STEPS LOG_FREQ
   "${PIN[@]}" "$BIN/lerobot-train" --dataset.repo_id="local/$TASK" --dataset.root="$(data_for "$1")" \
     --dataset.video_backend=pyav $(flags_for "$1") --policy.device=cpu --policy.push_to_hub=false \
     --steps="$3" --batch_size="$BATCH" --num_workers=0 --save_freq="$3" --log_freq="$4" --env_eval_freq=0 \
-    --seed=0 --output_dir="$2"
+    --seed="$TRAIN_SEED" --output_dir="$2"
 }
 evaluate() {  # evaluate RUN NAME: RUN's last checkpoint on the held-out seeds, into eval_NAME.json / .txt
   "${G[@]}" sim eval-policy --policy.path="$WORK/$1/checkpoints/last/pretrained_model" --task "$TASK" \

@@ -136,6 +136,8 @@ def _entry_name(section: str, entry: dict) -> str:
         if entry.get("action_frame") == "world":
             name += ", world frame"
         name += {"online_engine": ", online-engine data", "distractor": ", +distractor"}.get(section, "")
+    if entry.get("train_seed") is not None:
+        name += f", training seed {entry['train_seed']}"
     if entry.get("resumed_from_run") or entry.get("resumed"):
         name += ", resumed"
     elif section == "fresh_runs" or entry.get("note", "").startswith("one fresh run"):
@@ -144,10 +146,11 @@ def _entry_name(section: str, entry: dict) -> str:
 
 
 def bars_of_results(results: dict, task: str) -> list[Bar]:
-    """Every run of `task` in a results JSON, section by section (GF-VLA's runs and fresh runs, the baselines, the
-    ablations, then the other sections), each section's runs in the file's order."""
+    """Every run of `task` in a results JSON, section by section (GF-VLA's runs, the same runs with other training
+    seeds, fresh runs, the baselines, the ablations, then the other sections), each section's runs in the file's
+    order."""
     bars = []
-    order = ["runs", "fresh_runs", "baselines", "ablations", "online_engine", "distractor"]
+    order = ["runs", "training_seeds", "fresh_runs", "baselines", "ablations", "online_engine", "distractor"]
     for section in order + [k for k in results if k not in order]:
         entries = results.get(section)
         if not isinstance(entries, list):

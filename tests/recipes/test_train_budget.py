@@ -75,19 +75,21 @@ def test_the_results_picture_draws_every_run_of_one_task_and_marks_the_baselines
     results = {
         "machine": "a machine",
         "runs": [_entry("letter_L", 0.8, action_plan="steps"), _entry("tower_square", 0.9)],
+        "ablations": [_entry("letter_L", 0.5, ablation="use_graph=false", resumed=True)],
+        "training_seeds": [_entry("letter_L", 0.6, action_plan="steps", train_seed=1)],
         "baselines": [
             _entry("letter_L", 0.0, policy="act (LeRobot's; raw)", statistics="raw", learning_rate=1e-5)
         ],
-        "ablations": [_entry("letter_L", 0.5, ablation="use_graph=false", resumed=True)],
     }
     bars = train_budget.bars_of_results(results, "letter_L")
     assert [b.label.splitlines()[0] for b in bars] == [
         "GF-VLA, node tokens",
+        "GF-VLA, node tokens, training seed 1",
         "LeRobot's ACT, raw statistics, lr 1e-5",
         "GF-VLA use_graph=false, resumed",
     ]
-    assert [b.ours for b in bars] == [True, False, True]
-    assert [b.success for b in bars] == [0.8, 0.0, 0.5] and bars[0].in_slot == 0.5
+    assert [b.ours for b in bars] == [True, True, False, True]
+    assert [b.success for b in bars] == [0.8, 0.6, 0.0, 0.5] and bars[0].in_slot == 0.5
     path = tmp_path / "results.json"
     path.write_text(json.dumps(results))
     assert train_budget.main(["plot-results", str(path), "letter_L", str(tmp_path / "p.png")]) == 0

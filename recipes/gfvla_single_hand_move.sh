@@ -38,8 +38,8 @@ BATCH=${BATCH:-8}
 CPU=${CPU-0}
 THREADS=${THREADS:-1}
 ACT_LR=${ACT_LR:-1e-4}
-TRAIN_SEED=${TRAIN_SEED:-0}
 DIFFUSION_LR=${DIFFUSION_LR:-1e-4}
+TRAIN_SEED=${TRAIN_SEED:-0}
 read -r -a EXTRA <<< "${GFVLA_FLAGS:-}"
 MAP="$ROOT/recipes/gfvla_sim_trials_no_cameras.yaml"
 if [ "$CAMERAS" = 1 ]; then MAP="$ROOT/recipes/gfvla_sim_trials.yaml"; fi

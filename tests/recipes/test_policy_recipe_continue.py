@@ -1,7 +1,6 @@
 """recipes/gfvla_single_hand_move.sh with CONTINUE_TIMES_gfvla: the run is resumed (not started over) to twice its
 steps, evaluated again, and both rows reach the summary, with the wall time counted from the run's start; TRAIN_SEED
-reaches lerobot-train. Tiny
-knobs: 2 recorded trials, 4 steps of a small GF-VLA, one evaluation episode."""
+reaches lerobot-train. Tiny knobs: 2 recorded trials, 4 steps of a small GF-VLA, one evaluation episode."""
 
 from __future__ import annotations
 

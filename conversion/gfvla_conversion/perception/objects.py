@@ -67,16 +67,21 @@ class ObjectList:
         return [(o.entity, "object", o.label) for o in self.objects]
 
 
+def channel_range(rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The smallest and largest channel of RGB colours (last axis), in their own dtype. Channel by channel: NumPy's
+    reductions over a last axis of length 3 cost several times more."""
+    r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
+    return np.minimum(np.minimum(r, g), b), np.maximum(np.maximum(r, g), b)
+
+
 def colour_features(rgb: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Hue vector and saturation of RGB colours (last axis): hue = (rgb - min) / sum(rgb - min), one of its
     channels 0 (zeros for a grey); saturation = (max - min) / max (0 for black)."""
     rgb = np.asarray(rgb)
     rgb = rgb.astype(np.float32) if rgb.dtype == np.uint8 else rgb.astype(np.float64)
-    # Channel by channel: NumPy's reductions over a last axis of length 3 cost several times more.
-    r, g, b = rgb[..., 0], rgb[..., 1], rgb[..., 2]
-    low, high = np.minimum(np.minimum(r, g), b), np.maximum(np.maximum(r, g), b)
+    low, high = channel_range(rgb)
     chroma = rgb - low[..., None]
-    total = chroma[..., 0] + chroma[..., 1] + chroma[..., 2]
+    total = chroma[..., 0] + chroma[..., 1] + chroma[..., 2]  # channel by channel, as in channel_range
     hue = chroma / np.maximum(total, 1e-6)[..., None]
     return hue, (high - low) / np.maximum(high, 1e-6)
 

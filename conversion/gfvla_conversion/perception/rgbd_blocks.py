@@ -46,6 +46,7 @@ from gfvla_conversion.perception.objects import (
     OBJECTS_FILE,
     SATURATION_TOLERANCE,
     ObjectList,
+    channel_range,
     colour_features,
     read_objects,
 )
@@ -263,14 +264,13 @@ class RgbdBlocksBackend:
         colour = rgb.reshape(-1, 3)[geom.pixel_index[above]]  # only the sampled pixels above the table
         # Too dark or too grey matches nothing whatever its hue: dropped before the hue is computed (the
         # saturation bound a little looser than the one below, which stays the exact test).
-        r, g, b = colour[:, 0], colour[:, 1], colour[:, 2]
-        high, low = np.maximum(np.maximum(r, g), b), np.minimum(np.minimum(r, g), b)
+        low, high = channel_range(colour)
         vivid = (high >= self.min_brightness) & (
             (high - low).astype(np.float32) >= np.float32(0.999 * self.min_saturation) * high
         )
         above, colour = above[vivid], colour[vivid]
         h, sat = colour_features(colour)
-        dist2 = sum((h[:, None, c] - hue[None, :, c]) ** 2 for c in range(3))  # channel by channel, as above
+        dist2 = sum((h[:, None, c] - hue[None, :, c]) ** 2 for c in range(3))  # as in channel_range
         # Objects whose saturation is too far off do not compete (skin has the hue of orange, not its saturation).
         dist2[np.abs(sat[:, None] - saturation[None]) > self.saturation_tolerance] = np.inf
         nearest = np.argmin(dist2, axis=1)
